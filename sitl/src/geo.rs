@@ -1,0 +1,166 @@
+//! Frames: WGS84 geodetic, ECEF and the local ENU frame about a home origin.
+//!
+//! The world works in local ENU metres about `home`; the GNSS code works in
+//! ECEF metres; MAVLink speaks WGS84 (degE7, mm). Conversions live here and
+//! nowhere else. Constants from NIMA TR8350.2 (WGS84).
+
+use nalgebra::{Matrix3, Vector3};
+
+/// WGS84 semi-major axis, metres.
+pub const WGS84_A_M: f64 = 6_378_137.0;
+/// WGS84 flattening.
+pub const WGS84_F: f64 = 1.0 / 298.257_223_563;
+/// First eccentricity squared.
+pub const WGS84_E2: f64 = WGS84_F * (2.0 - WGS84_F);
+
+/// A geodetic position: latitude and longitude in radians, height above the
+/// ellipsoid in metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Geodetic {
+    pub lat_rad: f64,
+    pub lon_rad: f64,
+    pub alt_m: f64,
+}
+
+impl Geodetic {
+    /// From degrees and metres.
+    pub fn from_deg(lat_deg: f64, lon_deg: f64, alt_m: f64) -> Self {
+        Self {
+            lat_rad: lat_deg.to_radians(),
+            lon_rad: lon_deg.to_radians(),
+            alt_m,
+        }
+    }
+
+    /// ECEF position, metres.
+    pub fn to_ecef(&self) -> Vector3<f64> {
+        let (sl, cl) = self.lat_rad.sin_cos();
+        let (so, co) = self.lon_rad.sin_cos();
+        let n = WGS84_A_M / (1.0 - WGS84_E2 * sl * sl).sqrt();
+        Vector3::new(
+            (n + self.alt_m) * cl * co,
+            (n + self.alt_m) * cl * so,
+            (n * (1.0 - WGS84_E2) + self.alt_m) * sl,
+        )
+    }
+
+    /// Geodetic from ECEF (Bowring's iteration, converged to < 1e-12 rad).
+    pub fn from_ecef(p: &Vector3<f64>) -> Self {
+        let lon = p.y.atan2(p.x);
+        let r = (p.x * p.x + p.y * p.y).sqrt();
+        let mut lat = p.z.atan2(r * (1.0 - WGS84_E2));
+        let mut alt = 0.0;
+        for _ in 0..10 {
+            let sl = lat.sin();
+            let n = WGS84_A_M / (1.0 - WGS84_E2 * sl * sl).sqrt();
+            alt = if lat.cos().abs() > 1e-9 {
+                r / lat.cos() - n
+            } else {
+                p.z.abs() - n * (1.0 - WGS84_E2)
+            };
+            let next = p.z.atan2(r * (1.0 - WGS84_E2 * n / (n + alt)));
+            let done = (next - lat).abs() < 1e-12;
+            lat = next;
+            if done {
+                break;
+            }
+        }
+        Self {
+            lat_rad: lat,
+            lon_rad: lon,
+            alt_m: alt,
+        }
+    }
+}
+
+/// The local East-North-Up frame about a home point.
+#[derive(Debug, Clone, Copy)]
+pub struct LocalFrame {
+    pub home: Geodetic,
+    home_ecef: Vector3<f64>,
+    /// Rows are the E, N, U unit vectors in ECEF.
+    ecef_to_enu: Matrix3<f64>,
+}
+
+impl LocalFrame {
+    /// The frame about `home`.
+    pub fn new(home: Geodetic) -> Self {
+        let (sl, cl) = home.lat_rad.sin_cos();
+        let (so, co) = home.lon_rad.sin_cos();
+        let ecef_to_enu = Matrix3::new(
+            -so,
+            co,
+            0.0, //
+            -sl * co,
+            -sl * so,
+            cl, //
+            cl * co,
+            cl * so,
+            sl,
+        );
+        Self {
+            home,
+            home_ecef: home.to_ecef(),
+            ecef_to_enu,
+        }
+    }
+
+    /// Home in ECEF, metres.
+    pub fn home_ecef(&self) -> Vector3<f64> {
+        self.home_ecef
+    }
+
+    /// ENU metres → ECEF metres.
+    pub fn enu_to_ecef(&self, enu: &Vector3<f64>) -> Vector3<f64> {
+        self.home_ecef + self.ecef_to_enu.transpose() * enu
+    }
+
+    /// ECEF metres → ENU metres.
+    pub fn ecef_to_enu(&self, ecef: &Vector3<f64>) -> Vector3<f64> {
+        self.ecef_to_enu * (ecef - self.home_ecef)
+    }
+
+    /// Rotate an ECEF direction/velocity into ENU (no translation).
+    pub fn rotate_to_enu(&self, v_ecef: &Vector3<f64>) -> Vector3<f64> {
+        self.ecef_to_enu * v_ecef
+    }
+
+    /// Rotate an ENU direction/velocity into ECEF (no translation).
+    pub fn rotate_to_ecef(&self, v_enu: &Vector3<f64>) -> Vector3<f64> {
+        self.ecef_to_enu.transpose() * v_enu
+    }
+
+    /// ENU metres → geodetic.
+    pub fn enu_to_geodetic(&self, enu: &Vector3<f64>) -> Geodetic {
+        Geodetic::from_ecef(&self.enu_to_ecef(enu))
+    }
+
+    /// Geodetic → ENU metres.
+    pub fn geodetic_to_enu(&self, g: &Geodetic) -> Vector3<f64> {
+        self.ecef_to_enu(&g.to_ecef())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ecef_round_trip() {
+        let g = Geodetic::from_deg(52.07, -0.63, 110.0);
+        let back = Geodetic::from_ecef(&g.to_ecef());
+        assert!((back.lat_rad - g.lat_rad).abs() < 1e-11);
+        assert!((back.lon_rad - g.lon_rad).abs() < 1e-11);
+        assert!((back.alt_m - g.alt_m).abs() < 1e-4);
+    }
+
+    #[test]
+    fn enu_round_trip_and_up_is_up() {
+        let f = LocalFrame::new(Geodetic::from_deg(52.07, -0.63, 110.0));
+        let p = Vector3::new(12.0, -7.5, 30.0);
+        let back = f.ecef_to_enu(&f.enu_to_ecef(&p));
+        assert!((back - p).norm() < 1e-6);
+        let up = f.enu_to_geodetic(&Vector3::new(0.0, 0.0, 10.0));
+        assert!((up.alt_m - 120.0).abs() < 1e-4);
+    }
+}

@@ -1,0 +1,15 @@
+//! driftguard-sitl: the simulated world driftguard rehearses against.
+//!
+//! Local ENU metres about a home origin inside the world; ECEF metres inside
+//! the GNSS code; WGS84 only at the MAVLink boundary ([`geo`]). Every random
+//! draw comes from a seeded, portable RNG passed in ([`rng`]).
+//!
+//! - [`geo`]: WGS84 / ECEF / ENU conversions.
+//! - [`rng`]: ChaCha8 streams and Gaussian draws.
+//! - [`gnss`]: constellation, pseudoranges (eq 1), receiver (eq 2–7), spoofer (eq 13–14).
+//! - [`cli`]: the command line.
+
+pub mod cli;
+pub mod geo;
+pub mod gnss;
+pub mod rng;

@@ -1,0 +1,14 @@
+//! The `driftguard-sitl` binary: parse, dispatch, report one line.
+
+use clap::Parser;
+use driftguard_sitl::cli::{Cli, run};
+
+fn main() -> std::process::ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("driftguard-sitl: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,19 @@
+//! driftguard: a MAVLink companion-computer monitor that catches drift-evasive
+//! GNSS spoofing by running Bayesian online change-point detection (BOCPD) on
+//! the value estimates of a DDPG critic (Panda & Guo), and commands a fallback.
+//!
+//! Map of the modules:
+//! - [`nn`]: small MLPs and an LSTM on f32 slices with `matrixmultiply`, Adam.
+//! - [`agent`]: state Φ (eq 9), reward (eq 10–12), the environment over the
+//!   SITL world, model files (safetensors + JSON).
+//! - [`train`]: DDPG, replay buffer, noise schedule.
+//! - [`detect`]: BOCPD (Algorithm 1), Page-Hinkley, signal thresholds, LSTM-AE.
+//! - [`link`]: the only code that touches MAVLink types.
+//! - [`cli`]: the command line (the edge; `anyhow` lives only there).
+
+pub mod agent;
+pub mod cli;
+pub mod detect;
+pub mod link;
+pub mod nn;
+pub mod train;
