@@ -17,10 +17,14 @@ pub mod constellation;
 pub mod receiver;
 pub mod spoofer;
 
-pub use constellation::{ClockConfig, Constellation, ConstellationConfig, Preset, ReceiverClock};
-pub use receiver::{Fix, Receiver, SolveError};
+pub use constellation::{
+    ClockConfig, Constellation, ConstellationConfig, DEFAULT_PSEUDOLITES_ENU_M, Preset,
+    ReceiverClock,
+};
+pub use receiver::{Fix, MAX_SATS, Receiver, SolveError};
 pub use spoofer::{AttackKind, AttackParams, SpoofContext, Spoofer};
 
+use crate::rng::{self, Rng};
 use nalgebra::Vector3;
 
 /// Speed of light in vacuum, m/s (IS-GPS-200 value).
@@ -50,4 +54,30 @@ pub struct Measurement {
 pub enum GnssError {
     #[error("gnss: {field}: {reason}")]
     Config { field: &'static str, reason: String },
+}
+
+/// Pseudoranges per eq 1: κ_i = ‖P − S_i‖ + b + ε_i with ε_i ~ N(0, σ²),
+/// one per satellite of `sats`, in the same order, written into `out`
+/// (cleared first; no allocation once it has grown). One Gaussian draw per
+/// satellite when `sigma_m > 0`, none otherwise.
+pub fn pseudoranges(
+    truth_ecef: &Vector3<f64>,
+    clock_bias_m: f64,
+    sats: &[SatState],
+    sigma_m: f64,
+    rng: &mut Rng,
+    out: &mut Vec<Measurement>,
+) {
+    out.clear();
+    for s in sats {
+        let noise_m = if sigma_m > 0.0 {
+            sigma_m * rng::gaussian(rng)
+        } else {
+            0.0
+        };
+        out.push(Measurement {
+            sat: *s,
+            pseudorange_m: (truth_ecef - s.pos_ecef_m).norm() + clock_bias_m + noise_m,
+        });
+    }
 }

@@ -1,11 +1,39 @@
 //! The receiver: Gauss–Newton least squares on pseudoranges (eq 2–7).
-//! CONTRACT STUB: the GNSS work replaces the bodies; keep the names.
+//!
+//! State x = [X, Y, Z, b] (ECEF metres, clock bias metres). Each iteration k
+//! predicts κ̂_i = ‖P^(k) − S_i‖ + b^(k) (eq 2), forms residuals
+//! δ_i = κ_i − κ̂_i (eq 3) and Jacobian rows H_i = [(P^(k) − S_i)/‖P^(k) − S_i‖, 1]
+//! (eq 4–5), solves the normal equations ΔP = (HᵀH)⁻¹Hᵀδ (eq 6) with a
+//! fixed-size 4×4 Cholesky factorisation, and steps P^(k+1) = P^(k) + ΔP (eq 7).
+//!
+//! Invariants:
+//! - at most [`MAX_ITERATIONS`] iterations; converged when ‖ΔP‖ < [`CONVERGED_M`];
+//! - warm start from the last fix; a cold start (first fix, or after a failed
+//!   warm start) begins at the guess given to [`Receiver::with_guess`] or the
+//!   Earth's centre, and then, if that fails, at the transmitters' centroid
+//!   (which is what makes near-field pseudolite geometries converge);
+//! - never returns a NaN: non-finite states are [`SolveError::Diverged`],
+//!   an ill-conditioned HᵀH is [`SolveError::Singular`];
+//! - no allocation: the normal equations accumulate row by row.
+//!
+//! Diagnostics at the solution: post-fit residuals, χ² = Σδ²/σ² (N − 4
+//! degrees of freedom), and DOPs from Q = (HᵀH)⁻¹: GDOP = √tr Q,
+//! PDOP = √(Q_xx + Q_yy + Q_zz), and HDOP/VDOP from the position block
+//! rotated into the local East-North-Up frame at the fix.
 
 use super::Measurement;
-use nalgebra::Vector3;
+use crate::geo::WGS84_E2;
+use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
 
 /// Most satellites one fix uses (residual storage is fixed-size).
 pub const MAX_SATS: usize = 32;
+/// Gauss–Newton iteration limit.
+pub const MAX_ITERATIONS: u32 = 10;
+/// Convergence threshold on ‖ΔP‖ (4-vector, metres).
+pub const CONVERGED_M: f64 = 1e-4;
+/// A state farther than this from the Earth's centre (or a clock bias larger)
+/// counts as divergence, metres.
+const DIVERGED_M: f64 = 1e9;
 
 /// A position fix with the receiver's diagnostics.
 #[derive(Debug, Clone, PartialEq)]
@@ -28,34 +56,318 @@ pub struct Fix {
     pub chi2: f64,
 }
 
+impl Fix {
+    /// The valid post-fit residuals.
+    pub fn residuals(&self) -> &[f64] {
+        &self.residuals_m[..self.sats.min(MAX_SATS)]
+    }
+
+    /// Degrees of freedom of [`Fix::chi2`] (N − 4).
+    pub fn dof(&self) -> usize {
+        self.sats.saturating_sub(4)
+    }
+}
+
 /// Why a fix could not be had. Never a NaN position.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SolveError {
     #[error("too few satellites: {have} (need at least 4)")]
     TooFewSatellites { have: usize },
+    #[error("too many satellites: {have} (at most {MAX_SATS})")]
+    TooManySatellites { have: usize },
     #[error("solution diverged after {iterations} iterations")]
     Diverged { iterations: u32 },
     #[error("singular geometry")]
     Singular,
+    #[error("non-finite measurement for satellite {id}")]
+    NonFinite { id: u8 },
 }
 
 /// The receiver, warm-started from its last fix.
 #[derive(Debug, Clone)]
 pub struct Receiver {
-    _sigma_m: f64,
+    sigma_m: f64,
+    cold_guess: Vector4<f64>,
+    last: Option<Vector4<f64>>,
 }
 
 impl Receiver {
-    /// A receiver whose code noise is `sigma_m` (for χ²).
+    /// A receiver whose code noise is `sigma_m` (for χ²); cold start at the
+    /// Earth's centre with zero clock bias.
     pub fn new(sigma_m: f64) -> Self {
-        Self { _sigma_m: sigma_m }
+        Self {
+            sigma_m,
+            cold_guess: Vector4::zeros(),
+            last: None,
+        }
     }
 
-    /// Solve for [X, Y, Z, b].
+    /// A receiver whose cold start begins at `guess_ecef_m` (zero clock).
+    pub fn with_guess(sigma_m: f64, guess_ecef_m: Vector3<f64>) -> Self {
+        Self {
+            sigma_m,
+            cold_guess: Vector4::new(guess_ecef_m.x, guess_ecef_m.y, guess_ecef_m.z, 0.0),
+            last: None,
+        }
+    }
+
+    /// The code noise σ used for χ², metres.
+    pub fn sigma_m(&self) -> f64 {
+        self.sigma_m
+    }
+
+    /// Forget the last fix: the next solve is a cold start.
+    pub fn reset(&mut self) {
+        self.last = None;
+    }
+
+    /// Solve for [X, Y, Z, b] (eq 2–7), warm-started from the last fix.
+    /// A successful fix becomes the next warm start; a failure leaves the
+    /// warm start untouched.
     ///
     /// # Errors
-    /// Too few satellites, singular geometry or divergence.
-    pub fn solve(&mut self, _meas: &[Measurement]) -> Result<Fix, SolveError> {
-        todo!("issue 2: receiver")
+    /// Fewer than 4 or more than [`MAX_SATS`] measurements, a non-finite
+    /// measurement, singular geometry or divergence.
+    pub fn solve(&mut self, meas: &[Measurement]) -> Result<Fix, SolveError> {
+        let n = meas.len();
+        if n < 4 {
+            return Err(SolveError::TooFewSatellites { have: n });
+        }
+        if n > MAX_SATS {
+            return Err(SolveError::TooManySatellites { have: n });
+        }
+        if let Some(m) = meas.iter().find(|m| {
+            !m.pseudorange_m.is_finite() || !m.sat.pos_ecef_m.iter().all(|v| v.is_finite())
+        }) {
+            return Err(SolveError::NonFinite { id: m.sat.id });
+        }
+        let mut first_err = None;
+        if let Some(warm) = self.last {
+            match self.iterate(meas, warm) {
+                Ok(fix) => return Ok(self.accept(fix)),
+                Err(e) => first_err = Some(e),
+            }
+        }
+        match self.iterate(meas, self.cold_guess) {
+            Ok(fix) => return Ok(self.accept(fix)),
+            Err(e) => {
+                first_err.get_or_insert(e);
+            }
+        }
+        // Centroid of the transmitters, with the clock from the mean residual.
+        let mut c = Vector3::zeros();
+        for m in meas {
+            c += m.sat.pos_ecef_m;
+        }
+        c /= n as f64;
+        match self.iterate(meas, Vector4::new(c.x, c.y, c.z, 0.0)) {
+            Ok(fix) => Ok(self.accept(fix)),
+            Err(e) => Err(first_err.unwrap_or(e)),
+        }
+    }
+
+    fn accept(&mut self, fix: Fix) -> Fix {
+        self.last = Some(Vector4::new(
+            fix.pos_ecef_m.x,
+            fix.pos_ecef_m.y,
+            fix.pos_ecef_m.z,
+            fix.clock_bias_m,
+        ));
+        fix
+    }
+
+    /// Gauss–Newton from `x0`.
+    fn iterate(&self, meas: &[Measurement], x0: Vector4<f64>) -> Result<Fix, SolveError> {
+        let mut x = x0;
+        let mut iterations = 0;
+        loop {
+            let (hth, htd) = normal_equations(meas, &x);
+            let chol = hth.cholesky().ok_or(SolveError::Singular)?;
+            let dx = chol.solve(&htd); // eq 6
+            x += dx; // eq 7
+            iterations += 1;
+            if !x.iter().all(|v| v.is_finite())
+                || x.xyz().norm() > DIVERGED_M
+                || x.w.abs() > DIVERGED_M
+            {
+                return Err(SolveError::Diverged { iterations });
+            }
+            if dx.norm() < CONVERGED_M {
+                break;
+            }
+            if iterations >= MAX_ITERATIONS {
+                return Err(SolveError::Diverged { iterations });
+            }
+        }
+        self.diagnostics(meas, &x, iterations)
+    }
+
+    /// Residuals, χ² and DOPs at the solution `x`.
+    fn diagnostics(
+        &self,
+        meas: &[Measurement],
+        x: &Vector4<f64>,
+        iterations: u32,
+    ) -> Result<Fix, SolveError> {
+        let p = x.xyz();
+        let mut residuals_m = [0.0; MAX_SATS];
+        let mut hth = Matrix4::zeros();
+        let mut sum_sq = 0.0;
+        for (r, m) in residuals_m.iter_mut().zip(meas) {
+            let los = p - m.sat.pos_ecef_m;
+            let range = los.norm();
+            let d = m.pseudorange_m - range - x.w; // eq 3
+            *r = d;
+            sum_sq += d * d;
+            let h = Vector4::new(los.x / range, los.y / range, los.z / range, 1.0);
+            hth += h * h.transpose();
+        }
+        let q = hth
+            .cholesky()
+            .map(|c| c.inverse())
+            .ok_or(SolveError::Singular)?;
+        let up = Vector3::new(p.x, p.y, p.z / (1.0 - WGS84_E2));
+        let up = up.try_normalize(0.0).unwrap_or_else(Vector3::z);
+        let east = Vector3::new(-p.y, p.x, 0.0)
+            .try_normalize(0.0)
+            .unwrap_or_else(Vector3::x);
+        let north = up.cross(&east);
+        let r = Matrix3::from_rows(&[east.transpose(), north.transpose(), up.transpose()]);
+        let q_pos = q.fixed_view::<3, 3>(0, 0).into_owned();
+        let q_enu = r * q_pos * r.transpose();
+        let sigma2 = self.sigma_m * self.sigma_m;
+        let fix = Fix {
+            pos_ecef_m: p,
+            clock_bias_m: x.w,
+            residuals_m,
+            sats: meas.len(),
+            iterations,
+            gdop: q.trace().max(0.0).sqrt(),
+            pdop: (q[(0, 0)] + q[(1, 1)] + q[(2, 2)]).max(0.0).sqrt(),
+            hdop: (q_enu[(0, 0)] + q_enu[(1, 1)]).max(0.0).sqrt(),
+            vdop: q_enu[(2, 2)].max(0.0).sqrt(),
+            chi2: if sigma2 > 0.0 { sum_sq / sigma2 } else { 0.0 },
+        };
+        if fix.gdop.is_finite() && fix.chi2.is_finite() {
+            Ok(fix)
+        } else {
+            Err(SolveError::Singular)
+        }
+    }
+}
+
+/// HᵀH and Hᵀδ at state `x` (eq 2–5), accumulated row by row.
+fn normal_equations(meas: &[Measurement], x: &Vector4<f64>) -> (Matrix4<f64>, Vector4<f64>) {
+    let p = x.xyz();
+    let mut hth = Matrix4::zeros();
+    let mut htd = Vector4::zeros();
+    for m in meas {
+        let los = p - m.sat.pos_ecef_m;
+        let range = los.norm();
+        let (h, d) = if range > 0.0 {
+            (
+                Vector4::new(los.x / range, los.y / range, los.z / range, 1.0),
+                m.pseudorange_m - range - x.w,
+            )
+        } else {
+            (Vector4::new(0.0, 0.0, 0.0, 1.0), m.pseudorange_m - x.w)
+        };
+        hth += h * h.transpose();
+        htd += h * d;
+    }
+    (hth, htd)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geo::{Geodetic, LocalFrame};
+    use crate::gnss::{Constellation, ConstellationConfig, Preset, SatState, pseudoranges};
+    use crate::rng;
+
+    fn sky(preset: Preset) -> (LocalFrame, Vec<SatState>) {
+        let f = LocalFrame::new(Geodetic::from_deg(52.07, -0.63, 110.0));
+        let cfg = ConstellationConfig {
+            preset,
+            sky_time_offset_s: Some(1234.0),
+            ..ConstellationConfig::default()
+        };
+        let c = Constellation::new(&cfg, &f, &mut rng::seeded(1)).unwrap();
+        let mut sats = Vec::new();
+        c.visible(
+            0.0,
+            &f.enu_to_ecef(&Vector3::new(20.0, 30.0, 50.0)),
+            &mut sats,
+        );
+        (f, sats)
+    }
+
+    #[test]
+    fn recovers_known_position_noise_free_cold_start() {
+        for preset in [Preset::Gps, Preset::Pseudolites] {
+            let (f, sats) = sky(preset);
+            let truth = f.enu_to_ecef(&Vector3::new(20.0, 30.0, 50.0));
+            let mut meas = Vec::new();
+            pseudoranges(&truth, 12_345.0, &sats, 0.0, &mut rng::seeded(2), &mut meas);
+            let mut rx = Receiver::new(1.0);
+            let fix = rx.solve(&meas).unwrap();
+            assert!((fix.pos_ecef_m - truth).norm() < 1e-6, "{preset:?} {fix:?}");
+            assert!((fix.clock_bias_m - 12_345.0).abs() < 1e-6);
+            assert!(fix.chi2 < 1e-9);
+            assert!(fix.iterations <= MAX_ITERATIONS);
+            assert!(fix.gdop >= fix.pdop && fix.pdop >= fix.hdop && fix.hdop > 0.0);
+            let pdop2 = fix.hdop * fix.hdop + fix.vdop * fix.vdop;
+            assert!((pdop2 - fix.pdop * fix.pdop).abs() < 1e-9);
+            // Warm start from the fix: converges in one or two iterations.
+            let fix2 = rx.solve(&meas).unwrap();
+            assert!(fix2.iterations <= 2, "{}", fix2.iterations);
+        }
+    }
+
+    #[test]
+    fn chi2_mean_is_n_minus_4_under_noise() {
+        let (f, sats) = sky(Preset::Gps);
+        let truth = f.enu_to_ecef(&Vector3::new(20.0, 30.0, 50.0));
+        let mut rng = rng::seeded(9);
+        let mut rx = Receiver::new(1.0);
+        let mut meas = Vec::new();
+        let trials = 4000;
+        let mut sum = 0.0;
+        for _ in 0..trials {
+            pseudoranges(&truth, 100.0, &sats, 1.0, &mut rng, &mut meas);
+            let fix = rx.solve(&meas).unwrap();
+            sum += fix.chi2;
+            assert_eq!(fix.residuals().len(), sats.len());
+        }
+        let mean = sum / f64::from(trials);
+        let dof = (sats.len() - 4) as f64;
+        // Var χ²_k = 2k; the mean of 4000 has sd √(2k/4000) < 0.08 for k ≤ 12.
+        assert!((mean - dof).abs() < 0.3, "mean {mean} dof {dof}");
+    }
+
+    #[test]
+    fn errors_for_too_few_and_degenerate() {
+        let (f, sats) = sky(Preset::Gps);
+        let truth = f.home_ecef();
+        let mut meas = Vec::new();
+        pseudoranges(&truth, 0.0, &sats[..3], 0.0, &mut rng::seeded(2), &mut meas);
+        let mut rx = Receiver::new(1.0);
+        assert_eq!(
+            rx.solve(&meas),
+            Err(SolveError::TooFewSatellites { have: 3 })
+        );
+        assert_eq!(rx.solve(&[]), Err(SolveError::TooFewSatellites { have: 0 }));
+        // Four copies of one satellite: singular.
+        let one = vec![sats[0]; 4];
+        pseudoranges(&truth, 0.0, &one, 0.0, &mut rng::seeded(2), &mut meas);
+        let e = rx.solve(&meas).unwrap_err();
+        assert!(
+            matches!(e, SolveError::Singular | SolveError::Diverged { .. }),
+            "{e:?}"
+        );
+        // NaN measurement.
+        pseudoranges(&truth, 0.0, &sats, 0.0, &mut rng::seeded(2), &mut meas);
+        meas[1].pseudorange_m = f64::NAN;
+        assert!(matches!(rx.solve(&meas), Err(SolveError::NonFinite { .. })));
     }
 }
