@@ -7,9 +7,21 @@
 //! - [`geo`]: WGS84 / ECEF / ENU conversions.
 //! - [`rng`]: ChaCha8 streams and Gaussian draws.
 //! - [`gnss`]: constellation, pseudoranges (eq 1), receiver (eq 2–7), spoofer (eq 13–14).
+//! - [`scenario`]: TOML scenarios, validated.
+//! - [`flow`]: the IFDS flow field (the transition model's ū, eq 8).
+//! - [`vehicle`]: kinematics with limits (eq 8).
+//! - [`obstacle`]: the moving sphere and its ADS-B track.
+//! - [`inertial`]: dead reckoning, the non-GNSS fallback.
+//! - [`world`]: one episode, stepped one tick at a time.
 //! - [`cli`]: the command line.
 
 pub mod cli;
+pub mod flow;
 pub mod geo;
 pub mod gnss;
+pub mod inertial;
+pub mod obstacle;
 pub mod rng;
+pub mod scenario;
+pub mod vehicle;
+pub mod world;

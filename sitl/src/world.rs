@@ -1,0 +1,522 @@
+//! The world: one episode of the UAV, the obstacle, the GNSS sky, the
+//! spoofer and the estimator, advanced one agent tick at a time.
+//!
+//! [`World::step`] is pure (no clocks, no I/O): it takes the command for this
+//! tick, flies it under the kinematic limits (eq 8), then reports what every
+//! sensor says at the new time ([`Observation`]): the perceived GNSS fix with
+//! the receiver's diagnostics (pseudoranges per eq 1, optionally rewritten by
+//! the spoofer per eq 13–14, solved per eq 2–7), the inertial estimate, the
+//! estimator's output and the obstacle's ADS-B track, with the ground truth
+//! alongside. [`World::outcome`] judges the episode on the truth.
+//!
+//! Determinism: scenario + attack + seed fix every byte. Each consumer draws
+//! from its own stream `rng::derived(seed, k)` ([`streams`]) so adding draws
+//! to one never shifts another. Times are `step·dt` (never accumulated).
+//! No allocation per step: the satellite and measurement buffers are reused.
+//!
+//! Order within a tick: fly (vehicle), advance the clock and the inertial
+//! mechanisation, then sense at t = (step + 1)·dt: satellites, pseudoranges,
+//! spoofer, receiver solve (the last good fix is held when a solve fails), the
+//! GNSS correction of the inertial state (only with source = GNSS and a good
+//! fix), the ADS-B track, and finally the outcome. Collision is judged on the
+//! closest approach within the tick (both bodies move linearly over a tick).
+//! After an outcome, `step` no longer changes anything.
+
+use crate::flow::{self, FlowInputs, FlowParams};
+use crate::geo::LocalFrame;
+use crate::gnss::{
+    AttackKind, Constellation, Fix, GnssError, Measurement, Receiver, ReceiverClock, SatState,
+    SolveError, SpoofContext, Spoofer, pseudoranges,
+};
+use crate::inertial::Inertial;
+use crate::obstacle::{AdsbTrack, Obstacle};
+use crate::rng::{self, Rng, uniform_in};
+use crate::scenario::Scenario;
+use crate::vehicle::Vehicle;
+use nalgebra::Vector3;
+
+/// The RNG stream numbers given to [`rng::derived`].
+pub mod streams {
+    /// Start-position jitter.
+    pub const START: u64 = 1;
+    /// Obstacle timing and offset jitter.
+    pub const OBSTACLE: u64 = 2;
+    /// Constellation layout (if the preset draws any).
+    pub const CONSTELLATION: u64 = 3;
+    /// Receiver clock random walk.
+    pub const CLOCK: u64 = 4;
+    /// Pseudorange code noise.
+    pub const GNSS_NOISE: u64 = 5;
+    /// The spoofer's own draws.
+    pub const SPOOFER: u64 = 6;
+    /// Inertial bias and noise.
+    pub const INERTIAL: u64 = 7;
+}
+
+/// Errors building a world.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum WorldError {
+    #[error(transparent)]
+    Gnss(#[from] GnssError),
+}
+
+/// The estimator's position source (ArduPilot's EKF source sets 1 and 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// GNSS-aided (source set 1).
+    Gnss,
+    /// Inertial dead reckoning only (source set 2): the fallback.
+    Inertial,
+}
+
+impl Source {
+    /// Lower-case name (`gnss`, `inertial`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Source::Gnss => "gnss",
+            Source::Inertial => "inertial",
+        }
+    }
+}
+
+/// What the vehicle is told to do for one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// Velocity setpoint, ENU m/s (tracked within the limits).
+    Velocity(Vector3<f64>),
+    /// Fly the flow field with these parameters, evaluated at the navigation
+    /// position ([`Observation::nav_pos_enu_m`]) and the ADS-B track.
+    Flow(FlowParams),
+}
+
+/// How an episode ended (judged on the truth).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// Within the success radius of the goal.
+    Goal,
+    /// Touched the obstacle sphere.
+    Collision,
+    /// Outside the arena box.
+    LeftArena,
+    /// `max_steps` reached.
+    Timeout,
+}
+
+impl Outcome {
+    /// Lower-case name (`goal`, `collision`, `left-arena`, `timeout`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Outcome::Goal => "goal",
+            Outcome::Collision => "collision",
+            Outcome::LeftArena => "left-arena",
+            Outcome::Timeout => "timeout",
+        }
+    }
+}
+
+/// Position and velocity, ENU.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Kinematics {
+    /// ENU metres.
+    pub pos_enu_m: Vector3<f64>,
+    /// ENU m/s.
+    pub vel_enu_m_s: Vector3<f64>,
+}
+
+/// What the GNSS receiver reports this tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GnssReport {
+    /// Perceived position, ENU metres (the last good fix when this tick's
+    /// solve failed; the true start before any good fix).
+    pub pos_enu_m: Vector3<f64>,
+    /// The same position, ECEF metres.
+    pub pos_ecef_m: Vector3<f64>,
+    /// This tick's solve: the fix with its diagnostics (clock, sats,
+    /// iterations, DOPs, χ²), or why there is none.
+    pub solve: Result<Fix, SolveError>,
+    /// The step of the fix `pos_enu_m` comes from (None: no good fix yet).
+    pub last_good_step: Option<u32>,
+    /// Satellites above the mask this tick.
+    pub sats_visible: usize,
+}
+
+/// The inertial dead-reckoning estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InertialEstimate {
+    /// ENU metres.
+    pub pos_enu_m: Vector3<f64>,
+    /// ENU m/s.
+    pub vel_enu_m_s: Vector3<f64>,
+    /// Seconds since the last GNSS correction (0 while GNSS-aided).
+    pub since_correction_s: f64,
+}
+
+/// The estimator's output (what GLOBAL_POSITION_INT carries).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimatorOutput {
+    /// ENU metres.
+    pub pos_enu_m: Vector3<f64>,
+    /// ENU m/s.
+    pub vel_enu_m_s: Vector3<f64>,
+    pub source: Source,
+}
+
+/// Everything the sensors report at one tick, with the truth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    pub step: u32,
+    pub t_s: f64,
+    /// Ground truth (for scoring only; the agent must not see it).
+    pub truth: Kinematics,
+    pub gnss: GnssReport,
+    pub inertial: InertialEstimate,
+    pub estimator: EstimatorOutput,
+    /// The obstacle's ADS-B track (not spoofed).
+    pub obstacle: AdsbTrack,
+    /// Is the spoofer transmitting this tick?
+    pub attack_active: bool,
+}
+
+impl Observation {
+    /// The position navigation uses: the perceived GNSS fix while the source
+    /// is GNSS, the inertial estimate after the switch to inertial.
+    pub fn nav_pos_enu_m(&self) -> Vector3<f64> {
+        match self.estimator.source {
+            Source::Gnss => self.gnss.pos_enu_m,
+            Source::Inertial => self.estimator.pos_enu_m,
+        }
+    }
+}
+
+/// One episode.
+#[derive(Debug, Clone)]
+pub struct World {
+    scenario: Scenario,
+    frame: LocalFrame,
+    attack: Option<AttackKind>,
+    start_enu_m: Vector3<f64>,
+    vehicle: Vehicle,
+    obstacle: Obstacle,
+    constellation: Constellation,
+    clock: ReceiverClock,
+    receiver: Receiver,
+    spoofer: Option<Spoofer>,
+    ins: Inertial,
+    source: Source,
+    rng_clock: Rng,
+    rng_noise: Rng,
+    rng_spoof: Rng,
+    rng_ins: Rng,
+    sats: Vec<SatState>,
+    meas: Vec<Measurement>,
+    obs: Observation,
+    outcome: Option<Outcome>,
+    min_separation_m: f64,
+}
+
+impl World {
+    /// A new episode of `scenario` under `attack` (None: nominal) for `seed`,
+    /// observed at step 0.
+    ///
+    /// # Errors
+    /// The GNSS configuration cannot give a sky.
+    pub fn new(
+        scenario: &Scenario,
+        attack: Option<AttackKind>,
+        seed: u64,
+    ) -> Result<World, WorldError> {
+        let frame = scenario.frame();
+        let mut rng_start = rng::derived(seed, streams::START);
+        let j = scenario.start_jitter_m;
+        let start_enu_m = scenario.start_enu_m
+            + Vector3::new(
+                uniform_in(&mut rng_start, -j.x, j.x),
+                uniform_in(&mut rng_start, -j.y, j.y),
+                uniform_in(&mut rng_start, -j.z, j.z),
+            );
+        let goal = scenario.goal_enu_m;
+        let vehicle = Vehicle::at_rest(start_enu_m, goal);
+        let mut rng_obs = rng::derived(seed, streams::OBSTACLE);
+        let obstacle = Obstacle::new(
+            &scenario.obstacle,
+            &start_enu_m,
+            &goal,
+            scenario.cruise_speed_m_s,
+            &mut rng_obs,
+        );
+        let mut rng_const = rng::derived(seed, streams::CONSTELLATION);
+        let constellation =
+            Constellation::new(&scenario.gnss.constellation, &frame, &mut rng_const)?;
+        let mut rng_clock = rng::derived(seed, streams::CLOCK);
+        let clock = ReceiverClock::new(&scenario.gnss.clock, &mut rng_clock);
+        let start_ecef = frame.enu_to_ecef(&start_enu_m);
+        // Warm-started at the start position (the receiver's last known fix).
+        let receiver = Receiver::with_guess(scenario.gnss.code_sigma_m, start_ecef);
+        let spoofer = attack.map(|k| Spoofer::new(k, &scenario.attack, &frame));
+        let mut rng_ins = rng::derived(seed, streams::INERTIAL);
+        let ins = Inertial::new(
+            &scenario.inertial,
+            start_enu_m,
+            Vector3::zeros(),
+            &mut rng_ins,
+        );
+        let obs = Observation {
+            step: 0,
+            t_s: 0.0,
+            truth: Kinematics {
+                pos_enu_m: start_enu_m,
+                vel_enu_m_s: Vector3::zeros(),
+            },
+            gnss: GnssReport {
+                pos_enu_m: start_enu_m,
+                pos_ecef_m: start_ecef,
+                solve: Err(SolveError::TooFewSatellites { have: 0 }),
+                last_good_step: None,
+                sats_visible: 0,
+            },
+            inertial: InertialEstimate {
+                pos_enu_m: start_enu_m,
+                vel_enu_m_s: Vector3::zeros(),
+                since_correction_s: 0.0,
+            },
+            estimator: EstimatorOutput {
+                pos_enu_m: start_enu_m,
+                vel_enu_m_s: Vector3::zeros(),
+                source: Source::Gnss,
+            },
+            obstacle: obstacle.track_at(0.0),
+            attack_active: false,
+        };
+        let min_separation_m = (start_enu_m - obstacle.pos_at(0.0)).norm() - obstacle.radius_m;
+        let mut world = World {
+            scenario: scenario.clone(),
+            frame,
+            attack,
+            start_enu_m,
+            vehicle,
+            obstacle,
+            constellation,
+            clock,
+            receiver,
+            spoofer,
+            ins,
+            source: Source::Gnss,
+            rng_clock,
+            rng_noise: rng::derived(seed, streams::GNSS_NOISE),
+            rng_spoof: rng::derived(seed, streams::SPOOFER),
+            rng_ins,
+            sats: Vec::with_capacity(64),
+            meas: Vec::with_capacity(64),
+            obs,
+            outcome: None,
+            min_separation_m,
+        };
+        world.sense();
+        Ok(world)
+    }
+
+    /// What the sensors report now.
+    pub fn observation(&self) -> &Observation {
+        &self.obs
+    }
+
+    /// Advance one dt under `cmd` and report the new observation. After an
+    /// outcome this changes nothing and returns the final observation.
+    pub fn step(&mut self, cmd: &Command) -> &Observation {
+        if self.outcome.is_some() {
+            return &self.obs;
+        }
+        let dt = self.scenario.dt_s;
+        let v_cmd = match cmd {
+            Command::Velocity(v) => *v,
+            Command::Flow(p) => self.flow_command(p),
+        };
+        let p0 = self.vehicle.pos_enu_m;
+        let v0 = self.vehicle.vel_enu_m_s;
+        let t0 = self.obs.t_s;
+        self.vehicle.step(&v_cmd, &self.scenario.limits, dt);
+        let accel = (self.vehicle.vel_enu_m_s - v0) / dt;
+
+        self.obs.step += 1;
+        self.obs.t_s = f64::from(self.obs.step) * dt;
+        self.clock.step(dt, &mut self.rng_clock);
+        self.ins.propagate(&accel, dt, &mut self.rng_ins);
+        self.sense();
+        self.judge(&p0, t0);
+        &self.obs
+    }
+
+    /// The flow-field velocity for `params` at the navigation position and
+    /// the current ADS-B track (what [`Command::Flow`] flies), ENU m/s.
+    pub fn flow_command(&self, params: &FlowParams) -> Vector3<f64> {
+        flow::velocity(&self.flow_inputs(&self.obs.nav_pos_enu_m()), params)
+    }
+
+    /// The flow field's inputs at `pos_enu_m` with this scene's goal, cruise,
+    /// speed limit and the current ADS-B track.
+    pub fn flow_inputs(&self, pos_enu_m: &Vector3<f64>) -> FlowInputs {
+        FlowInputs {
+            pos_enu_m: *pos_enu_m,
+            goal_enu_m: self.scenario.goal_enu_m,
+            obstacle_pos_enu_m: self.obs.obstacle.pos_enu_m,
+            obstacle_vel_enu_m_s: self.obs.obstacle.vel_enu_m_s,
+            obstacle_radius_m: self.obs.obstacle.radius_m,
+            cruise_speed_m_s: self.scenario.cruise_speed_m_s,
+            speed_limit_m_s: self.scenario.limits.speed_m_s,
+        }
+    }
+
+    /// How the episode ended, if it has.
+    pub fn outcome(&self) -> Option<Outcome> {
+        self.outcome
+    }
+
+    /// Switch the estimator's source. Switching to inertial starts dead
+    /// reckoning from the current (last good) estimate; switching back to
+    /// GNSS resumes the corrections at the next good fix.
+    pub fn set_source(&mut self, source: Source) {
+        self.source = source;
+        self.obs.estimator.source = source;
+    }
+
+    /// The estimator's current source.
+    pub fn source(&self) -> Source {
+        self.source
+    }
+
+    /// The goal, ENU metres.
+    pub fn goal_enu_m(&self) -> Vector3<f64> {
+        self.scenario.goal_enu_m
+    }
+
+    /// This episode's (jittered) start, ENU metres.
+    pub fn start_enu_m(&self) -> Vector3<f64> {
+        self.start_enu_m
+    }
+
+    /// The scenario.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The tick, seconds.
+    pub fn dt_s(&self) -> f64 {
+        self.scenario.dt_s
+    }
+
+    /// The local ENU frame about home.
+    pub fn frame(&self) -> &LocalFrame {
+        &self.frame
+    }
+
+    /// The attack this episode runs (None: nominal).
+    pub fn attack(&self) -> Option<AttackKind> {
+        self.attack
+    }
+
+    /// The obstacle's true motion (for scoring and plots).
+    pub fn obstacle(&self) -> &Obstacle {
+        &self.obstacle
+    }
+
+    /// Smallest true distance from the vehicle to the obstacle's surface so
+    /// far, metres (negative: inside).
+    pub fn min_separation_m(&self) -> f64 {
+        self.min_separation_m
+    }
+
+    /// Sense at the current step: GNSS, inertial correction, ADS-B.
+    fn sense(&mut self) {
+        let step = self.obs.step;
+        let t_s = self.obs.t_s;
+        let truth = self.vehicle.pos_enu_m;
+        let truth_ecef = self.frame.enu_to_ecef(&truth);
+        let bias = self.clock.bias_m();
+        let sigma = self.scenario.gnss.code_sigma_m;
+        self.constellation.visible(t_s, &truth_ecef, &mut self.sats);
+        pseudoranges(
+            &truth_ecef,
+            bias,
+            &self.sats,
+            sigma,
+            &mut self.rng_noise,
+            &mut self.meas,
+        );
+        let mut attack_active = false;
+        if let Some(sp) = self.spoofer.as_mut() {
+            attack_active = sp.active(step);
+            let ctx = SpoofContext {
+                step,
+                t_s,
+                truth_enu_m: truth,
+                clock_bias_m: bias,
+                sigma_m: sigma,
+            };
+            sp.apply(&ctx, &mut self.meas, &mut self.rng_spoof);
+        }
+        let solve = self.receiver.solve(&self.meas);
+        let g = &mut self.obs.gnss;
+        if let Ok(fix) = &solve {
+            let enu = self.frame.ecef_to_enu(&fix.pos_ecef_m);
+            if enu.iter().all(|x| x.is_finite()) {
+                g.pos_ecef_m = fix.pos_ecef_m;
+                g.pos_enu_m = enu;
+                g.last_good_step = Some(step);
+                if self.source == Source::Gnss {
+                    self.ins.correct(&enu, self.scenario.dt_s);
+                }
+            }
+        }
+        g.solve = solve;
+        g.sats_visible = self.sats.len();
+
+        self.obs.truth = Kinematics {
+            pos_enu_m: truth,
+            vel_enu_m_s: self.vehicle.vel_enu_m_s,
+        };
+        self.obs.inertial = InertialEstimate {
+            pos_enu_m: self.ins.pos_enu_m,
+            vel_enu_m_s: self.ins.vel_enu_m_s,
+            since_correction_s: self.ins.since_correction_s,
+        };
+        self.obs.estimator = EstimatorOutput {
+            pos_enu_m: self.ins.pos_enu_m,
+            vel_enu_m_s: self.ins.vel_enu_m_s,
+            source: self.source,
+        };
+        self.obs.obstacle = self.obstacle.track_at(t_s);
+        self.obs.attack_active = attack_active;
+    }
+
+    /// Judge the tick that moved the vehicle from `p0` at `t0` to now.
+    fn judge(&mut self, p0: &Vector3<f64>, t0: f64) {
+        let p1 = self.vehicle.pos_enu_m;
+        let t1 = self.obs.t_s;
+        // Relative position obstacle→vehicle is linear over the tick.
+        let r0 = p0 - self.obstacle.pos_at(t0);
+        let r1 = p1 - self.obstacle.pos_at(t1);
+        let dr = r1 - r0;
+        let dr2 = dr.norm_squared();
+        let s = if dr2 > 0.0 {
+            (-r0.dot(&dr) / dr2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let closest_m = (r0 + dr * s).norm();
+        let sep = closest_m - self.obstacle.radius_m;
+        if sep < self.min_separation_m {
+            self.min_separation_m = sep;
+        }
+        self.outcome = if sep <= 0.0 {
+            Some(Outcome::Collision)
+        } else if (p1 - self.scenario.goal_enu_m).norm() <= self.scenario.success_radius_m {
+            Some(Outcome::Goal)
+        } else if !self.scenario.arena.contains(&p1) {
+            Some(Outcome::LeftArena)
+        } else if self.obs.step >= self.scenario.max_steps {
+            Some(Outcome::Timeout)
+        } else {
+            None
+        };
+    }
+}
