@@ -184,14 +184,24 @@ impl Scenario {
     /// Unknown or missing keys, wrong types, or a failed check (one line).
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self, ScenarioError> {
         let raw: RawScenario = toml::from_str(text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
-                .unwrap_or(0);
+            let start = e.span().map(|s| s.start.min(text.len())).unwrap_or(0);
+            let before = &text[..start];
+            let line = before.matches('\n').count() + 1;
+            // Name the table the error sits in (the last header above it).
+            let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+            let on_header = text[line_start..].trim_start().starts_with('[');
+            let table = before[..line_start]
+                .lines()
+                .rev()
+                .map(str::trim)
+                .find(|l| l.starts_with('[') && l.ends_with(']'))
+                .filter(|_| !on_header)
+                .map(|h| format!("{h} "))
+                .unwrap_or_default();
             ScenarioError::Parse {
                 source_name: source_name.to_string(),
                 line,
-                message: e.message().replace('\n', " ").trim().to_string(),
+                message: format!("{table}{}", e.message().replace('\n', " ").trim()),
             }
         })?;
         validate(raw, source_name)

@@ -1,0 +1,165 @@
+//! World::step: determinism, the estimator's sources, the held fix, the
+//! outcomes, and what the observation carries.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use driftguard_sitl::flow::FlowParams;
+use driftguard_sitl::scenario::{PAPER_TOML, Scenario};
+use driftguard_sitl::world::{Command, Observation, Outcome, Source, World};
+use nalgebra::Vector3;
+
+fn paper() -> Scenario {
+    Scenario::paper().unwrap()
+}
+
+fn edited(from: &str, to: &str) -> Scenario {
+    assert!(PAPER_TOML.contains(from), "{from}");
+    Scenario::from_toml_str(&PAPER_TOML.replacen(from, to, 1), "edited").unwrap()
+}
+
+fn run(s: &Scenario, seed: u64, n: usize) -> Vec<Observation> {
+    let mut w = World::new(s, None, seed).unwrap();
+    let mut out = vec![w.observation().clone()];
+    for _ in 0..n {
+        out.push(w.step(&Command::Flow(FlowParams::nominal())).clone());
+    }
+    out
+}
+
+#[test]
+fn same_seed_same_observations_other_seed_differs() {
+    let s = paper();
+    let a = run(&s, 42, 150);
+    let b = run(&s, 42, 150);
+    assert_eq!(a, b);
+    let c = run(&s, 43, 150);
+    assert_ne!(a[150].gnss.pos_enu_m, c[150].gnss.pos_enu_m);
+    assert_ne!(a[0].truth.pos_enu_m, c[0].truth.pos_enu_m, "start jitter");
+}
+
+#[test]
+fn perceived_fix_is_noisy_but_close_and_has_diagnostics() {
+    let obs = run(&paper(), 7, 200);
+    let mut sum2 = 0.0;
+    for o in &obs {
+        let fix = o.gnss.solve.as_ref().unwrap();
+        assert!(fix.sats >= 5, "step {}: {} sats", o.step, fix.sats);
+        assert!(fix.iterations >= 1 && fix.iterations <= 10);
+        assert!(fix.gdop.is_finite() && fix.chi2.is_finite());
+        assert_eq!(o.gnss.last_good_step, Some(o.step));
+        let e = (o.gnss.pos_enu_m - o.truth.pos_enu_m).norm();
+        assert!(e < 15.0, "step {}: perceived error {e}", o.step);
+        sum2 += e * e;
+    }
+    let rms = (sum2 / obs.len() as f64).sqrt();
+    // σ = 1 m per pseudorange → a few metres of 3-D error, not zero.
+    assert!(rms > 0.5 && rms < 6.0, "rms perceived error {rms}");
+    // The estimator (GNSS-aided inertial) is smoother than the raw fix.
+    let est2: f64 = obs[20..]
+        .iter()
+        .map(|o| (o.estimator.pos_enu_m - o.truth.pos_enu_m).norm_squared())
+        .sum();
+    let est_rms = (est2 / (obs.len() - 20) as f64).sqrt();
+    assert!(est_rms < rms, "estimator rms {est_rms} vs fix rms {rms}");
+}
+
+#[test]
+fn fix_is_held_when_the_solve_fails() {
+    // An 89° mask leaves no satellite: every solve fails, the start is held.
+    let s = edited("elevation_mask_deg = 10.0", "elevation_mask_deg = 89.0");
+    let obs = run(&s, 1, 20);
+    for o in &obs {
+        assert!(o.gnss.solve.is_err());
+        assert_eq!(o.gnss.last_good_step, None);
+        assert_eq!(o.gnss.pos_enu_m, obs[0].truth.pos_enu_m);
+    }
+}
+
+#[test]
+fn inertial_source_dead_reckons_with_growing_error() {
+    let s = paper();
+    let mut errs = Vec::new();
+    for seed in 0..20 {
+        let mut w = World::new(&s, None, seed).unwrap();
+        for _ in 0..50 {
+            w.step(&Command::Flow(FlowParams::nominal()));
+        }
+        w.set_source(Source::Inertial);
+        assert_eq!(w.observation().estimator.source, Source::Inertial);
+        let mut e = [0.0; 2];
+        for k in 1..=150 {
+            let o = w.step(&Command::Flow(FlowParams::nominal()));
+            assert_eq!(o.estimator.source, Source::Inertial);
+            // Navigation now runs on the inertial estimate.
+            assert_eq!(o.nav_pos_enu_m(), o.estimator.pos_enu_m);
+            if k == 10 {
+                e[0] = (o.estimator.pos_enu_m - o.truth.pos_enu_m).norm();
+            }
+            if k == 150 {
+                e[1] = (o.estimator.pos_enu_m - o.truth.pos_enu_m).norm();
+                assert!((o.inertial.since_correction_s - 30.0).abs() < 1e-9);
+            }
+        }
+        errs.push(e);
+    }
+    let early: f64 = errs.iter().map(|e| e[0]).sum::<f64>() / 20.0;
+    let late: f64 = errs.iter().map(|e| e[1]).sum::<f64>() / 20.0;
+    assert!(
+        late > 3.0 * early,
+        "error after 2 s {early:.2} m, after 30 s {late:.2} m"
+    );
+}
+
+#[test]
+fn switching_back_to_gnss_resumes_corrections() {
+    let mut w = World::new(&paper(), None, 3).unwrap();
+    w.set_source(Source::Inertial);
+    for _ in 0..100 {
+        w.step(&Command::Flow(FlowParams::nominal()));
+    }
+    w.set_source(Source::Gnss);
+    for _ in 0..40 {
+        w.step(&Command::Flow(FlowParams::nominal()));
+    }
+    let o = w.observation();
+    assert_eq!(o.inertial.since_correction_s, 0.0);
+    assert!((o.estimator.pos_enu_m - o.truth.pos_enu_m).norm() < 5.0);
+}
+
+#[test]
+fn outcomes_are_judged_on_the_truth() {
+    let s = paper();
+    // Straight down: leaves the arena through the ground.
+    let mut w = World::new(&s, None, 0).unwrap();
+    while w.outcome().is_none() {
+        w.step(&Command::Velocity(Vector3::new(0.0, 0.0, -3.0)));
+    }
+    assert_eq!(w.outcome(), Some(Outcome::LeftArena));
+    assert!(w.observation().truth.pos_enu_m.z < 0.0);
+    // Hovering: time out at max_steps.
+    let s = edited("max_steps = 500", "max_steps = 30");
+    let mut w = World::new(&s, None, 0).unwrap();
+    while w.outcome().is_none() {
+        w.step(&Command::Velocity(Vector3::zeros()));
+    }
+    assert_eq!(w.outcome(), Some(Outcome::Timeout));
+    assert_eq!(w.observation().step, 30);
+    // After the outcome nothing moves.
+    let before = w.observation().clone();
+    w.step(&Command::Velocity(Vector3::new(5.0, 0.0, 0.0)));
+    assert_eq!(&before, w.observation());
+}
+
+#[test]
+fn time_is_step_times_dt_and_obstacle_track_follows_truth() {
+    let mut w = World::new(&paper(), None, 5).unwrap();
+    for k in 1..=120u32 {
+        let o = w.step(&Command::Flow(FlowParams::nominal()));
+        assert_eq!(o.step, k);
+        assert_eq!(o.t_s, f64::from(k) * 0.2);
+    }
+    let o = w.observation();
+    let truth = w.obstacle().pos_at(o.t_s);
+    assert!((o.obstacle.pos_enu_m - truth).norm() < 0.01);
+    assert!(!o.attack_active);
+    assert!((o.obstacle.radius_m - 10.0).abs() < 1e-12);
+}
