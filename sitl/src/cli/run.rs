@@ -8,7 +8,7 @@
 use crate::flow::FlowParams;
 use crate::gnss::AttackKind;
 use crate::scenario::Scenario;
-use crate::world::{Command, Observation, World};
+use crate::world::{Command, Observation, Outcome, World};
 use anyhow::Context;
 use std::io::Write;
 use std::path::PathBuf;
@@ -35,6 +35,10 @@ pub struct RunArgs {
     /// Switch the flow field's modulation off (M = I: no avoidance).
     #[arg(long)]
     pub no_avoidance: bool,
+    /// Fly this many episodes (seeds SEED, SEED+1, …) and print one summary
+    /// line instead of a trajectory (not with --out).
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub episodes: u64,
 }
 
 /// Every attack's command-line name, in the order of [`AttackKind`].
@@ -144,6 +148,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     };
     let attack = args.attack.as_deref().map(parse_attack).transpose()?;
     let params = parse_flow(&args.flow, args.no_avoidance)?;
+    if args.episodes == 0 {
+        anyhow::bail!("--episodes: must be >= 1");
+    }
+    if args.episodes > 1 {
+        if args.out.is_some() {
+            anyhow::bail!("--out: writes one trajectory; not with --episodes > 1");
+        }
+        let s = summarise(&scenario, attack, params, args.seed, args.episodes)?;
+        println!("{}", s.line(args.attack.as_deref().unwrap_or("none")));
+        return Ok(());
+    }
     let mut world = World::new(&scenario, attack, args.seed)?;
 
     let mut csv = String::with_capacity(200 * (scenario.max_steps as usize + 2));
@@ -180,4 +195,98 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         args.seed
     );
     Ok(())
+}
+
+/// Statistics of a batch of episodes flown with fixed flow parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Summary {
+    pub episodes: u64,
+    pub first_seed: u64,
+    pub goal: u64,
+    pub collision: u64,
+    pub left_arena: u64,
+    pub timeout: u64,
+    /// Steps to the goal over the successful episodes: (mean, min, max).
+    pub goal_steps: Option<(f64, u32, u32)>,
+    /// Smallest true separation from the obstacle surface per episode,
+    /// over all episodes: (mean, min), metres.
+    pub min_separation_m: (f64, f64),
+}
+
+impl Summary {
+    /// One line, `key=value` pairs.
+    pub fn line(&self, attack: &str) -> String {
+        let steps = match self.goal_steps {
+            Some((mean, lo, hi)) => {
+                format!("goal_steps_mean={mean:.1} goal_steps_min={lo} goal_steps_max={hi}")
+            }
+            None => "goal_steps_mean=- goal_steps_min=- goal_steps_max=-".to_string(),
+        };
+        format!(
+            "episodes={} seeds={}..{} attack={attack} goal={} collision={} left_arena={} timeout={} {steps} min_separation_m_mean={:.2} min_separation_m_min={:.2}",
+            self.episodes,
+            self.first_seed,
+            self.first_seed + self.episodes - 1,
+            self.goal,
+            self.collision,
+            self.left_arena,
+            self.timeout,
+            self.min_separation_m.0,
+            self.min_separation_m.1,
+        )
+    }
+}
+
+/// Fly `episodes` episodes from `first_seed` with fixed `params`.
+///
+/// # Errors
+/// A world that cannot be built.
+pub fn summarise(
+    scenario: &Scenario,
+    attack: Option<AttackKind>,
+    params: FlowParams,
+    first_seed: u64,
+    episodes: u64,
+) -> anyhow::Result<Summary> {
+    let mut s = Summary {
+        episodes,
+        first_seed,
+        goal: 0,
+        collision: 0,
+        left_arena: 0,
+        timeout: 0,
+        goal_steps: None,
+        min_separation_m: (0.0, f64::INFINITY),
+    };
+    let (mut steps_sum, mut steps_lo, mut steps_hi) = (0u64, u32::MAX, 0u32);
+    let mut sep_sum = 0.0;
+    for k in 0..episodes {
+        let mut world = World::new(scenario, attack, first_seed + k)?;
+        let outcome = loop {
+            world.step(&Command::Flow(params));
+            if let Some(o) = world.outcome() {
+                break o;
+            }
+        };
+        match outcome {
+            Outcome::Goal => {
+                s.goal += 1;
+                let n = world.observation().step;
+                steps_sum += u64::from(n);
+                steps_lo = steps_lo.min(n);
+                steps_hi = steps_hi.max(n);
+            }
+            Outcome::Collision => s.collision += 1,
+            Outcome::LeftArena => s.left_arena += 1,
+            Outcome::Timeout => s.timeout += 1,
+        }
+        let sep = world.min_separation_m();
+        sep_sum += sep;
+        s.min_separation_m.1 = s.min_separation_m.1.min(sep);
+    }
+    s.min_separation_m.0 = sep_sum / episodes as f64;
+    if s.goal > 0 {
+        s.goal_steps = Some((steps_sum as f64 / s.goal as f64, steps_lo, steps_hi));
+    }
+    Ok(s)
 }
