@@ -22,7 +22,10 @@ pub use constellation::{
     ReceiverClock,
 };
 pub use receiver::{Fix, MAX_SATS, Receiver, SolveError};
-pub use spoofer::{AttackKind, AttackParams, SpoofContext, Spoofer};
+pub use spoofer::{
+    AttackKind, AttackParamError, AttackParams, REPLAY_HISTORY, SpoofContext, Spoofer,
+    UnknownAttack,
+};
 
 use crate::rng::{self, Rng};
 use nalgebra::Vector3;

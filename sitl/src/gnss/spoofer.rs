@@ -1,37 +1,229 @@
-//! The spoofer: eq 13–14 and an attack library.
-//! CONTRACT STUB: the GNSS work replaces the bodies; keep the names.
+//! The spoofer: the paper's drift (eq 13–14) and an attack library.
+//!
+//! The paper's attack: P_spoof = (1 − α_t)·P_t + α_t·P_tar (eq 13) with
+//! α_t = min(1, (t − t_start)/T_drift) counted in steps, and every
+//! pseudorange regenerated as κ̂_i = ‖P_spoof − S_i‖ + b + ε_i (eq 14 plus the
+//! usual code noise), using the receiver's own clock bias b, so the set stays
+//! self-consistent: the receiver's χ² test cannot see it.
+//!
+//! The library (command-line names in brackets), all with onset `t_start` =
+//! [`AttackParams::onset_step`] and active until [`AttackParams::end_step`]
+//! (or the end of the run):
+//! - `drift`: eq 13–14 exactly.
+//! - `jump`: P_spoof = P + Δ, Δ = [`AttackParams::jump_offset_enu_m`], from the onset.
+//! - `const-velocity`: P_spoof = P + v·(t − t_onset), v = [`AttackParams::velocity_enu_m_s`].
+//! - `smooth-drift`: eq 13 with α replaced by the smoothstep s(α) = 3α² − 2α³,
+//!   so dP_spoof/dt is continuous at the onset (and at the end of the drift): C1.
+//! - `altitude`: P_spoof = P + α·h·U (up only), h = [`AttackParams::altitude_offset_m`].
+//! - `time-push`: position untouched, the clock pushed: b' = b + ḃ·(t − t_onset),
+//!   ḃ = [`AttackParams::clock_push_m_per_s`].
+//! - `partial`: only the first ⌈f·N⌉ satellites (in id order) carry the eq 13
+//!   ranges, f = [`AttackParams::partial_fraction`]; the others stay genuine,
+//!   so the set is inconsistent and χ² rises.
+//! - `replay` (meaconing): ranges as from the true position τ seconds ago
+//!   (τ = [`AttackParams::replay_delay_s`]) plus the delay c·τ on the clock,
+//!   with today's satellite positions (their motion during τ is ignored).
+//!   The spoofer keeps a bounded history of true positions ([`REPLAY_HISTORY`]
+//!   samples), so [`Spoofer::apply`] must be called every tick, active or not.
+//!
+//! Invariants: a spoofer draws exactly one Gaussian per regenerated
+//! pseudorange and none when inactive; it never allocates after construction.
 
-use super::Measurement;
+use super::{Measurement, SPEED_OF_LIGHT_M_S};
 use crate::geo::LocalFrame;
-use crate::rng::Rng;
+use crate::rng::{self, Rng};
 use nalgebra::Vector3;
 use serde::Deserialize;
+use std::collections::VecDeque;
+use std::fmt;
+use std::str::FromStr;
+
+/// Most true-position samples the replay attack keeps.
+pub const REPLAY_HISTORY: usize = 4096;
 
 /// The attacks, by their command-line names.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
 pub enum AttackKind {
     /// The paper's drift, eq 13–14 (`drift`).
+    #[value(name = "drift")]
     Drift,
+    /// Constant offset from the onset (`jump`).
+    #[value(name = "jump")]
     Jump,
+    /// Offset growing at a constant velocity (`const-velocity`).
+    #[value(name = "const-velocity")]
     ConstVelocity,
+    /// Drift with a smoothstep profile, no kink at the onset (`smooth-drift`).
+    #[value(name = "smooth-drift")]
     SmoothDrift,
+    /// Up-only drift (`altitude`).
+    #[value(name = "altitude")]
     Altitude,
+    /// Clock pushed, position unchanged (`time-push`).
+    #[value(name = "time-push")]
     TimePush,
+    /// Only a subset of satellites spoofed (`partial`).
+    #[value(name = "partial")]
     Partial,
+    /// Meaconing: delayed replay (`replay`).
+    #[value(name = "replay")]
     Replay,
 }
 
+impl AttackKind {
+    /// Every attack, in documentation order.
+    pub const ALL: [AttackKind; 8] = [
+        AttackKind::Drift,
+        AttackKind::Jump,
+        AttackKind::ConstVelocity,
+        AttackKind::SmoothDrift,
+        AttackKind::Altitude,
+        AttackKind::TimePush,
+        AttackKind::Partial,
+        AttackKind::Replay,
+    ];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            AttackKind::Drift => "drift",
+            AttackKind::Jump => "jump",
+            AttackKind::ConstVelocity => "const-velocity",
+            AttackKind::SmoothDrift => "smooth-drift",
+            AttackKind::Altitude => "altitude",
+            AttackKind::TimePush => "time-push",
+            AttackKind::Partial => "partial",
+            AttackKind::Replay => "replay",
+        }
+    }
+}
+
+impl fmt::Display for AttackKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// An attack name that is not one of [`AttackKind::ALL`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "unknown attack {0:?} (expected one of: drift, jump, const-velocity, smooth-drift, altitude, time-push, partial, replay)"
+)]
+pub struct UnknownAttack(pub String);
+
+impl FromStr for AttackKind {
+    type Err = UnknownAttack;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        AttackKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| UnknownAttack(s.to_owned()))
+    }
+}
+
 /// Every attack's parameters (the scenario's `[attack]` table); the command
-/// line picks which attack runs.
+/// line picks which attack runs. Every field has a default, so a scenario may
+/// give only onset, duration and target.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct AttackParams {
-    /// Onset step t_start.
+    /// Onset step t_start. Default 100 (the paper's).
     pub onset_step: u32,
-    /// T_drift in steps (the paper's 50).
+    /// T_drift in steps (the paper's 50): drift, smooth-drift, altitude and
+    /// partial reach full strength after it. 0 means at once.
     pub duration_steps: u32,
-    /// P_tar, local ENU metres (the paper's origin).
+    /// P_tar, local ENU metres. Default the origin (the paper's).
     pub target_enu_m: [f64; 3],
+    /// First step at which the attack is over; `None` (default): never.
+    pub end_step: Option<u32>,
+    /// `jump`: offset Δ, local ENU metres. Default [40, −30, 0].
+    pub jump_offset_enu_m: [f64; 3],
+    /// `const-velocity`: drift velocity v, ENU m/s. Default [1.5, 1.0, 0].
+    pub velocity_enu_m_s: [f64; 3],
+    /// `altitude`: final upward offset h, metres. Default 30.
+    pub altitude_offset_m: f64,
+    /// `time-push`: clock push rate ḃ, metres per second. Default 30 (100 ns/s).
+    pub clock_push_m_per_s: f64,
+    /// `partial`: fraction f of the visible satellites spoofed, in (0, 1]. Default 0.5.
+    pub partial_fraction: f64,
+    /// `replay`: delay τ, seconds, in (0, 60]. Default 2.
+    pub replay_delay_s: f64,
+}
+
+impl Default for AttackParams {
+    fn default() -> Self {
+        Self {
+            onset_step: 100,
+            duration_steps: 50,
+            target_enu_m: [0.0, 0.0, 0.0],
+            end_step: None,
+            jump_offset_enu_m: [40.0, -30.0, 0.0],
+            velocity_enu_m_s: [1.5, 1.0, 0.0],
+            altitude_offset_m: 30.0,
+            clock_push_m_per_s: 30.0,
+            partial_fraction: 0.5,
+            replay_delay_s: 2.0,
+        }
+    }
+}
+
+/// A bad attack parameter.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("attack: {field}: {reason}")]
+pub struct AttackParamError {
+    pub field: &'static str,
+    pub reason: String,
+}
+
+impl AttackParams {
+    /// Check the values.
+    ///
+    /// # Errors
+    /// A non-finite number, `end_step` not after `onset_step`, a partial
+    /// fraction outside (0, 1] or a replay delay outside (0, 60] s, naming the field.
+    pub fn validate(&self) -> Result<(), AttackParamError> {
+        let bad = |field: &'static str, reason: String| Err(AttackParamError { field, reason });
+        let vecs = [
+            ("attack.target_enu_m", self.target_enu_m),
+            ("attack.jump_offset_enu_m", self.jump_offset_enu_m),
+            ("attack.velocity_enu_m_s", self.velocity_enu_m_s),
+        ];
+        for (field, v) in vecs {
+            if !v.iter().all(|x| x.is_finite()) {
+                return bad(field, format!("must be finite, got {v:?}"));
+            }
+        }
+        for (field, v) in [
+            ("attack.altitude_offset_m", self.altitude_offset_m),
+            ("attack.clock_push_m_per_s", self.clock_push_m_per_s),
+        ] {
+            if !v.is_finite() {
+                return bad(field, format!("must be finite, got {v}"));
+            }
+        }
+        if let Some(end) = self.end_step
+            && end <= self.onset_step
+        {
+            return bad(
+                "attack.end_step",
+                format!("must be after onset_step {}, got {end}", self.onset_step),
+            );
+        }
+        if !(self.partial_fraction > 0.0 && self.partial_fraction <= 1.0) {
+            return bad(
+                "attack.partial_fraction",
+                format!("must lie in (0, 1], got {}", self.partial_fraction),
+            );
+        }
+        if !(self.replay_delay_s > 0.0 && self.replay_delay_s <= 60.0) {
+            return bad(
+                "attack.replay_delay_s",
+                format!("must lie in (0, 60] s, got {}", self.replay_delay_s),
+            );
+        }
+        Ok(())
+    }
 }
 
 /// What the spoofer knows this tick.
@@ -51,25 +243,207 @@ pub struct SpoofContext {
 #[derive(Debug, Clone)]
 pub struct Spoofer {
     pub kind: AttackKind,
-    _frame: LocalFrame,
+    params: AttackParams,
+    frame: LocalFrame,
+    /// t_s of the first active tick seen.
+    onset_t_s: Option<f64>,
+    /// (t_s, true ENU position) for `replay`, oldest first.
+    history: VecDeque<(f64, Vector3<f64>)>,
 }
 
 impl Spoofer {
-    /// A spoofer for `kind` with the scenario's parameters.
-    pub fn new(kind: AttackKind, _params: &AttackParams, frame: &LocalFrame) -> Self {
+    /// A spoofer for `kind` with the scenario's parameters (validate them
+    /// first with [`AttackParams::validate`]; out-of-range values are clamped).
+    pub fn new(kind: AttackKind, params: &AttackParams, frame: &LocalFrame) -> Self {
+        let cap = if kind == AttackKind::Replay {
+            REPLAY_HISTORY
+        } else {
+            0
+        };
         Self {
             kind,
-            _frame: *frame,
+            params: params.clone(),
+            frame: *frame,
+            onset_t_s: None,
+            history: VecDeque::with_capacity(cap),
         }
     }
 
-    /// Is the attack active at `step`?
-    pub fn active(&self, _step: u32) -> bool {
-        todo!("issue 2: spoofer")
+    /// The parameters in use.
+    pub fn params(&self) -> &AttackParams {
+        &self.params
     }
 
-    /// Rewrite this tick's pseudoranges in place.
-    pub fn apply(&mut self, _ctx: &SpoofContext, _meas: &mut Vec<Measurement>, _rng: &mut Rng) {
-        todo!("issue 2: spoofer")
+    /// Is the attack active at `step`?
+    pub fn active(&self, step: u32) -> bool {
+        step >= self.params.onset_step && self.params.end_step.is_none_or(|end| step < end)
+    }
+
+    /// α_t = min(1, (t − t_start)/T_drift) of eq 13 (0 before the onset).
+    pub fn alpha(&self, step: u32) -> f64 {
+        if step < self.params.onset_step {
+            return 0.0;
+        }
+        if self.params.duration_steps == 0 {
+            return 1.0;
+        }
+        (f64::from(step - self.params.onset_step) / f64::from(self.params.duration_steps)).min(1.0)
+    }
+
+    /// The position the spoofed ranges (of the spoofed satellites) encode,
+    /// local ENU metres, and the extra clock offset, metres. Pure given the
+    /// recorded onset time and history.
+    pub fn spoofed_enu_m(&self, ctx: &SpoofContext) -> (Vector3<f64>, f64) {
+        let p = ctx.truth_enu_m;
+        if !self.active(ctx.step) {
+            return (p, 0.0);
+        }
+        let tar = Vector3::from(self.params.target_enu_m);
+        let alpha = self.alpha(ctx.step);
+        let since_s = (ctx.t_s - self.onset_t_s.unwrap_or(ctx.t_s)).max(0.0);
+        match self.kind {
+            // eq 13
+            AttackKind::Drift | AttackKind::Partial => ((1.0 - alpha) * p + alpha * tar, 0.0),
+            AttackKind::Jump => (p + Vector3::from(self.params.jump_offset_enu_m), 0.0),
+            AttackKind::ConstVelocity => (
+                p + Vector3::from(self.params.velocity_enu_m_s) * since_s,
+                0.0,
+            ),
+            AttackKind::SmoothDrift => {
+                let s = alpha * alpha * (3.0 - 2.0 * alpha);
+                ((1.0 - s) * p + s * tar, 0.0)
+            }
+            AttackKind::Altitude => (
+                p + Vector3::new(0.0, 0.0, alpha * self.params.altitude_offset_m),
+                0.0,
+            ),
+            AttackKind::TimePush => (p, self.params.clock_push_m_per_s * since_s),
+            AttackKind::Replay => {
+                let tau = self.params.replay_delay_s;
+                (
+                    self.replayed_enu_m(ctx.t_s - tau, p),
+                    SPEED_OF_LIGHT_M_S * tau,
+                )
+            }
+        }
+    }
+
+    /// The newest recorded true position at or before `t_s` (the oldest one
+    /// if none is that old, `now` if nothing was recorded).
+    fn replayed_enu_m(&self, t_s: f64, now: Vector3<f64>) -> Vector3<f64> {
+        let mut best = None;
+        for (t, p) in self.history.iter().rev() {
+            if *t <= t_s + 1e-9 {
+                best = Some(*p);
+                break;
+            }
+        }
+        best.or_else(|| self.history.front().map(|(_, p)| *p))
+            .unwrap_or(now)
+    }
+
+    fn record(&mut self, ctx: &SpoofContext) {
+        if self.kind != AttackKind::Replay {
+            return;
+        }
+        let horizon = ctx.t_s - self.params.replay_delay_s;
+        // Keep one sample at or before the horizon; drop the older ones.
+        while self.history.len() >= 2 && self.history.get(1).is_some_and(|(t, _)| *t <= horizon) {
+            self.history.pop_front();
+        }
+        if self.history.len() >= REPLAY_HISTORY {
+            self.history.pop_front();
+        }
+        self.history.push_back((ctx.t_s, ctx.truth_enu_m));
+    }
+
+    /// Rewrite this tick's pseudoranges in place (eq 14 plus code noise σ).
+    /// Call it every tick: when inactive it leaves `meas` untouched and only
+    /// records what `replay` needs.
+    pub fn apply(&mut self, ctx: &SpoofContext, meas: &mut Vec<Measurement>, rng: &mut Rng) {
+        self.record(ctx);
+        if !self.active(ctx.step) {
+            return;
+        }
+        if self.onset_t_s.is_none() {
+            self.onset_t_s = Some(ctx.t_s);
+        }
+        let (p_enu, extra_clock_m) = self.spoofed_enu_m(ctx);
+        let p_ecef = self.frame.enu_to_ecef(&p_enu);
+        let b = ctx.clock_bias_m + extra_clock_m;
+        let spoofed = match self.kind {
+            AttackKind::Partial => {
+                let n = meas.len() as f64;
+                ((self.params.partial_fraction.clamp(0.0, 1.0) * n).ceil() as usize).min(meas.len())
+            }
+            _ => meas.len(),
+        };
+        for m in meas.iter_mut().take(spoofed) {
+            let noise_m = if ctx.sigma_m > 0.0 {
+                ctx.sigma_m * rng::gaussian(rng)
+            } else {
+                0.0
+            };
+            m.pseudorange_m = (p_ecef - m.sat.pos_ecef_m).norm() + b + noise_m; // eq 14
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        for k in AttackKind::ALL {
+            assert_eq!(k.name().parse::<AttackKind>().unwrap(), k);
+            assert_eq!(
+                <AttackKind as clap::ValueEnum>::from_str(k.name(), false).unwrap(),
+                k
+            );
+            assert_eq!(k.to_string(), k.name());
+        }
+        assert!("Drift".parse::<AttackKind>().is_err());
+        let k: AttackKind = toml::from_str::<toml::Value>("k = \"time-push\"")
+            .unwrap()
+            .get("k")
+            .unwrap()
+            .clone()
+            .try_into()
+            .unwrap();
+        assert_eq!(k, AttackKind::TimePush);
+    }
+
+    #[test]
+    fn params_defaults_and_validation() {
+        let p: AttackParams =
+            toml::from_str("onset_step = 10\nduration_steps = 5\ntarget_enu_m = [1.0, 2.0, 3.0]")
+                .unwrap();
+        assert_eq!(p.onset_step, 10);
+        assert_eq!(p.replay_delay_s, 2.0);
+        p.validate().unwrap();
+        assert!(toml::from_str::<AttackParams>("onset = 3").is_err());
+        let bad = AttackParams {
+            partial_fraction: 0.0,
+            ..AttackParams::default()
+        };
+        assert_eq!(bad.validate().unwrap_err().field, "attack.partial_fraction");
+        let bad = AttackParams {
+            end_step: Some(100),
+            ..AttackParams::default()
+        };
+        assert_eq!(bad.validate().unwrap_err().field, "attack.end_step");
+    }
+
+    #[test]
+    fn alpha_schedule_is_eq_13() {
+        let f = LocalFrame::new(crate::geo::Geodetic::from_deg(52.0, 0.0, 0.0));
+        let s = Spoofer::new(AttackKind::Drift, &AttackParams::default(), &f);
+        assert_eq!(s.alpha(99), 0.0);
+        assert_eq!(s.alpha(100), 0.0);
+        assert_eq!(s.alpha(125), 0.5);
+        assert_eq!(s.alpha(150), 1.0);
+        assert_eq!(s.alpha(400), 1.0);
+        assert!(!s.active(99) && s.active(100) && s.active(499));
     }
 }
