@@ -359,7 +359,9 @@ impl Spoofer {
 
     /// Rewrite this tick's pseudoranges in place (eq 14 plus code noise σ).
     /// Call it every tick: when inactive it leaves `meas` untouched and only
-    /// records what `replay` needs.
+    /// records what `replay` needs. (`&mut Vec` is the agreed contract: an
+    /// attack may add or drop satellites.)
+    #[allow(clippy::ptr_arg)]
     pub fn apply(&mut self, ctx: &SpoofContext, meas: &mut Vec<Measurement>, rng: &mut Rng) {
         self.record(ctx);
         if !self.active(ctx.step) {
