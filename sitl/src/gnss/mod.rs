@@ -14,8 +14,12 @@
 //! ```
 
 pub mod constellation;
+pub mod ephemeris;
+pub mod klobuchar;
 pub mod receiver;
+pub mod rinex;
 pub mod spoofer;
+pub mod spp;
 
 pub use constellation::{
     ClockConfig, Constellation, ConstellationConfig, DEFAULT_PSEUDOLITES_ENU_M, Preset,
