@@ -11,7 +11,7 @@
 //! `fixtures/scenarios/paper.toml` ([`Scenario::paper`]).
 
 use crate::geo::{Geodetic, LocalFrame};
-use crate::gnss::{AttackParams, ClockConfig, ConstellationConfig};
+use crate::gnss::{AttackParams, ClockConfig, Constellation, ConstellationConfig, GnssError};
 use crate::inertial::InertialConfig;
 use crate::obstacle::ObstacleConfig;
 use crate::vehicle::VehicleLimits;
@@ -269,6 +269,11 @@ impl Check<'_> {
     }
 }
 
+fn gnss_field(c: &Check<'_>, prefix: &str, e: GnssError) -> ScenarioError {
+    let GnssError::Config { field, reason } = e;
+    c.fail(&format!("{prefix}{field}"), reason)
+}
+
 fn validate(raw: RawScenario, source_name: &str) -> Result<Scenario, ScenarioError> {
     let c = Check { source_name };
     c.positive("dt_s", raw.dt_s)?;
@@ -403,24 +408,24 @@ fn validate(raw: RawScenario, source_name: &str) -> Result<Scenario, ScenarioErr
 
     let g = &raw.gnss;
     c.positive("gnss.code_sigma_m", g.code_sigma_m)?;
-    c.within(
-        "gnss.constellation.elevation_mask_deg",
-        g.constellation.elevation_mask_deg,
-        -10.0,
-        90.0,
-    )?;
-    c.finite("gnss.clock.bias0_m", g.clock.bias0_m)?;
-    c.finite("gnss.clock.drift_m_per_s", g.clock.drift_m_per_s)?;
-    c.non_negative(
-        "gnss.clock.drift_noise_m_per_s_sqrt_s",
-        g.clock.drift_noise_m_per_s_sqrt_s,
-    )?;
+    g.clock.validate().map_err(|e| gnss_field(&c, "gnss.", e))?;
+    // Build the sky once so a bad constellation is refused here, not at the
+    // first episode (the draw from this throwaway RNG is not used).
+    let frame = LocalFrame::new(Geodetic::from_deg(
+        raw.home.lat_deg,
+        raw.home.lon_deg,
+        raw.home.alt_m,
+    ));
+    Constellation::new(&g.constellation, &frame, &mut crate::rng::seeded(0)).map_err(|e| {
+        // The gnss code names its fields `gnss.x`; here they sit in [gnss.constellation].
+        let GnssError::Config { field, reason } = e;
+        let field = field.strip_prefix("gnss.").unwrap_or(field);
+        c.fail(&format!("gnss.constellation.{field}"), reason)
+    })?;
 
-    let a = &raw.attack;
-    if a.duration_steps == 0 {
-        return Err(c.fail("attack.duration_steps", "must be >= 1, got 0".to_string()));
-    }
-    c.finite3("attack.target_enu_m", a.target_enu_m)?;
+    raw.attack
+        .validate()
+        .map_err(|e| c.fail(e.field, e.reason))?;
 
     let i = &raw.inertial;
     c.non_negative("inertial.accel_bias_sigma_m_s2", i.accel_bias_sigma_m_s2)?;

@@ -163,3 +163,32 @@ fn time_is_step_times_dt_and_obstacle_track_follows_truth() {
     assert!(!o.attack_active);
     assert!((o.obstacle.radius_m - 10.0).abs() < 1e-12);
 }
+
+#[test]
+fn attack_changes_nothing_before_onset_then_drags_the_fix_to_the_origin() {
+    use driftguard_sitl::gnss::AttackKind;
+    let s = paper();
+    let mut nominal = World::new(&s, None, 21).unwrap();
+    let mut spoofed = World::new(&s, Some(AttackKind::Drift), 21).unwrap();
+    let cmd = Command::Flow(FlowParams::nominal());
+    for k in 1..=170u32 {
+        let a = nominal.step(&cmd).clone();
+        let b = spoofed.step(&cmd).clone();
+        if k < 100 {
+            // Separate RNG streams: the spoofer's presence shifts no draw.
+            assert_eq!(a, b, "step {k}");
+        } else {
+            assert!(b.attack_active, "step {k}");
+            assert!(!a.attack_active);
+        }
+        if k >= 150 {
+            // α = 1: the perceived position is the target (the origin = home)
+            // while the truth is far from it.
+            assert!(b.gnss.pos_enu_m.norm() < 10.0, "step {k}: {:?}", b.gnss.pos_enu_m);
+            assert!(b.truth.pos_enu_m.norm() > 60.0, "step {k}");
+            // Self-consistent ranges: χ² stays that of noise (dof ≈ sats − 4).
+            let fix = b.gnss.solve.as_ref().unwrap();
+            assert!(fix.chi2 < 40.0, "step {k}: chi2 {}", fix.chi2);
+        }
+    }
+}

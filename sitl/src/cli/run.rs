@@ -41,34 +41,13 @@ pub struct RunArgs {
     pub episodes: u64,
 }
 
-/// Every attack's command-line name, in the order of [`AttackKind`].
-pub const ATTACK_NAMES: [(&str, AttackKind); 8] = [
-    ("drift", AttackKind::Drift),
-    ("jump", AttackKind::Jump),
-    ("const-velocity", AttackKind::ConstVelocity),
-    ("smooth-drift", AttackKind::SmoothDrift),
-    ("altitude", AttackKind::Altitude),
-    ("time-push", AttackKind::TimePush),
-    ("partial", AttackKind::Partial),
-    ("replay", AttackKind::Replay),
-];
-
 /// The attack called `name` on the command line.
 ///
 /// # Errors
 /// An unknown name (the message lists the known ones).
 pub fn parse_attack(name: &str) -> anyhow::Result<AttackKind> {
-    ATTACK_NAMES
-        .iter()
-        .find(|(n, _)| *n == name)
-        .map(|(_, k)| *k)
-        .with_context(|| {
-            let known: Vec<&str> = ATTACK_NAMES.iter().map(|(n, _)| *n).collect();
-            format!(
-                "--attack: unknown attack `{name}` (known: {})",
-                known.join(", ")
-            )
-        })
+    name.parse::<AttackKind>()
+        .map_err(|e| anyhow::anyhow!("--attack: {e}"))
 }
 
 fn parse_flow(s: &str, no_avoidance: bool) -> anyhow::Result<FlowParams> {
