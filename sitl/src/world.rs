@@ -87,6 +87,9 @@ pub enum Command {
     /// Fly the flow field with these parameters, evaluated at the navigation
     /// position ([`Observation::nav_pos_enu_m`]) and the ADS-B track.
     Flow(FlowParams),
+    /// Fly the flow field with the parameters an action a ∈ [−1, 1]³ decodes
+    /// to ([`FlowParams::from_action`]).
+    Action([f64; 3]),
 }
 
 /// How an episode ended (judged on the truth).
@@ -185,6 +188,23 @@ impl Observation {
             Source::Gnss => self.gnss.pos_enu_m,
             Source::Inertial => self.estimator.pos_enu_m,
         }
+    }
+
+    /// The paper's state Φ_t (eq 9), unscaled, from the navigation position
+    /// and the ADS-B track: [P_rel·(|P_rel| − R)/|P_rel| (the vector to the
+    /// obstacle's surface), P_goal − P_UAV, v_obs], P_rel = P_obs − P_UAV.
+    pub fn eq9_state(&self, goal_enu_m: &Vector3<f64>) -> [f64; 9] {
+        let p = self.nav_pos_enu_m();
+        let rel = self.obstacle.pos_enu_m - p;
+        let d = rel.norm();
+        let surf = if d > 1e-12 {
+            rel * ((d - self.obstacle.radius_m) / d)
+        } else {
+            Vector3::zeros()
+        };
+        let g = goal_enu_m - p;
+        let v = self.obstacle.vel_enu_m_s;
+        [surf.x, surf.y, surf.z, g.x, g.y, g.z, v.x, v.y, v.z]
     }
 }
 
@@ -330,6 +350,7 @@ impl World {
         let v_cmd = match cmd {
             Command::Velocity(v) => *v,
             Command::Flow(p) => self.flow_command(p),
+            Command::Action(a) => self.flow_command(&FlowParams::from_action(*a)),
         };
         let p0 = self.vehicle.pos_enu_m;
         let v0 = self.vehicle.vel_enu_m_s;

@@ -184,11 +184,43 @@ fn attack_changes_nothing_before_onset_then_drags_the_fix_to_the_origin() {
         if k >= 150 {
             // α = 1: the perceived position is the target (the origin = home)
             // while the truth is far from it.
-            assert!(b.gnss.pos_enu_m.norm() < 10.0, "step {k}: {:?}", b.gnss.pos_enu_m);
+            assert!(
+                b.gnss.pos_enu_m.norm() < 10.0,
+                "step {k}: {:?}",
+                b.gnss.pos_enu_m
+            );
             assert!(b.truth.pos_enu_m.norm() > 60.0, "step {k}");
             // Self-consistent ranges: χ² stays that of noise (dof ≈ sats − 4).
             let fix = b.gnss.solve.as_ref().unwrap();
             assert!(fix.chi2 < 40.0, "step {k}: chi2 {}", fix.chi2);
         }
     }
+}
+
+#[test]
+fn action_command_is_the_decoded_flow_and_eq9_state_is_geometric() {
+    let s = paper();
+    let a = [0.2, -0.4, 0.9];
+    let mut w1 = World::new(&s, None, 8).unwrap();
+    let mut w2 = World::new(&s, None, 8).unwrap();
+    for _ in 0..60 {
+        let o1 = w1.step(&Command::Action(a)).clone();
+        let o2 = w2.step(&Command::Flow(FlowParams::from_action(a)));
+        assert_eq!(&o1, o2);
+    }
+    let o = w1.observation();
+    let phi = o.eq9_state(&w1.goal_enu_m());
+    let surf = Vector3::new(phi[0], phi[1], phi[2]);
+    let d = (o.obstacle.pos_enu_m - o.gnss.pos_enu_m).norm();
+    assert!((surf.norm() - (d - 10.0).abs()).abs() < 1e-9);
+    let g = Vector3::new(phi[3], phi[4], phi[5]);
+    assert!((g - (w1.goal_enu_m() - o.gnss.pos_enu_m)).norm() < 1e-12);
+    assert_eq!(
+        phi[6..9],
+        [
+            o.obstacle.vel_enu_m_s.x,
+            o.obstacle.vel_enu_m_s.y,
+            o.obstacle.vel_enu_m_s.z
+        ]
+    );
 }
