@@ -131,3 +131,16 @@ fn unknown_attack_is_refused() {
     let err = String::from_utf8(o.stderr).unwrap();
     assert!(err.contains("--attack") && err.contains("drift"), "{err}");
 }
+
+#[test]
+fn pseudolites_fixture_flies_to_the_goal() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/scenarios/pseudolites.toml");
+    let o = bin()
+        .args(["run", "--seed", "4", "--scenario"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let line = String::from_utf8(o.stdout).unwrap();
+    assert!(line.starts_with("outcome=goal "), "{line}");
+}
