@@ -119,7 +119,13 @@ fn default_scene_is_a_real_conflict() {
     let seeds = 100;
     let mut straight_collisions = 0;
     let mut avoid_goals = 0;
+    let mut weakest_collisions = 0;
     for seed in 0..seeds {
+        // The weakest action a = (−1, −1, 0): ρ0 = 0.05, σ0 = 0.
+        let (o, _, _) = fly(&s, seed, FlowParams::from_action([-1.0, -1.0, 0.0]));
+        if o == Outcome::Collision {
+            weakest_collisions += 1;
+        }
         let (o, _, _) = fly(&s, seed, FlowParams::unmodulated());
         if o == Outcome::Collision {
             straight_collisions += 1;
