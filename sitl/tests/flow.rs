@@ -144,6 +144,10 @@ fn default_scene_is_a_real_conflict() {
         "M = I collided in {straight_collisions}/100"
     );
     assert!(
+        weakest_collisions >= 95,
+        "a = (−1, −1, 0) collided in {weakest_collisions}/100"
+    );
+    assert!(
         avoid_goals >= 95,
         "(1,1,0) reached the goal in {avoid_goals}/100"
     );
