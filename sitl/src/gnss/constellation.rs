@@ -323,20 +323,26 @@ impl Constellation {
         } else {
             Vector3::z()
         };
+        let sin_mask = self.sin_mask;
         let mut push = |id: u8, s: Vector3<f64>| {
             let los = s - receiver_ecef;
-            let range = los.norm();
-            if range <= 0.0 {
+            let d = los.dot(&up);
+            let r2 = los.norm_squared();
+            // sin el ≥ sin mask without a square root for the rejected ones.
+            let above = if sin_mask >= 0.0 {
+                d >= 0.0 && d * d >= sin_mask * sin_mask * r2
+            } else {
+                d >= 0.0 || d * d <= sin_mask * sin_mask * r2
+            };
+            if !above || r2 <= 0.0 {
                 return;
             }
-            let sin_el = los.dot(&up) / range;
-            if sin_el >= self.sin_mask {
-                out.push(SatState {
-                    id,
-                    pos_ecef_m: s,
-                    elevation_rad: sin_el.clamp(-1.0, 1.0).asin(),
-                });
-            }
+            let sin_el = d / r2.sqrt();
+            out.push(SatState {
+                id,
+                pos_ecef_m: s,
+                elevation_rad: sin_el.clamp(-1.0, 1.0).asin(),
+            });
         };
         match &self.sky {
             Sky::Gps {

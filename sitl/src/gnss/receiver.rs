@@ -180,8 +180,10 @@ impl Receiver {
     fn iterate(&self, meas: &[Measurement], x0: Vector4<f64>) -> Result<Fix, SolveError> {
         let mut x = x0;
         let mut iterations = 0;
+        let mut rows = [Vector4::zeros(); MAX_SATS];
+        let mut resid = [0.0; MAX_SATS];
         loop {
-            let (hth, htd) = normal_equations(meas, &x);
+            let (hth, htd) = normal_equations(meas, &x, &mut rows, &mut resid);
             let chol = hth.cholesky().ok_or(SolveError::Singular)?;
             let dx = chol.solve(&htd); // eq 6
             x += dx; // eq 7
@@ -193,39 +195,30 @@ impl Receiver {
                 return Err(SolveError::Diverged { iterations });
             }
             if dx.norm() < CONVERGED_M {
-                break;
+                // Post-fit residuals δ − HΔ (exact to O(‖Δ‖²/range) < 1e-14 m
+                // here) and Q = (HᵀH)⁻¹ from the last linearisation.
+                for (r, h) in resid.iter_mut().zip(&rows).take(meas.len()) {
+                    *r -= h.dot(&dx);
+                }
+                return self.diagnostics(meas.len(), &x, &resid, &chol.inverse(), iterations);
             }
             if iterations >= MAX_ITERATIONS {
                 return Err(SolveError::Diverged { iterations });
             }
         }
-        self.diagnostics(meas, &x, iterations)
     }
 
-    /// Residuals, χ² and DOPs at the solution `x`.
+    /// χ² and DOPs at the solution `x` from its residuals and Q = (HᵀH)⁻¹.
     fn diagnostics(
         &self,
-        meas: &[Measurement],
+        sats: usize,
         x: &Vector4<f64>,
+        resid: &[f64; MAX_SATS],
+        q: &Matrix4<f64>,
         iterations: u32,
     ) -> Result<Fix, SolveError> {
         let p = x.xyz();
-        let mut residuals_m = [0.0; MAX_SATS];
-        let mut hth = Matrix4::zeros();
-        let mut sum_sq = 0.0;
-        for (r, m) in residuals_m.iter_mut().zip(meas) {
-            let los = p - m.sat.pos_ecef_m;
-            let range = los.norm();
-            let d = m.pseudorange_m - range - x.w; // eq 3
-            *r = d;
-            sum_sq += d * d;
-            let h = Vector4::new(los.x / range, los.y / range, los.z / range, 1.0);
-            hth += h * h.transpose();
-        }
-        let q = hth
-            .cholesky()
-            .map(|c| c.inverse())
-            .ok_or(SolveError::Singular)?;
+        let sum_sq: f64 = resid[..sats].iter().map(|d| d * d).sum();
         let up = Vector3::new(p.x, p.y, p.z / (1.0 - WGS84_E2));
         let up = up.try_normalize(0.0).unwrap_or_else(Vector3::z);
         let east = Vector3::new(-p.y, p.x, 0.0)
@@ -239,8 +232,8 @@ impl Receiver {
         let fix = Fix {
             pos_ecef_m: p,
             clock_bias_m: x.w,
-            residuals_m,
-            sats: meas.len(),
+            residuals_m: *resid,
+            sats,
             iterations,
             gdop: q.trace().max(0.0).sqrt(),
             pdop: (q[(0, 0)] + q[(1, 1)] + q[(2, 2)]).max(0.0).sqrt(),
@@ -256,24 +249,33 @@ impl Receiver {
     }
 }
 
-/// HᵀH and Hᵀδ at state `x` (eq 2–5), accumulated row by row.
-fn normal_equations(meas: &[Measurement], x: &Vector4<f64>) -> (Matrix4<f64>, Vector4<f64>) {
+/// HᵀH and Hᵀδ at state `x` (eq 2–5), accumulated row by row; the rows H_i
+/// and residuals δ_i are kept in `rows`/`resid`.
+fn normal_equations(
+    meas: &[Measurement],
+    x: &Vector4<f64>,
+    rows: &mut [Vector4<f64>; MAX_SATS],
+    resid: &mut [f64; MAX_SATS],
+) -> (Matrix4<f64>, Vector4<f64>) {
     let p = x.xyz();
     let mut hth = Matrix4::zeros();
     let mut htd = Vector4::zeros();
-    for m in meas {
+    for ((m, row), r) in meas.iter().zip(rows.iter_mut()).zip(resid.iter_mut()) {
         let los = p - m.sat.pos_ecef_m;
         let range = los.norm();
         let (h, d) = if range > 0.0 {
+            let inv = 1.0 / range;
             (
-                Vector4::new(los.x / range, los.y / range, los.z / range, 1.0),
-                m.pseudorange_m - range - x.w,
+                Vector4::new(los.x * inv, los.y * inv, los.z * inv, 1.0),
+                m.pseudorange_m - range - x.w, // eq 3
             )
         } else {
             (Vector4::new(0.0, 0.0, 0.0, 1.0), m.pseudorange_m - x.w)
         };
         hth += h * h.transpose();
         htd += h * d;
+        *row = h;
+        *r = d;
     }
     (hth, htd)
 }
@@ -343,6 +345,26 @@ mod tests {
         let dof = (sats.len() - 4) as f64;
         // Var χ²_k = 2k; the mean of 4000 has sd √(2k/4000) < 0.08 for k ≤ 12.
         assert!((mean - dof).abs() < 0.3, "mean {mean} dof {dof}");
+    }
+
+    #[test]
+    fn post_fit_residuals_are_exact_and_sum_to_chi2() {
+        for preset in [Preset::Gps, Preset::Pseudolites] {
+            let (f, sats) = sky(preset);
+            let truth = f.enu_to_ecef(&Vector3::new(20.0, 30.0, 50.0));
+            let mut meas = Vec::new();
+            pseudoranges(&truth, 50.0, &sats, 2.0, &mut rng::seeded(4), &mut meas);
+            let fix = Receiver::new(2.0).solve(&meas).unwrap();
+            let mut sum = 0.0;
+            for (m, r) in meas.iter().zip(fix.residuals()) {
+                let exact =
+                    m.pseudorange_m - (fix.pos_ecef_m - m.sat.pos_ecef_m).norm() - fix.clock_bias_m;
+                assert!((exact - r).abs() < 1e-8, "{preset:?} {exact} {r}");
+                sum += r * r;
+            }
+            assert!((sum / 4.0 - fix.chi2).abs() < 1e-9);
+            assert!(fix.residuals_m[fix.sats..].iter().all(|&r| r == 0.0));
+        }
     }
 
     #[test]
