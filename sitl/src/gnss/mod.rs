@@ -65,8 +65,12 @@ pub enum GnssError {
 
 /// Pseudoranges per eq 1: κ_i = ‖P − S_i‖ + b + ε_i with ε_i ~ N(0, σ²),
 /// one per satellite of `sats`, in the same order, written into `out`
-/// (cleared first; no allocation once it has grown). One Gaussian draw per
-/// satellite when `sigma_m > 0`, none otherwise.
+/// (cleared first; no allocation once it has grown).
+///
+/// The noise uses both values of each Box–Muller pair built from two
+/// [`rng::uniform`] draws (half the transcendental work of one
+/// [`rng::gaussian`] per satellite): ⌈N/2⌉ pairs per call when `sigma_m > 0`,
+/// no draws otherwise, so the stream position depends only on N.
 pub fn pseudoranges(
     truth_ecef: &Vector3<f64>,
     clock_bias_m: f64,
@@ -76,9 +80,17 @@ pub fn pseudoranges(
     out: &mut Vec<Measurement>,
 ) {
     out.clear();
+    let mut spare: Option<f64> = None;
     for s in sats {
         let noise_m = if sigma_m > 0.0 {
-            sigma_m * rng::gaussian(rng)
+            match spare.take() {
+                Some(z) => sigma_m * z,
+                None => {
+                    let (z0, z1) = gaussian_pair(rng);
+                    spare = Some(z1);
+                    sigma_m * z0
+                }
+            }
         } else {
             0.0
         };
@@ -86,5 +98,53 @@ pub fn pseudoranges(
             sat: *s,
             pseudorange_m: (truth_ecef - s.pos_ecef_m).norm() + clock_bias_m + noise_m,
         });
+    }
+}
+
+/// Two independent standard normal draws (Box–Muller on two
+/// [`rng::uniform`] draws; u1 ∈ (0, 1] so the logarithm is finite).
+pub fn gaussian_pair(rng: &mut Rng) -> (f64, f64) {
+    let u1 = 1.0 - rng::uniform(rng);
+    let u2 = rng::uniform(rng);
+    let r = (-2.0 * u1.ln()).sqrt();
+    let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+    (r * c, r * s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pseudorange_noise_has_unit_moments_and_no_pair_correlation() {
+        let sat = SatState {
+            id: 1,
+            pos_ecef_m: Vector3::new(2.0e7, 0.0, 0.0),
+            elevation_rad: 1.0,
+        };
+        let sats = [sat; 2];
+        let p = Vector3::zeros();
+        let mut rng = rng::seeded(5);
+        let mut out = Vec::new();
+        let (mut m0, mut v0, mut v1, mut c01) = (0.0, 0.0, 0.0, 0.0);
+        let n = 50_000;
+        for _ in 0..n {
+            pseudoranges(&p, 0.0, &sats, 2.0, &mut rng, &mut out);
+            let a = (out[0].pseudorange_m - 2.0e7) / 2.0;
+            let b = (out[1].pseudorange_m - 2.0e7) / 2.0;
+            m0 += a;
+            v0 += a * a;
+            v1 += b * b;
+            c01 += a * b;
+        }
+        let n = f64::from(n);
+        assert!((m0 / n).abs() < 0.02);
+        assert!((v0 / n - 1.0).abs() < 0.03 && (v1 / n - 1.0).abs() < 0.03);
+        assert!((c01 / n).abs() < 0.02, "pair correlation {}", c01 / n);
+        // Noise-free: exact geometry plus bias, and no draws.
+        let before = rng.clone();
+        pseudoranges(&p, 7.0, &sats, 0.0, &mut rng, &mut out);
+        assert_eq!(out[0].pseudorange_m, 2.0e7 + 7.0);
+        assert_eq!(rng, before);
     }
 }

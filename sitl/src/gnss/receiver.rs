@@ -272,10 +272,20 @@ fn normal_equations(
         } else {
             (Vector4::new(0.0, 0.0, 0.0, 1.0), m.pseudorange_m - x.w)
         };
-        hth += h * h.transpose();
+        // Upper triangle only; mirrored below.
+        for c in 0..4 {
+            for r in 0..=c {
+                hth[(r, c)] += h[r] * h[c];
+            }
+        }
         htd += h * d;
         *row = h;
         *r = d;
+    }
+    for c in 0..4 {
+        for r in 0..c {
+            hth[(c, r)] = hth[(r, c)];
+        }
     }
     (hth, htd)
 }
