@@ -1,0 +1,61 @@
+//! `driftguard-sitl gnss-solve` end to end on the RINEX fixtures.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../fixtures/rinex")
+        .join(name)
+}
+
+#[test]
+fn gnss_solve_writes_one_row_per_epoch() {
+    let out = Command::new(env!("CARGO_BIN_EXE_driftguard-sitl"))
+        .arg("gnss-solve")
+        .arg("--obs")
+        .arg(fixture("30400920.05o"))
+        .arg("--nav")
+        .arg(fixture("30400920.05n"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("epoch,x_m,y_m,z_m,clock_m,sats,iterations,gdop,chi2")
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 120);
+    assert_eq!(rows[0][0], "2005-04-02T00:00:00.000");
+    assert_eq!(rows[119][0], "2005-04-02T00:59:29.996");
+    for r in &rows {
+        assert_eq!(r.len(), 9);
+        let x: f64 = r[1].parse().unwrap();
+        assert!((x + 3_978_242.4).abs() < 10.0, "{r:?}");
+        let sats: usize = r[5].parse().unwrap();
+        assert!(sats >= 4);
+    }
+}
+
+#[test]
+fn gnss_solve_names_the_bad_file_and_line() {
+    let out = Command::new(env!("CARGO_BIN_EXE_driftguard-sitl"))
+        .arg("gnss-solve")
+        .arg("--obs")
+        .arg(fixture("30400920.05n"))
+        .arg("--nav")
+        .arg(fixture("30400920.05n"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--obs") && err.contains("line 1"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+}
