@@ -378,6 +378,30 @@ mod tests {
     }
 
     #[test]
+    fn garbage_never_gives_nan_and_warm_start_recovers_from_far_away() {
+        let (f, sats) = sky(Preset::Gps);
+        let mut rng = rng::seeded(11);
+        let mut rx = Receiver::new(1.0);
+        let mut meas = Vec::new();
+        for _ in 0..200 {
+            pseudoranges(&f.home_ecef(), 0.0, &sats, 0.0, &mut rng, &mut meas);
+            for m in meas.iter_mut() {
+                m.pseudorange_m = rng::uniform_in(&mut rng, -3.0e7, 3.0e7);
+            }
+            if let Ok(fix) = rx.solve(&meas) {
+                assert!(fix.pos_ecef_m.iter().all(|v| v.is_finite()));
+                assert!(fix.clock_bias_m.is_finite() && fix.chi2.is_finite());
+                assert!(fix.gdop.is_finite());
+            }
+        }
+        // After garbage, a good set solves again (warm start or cold fallback).
+        let truth = f.enu_to_ecef(&Vector3::new(20.0, 30.0, 50.0));
+        pseudoranges(&truth, 0.0, &sats, 0.0, &mut rng, &mut meas);
+        let fix = rx.solve(&meas).unwrap();
+        assert!((fix.pos_ecef_m - truth).norm() < 1e-6);
+    }
+
+    #[test]
     fn errors_for_too_few_and_degenerate() {
         let (f, sats) = sky(Preset::Gps);
         let truth = f.home_ecef();
