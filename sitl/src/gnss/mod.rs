@@ -12,6 +12,19 @@
 //! Receiver::new(sigma_m); Receiver::solve(&mut self, &[Measurement]) -> Result<Fix, SolveError>  // eq 2-7, warm start
 //! Spoofer::new(AttackKind, &AttackParams, &LocalFrame); Spoofer::apply(&mut self, &SpoofContext, &mut Vec<Measurement>, &mut Rng)
 //! ```
+//!
+//! Modules:
+//! - [`constellation`]: GPS-like sky / pseudolites, receiver clock.
+//! - [`receiver`]: Gauss–Newton (eq 2–7), DOP, χ².
+//! - [`spoofer`]: eq 13–14 and the attack library.
+//! - [`rinex`], [`ephemeris`], [`klobuchar`], [`spp`]: the real-data path
+//!   (RINEX 2.10 readers, IS-GPS-200 broadcast orbits, Klobuchar and
+//!   Saastamoinen, the single-point solution with the same [`Receiver`]).
+//!
+//! The simulator's pseudoranges (eq 1) use satellite positions at the
+//! reception epoch with no Sagnac term, and the receiver models exactly that;
+//! the real-data path applies Earth rotation to the satellite positions
+//! before calling the same solver.
 
 pub mod constellation;
 pub mod ephemeris;

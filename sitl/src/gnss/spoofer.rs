@@ -26,12 +26,13 @@
 //!   The spoofer keeps a bounded history of true positions ([`REPLAY_HISTORY`]
 //!   samples), so [`Spoofer::apply`] must be called every tick, active or not.
 //!
-//! Invariants: a spoofer draws exactly one Gaussian per regenerated
-//! pseudorange and none when inactive; it never allocates after construction.
+//! Invariants: a spoofer draws ⌈M/2⌉ Box–Muller pairs for M regenerated
+//! pseudoranges (see [`super::gaussian_pair`]) and none when inactive; it
+//! never allocates after construction.
 
-use super::{Measurement, SPEED_OF_LIGHT_M_S};
+use super::{Measurement, SPEED_OF_LIGHT_M_S, gaussian_pair};
 use crate::geo::LocalFrame;
-use crate::rng::{self, Rng};
+use crate::rng::Rng;
 use nalgebra::Vector3;
 use serde::Deserialize;
 use std::collections::VecDeque;
@@ -380,9 +381,17 @@ impl Spoofer {
             }
             _ => meas.len(),
         };
+        let mut spare: Option<f64> = None;
         for m in meas.iter_mut().take(spoofed) {
             let noise_m = if ctx.sigma_m > 0.0 {
-                ctx.sigma_m * rng::gaussian(rng)
+                match spare.take() {
+                    Some(z) => ctx.sigma_m * z,
+                    None => {
+                        let (z0, z1) = gaussian_pair(rng);
+                        spare = Some(z1);
+                        ctx.sigma_m * z0
+                    }
+                }
             } else {
                 0.0
             };
