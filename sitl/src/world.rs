@@ -20,7 +20,9 @@
 //! GNSS correction of the inertial state (only with source = GNSS and a good
 //! fix), the ADS-B track, and finally the outcome. Collision is judged on the
 //! closest approach within the tick (both bodies move linearly over a tick).
-//! After an outcome, `step` no longer changes anything.
+//! The first outcome is latched: [`World::outcome`] keeps reporting it, while
+//! `step` keeps simulating (a SITL autopilot may hover on after the goal);
+//! an episode loop simply stops at the first `Some`.
 
 use crate::flow::{self, FlowInputs, FlowParams};
 use crate::geo::LocalFrame;
@@ -340,12 +342,9 @@ impl World {
         &self.obs
     }
 
-    /// Advance one dt under `cmd` and report the new observation. After an
-    /// outcome this changes nothing and returns the final observation.
+    /// Advance one dt under `cmd` and report the new observation. The
+    /// simulation goes on after an outcome; the outcome stays the first one.
     pub fn step(&mut self, cmd: &Command) -> &Observation {
-        if self.outcome.is_some() {
-            return &self.obs;
-        }
         let dt = self.scenario.dt_s;
         let v_cmd = match cmd {
             Command::Velocity(v) => *v,
@@ -387,7 +386,7 @@ impl World {
         }
     }
 
-    /// How the episode ended, if it has.
+    /// How the episode ended, if it has (the first outcome, latched).
     pub fn outcome(&self) -> Option<Outcome> {
         self.outcome
     }
@@ -527,6 +526,9 @@ impl World {
         let sep = closest_m - self.obstacle.radius_m;
         if sep < self.min_separation_m {
             self.min_separation_m = sep;
+        }
+        if self.outcome.is_some() {
+            return;
         }
         self.outcome = if sep <= 0.0 {
             Some(Outcome::Collision)

@@ -143,10 +143,12 @@ fn outcomes_are_judged_on_the_truth() {
     }
     assert_eq!(w.outcome(), Some(Outcome::Timeout));
     assert_eq!(w.observation().step, 30);
-    // After the outcome nothing moves.
+    // After the outcome the simulation goes on; the outcome stays latched.
     let before = w.observation().clone();
-    w.step(&Command::Velocity(Vector3::new(5.0, 0.0, 0.0)));
-    assert_eq!(&before, w.observation());
+    w.step(&Command::Velocity(Vector3::new(0.0, 0.0, -3.0)));
+    assert_eq!(w.observation().step, 31);
+    assert!(w.observation().truth.pos_enu_m.z < before.truth.pos_enu_m.z);
+    assert_eq!(w.outcome(), Some(Outcome::Timeout));
 }
 
 #[test]
