@@ -5,6 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use driftguard_sitl::flow::FlowParams;
+use driftguard_sitl::gnss::AttackKind;
 use driftguard_sitl::scenario::Scenario;
 use driftguard_sitl::world::{Command, World};
 use std::hint::black_box;
@@ -23,6 +24,21 @@ fn bench(c: &mut Criterion) {
             if world.observation().step >= 250 {
                 seed += 1;
                 world = World::new(&scenario, None, seed).unwrap();
+            }
+            black_box(world.step(black_box(&cmd)).gnss.pos_enu_m)
+        })
+    });
+    // Under the paper's drift (the spoofer regenerates every pseudorange):
+    // restart from a clone of a world already at the onset (step 100).
+    let mut onset = World::new(&scenario, Some(AttackKind::Drift), 1).unwrap();
+    for _ in 0..100 {
+        onset.step(&cmd);
+    }
+    let mut world = onset.clone();
+    group.bench_function("step_drift_attack", |b| {
+        b.iter(|| {
+            if world.observation().step >= 250 || world.outcome().is_some() {
+                world = onset.clone();
             }
             black_box(world.step(black_box(&cmd)).gnss.pos_enu_m)
         })

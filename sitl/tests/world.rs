@@ -226,3 +226,20 @@ fn action_command_is_the_decoded_flow_and_eq9_state_is_geometric() {
         ]
     );
 }
+
+#[test]
+fn every_attack_is_deterministic_and_flags_its_onset() {
+    use driftguard_sitl::gnss::AttackKind;
+    let s = paper();
+    let cmd = Command::Flow(FlowParams::nominal());
+    for kind in AttackKind::ALL {
+        let mut a = World::new(&s, Some(kind), 17).unwrap();
+        let mut b = World::new(&s, Some(kind), 17).unwrap();
+        for k in 1..=130u32 {
+            let oa = a.step(&cmd).clone();
+            assert_eq!(&oa, b.step(&cmd), "{kind} step {k}");
+            assert_eq!(oa.attack_active, k >= 100, "{kind} step {k}");
+        }
+        assert_eq!(a.attack(), Some(kind));
+    }
+}
