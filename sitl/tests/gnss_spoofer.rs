@@ -283,6 +283,26 @@ fn replay_shows_the_delayed_position_and_clock() {
 }
 
 #[test]
+fn long_replay_delay_uses_history_then_the_oldest_sample() {
+    let p = AttackParams {
+        replay_delay_s: 30.0,
+        ..params()
+    };
+    let ticks = fly(Some(AttackKind::Replay), &p, 0.0, 200, 15);
+    for t in ticks.iter().filter(|t| t.active) {
+        // Before 30 s of history exist, the oldest recorded position is replayed.
+        let past = &ticks[(t.step as usize).saturating_sub(150)];
+        assert!(
+            (t.fix_enu - past.truth_enu).norm() < 1e-4,
+            "step {}",
+            t.step
+        );
+        let want = t.clock_true_m + SPEED_OF_LIGHT_M_S * 30.0;
+        assert!((t.fix.clock_bias_m - want).abs() < 1e-2, "step {}", t.step);
+    }
+}
+
+#[test]
 fn same_seed_same_fixes() {
     let a = fly(Some(AttackKind::Drift), &params(), 1.0, 60, 14);
     let b = fly(Some(AttackKind::Drift), &params(), 1.0, 60, 14);

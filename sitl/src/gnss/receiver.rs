@@ -31,9 +31,11 @@ pub const MAX_SATS: usize = 32;
 pub const MAX_ITERATIONS: u32 = 10;
 /// Convergence threshold on ‖ΔP‖ (4-vector, metres).
 pub const CONVERGED_M: f64 = 1e-4;
-/// A state farther than this from the Earth's centre (or a clock bias larger)
-/// counts as divergence, metres.
+/// A position farther than this from the Earth's centre counts as divergence, metres.
 const DIVERGED_M: f64 = 1e9;
+/// A clock bias larger than this (≈ 333 s, room for a 60 s replay delay)
+/// counts as divergence, metres.
+const DIVERGED_CLOCK_M: f64 = 1e11;
 
 /// A position fix with the receiver's diagnostics.
 #[derive(Debug, Clone, PartialEq)]
@@ -190,7 +192,7 @@ impl Receiver {
             iterations += 1;
             if !x.iter().all(|v| v.is_finite())
                 || x.xyz().norm() > DIVERGED_M
-                || x.w.abs() > DIVERGED_M
+                || x.w.abs() > DIVERGED_CLOCK_M
             {
                 return Err(SolveError::Diverged { iterations });
             }
