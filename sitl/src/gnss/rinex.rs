@@ -53,14 +53,41 @@ impl Epoch {
             + self.second
     }
 
-    /// ISO-8601 form in the GPS time scale, e.g. `2005-04-02T00:00:30.000`
-    /// (no zone suffix: GPS time is not UTC).
+    /// ISO-8601 form in the GPS time scale, rounded to the millisecond, e.g.
+    /// `2005-04-02T00:00:30.000` (no zone suffix: GPS time is not UTC).
+    /// Rounding carries into minutes, hours and days (59.9996 s → next minute).
     pub fn iso8601(&self) -> String {
+        let days = days_from_civil(self.year, self.month, self.day);
+        let ms_of_day =
+            ((f64::from(self.hour) * 3_600.0 + f64::from(self.minute) * 60.0 + self.second)
+                * 1_000.0)
+                .round() as i64;
+        let days = days + ms_of_day.div_euclid(86_400_000);
+        let ms = ms_of_day.rem_euclid(86_400_000);
+        let (y, m, d) = civil_from_days(days);
         format!(
-            "{:04}-{:02}-{:02}T{:02}:{:02}:{:06.3}",
-            self.year, self.month, self.day, self.hour, self.minute, self.second
+            "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{:03}",
+            ms / 3_600_000,
+            ms / 60_000 % 60,
+            ms / 1_000 % 60,
+            ms % 1_000
         )
     }
+}
+
+/// Proleptic Gregorian date of a day count since 1970-01-01 (the inverse
+/// of [`days_from_civil`]).
+fn civil_from_days(z: i64) -> (i64, i64, i64) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    (y, m, d)
 }
 
 /// Days since 1970-01-01 of a proleptic Gregorian date (the standard
@@ -658,6 +685,29 @@ mod tests {
         };
         assert_eq!(e.gps_seconds(), 1316.0 * WEEK_S + 518_430.0);
         assert_eq!(e.iso8601(), "2005-04-02T00:00:30.000");
+        let late = Epoch {
+            year: 2004,
+            month: 12,
+            day: 31,
+            hour: 23,
+            minute: 59,
+            second: 59.9996,
+        };
+        assert_eq!(late.iso8601(), "2005-01-01T00:00:00.000");
+        let leap = Epoch {
+            year: 2004,
+            month: 2,
+            day: 29,
+            hour: 0,
+            minute: 59,
+            second: 29.996,
+        };
+        assert_eq!(leap.iso8601(), "2004-02-29T00:59:29.996");
+        for z in [-1000, 0, 12_000, 13_000, 20_000] {
+            let (y, m, d) = civil_from_days(z);
+            let back = days_from_civil(y as i32, m as u32, d as u32);
+            assert_eq!(back, z);
+        }
     }
 
     const OBS: &str =
