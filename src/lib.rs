@@ -9,6 +9,7 @@
 //! - [`train`]: DDPG, replay buffer, noise schedule.
 //! - [`detect`]: BOCPD (Algorithm 1), Page-Hinkley, signal thresholds, LSTM-AE.
 //! - [`link`]: the only code that touches MAVLink types.
+//! - [`plot`]: PNG figures (training curve, q distributions) with an embedded font.
 //! - [`cli`]: the command line (the edge; `anyhow` lives only there).
 
 pub mod agent;
@@ -16,4 +17,5 @@ pub mod cli;
 pub mod detect;
 pub mod link;
 pub mod nn;
+pub mod plot;
 pub mod train;
