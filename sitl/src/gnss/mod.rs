@@ -14,15 +14,22 @@
 //! ```
 
 pub mod constellation;
+pub mod ephemeris;
+pub mod klobuchar;
 pub mod receiver;
+pub mod rinex;
 pub mod spoofer;
+pub mod spp;
 
 pub use constellation::{
     ClockConfig, Constellation, ConstellationConfig, DEFAULT_PSEUDOLITES_ENU_M, Preset,
     ReceiverClock,
 };
 pub use receiver::{Fix, MAX_SATS, Receiver, SolveError};
-pub use spoofer::{AttackKind, AttackParams, SpoofContext, Spoofer};
+pub use spoofer::{
+    AttackKind, AttackParamError, AttackParams, REPLAY_HISTORY, SpoofContext, Spoofer,
+    UnknownAttack,
+};
 
 use crate::rng::{self, Rng};
 use nalgebra::Vector3;
