@@ -120,6 +120,8 @@ pub fn training_curve(
         .x_desc("episode")
         .y_desc("episodic reward")
         .label_style(("sans-serif", 15))
+        .bold_line_style(BLACK.mix(0.12))
+        .light_line_style(BLACK.mix(0.03))
         .draw()
         .map_err(|e| draw_err(path, e))?;
     let band: Vec<(f64, f64)> = roll
@@ -220,6 +222,8 @@ pub fn q_distribution(path: &Path, title: &str, sets: &[(&str, &[f64])]) -> Resu
         .x_desc("critic value q_t = Q(Φ_t, μ(Φ_t))")
         .y_desc("density")
         .label_style(("sans-serif", 15))
+        .bold_line_style(BLACK.mix(0.12))
+        .light_line_style(BLACK.mix(0.03))
         .draw()
         .map_err(|e| draw_err(path, e))?;
     let colours = [BLUE, RED, GREEN, MAGENTA];
@@ -299,6 +303,8 @@ pub fn q_over_time(
         .x_desc("step t (dt = 0.2 s)")
         .y_desc("q_t")
         .label_style(("sans-serif", 15))
+        .bold_line_style(BLACK.mix(0.12))
+        .light_line_style(BLACK.mix(0.03))
         .draw()
         .map_err(|e| draw_err(path, e))?;
     let colours = [BLUE, RED, GREEN, MAGENTA];
@@ -337,7 +343,7 @@ pub fn q_over_time(
     }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::LowerLeft)
+        .position(SeriesLabelPosition::UpperLeft)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK.mix(0.3))
         .label_font(("sans-serif", 14))

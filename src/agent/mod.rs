@@ -1,5 +1,5 @@
 //! The agent: state Φ (eq 9) and reward (eq 10–12) in [`state`], the
-//! environment over the SITL world in [`env`], model files and the per-tick
+//! environment over the SITL world in [`mod@env`], model files and the per-tick
 //! evaluator in [`model`].
 //!
 //! Seed ranges (disjoint, so nothing is evaluated on seeds it was trained or

@@ -7,7 +7,7 @@
 //! gradients: Adam ([`super::Adam`]) and the soft target update
 //! ([`super::soft_update`]) work on those flat slices.
 //!
-//! Batched forward/backward go through [`super::gemm`] (matrixmultiply);
+//! Batched forward/backward go through [`super::gemm()`] (matrixmultiply);
 //! [`Mlp::forward_one`] is the daemon's per-tick path: batch 1, plain loops,
 //! no allocation (buffers live in a preallocated [`Scratch`]).
 //!

@@ -1,0 +1,39 @@
+//! CI's training smoke test: `driftguard train` end to end on a few short
+//! episodes (tiny networks), then the written model loads with the checked
+//! loader and flies. The full 200-episode run is a command (notes/nn.md).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use driftguard::agent::{Model, fly_episode};
+use driftguard::cli::train::{TrainArgs, run};
+use driftguard_sitl::scenario::Scenario;
+
+#[test]
+fn train_writes_a_loadable_model_log_and_figure() {
+    let out = std::env::temp_dir().join(format!("driftguard-train-smoke-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    run(TrainArgs {
+        scenario: None,
+        seed: 3,
+        episodes: 3,
+        random_episodes: 1,
+        hidden: 16,
+        batch_size: 32,
+        calibration_episodes: 1,
+        out: out.clone(),
+        quiet: true,
+    })
+    .unwrap();
+    let model = Model::load(&out).unwrap();
+    assert_eq!(model.meta.hidden, 16);
+    assert_eq!(model.meta.train.episodes, 3);
+    assert!(model.meta.calibration.is_some());
+    let log = std::fs::read_to_string(out.join("training_log.csv")).unwrap();
+    let lines: Vec<&str> = log.lines().collect();
+    assert_eq!(lines[0], "episode,reward,steps,outcome");
+    assert_eq!(lines.len(), 4);
+    let png = std::fs::read(out.join("training.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let rec = fly_episode(&model, &Scenario::paper().unwrap(), None, 42).unwrap();
+    assert_eq!(rec.q.len(), rec.steps);
+    std::fs::remove_dir_all(&out).unwrap();
+}
