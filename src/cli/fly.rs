@@ -144,6 +144,10 @@ pub fn run(args: FlyArgs) -> anyhow::Result<()> {
         let (att_post, att_post_x) = window(&records, onset, end);
         let (nom_pre, _) = window(&nominal, 0, onset);
         let (nom_post, nom_post_x) = window(&nominal, onset, end);
+        // The drift itself: [onset, onset + T_drift).
+        let drift_end = onset + scenario.attack.duration_steps as usize;
+        let (att_drift, _) = window(&records, onset, drift_end);
+        let (nom_drift, _) = window(&nominal, onset, drift_end);
         let name = args.attack.as_deref().unwrap_or("attack");
         crate::plot::q_distribution(
             &dir.join("fig3_q_distribution.png"),
@@ -167,10 +171,15 @@ pub fn run(args: FlyArgs) -> anyhow::Result<()> {
             "episodes": args.episodes,
             "first_seed": args.seed,
             "onset_step": onset,
+            "post_window": "onset to episode end",
             "attacked_pre": att_pre,
             "attacked_post": att_post,
             "nominal_pre": nom_pre,
             "nominal_post": nom_post,
+            "drift_window_steps": [onset, drift_end],
+            "attacked_drift_window": att_drift,
+            "nominal_drift_window": nom_drift,
+            "cohens_d_attacked_drift_window_vs_nominal": cohens_d(&att_drift, &nom_drift),
             "cohens_d_attacked_post_vs_nominal_post": cohens_d(&att_post, &nom_post),
             "cohens_d_attacked_post_vs_attacked_pre": cohens_d(&att_post, &att_pre),
             "attacked_summary": summary,
