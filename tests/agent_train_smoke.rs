@@ -3,8 +3,10 @@
 //! loader and flies. The full 200-episode run is a command (notes/nn.md).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+use driftguard::agent::training::train_agent;
 use driftguard::agent::{Model, fly_episode};
 use driftguard::cli::train::{TrainArgs, run};
+use driftguard::train::{DdpgConfig, TrainConfig};
 use driftguard_sitl::scenario::Scenario;
 
 #[test]
@@ -36,4 +38,34 @@ fn train_writes_a_loadable_model_log_and_figure() {
     let rec = fly_episode(&model, &Scenario::paper().unwrap(), None, 42).unwrap();
     assert_eq!(rec.q.len(), rec.steps);
     std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn training_on_the_world_is_bit_for_bit_deterministic() {
+    let scenario = Scenario::paper().unwrap();
+    let config = |seed| TrainConfig {
+        ddpg: DdpgConfig {
+            hidden: 16,
+            batch_size: 32,
+            ..DdpgConfig::default()
+        },
+        episodes: 2,
+        random_episodes: 1,
+        seed,
+        ..TrainConfig::default()
+    };
+    let bits = |m: &Model| -> Vec<u32> {
+        m.actor
+            .params()
+            .iter()
+            .chain(m.critic.params())
+            .map(|p| p.to_bits())
+            .collect()
+    };
+    let (a, la) = train_agent(&scenario, config(5), "test", |_| {}).unwrap();
+    let (b, lb) = train_agent(&scenario, config(5), "test", |_| {}).unwrap();
+    assert_eq!(bits(&a), bits(&b));
+    assert_eq!(la, lb);
+    let (c, _) = train_agent(&scenario, config(6), "test", |_| {}).unwrap();
+    assert_ne!(bits(&a), bits(&c));
 }

@@ -15,7 +15,8 @@
 //! [`Model::load`] checks, in order: the files exist and parse, the format
 //! version, every expected tensor is present with dtype F32 and the shape the
 //! metadata states (which must itself be the architecture 9 → H → H → 3 /
-//! 12 → H → H → 1), and every value is finite. Each refusal is one line
+//! 12 → H → H → 1), the state scales are positive and finite, the action
+//! bounds are the ones the world decodes with, and every value is finite. Each refusal is one line
 //! naming the file and the field ([`ModelError`]).
 
 use std::path::{Path, PathBuf};
@@ -419,6 +420,32 @@ impl Model {
                 reason: format!(
                     "{}/{}/{}, expected {STATE_DIM}/{ACTION_DIM}/H>0",
                     meta.state_dim, meta.action_dim, meta.hidden
+                ),
+            });
+        }
+        let sc = &meta.state_scale;
+        for (field, v) in [
+            ("state_scale.surface_m", sc.surface_m),
+            ("state_scale.goal_m", sc.goal_m),
+            ("state_scale.obstacle_vel_m_s", sc.obstacle_vel_m_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ModelError::Architecture {
+                    file: meta_file,
+                    field: field.into(),
+                    reason: format!("{v} is not a positive finite scale"),
+                });
+            }
+        }
+        if meta.action_bounds != ActionBounds::default() {
+            // The world decodes actions with fixed bounds (FlowParams::from_action).
+            return Err(ModelError::Architecture {
+                file: meta_file,
+                field: "action_bounds".into(),
+                reason: format!(
+                    "{:?} differ from this build's {:?}",
+                    meta.action_bounds,
+                    ActionBounds::default()
                 ),
             });
         }
