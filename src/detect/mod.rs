@@ -4,13 +4,13 @@
 //! whether it alarms now, and the numbers behind that decision
 //! ([`Diagnostics`]) for the decision log and the GCS plots.
 //!
-//! - `bocpd`: Bayesian online change-point detection on the critic's values
+//! - [`bocpd`]: Bayesian online change-point detection on the critic's values
 //!   q_t, the paper's Algorithm 1 (eq 15–19; Adams & MacKay 2007). Two
 //!   conjugate models: known variance (the paper's) and Normal-Gamma.
 //! - `page_hinkley`: the Page-Hinkley test with River 0.26's semantics.
 //! - `threshold`: the conventional receiver-side detector: χ² residual test
 //!   (RAIM) and a position-innovation gate.
-//! - `special`: ln Γ, the regularized incomplete gamma and the χ² quantile,
+//! - [`special`]: ln Γ, the regularized incomplete gamma and the χ² quantile,
 //!   which the detectors above need.
 //!
 //! Invariants shared by all detectors:
@@ -21,6 +21,11 @@
 //! - `reset` returns the detector to the state it had when it was built.
 //! - No allocation per step once buffers have grown (BOCPD reuses its
 //!   buffers; the others hold only scalars).
+
+pub mod bocpd;
+pub mod special;
+
+pub use bocpd::{Bocpd, GaussianKnownVariance, NormalGamma};
 
 /// What the receiver reports about one GNSS fix, plus the kinematic context
 /// the innovation gate needs. Positions in local ENU metres.
@@ -158,7 +163,6 @@ pub enum DetectError {
 }
 
 /// Check `value` with `ok`, or build the [`DetectError::InvalidParameter`].
-#[allow(dead_code)]
 pub(crate) fn check_param(
     name: &'static str,
     value: f64,
