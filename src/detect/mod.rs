@@ -7,7 +7,7 @@
 //! - [`bocpd`]: Bayesian online change-point detection on the critic's values
 //!   q_t, the paper's Algorithm 1 (eq 15–19; Adams & MacKay 2007). Two
 //!   conjugate models: known variance (the paper's) and Normal-Gamma.
-//! - `page_hinkley`: the Page-Hinkley test with River 0.26's semantics.
+//! - [`page_hinkley`]: the Page-Hinkley test with River 0.26's semantics.
 //! - `threshold`: the conventional receiver-side detector: χ² residual test
 //!   (RAIM) and a position-innovation gate.
 //! - [`special`]: ln Γ, the regularized incomplete gamma and the χ² quantile,
@@ -23,9 +23,11 @@
 //!   buffers; the others hold only scalars).
 
 pub mod bocpd;
+pub mod page_hinkley;
 pub mod special;
 
 pub use bocpd::{Bocpd, GaussianKnownVariance, NormalGamma};
+pub use page_hinkley::{PageHinkley, PhMode};
 
 /// What the receiver reports about one GNSS fix, plus the kinematic context
 /// the innovation gate needs. Positions in local ENU metres.
