@@ -8,7 +8,7 @@
 //!   q_t, the paper's Algorithm 1 (eq 15–19; Adams & MacKay 2007). Two
 //!   conjugate models: known variance (the paper's) and Normal-Gamma.
 //! - [`page_hinkley`]: the Page-Hinkley test with River 0.26's semantics.
-//! - `threshold`: the conventional receiver-side detector: χ² residual test
+//! - [`threshold`]: the conventional receiver-side detector: χ² residual test
 //!   (RAIM) and a position-innovation gate.
 //! - [`special`]: ln Γ, the regularized incomplete gamma and the χ² quantile,
 //!   which the detectors above need.
@@ -25,9 +25,11 @@
 pub mod bocpd;
 pub mod page_hinkley;
 pub mod special;
+pub mod threshold;
 
 pub use bocpd::{Bocpd, GaussianKnownVariance, NormalGamma};
 pub use page_hinkley::{PageHinkley, PhMode};
+pub use threshold::{SignalThreshold, ThresholdConfig};
 
 /// What the receiver reports about one GNSS fix, plus the kinematic context
 /// the innovation gate needs. Positions in local ENU metres.
