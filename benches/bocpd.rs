@@ -1,9 +1,117 @@
-//! Placeholder bench (filled in by its issue).
+//! BOCPD throughput (issue 4's performance target: ≥ 1 M observations/s per
+//! core with pruning).
+//!
+//! Stream: 10⁶ values whose mean switches between 0 and 3 every 500 steps,
+//! unit Gaussian noise (seeded ChaCha8). Model A with μ0 = 0, σ0² = 4,
+//! σ² = 1; H = 1/100; pruning 1e-10. Beside it, in the same run, the same
+//! detector unpruned (O(t) per step) on the first 10⁴ values, and the ratio
+//! of the two throughputs. Before criterion's own measurements, one timed
+//! pass of each prints a summary (throughput, ns per live hypothesis, mean
+//! and largest support) for notes/detect.md.
+//!
+//! Run: `cargo bench --bench bocpd`.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use criterion::{Criterion, criterion_group, criterion_main};
+use driftguard::detect::bocpd::{Bocpd, BocpdConfig, GaussianKnownVariance};
+use driftguard_sitl::rng;
+use std::hint::black_box;
+use std::time::Instant;
+
+const N: usize = 1_000_000;
+const N_UNPRUNED: usize = 10_000;
+
+fn stream() -> Vec<f64> {
+    let mut r = rng::seeded(4);
+    (0..N)
+        .map(|i| {
+            let mean = if (i / 500) % 2 == 0 { 0.0 } else { 3.0 };
+            mean + rng::gaussian(&mut r)
+        })
+        .collect()
+}
+
+fn detector(prune: f64) -> Bocpd<GaussianKnownVariance> {
+    let model = GaussianKnownVariance::new(0.0, 4.0, 1.0).unwrap();
+    let cfg = BocpdConfig {
+        hazard: 0.01,
+        prune,
+        ..BocpdConfig::default()
+    };
+    Bocpd::new(model, cfg).unwrap()
+}
+
+/// Run the detector over `xs`; returns (sum of support, largest support, sum of MAPs).
+fn run(d: &mut Bocpd<GaussianKnownVariance>, xs: &[f64]) -> (u64, usize, u64) {
+    let mut total = 0u64;
+    let mut most = 0usize;
+    let mut maps = 0u64;
+    for &x in xs {
+        maps += d.observe(x).unwrap();
+        let s = d.support();
+        total += s as u64;
+        most = most.max(s);
+    }
+    (total, most, maps)
+}
+
+fn summary(xs: &[f64]) {
+    let mut d = detector(1e-10);
+    let t0 = Instant::now();
+    let (total, most, maps) = run(&mut d, xs);
+    let pruned_s = t0.elapsed().as_secs_f64();
+    let mean_support = total as f64 / xs.len() as f64;
+    let pruned_rate = xs.len() as f64 / pruned_s;
+
+    let mut u = detector(0.0);
+    let t0 = Instant::now();
+    let (utotal, _, umaps) = run(&mut u, &xs[..N_UNPRUNED]);
+    let unpruned_s = t0.elapsed().as_secs_f64();
+    let unpruned_rate = N_UNPRUNED as f64 / unpruned_s;
+    black_box((maps, umaps));
+    println!(
+        "bocpd pruned 1e-10, {} obs: {:.3} s, {:.3} M obs/s, {:.1} ns/obs, \
+         {:.2} ns per live hypothesis, support mean {:.1} max {}",
+        xs.len(),
+        pruned_s,
+        pruned_rate / 1e6,
+        pruned_s / xs.len() as f64 * 1e9,
+        pruned_s / total as f64 * 1e9,
+        mean_support,
+        most
+    );
+    println!(
+        "bocpd unpruned, first {} obs: {:.3} s, {:.4} M obs/s, {:.1} us/obs, \
+         {:.2} ns per hypothesis; pruned/unpruned throughput ratio {:.1}",
+        N_UNPRUNED,
+        unpruned_s,
+        unpruned_rate / 1e6,
+        unpruned_s / N_UNPRUNED as f64 * 1e6,
+        unpruned_s / utotal as f64 * 1e9,
+        pruned_rate / unpruned_rate
+    );
+}
 
 fn bench(c: &mut Criterion) {
-    c.bench_function("placeholder", |b| b.iter(|| 1 + 1));
+    let xs = stream();
+    summary(&xs);
+    let mut g = c.benchmark_group("bocpd");
+    g.sample_size(10);
+    g.throughput(criterion::Throughput::Elements(N as u64));
+    g.bench_function("pruned_1e-10_1e6_obs", |b| {
+        b.iter(|| {
+            let mut d = detector(1e-10);
+            black_box(run(&mut d, black_box(&xs)))
+        })
+    });
+    g.throughput(criterion::Throughput::Elements(N_UNPRUNED as u64));
+    g.bench_function("unpruned_1e4_obs", |b| {
+        b.iter(|| {
+            let mut d = detector(0.0);
+            black_box(run(&mut d, black_box(&xs[..N_UNPRUNED])))
+        })
+    });
+    g.finish();
 }
 
 criterion_group!(benches, bench);

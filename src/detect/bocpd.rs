@@ -57,6 +57,7 @@
 //! Buffers are reused: after the support has reached its largest size, a step
 //! allocates nothing.
 
+use super::special::exp_nonpos;
 use super::{DetectError, Detector, Diagnostics, Sample, SkipReason, Verdict, check_param};
 use std::f64::consts::PI;
 
@@ -64,9 +65,12 @@ use std::f64::consts::PI;
 /// predictive log-density of the next value, and the update by one value.
 pub trait ConjugateModel: Clone {
     /// Sufficient statistics of one run (plus cached predictive constants).
-    type Stats: Copy + std::fmt::Debug;
+    type Stats: Copy + std::fmt::Debug + PartialEq;
     /// The statistics of an empty run (the prior).
     fn prior(&self) -> Self::Stats;
+    /// Called once per step, before any predictive, with the longest run
+    /// length alive: lets a model extend constants it caches per run length.
+    fn prepare(&mut self, _longest_run: u64) {}
     /// ln p(x | the run's statistics).
     fn log_predictive(&self, stats: &Self::Stats, x: f64) -> f64;
     /// Add x to the run.
@@ -75,14 +79,18 @@ pub trait ConjugateModel: Clone {
 
 /// Model A: known observation variance σ², Gaussian prior N(μ0, σ0²) on the
 /// mean; predictive N(μ_n, σ² + σ_n²).
-#[derive(Debug, Clone, Copy, PartialEq)]
+///
+/// The predictive variance depends on the run's count n only, not on its
+/// data, so its constants (−½ ln(2π(σ² + σ_n²)), 1/(2(σ² + σ_n²)) and the
+/// update gain) are cached per n in a table that grows with the longest run
+/// alive (bounded by pruning): no logarithm per hypothesis per step.
+#[derive(Debug, Clone)]
 pub struct GaussianKnownVariance {
-    /// Prior mean of the segment mean, μ0.
-    pub mu0: f64,
-    /// Prior variance of the segment mean, σ0².
-    pub var0: f64,
-    /// Known observation variance, σ².
-    pub obs_var: f64,
+    mu0: f64,
+    var0: f64,
+    obs_var: f64,
+    /// Per count n: [log_norm, inv_two_var, gain] (see [`GaussianKnownVariance::constants`]).
+    table: Vec<[f64; 3]>,
 }
 
 /// Per-run statistics of [`GaussianKnownVariance`].
@@ -90,12 +98,8 @@ pub struct GaussianKnownVariance {
 pub struct GaussianStats {
     /// Posterior mean of the segment mean, μ_n.
     pub mean: f64,
-    /// Posterior precision of the segment mean, 1/σ_n².
-    pub precision: f64,
-    /// Cached −½ ln(2π (σ² + σ_n²)).
-    log_norm: f64,
-    /// Cached 1 / (2 (σ² + σ_n²)).
-    inv_two_var: f64,
+    /// Values in the run, n.
+    pub n: usize,
 }
 
 impl GaussianKnownVariance {
@@ -117,16 +121,48 @@ impl GaussianKnownVariance {
             obs_var.is_finite() && obs_var > 0.0,
             "must be finite and > 0",
         )?;
-        Ok(Self { mu0, var0, obs_var })
+        Ok(Self {
+            mu0,
+            var0,
+            obs_var,
+            table: Vec::new(),
+        })
     }
 
-    fn stats(&self, mean: f64, precision: f64) -> GaussianStats {
-        let var = self.obs_var + 1.0 / precision;
-        GaussianStats {
-            mean,
-            precision,
-            log_norm: -0.5 * (2.0 * PI * var).ln(),
-            inv_two_var: 0.5 / var,
+    /// Prior mean μ0.
+    pub fn mu0(&self) -> f64 {
+        self.mu0
+    }
+
+    /// Prior variance σ0².
+    pub fn var0(&self) -> f64 {
+        self.var0
+    }
+
+    /// Observation variance σ².
+    pub fn obs_var(&self) -> f64 {
+        self.obs_var
+    }
+
+    /// The constants of a run holding n values: with 1/σ_n² = 1/σ0² + n/σ²,
+    /// [−½ ln(2π(σ² + σ_n²)), 1/(2(σ² + σ_n²)), (1/σ²)/(1/σ0² + (n+1)/σ²)];
+    /// the last is the gain of the update μ_{n+1} = μ_n + gain·(x − μ_n).
+    pub fn constants(&self, n: usize) -> [f64; 3] {
+        let obs_prec = 1.0 / self.obs_var;
+        let prec = 1.0 / self.var0 + n as f64 * obs_prec;
+        let var = self.obs_var + 1.0 / prec;
+        [
+            -0.5 * (2.0 * PI * var).ln(),
+            0.5 / var,
+            obs_prec / (prec + obs_prec),
+        ]
+    }
+
+    #[inline]
+    fn lookup(&self, n: usize) -> [f64; 3] {
+        match self.table.get(n) {
+            Some(c) => *c,
+            None => self.constants(n),
         }
     }
 }
@@ -135,21 +171,34 @@ impl ConjugateModel for GaussianKnownVariance {
     type Stats = GaussianStats;
 
     fn prior(&self) -> GaussianStats {
-        self.stats(self.mu0, 1.0 / self.var0)
+        GaussianStats {
+            mean: self.mu0,
+            n: 0,
+        }
+    }
+
+    fn prepare(&mut self, longest_run: u64) {
+        let need = usize::try_from(longest_run)
+            .unwrap_or(usize::MAX)
+            .saturating_add(1);
+        while self.table.len() < need {
+            let c = self.constants(self.table.len());
+            self.table.push(c);
+        }
     }
 
     #[inline]
     fn log_predictive(&self, s: &GaussianStats, x: f64) -> f64 {
+        let [log_norm, inv_two_var, _] = self.lookup(s.n);
         let d = x - s.mean;
-        s.log_norm - d * d * s.inv_two_var
+        log_norm - d * d * inv_two_var
     }
 
     #[inline]
     fn update(&self, s: &mut GaussianStats, x: f64) {
-        let obs_prec = 1.0 / self.obs_var;
-        let precision = s.precision + obs_prec;
-        let mean = (s.mean * s.precision + x * obs_prec) / precision;
-        *s = self.stats(mean, precision);
+        let [_, _, gain] = self.lookup(s.n);
+        s.mean += gain * (x - s.mean);
+        s.n += 1;
     }
 }
 
@@ -382,6 +431,8 @@ impl<M: ConjugateModel> Bocpd<M> {
             return None;
         }
         let n = self.begin.len();
+        let longest = self.begin.first().map_or(0, |b| self.t - b);
+        self.model.prepare(longest);
         self.scratch.clear();
         self.scratch.resize(n, 0.0);
         // Pass 1: the joint a_l = ln P(l_{t−1} = l) + ln p(x | run l), and its max.
@@ -401,7 +452,18 @@ impl<M: ConjugateModel> Bocpd<M> {
             return None;
         }
         // Pass 2: ln S = logsumexp a_l.
-        let sum: f64 = self.scratch.iter().map(|a| (a - max).exp()).sum();
+        // Four accumulators so the exponentials pipeline (and vectorise).
+        let mut acc = [0.0_f64; 4];
+        let mut chunks = self.scratch.chunks_exact(4);
+        for c in &mut chunks {
+            for (s, a) in acc.iter_mut().zip(c) {
+                *s += exp_nonpos(a - max);
+            }
+        }
+        let mut sum = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+        for a in chunks.remainder() {
+            sum += exp_nonpos(a - max);
+        }
         let shift = max + sum.ln() - self.log_1mh;
         // Pass 3: growth probabilities, statistics update, pruning (in place,
         // order kept) and the MAP. The newest kept hypothesis wins ties.
@@ -706,7 +768,7 @@ mod tests {
         for seed in 0..10 {
             let xs = series(200 + seed, 400);
             let model = GaussianKnownVariance::new(0.0, 4.0, 1.0).unwrap();
-            let mut full = Bocpd::new(model, unpruned(0.01)).unwrap();
+            let mut full = Bocpd::new(model.clone(), unpruned(0.01)).unwrap();
             let mut pruned = Bocpd::new(model, BocpdConfig::default()).unwrap();
             let mut ever_pruned = false;
             let mut worst = 0.0_f64;
@@ -827,7 +889,7 @@ mod tests {
                 ..BocpdConfig::default()
             };
             assert!(matches!(
-                Bocpd::new(model, cfg),
+                Bocpd::new(model.clone(), cfg),
                 Err(DetectError::InvalidParameter { name: "hazard", .. })
             ));
         }

@@ -14,6 +14,11 @@
 //!   e^{−x} x^a / Γ(a) · 1/(x + 1 − a − 1·(1−a)/(x + 3 − a − …)) evaluated with
 //!   the modified Lentz method otherwise (Numerical Recipes §6.2; Abramowitz &
 //!   Stegun 6.5.29 and 6.5.31).
+//! - e^x for x ≤ 0 ([`exp_nonpos`], the inner loop of BOCPD's log-sum-exp):
+//!   Cody–Waite reduction x = k ln 2 + r with |r| ≤ ln 2 / 2 (ln 2 split in
+//!   the two fdlibm constants), e^r by its Taylor series to degree 13
+//!   (truncation below 5e-18 relative), 2^k assembled in the exponent bits.
+//!   Branch-free so the compiler can unroll and vectorise the loop.
 //! - The χ² quantile: χ²_k has CDF P(k/2, x/2), so the upper-tail quantile
 //!   x with Pr(χ²_k > x) = p solves Q(k/2, x/2) = p; solved by bracketing and
 //!   bisection (Q is strictly decreasing in x) to f64 resolution, then one
@@ -57,6 +62,41 @@ pub fn ln_gamma(x: f64) -> f64 {
     }
     let t = z + LANCZOS_G + 0.5;
     0.5 * (2.0 * PI).ln() + (z + 0.5) * t.ln() - t + sum.ln()
+}
+
+/// e^x for x ≤ 0, within a few ulp of `f64::exp`; inputs below −708 give
+/// e^{−708} ≈ 3e−308 instead of a subnormal or zero (BOCPD only sums these
+/// against a term equal to 1, so that is immaterial). Positive inputs are
+/// not supported (the result is wrong for x > 709).
+#[inline]
+pub fn exp_nonpos(x: f64) -> f64 {
+    // fdlibm's split of ln 2: ln2_hi has 32 trailing zero bits, so k·ln2_hi is exact.
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+    // 1.5 · 2^52: adding it rounds to an integer held in the low mantissa bits.
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    let x = x.max(-708.0);
+    let t = x * std::f64::consts::LOG2_E + MAGIC;
+    let k = t - MAGIC;
+    let r = (x - k * LN2_HI) - k * LN2_LO;
+    // Taylor coefficients 1/n!, n = 13 down to 1.
+    let mut p = 1.0 / 6_227_020_800.0;
+    p = p * r + 1.0 / 479_001_600.0;
+    p = p * r + 1.0 / 39_916_800.0;
+    p = p * r + 1.0 / 3_628_800.0;
+    p = p * r + 1.0 / 362_880.0;
+    p = p * r + 1.0 / 40_320.0;
+    p = p * r + 1.0 / 5_040.0;
+    p = p * r + 1.0 / 720.0;
+    p = p * r + 1.0 / 120.0;
+    p = p * r + 1.0 / 24.0;
+    p = p * r + 1.0 / 6.0;
+    p = p * r + 0.5;
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    // The low 12 bits of t's bits hold k (two's complement); k + 1023 ∈ [2, 1023].
+    let scale = f64::from_bits(t.to_bits().wrapping_add(1023) << 52);
+    p * scale
 }
 
 const EPS: f64 = 1e-16;
@@ -228,6 +268,30 @@ mod tests {
             );
         }
         assert_eq!(ln_gamma(0.0), f64::INFINITY);
+    }
+
+    #[test]
+    fn exp_nonpos_matches_std() {
+        let mut worst = 0.0_f64;
+        let mut x = 0.0_f64;
+        while x > -707.0 {
+            worst = worst.max(rel(exp_nonpos(x), x.exp()));
+            x -= 0.013_7;
+        }
+        for &x in &[
+            0.0,
+            -1e-300,
+            -0.5 * std::f64::consts::LN_2,
+            -1.0,
+            -30.0,
+            -700.0,
+        ] {
+            worst = worst.max(rel(exp_nonpos(x), x.exp()));
+        }
+        assert!(worst < 1e-15, "worst relative error {worst:e}");
+        assert_eq!(exp_nonpos(0.0), 1.0);
+        assert!(exp_nonpos(-1e6) > 0.0 && exp_nonpos(-1e6) < 1e-300);
+        assert!(exp_nonpos(f64::NEG_INFINITY) < 1e-300);
     }
 
     #[test]
