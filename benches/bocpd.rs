@@ -55,25 +55,50 @@ fn run(d: &mut Bocpd<GaussianKnownVariance>, xs: &[f64]) -> (u64, usize, u64) {
     (total, most, maps)
 }
 
+/// This thread's on-CPU time in seconds (Linux `/proc/thread-self/schedstat`,
+/// first field, ns), so the figures mean "per core" even on a loaded box.
+fn cpu_s() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: u64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns as f64 * 1e-9)
+}
+
+/// (wall seconds, on-CPU seconds if known) of `f`.
+fn timed<T>(f: impl FnOnce() -> T) -> (T, f64, Option<f64>) {
+    let c0 = cpu_s();
+    let t0 = Instant::now();
+    let out = f();
+    let wall = t0.elapsed().as_secs_f64();
+    let cpu = match (c0, cpu_s()) {
+        (Some(a), Some(b)) => Some(b - a),
+        _ => None,
+    };
+    (out, wall, cpu)
+}
+
 fn summary(xs: &[f64]) {
     let mut d = detector(1e-10);
-    let t0 = Instant::now();
-    let (total, most, maps) = run(&mut d, xs);
-    let pruned_s = t0.elapsed().as_secs_f64();
+    let ((total, most, maps), wall, cpu) = timed(|| run(&mut d, xs));
+    let pruned_s = cpu.unwrap_or(wall);
     let mean_support = total as f64 / xs.len() as f64;
     let pruned_rate = xs.len() as f64 / pruned_s;
 
     let mut u = detector(0.0);
-    let t0 = Instant::now();
-    let (utotal, _, umaps) = run(&mut u, &xs[..N_UNPRUNED]);
-    let unpruned_s = t0.elapsed().as_secs_f64();
+    let ((utotal, _, umaps), uwall, ucpu) = timed(|| run(&mut u, &xs[..N_UNPRUNED]));
+    let unpruned_s = ucpu.unwrap_or(uwall);
     let unpruned_rate = N_UNPRUNED as f64 / unpruned_s;
     black_box((maps, umaps));
+    let basis = if cpu.is_some() {
+        "on-CPU time"
+    } else {
+        "wall time"
+    };
     println!(
-        "bocpd pruned 1e-10, {} obs: {:.3} s, {:.3} M obs/s, {:.1} ns/obs, \
-         {:.2} ns per live hypothesis, support mean {:.1} max {}",
+        "bocpd pruned 1e-10, {} obs: {:.3} s {basis} ({:.3} s wall), {:.3} M obs/s, \
+         {:.1} ns/obs, {:.2} ns per live hypothesis, support mean {:.1} max {}",
         xs.len(),
         pruned_s,
+        wall,
         pruned_rate / 1e6,
         pruned_s / xs.len() as f64 * 1e9,
         pruned_s / total as f64 * 1e9,
@@ -81,10 +106,11 @@ fn summary(xs: &[f64]) {
         most
     );
     println!(
-        "bocpd unpruned, first {} obs: {:.3} s, {:.4} M obs/s, {:.1} us/obs, \
-         {:.2} ns per hypothesis; pruned/unpruned throughput ratio {:.1}",
+        "bocpd unpruned, first {} obs: {:.3} s {basis} ({:.3} s wall), {:.4} M obs/s, \
+         {:.1} us/obs, {:.2} ns per hypothesis; pruned/unpruned throughput ratio {:.1}",
         N_UNPRUNED,
         unpruned_s,
+        uwall,
         unpruned_rate / 1e6,
         unpruned_s / N_UNPRUNED as f64 * 1e6,
         unpruned_s / utotal as f64 * 1e9,

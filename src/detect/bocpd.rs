@@ -339,6 +339,10 @@ pub struct Bocpd<M: ConjugateModel> {
     stats: Vec<M::Stats>,
     /// Scratch: the joint a_l of the step being computed.
     scratch: Vec<f64>,
+    /// Entries before `head` are dead (pruned as a prefix, the common case:
+    /// old runs dying after a change); they are dropped in bulk once they
+    /// outnumber the live ones, so a prefix prune costs no memmove per step.
+    head: usize,
     /// Index (into the vectors) of the MAP hypothesis.
     map_index: usize,
 }
@@ -379,6 +383,7 @@ impl<M: ConjugateModel> Bocpd<M> {
             log_prob: Vec::new(),
             stats: Vec::new(),
             scratch: Vec::new(),
+            head: 0,
             map_index: 0,
         };
         d.reset();
@@ -402,7 +407,7 @@ impl<M: ConjugateModel> Bocpd<M> {
 
     /// Number of run-length hypotheses currently kept.
     pub fn support(&self) -> usize {
-        self.begin.len()
+        self.begin.len() - self.head
     }
 
     /// The most probable run length l̂_t (ties to the shortest).
@@ -417,87 +422,133 @@ impl<M: ConjugateModel> Bocpd<M> {
 
     /// The kept posterior as (run length, ln probability), shortest run first.
     pub fn posterior(&self) -> impl Iterator<Item = (u64, f64)> + '_ {
-        self.begin
+        let h = self.head;
+        self.begin[h..]
             .iter()
-            .zip(self.log_prob.iter())
+            .zip(self.log_prob[h..].iter())
             .rev()
             .map(|(b, lp)| (self.t - b, *lp))
     }
 
     /// Consume one value and return l̂_t. A non-finite `x` is ignored
-    /// (state unchanged) and `None` returned.
+    /// (state unchanged) and `None` returned; so is an `x` to which every
+    /// hypothesis gives zero density.
     pub fn observe(&mut self, x: f64) -> Option<u64> {
         if !x.is_finite() {
             return None;
         }
-        let n = self.begin.len();
-        let longest = self.begin.first().map_or(0, |b| self.t - b);
+        let h = self.head;
+        let longest = self.begin.get(h).map_or(0, |b| self.t - b);
         self.model.prepare(longest);
+        let n = self.begin.len() - h;
         self.scratch.clear();
         self.scratch.resize(n, 0.0);
+        let model = &self.model;
+        let log_prob = &mut self.log_prob[h..];
+        let stats = &mut self.stats[h..];
+        let scratch = &mut self.scratch[..];
+
         // Pass 1: the joint a_l = ln P(l_{t−1} = l) + ln p(x | run l), and its max.
         let mut max = f64::NEG_INFINITY;
-        for ((a, lp), s) in self
-            .scratch
-            .iter_mut()
-            .zip(self.log_prob.iter())
-            .zip(self.stats.iter())
-        {
-            *a = lp + self.model.log_predictive(s, x);
-            max = max.max(*a);
+        for ((a, lp), s) in scratch.iter_mut().zip(log_prob.iter()).zip(stats.iter()) {
+            let v = lp + model.log_predictive(s, x);
+            *a = v;
+            if v > max {
+                max = v;
+            }
         }
-        if !max.is_finite() {
-            // Every hypothesis gives x zero density (or the state is broken):
-            // nothing sensible to learn from x, keep the state as it is.
-            return None;
-        }
-        // Pass 2: ln S = logsumexp a_l.
-        // Four accumulators so the exponentials pipeline (and vectorise).
-        let mut acc = [0.0_f64; 4];
-        let mut chunks = self.scratch.chunks_exact(4);
+        // Pass 2: ln S = logsumexp a_l. Eight accumulators so the
+        // exponentials pipeline (and vectorise).
+        let mut acc = [0.0_f64; 8];
+        let mut chunks = scratch.chunks_exact(8);
         for c in &mut chunks {
             for (s, a) in acc.iter_mut().zip(c) {
                 *s += exp_nonpos(a - max);
             }
         }
-        let mut sum = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+        let mut sum = acc.iter().sum::<f64>();
         for a in chunks.remainder() {
             sum += exp_nonpos(a - max);
         }
+        if !(max.is_finite() && sum.is_finite() && sum >= 1.0) {
+            // Every hypothesis gives x zero density, or a NaN crept in:
+            // nothing sensible to learn from x, keep the state as it is.
+            return None;
+        }
         let shift = max + sum.ln() - self.log_1mh;
-        // Pass 3: growth probabilities, statistics update, pruning (in place,
-        // order kept) and the MAP. The newest kept hypothesis wins ties.
-        let mut kept = 0;
+
+        // Pass 3: growth probabilities (eq 19), statistics update (eq 17),
+        // the MAP (newest wins ties) and what pruning would drop.
+        let log_prune = self.log_prune;
         let mut best = f64::NEG_INFINITY;
         let mut best_i = 0;
-        for i in 0..n {
-            let lp = self.scratch[i] - shift;
-            if lp < self.log_prune && self.scratch[i] != max {
-                continue;
+        let mut prunable = 0usize;
+        let mut lead = 0usize;
+        for (i, ((lp, s), a)) in log_prob
+            .iter_mut()
+            .zip(stats.iter_mut())
+            .zip(scratch.iter())
+            .enumerate()
+        {
+            let v = a - shift;
+            *lp = v;
+            model.update(s, x);
+            if v >= best {
+                best = v;
+                best_i = i;
             }
-            let mut s = self.stats[i];
-            self.model.update(&mut s, x);
-            self.stats[kept] = s;
-            self.begin[kept] = self.begin[i];
-            self.log_prob[kept] = lp;
-            if lp >= best {
-                best = lp;
-                best_i = kept;
-            }
-            kept += 1;
+            let p = v < log_prune;
+            prunable += usize::from(p);
+            lead += usize::from(p && lead == i);
         }
-        self.stats.truncate(kept);
-        self.begin.truncate(kept);
-        self.log_prob.truncate(kept);
+        // The MAP hypothesis is never pruned.
+        if best < log_prune {
+            prunable -= 1;
+            lead = lead.min(best_i);
+        }
+        let mut map = h + best_i;
+        if prunable == lead {
+            // Only a prefix dies: move the head.
+            self.head += lead;
+        } else {
+            // General case: compact the live entries to the front.
+            let mut w = 0;
+            for i in h..self.begin.len() {
+                let keep = self.log_prob[i] >= log_prune || i == h + best_i;
+                if keep {
+                    if i == h + best_i {
+                        map = w;
+                    }
+                    self.begin[w] = self.begin[i];
+                    self.log_prob[w] = self.log_prob[i];
+                    self.stats[w] = self.stats[i];
+                    w += 1;
+                }
+            }
+            self.begin.truncate(w);
+            self.log_prob.truncate(w);
+            self.stats.truncate(w);
+            self.head = 0;
+        }
+        // Drop a dead prefix in bulk once it outnumbers the live entries.
+        let live = self.begin.len() - self.head;
+        if self.head >= 64 && self.head >= live {
+            let k = self.head;
+            self.begin.drain(..k);
+            self.log_prob.drain(..k);
+            self.stats.drain(..k);
+            self.head = 0;
+            map -= k;
+        }
         self.t += 1;
         // The new run: probability H, the prior's statistics.
         self.begin.push(self.t);
         self.log_prob.push(self.log_h);
         self.stats.push(self.model.prior());
         if self.log_h >= best {
-            best_i = kept;
+            map = self.begin.len() - 1;
         }
-        self.map_index = best_i;
+        self.map_index = map;
         if let Some(cap) = self.cfg.max_support {
             self.merge_tail(cap);
         }
@@ -506,10 +557,16 @@ impl<M: ConjugateModel> Bocpd<M> {
 
     /// The last-resort guard: fold the longest runs into the longest kept one.
     fn merge_tail(&mut self, cap: usize) {
-        let n = self.begin.len();
-        if n <= cap {
+        if self.support() <= cap {
             return;
         }
+        // Drop the dead prefix first so the live entries start at 0.
+        let h = self.head;
+        self.begin.drain(..h);
+        self.log_prob.drain(..h);
+        self.stats.drain(..h);
+        self.head = 0;
+        let n = self.begin.len();
         let k = n - cap; // entries 0..k are merged into entry k
         let max = self.log_prob[..=k]
             .iter()
@@ -554,6 +611,7 @@ impl<M: ConjugateModel> Detector for Bocpd<M> {
 
     fn reset(&mut self) {
         self.t = 0;
+        self.head = 0;
         self.begin.clear();
         self.log_prob.clear();
         self.stats.clear();
@@ -817,6 +875,53 @@ mod tests {
             // Measured: worst total variation 4e-8..1.7e-7 over these seeds.
             assert!(worst < 1e-6, "seed {seed}: total variation {worst}");
         }
+    }
+
+    /// A plain pruned BOCPD (one Vec of hypotheses, `retain`), to check the
+    /// detector's bookkeeping (dead prefix, bulk drops, compaction) on a long
+    /// stream where all of it happens.
+    #[test]
+    fn pruned_bookkeeping_matches_a_plain_implementation() {
+        let model = GaussianKnownVariance::new(0.0, 4.0, 1.0).unwrap();
+        let mut d = Bocpd::new(model.clone(), BocpdConfig::default()).unwrap();
+        let (log_h, log_1mh, log_prune) = (0.01_f64.ln(), (-0.01_f64).ln_1p(), 1e-10_f64.ln());
+        // (run length, ln p, stats), shortest first.
+        let mut plain = vec![(0u64, 0.0_f64, model.prior())];
+        let mut r = rng::seeded(11);
+        for i in 0..6000usize {
+            // Switches every 500 steps, and a burst of outliers now and then
+            // so that runs die in the middle too (not only as a prefix).
+            let mut x = if (i / 500) % 2 == 0 { 0.0 } else { 3.0 } + rng::gaussian(&mut r);
+            if i % 777 == 5 {
+                x += 8.0;
+            }
+            d.observe(x).unwrap();
+            let a: Vec<f64> = plain
+                .iter()
+                .map(|(_, lp, s)| lp + model.log_predictive(s, x))
+                .collect();
+            let m = a.iter().fold(f64::NEG_INFINITY, |m, &v| m.max(v));
+            let ln_s = m + a.iter().map(|v| (v - m).exp()).sum::<f64>().ln();
+            let best = a.iter().fold(f64::NEG_INFINITY, |m, &v| m.max(v)) - ln_s + log_1mh;
+            let mut next = vec![(0u64, log_h, model.prior())];
+            for ((l, _, s), ai) in plain.iter().zip(&a) {
+                let v = ai - ln_s + log_1mh;
+                if v >= log_prune || v == best {
+                    let mut s = *s;
+                    model.update(&mut s, x);
+                    next.push((l + 1, v, s));
+                }
+            }
+            plain = next;
+            let got: Vec<(u64, f64)> = d.posterior().collect();
+            assert_eq!(got.len(), plain.len(), "support at step {}", i + 1);
+            for ((l, lp), (pl, plp, _)) in got.iter().zip(&plain) {
+                assert_eq!(l, pl);
+                assert!((lp - plp).abs() < 1e-9, "step {} run {l}", i + 1);
+            }
+        }
+        assert!(d.support() < 600);
+        assert!(d.begin.len() < 2 * d.support() + 64 + 1);
     }
 
     #[test]

@@ -79,21 +79,39 @@ pub fn exp_nonpos(x: f64) -> f64 {
     let t = x * std::f64::consts::LOG2_E + MAGIC;
     let k = t - MAGIC;
     let r = (x - k * LN2_HI) - k * LN2_LO;
-    // Taylor coefficients 1/n!, n = 13 down to 1.
-    let mut p = 1.0 / 6_227_020_800.0;
-    p = p * r + 1.0 / 479_001_600.0;
-    p = p * r + 1.0 / 39_916_800.0;
-    p = p * r + 1.0 / 3_628_800.0;
-    p = p * r + 1.0 / 362_880.0;
-    p = p * r + 1.0 / 40_320.0;
-    p = p * r + 1.0 / 5_040.0;
-    p = p * r + 1.0 / 720.0;
-    p = p * r + 1.0 / 120.0;
-    p = p * r + 1.0 / 24.0;
-    p = p * r + 1.0 / 6.0;
-    p = p * r + 0.5;
-    p = p * r + 1.0;
-    p = p * r + 1.0;
+    // Taylor coefficients c_n = 1/n!, summed by Estrin's scheme (pairs, then
+    // powers r², r⁴, r⁸) for a short dependency chain.
+    const C: [f64; 14] = [
+        1.0,
+        1.0,
+        0.5,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 6_227_020_800.0,
+    ];
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let r8 = r4 * r4;
+    let p01 = C[0] + C[1] * r;
+    let p23 = C[2] + C[3] * r;
+    let p45 = C[4] + C[5] * r;
+    let p67 = C[6] + C[7] * r;
+    let p89 = C[8] + C[9] * r;
+    let p1011 = C[10] + C[11] * r;
+    let p1213 = C[12] + C[13] * r;
+    let p0_3 = p01 + r2 * p23;
+    let p4_7 = p45 + r2 * p67;
+    let p8_11 = p89 + r2 * p1011;
+    let p8_13 = p8_11 + r4 * p1213;
+    let p = (p0_3 + r4 * p4_7) + r8 * p8_13;
     // The low 12 bits of t's bits hold k (two's complement); k + 1023 ∈ [2, 1023].
     let scale = f64::from_bits(t.to_bits().wrapping_add(1023) << 52);
     p * scale
