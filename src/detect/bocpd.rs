@@ -93,13 +93,17 @@ pub struct GaussianKnownVariance {
     table: Vec<[f64; 3]>,
 }
 
-/// Per-run statistics of [`GaussianKnownVariance`].
+/// Per-run statistics of [`GaussianKnownVariance`], with the run's row of
+/// the constants table copied in (so the predictive pass reads memory
+/// sequentially).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GaussianStats {
     /// Posterior mean of the segment mean, μ_n.
     pub mean: f64,
     /// Values in the run, n.
     pub n: usize,
+    /// [`GaussianKnownVariance::constants`] of n.
+    consts: [f64; 3],
 }
 
 impl GaussianKnownVariance {
@@ -174,13 +178,14 @@ impl ConjugateModel for GaussianKnownVariance {
         GaussianStats {
             mean: self.mu0,
             n: 0,
+            consts: self.lookup(0),
         }
     }
 
     fn prepare(&mut self, longest_run: u64) {
         let need = usize::try_from(longest_run)
             .unwrap_or(usize::MAX)
-            .saturating_add(1);
+            .saturating_add(2);
         while self.table.len() < need {
             let c = self.constants(self.table.len());
             self.table.push(c);
@@ -189,16 +194,16 @@ impl ConjugateModel for GaussianKnownVariance {
 
     #[inline]
     fn log_predictive(&self, s: &GaussianStats, x: f64) -> f64 {
-        let [log_norm, inv_two_var, _] = self.lookup(s.n);
+        let [log_norm, inv_two_var, _] = s.consts;
         let d = x - s.mean;
         log_norm - d * d * inv_two_var
     }
 
     #[inline]
     fn update(&self, s: &mut GaussianStats, x: f64) {
-        let [_, _, gain] = self.lookup(s.n);
-        s.mean += gain * (x - s.mean);
+        s.mean += s.consts[2] * (x - s.mean);
         s.n += 1;
+        s.consts = self.lookup(s.n);
     }
 }
 
