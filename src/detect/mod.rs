@@ -10,6 +10,8 @@
 //! - [`page_hinkley`]: the Page-Hinkley test with River 0.26's semantics.
 //! - [`threshold`]: the conventional receiver-side detector: χ² residual test
 //!   (RAIM) and a position-innovation gate.
+//! - [`lstm_ae`]: the semi-supervised LSTM encoder–decoder (Malhotra et al.),
+//!   trained on nominal q windows, alarming on reconstruction error.
 //! - [`special`]: ln Γ, the regularized incomplete gamma and the χ² quantile,
 //!   which the detectors above need.
 //!
@@ -23,6 +25,7 @@
 //!   buffers; the others hold only scalars).
 
 pub mod bocpd;
+pub mod lstm_ae;
 pub mod page_hinkley;
 pub mod special;
 pub mod threshold;
@@ -116,6 +119,14 @@ pub enum Diagnostics {
         chi2_alarm: bool,
         /// Whether the innovation gate fired.
         innovation_alarm: bool,
+    },
+    /// The LSTM autoencoder after this step.
+    LstmAe {
+        /// Reconstruction error of the window ending now (`None` until L
+        /// values have been seen).
+        error: Option<f64>,
+        /// The fitted threshold μ_e + k·σ_e.
+        threshold: f64,
     },
     /// The sample was skipped; nothing was computed.
     None,
