@@ -1,0 +1,476 @@
+//! The MAVLink command protocol (<https://mavlink.io/en/services/command.html>) as a
+//! pure state machine: time is an argument (`now_us`), nothing here sleeps or reads a
+//! clock, so tests drive it with a manual clock.
+//!
+//! Protocol: [`CommandTracker::submit`] returns the first transmission (confirmation
+//! 0). If no COMMAND_ACK arrives within `ack_timeout_us`, [`CommandTracker::poll`]
+//! asks for a resend with `confirmation` incremented, up to `max_attempts`
+//! transmissions in total, then reports [`Outcome::TimedOut`]. A MAV_RESULT_IN_PROGRESS
+//! ack stops the resends and extends the wait to `in_progress_timeout_us` (the final
+//! ack follows). The final ack maps to [`Outcome`]; anything but
+//! [`Outcome::Accepted`] asks for escalation ([`Outcome::needs_escalation`]).
+//!
+//! Invariants: no two commands with the same MAV_CMD id are in flight at once
+//! (submitting one is [`CommandError::AlreadyInFlight`]); the number in flight is
+//! bounded by [`MAX_IN_FLIGHT`]; an ack matches only the in-flight command with its
+//! id, from the target system, addressed to us (or to nobody: MAVLink 1 acks carry no
+//! target).
+
+use thiserror::Error;
+
+use super::encode::{Command, Identity, Target};
+use super::telemetry::{CommandAck, CommandResult};
+
+/// At most this many different commands in flight.
+pub const MAX_IN_FLIGHT: usize = 8;
+
+/// Timing and retry bounds of the protocol.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CommandConfig {
+    /// Wait for an ack after each transmission (µs).
+    pub ack_timeout_us: u64,
+    /// Transmissions in total, the first included (≥ 1).
+    pub max_attempts: u8,
+    /// Wait for the final ack after MAV_RESULT_IN_PROGRESS (µs).
+    pub in_progress_timeout_us: u64,
+}
+
+impl Default for CommandConfig {
+    /// 1 s per attempt, 3 attempts, 10 s after IN_PROGRESS (MAVLink guidance:
+    /// a GCS typically resends a few times with a timeout of about a second).
+    fn default() -> Self {
+        Self {
+            ack_timeout_us: 1_000_000,
+            max_attempts: 3,
+            in_progress_timeout_us: 10_000_000,
+        }
+    }
+}
+
+/// Why a command could not be submitted.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum CommandError {
+    /// The same MAV_CMD is already waiting for its ack.
+    #[error("command {command_id} is already in flight")]
+    AlreadyInFlight {
+        /// MAV_CMD id.
+        command_id: u32,
+    },
+    /// Too many different commands in flight.
+    #[error("{max} commands already in flight")]
+    TooManyInFlight {
+        /// The bound.
+        max: usize,
+    },
+}
+
+/// How a command ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Outcome {
+    /// MAV_RESULT_ACCEPTED.
+    Accepted,
+    /// MAV_RESULT_DENIED or TEMPORARILY_REJECTED: the receiver refused it.
+    Denied,
+    /// MAV_RESULT_FAILED, CANCELLED or NOT_IN_CONTROL: tried and failed.
+    Failed,
+    /// MAV_RESULT_UNSUPPORTED (or only as COMMAND_INT / unsupported frame).
+    Unsupported,
+    /// No final ack after every attempt.
+    TimedOut,
+}
+
+impl Outcome {
+    fn from_result(r: CommandResult) -> Option<Self> {
+        match r {
+            CommandResult::Accepted => Some(Self::Accepted),
+            CommandResult::Denied | CommandResult::TemporarilyRejected => Some(Self::Denied),
+            CommandResult::Failed | CommandResult::Cancelled | CommandResult::NotInControl => {
+                Some(Self::Failed)
+            }
+            CommandResult::Unsupported
+            | CommandResult::CommandLongOnly
+            | CommandResult::CommandIntOnly
+            | CommandResult::UnsupportedFrame => Some(Self::Unsupported),
+            CommandResult::InProgress => None,
+        }
+    }
+
+    /// The response policy should escalate (everything but accepted).
+    #[must_use]
+    pub fn needs_escalation(self) -> bool {
+        self != Self::Accepted
+    }
+
+    /// Short name for reports.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Accepted => "accepted",
+            Self::Denied => "denied",
+            Self::Failed => "failed",
+            Self::Unsupported => "unsupported",
+            Self::TimedOut => "timed_out",
+        }
+    }
+}
+
+/// A transmission to make now.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transmit {
+    /// The command.
+    pub command: Command,
+    /// Its addressee.
+    pub target: Target,
+    /// COMMAND_LONG.confirmation: 0 first, then 1, 2, …
+    pub confirmation: u8,
+}
+
+/// A finished command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Completion {
+    /// The command.
+    pub command: Command,
+    /// How it ended.
+    pub outcome: Outcome,
+    /// The final MAV_RESULT, if an ack came.
+    pub result: Option<CommandResult>,
+    /// Transmissions made.
+    pub attempts: u8,
+    /// First transmission (µs).
+    pub first_sent_us: u64,
+    /// When it ended (µs).
+    pub completed_us: u64,
+}
+
+/// What [`CommandTracker::poll`] asks the caller to do.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Event {
+    /// Send this COMMAND_LONG now.
+    Transmit(Transmit),
+    /// This command is finished (escalate unless accepted).
+    Completed(Completion),
+}
+
+#[derive(Debug, Clone, Copy)]
+struct InFlight {
+    command: Command,
+    target: Target,
+    attempts: u8,
+    first_sent_us: u64,
+    deadline_us: u64,
+    in_progress: bool,
+}
+
+/// The command protocol state for one link.
+#[derive(Debug, Clone)]
+pub struct CommandTracker {
+    config: CommandConfig,
+    us: Identity,
+    in_flight: Vec<InFlight>,
+}
+
+impl CommandTracker {
+    /// A tracker for commands sent as `us`.
+    #[must_use]
+    pub fn new(us: Identity, config: CommandConfig) -> Self {
+        Self {
+            config: CommandConfig {
+                max_attempts: config.max_attempts.max(1),
+                ..config
+            },
+            us,
+            in_flight: Vec::with_capacity(MAX_IN_FLIGHT),
+        }
+    }
+
+    /// The configuration in use.
+    #[must_use]
+    pub fn config(&self) -> CommandConfig {
+        self.config
+    }
+
+    /// Whether a command with this MAV_CMD id is waiting for its ack.
+    #[must_use]
+    pub fn is_in_flight(&self, command_id: u32) -> bool {
+        self.in_flight
+            .iter()
+            .any(|f| f.command.command_id() == command_id)
+    }
+
+    /// Commands waiting for their ack.
+    #[must_use]
+    pub fn in_flight_count(&self) -> usize {
+        self.in_flight.len()
+    }
+
+    /// Start `command` to `target` at `now_us`: returns the first transmission.
+    ///
+    /// # Errors
+    /// [`CommandError::AlreadyInFlight`] if the same MAV_CMD is waiting for its ack;
+    /// [`CommandError::TooManyInFlight`] beyond [`MAX_IN_FLIGHT`].
+    pub fn submit(
+        &mut self,
+        now_us: u64,
+        target: Target,
+        command: Command,
+    ) -> Result<Transmit, CommandError> {
+        let command_id = command.command_id();
+        if self.is_in_flight(command_id) {
+            return Err(CommandError::AlreadyInFlight { command_id });
+        }
+        if self.in_flight.len() >= MAX_IN_FLIGHT {
+            return Err(CommandError::TooManyInFlight { max: MAX_IN_FLIGHT });
+        }
+        self.in_flight.push(InFlight {
+            command,
+            target,
+            attempts: 1,
+            first_sent_us: now_us,
+            deadline_us: now_us.saturating_add(self.config.ack_timeout_us),
+            in_progress: false,
+        });
+        Ok(Transmit {
+            command,
+            target,
+            confirmation: 0,
+        })
+    }
+
+    /// Feed a received COMMAND_ACK. Returns the completion if it finished a command;
+    /// `None` for IN_PROGRESS acks and acks that match nothing in flight.
+    pub fn on_ack(&mut self, now_us: u64, ack: &CommandAck) -> Option<Completion> {
+        let addressed_to_us = (ack.target_system == 0 && ack.target_component == 0)
+            || (ack.target_system == self.us.system_id
+                && (ack.target_component == 0 || ack.target_component == self.us.component_id));
+        if !addressed_to_us {
+            return None;
+        }
+        let index = self.in_flight.iter().position(|f| {
+            f.command.command_id() == ack.command_id && f.target.system_id == ack.system_id
+        })?;
+        let Some(outcome) = Outcome::from_result(ack.result) else {
+            let f = &mut self.in_flight[index];
+            f.in_progress = true;
+            f.deadline_us = now_us.saturating_add(self.config.in_progress_timeout_us);
+            return None;
+        };
+        let f = self.in_flight.remove(index);
+        Some(Completion {
+            command: f.command,
+            outcome,
+            result: Some(ack.result),
+            attempts: f.attempts,
+            first_sent_us: f.first_sent_us,
+            completed_us: now_us,
+        })
+    }
+
+    /// Advance to `now_us`: resends due (confirmation incremented) and timeouts, in
+    /// submission order, appended to `events`.
+    pub fn poll(&mut self, now_us: u64, events: &mut Vec<Event>) {
+        let config = self.config;
+        let mut i = 0;
+        while i < self.in_flight.len() {
+            let f = &mut self.in_flight[i];
+            if now_us < f.deadline_us {
+                i += 1;
+                continue;
+            }
+            if !f.in_progress && f.attempts < config.max_attempts {
+                let confirmation = f.attempts;
+                f.attempts += 1;
+                f.deadline_us = now_us.saturating_add(config.ack_timeout_us);
+                events.push(Event::Transmit(Transmit {
+                    command: f.command,
+                    target: f.target,
+                    confirmation,
+                }));
+                i += 1;
+            } else {
+                let f = self.in_flight.remove(i);
+                events.push(Event::Completed(Completion {
+                    command: f.command,
+                    outcome: Outcome::TimedOut,
+                    result: None,
+                    attempts: f.attempts,
+                    first_sent_us: f.first_sent_us,
+                    completed_us: now_us,
+                }));
+            }
+        }
+    }
+
+    /// Forget every command in flight (shutdown, or link lost and the policy decides
+    /// to start over); returns them.
+    pub fn clear(&mut self) -> Vec<Command> {
+        self.in_flight.drain(..).map(|f| f.command).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::encode::CopterMode;
+
+    const US: Identity = Identity {
+        system_id: 1,
+        component_id: 191,
+    };
+    const T: Target = Target {
+        system_id: 1,
+        component_id: 1,
+    };
+    const EKF2: Command = Command::SetEkfSourceSet { set: 2 };
+
+    fn ack(command: &Command, result: CommandResult) -> CommandAck {
+        CommandAck {
+            system_id: 1,
+            component_id: 1,
+            command_id: command.command_id(),
+            result,
+            progress: 0,
+            result_param2: 0,
+            target_system: 1,
+            target_component: 191,
+        }
+    }
+
+    fn tracker() -> CommandTracker {
+        CommandTracker::new(
+            US,
+            CommandConfig {
+                ack_timeout_us: 1_000,
+                max_attempts: 3,
+                in_progress_timeout_us: 5_000,
+            },
+        )
+    }
+
+    #[test]
+    fn accepted_on_first_ack() {
+        let mut t = tracker();
+        let tx = t.submit(0, T, EKF2).unwrap();
+        assert_eq!(tx.confirmation, 0);
+        let done = t.on_ack(400, &ack(&EKF2, CommandResult::Accepted)).unwrap();
+        assert_eq!(done.outcome, Outcome::Accepted);
+        assert_eq!(
+            (done.attempts, done.first_sent_us, done.completed_us),
+            (1, 0, 400)
+        );
+        assert!(!done.outcome.needs_escalation());
+        assert_eq!(t.in_flight_count(), 0);
+    }
+
+    #[test]
+    fn resends_with_incremented_confirmation_then_times_out() {
+        let mut t = tracker();
+        t.submit(0, T, EKF2).unwrap();
+        let mut ev = Vec::new();
+        t.poll(999, &mut ev);
+        assert!(ev.is_empty(), "not due yet");
+        t.poll(1_000, &mut ev);
+        assert!(matches!(
+            ev[..],
+            [Event::Transmit(Transmit {
+                confirmation: 1,
+                ..
+            })]
+        ));
+        ev.clear();
+        t.poll(1_500, &mut ev);
+        assert!(ev.is_empty());
+        t.poll(2_000, &mut ev);
+        assert!(matches!(
+            ev[..],
+            [Event::Transmit(Transmit {
+                confirmation: 2,
+                ..
+            })]
+        ));
+        ev.clear();
+        t.poll(3_000, &mut ev);
+        let [Event::Completed(c)] = ev[..] else {
+            panic!("expected a timeout, got {ev:?}");
+        };
+        assert_eq!(
+            (c.outcome, c.attempts, c.result),
+            (Outcome::TimedOut, 3, None)
+        );
+        assert!(c.outcome.needs_escalation());
+        assert!(!t.is_in_flight(EKF2.command_id()));
+    }
+
+    #[test]
+    fn no_two_of_the_same_command_in_flight() {
+        let mut t = tracker();
+        t.submit(0, T, Command::SetMode(CopterMode::Brake)).unwrap();
+        assert_eq!(
+            t.submit(10, T, Command::SetMode(CopterMode::Rtl)),
+            Err(CommandError::AlreadyInFlight { command_id: 176 })
+        );
+        // A different command may fly alongside.
+        assert!(t.submit(10, T, EKF2).is_ok());
+        assert_eq!(t.in_flight_count(), 2);
+    }
+
+    #[test]
+    fn denied_failed_unsupported_map_and_escalate() {
+        for (result, outcome) in [
+            (CommandResult::Denied, Outcome::Denied),
+            (CommandResult::TemporarilyRejected, Outcome::Denied),
+            (CommandResult::Failed, Outcome::Failed),
+            (CommandResult::Unsupported, Outcome::Unsupported),
+        ] {
+            let mut t = tracker();
+            t.submit(0, T, EKF2).unwrap();
+            let c = t.on_ack(5, &ack(&EKF2, result)).unwrap();
+            assert_eq!(c.outcome, outcome);
+            assert!(c.outcome.needs_escalation());
+        }
+    }
+
+    #[test]
+    fn in_progress_stops_resends_and_extends_the_wait() {
+        let mut t = tracker();
+        t.submit(0, T, EKF2).unwrap();
+        assert_eq!(t.on_ack(500, &ack(&EKF2, CommandResult::InProgress)), None);
+        let mut ev = Vec::new();
+        t.poll(2_000, &mut ev);
+        assert!(ev.is_empty(), "no resend while in progress: {ev:?}");
+        let c = t
+            .on_ack(4_000, &ack(&EKF2, CommandResult::Accepted))
+            .unwrap();
+        assert_eq!((c.outcome, c.attempts), (Outcome::Accepted, 1));
+        // And an in-progress command that never finishes times out.
+        t.submit(10_000, T, EKF2).unwrap();
+        t.on_ack(10_100, &ack(&EKF2, CommandResult::InProgress));
+        t.poll(15_100, &mut ev);
+        assert!(matches!(
+            ev[..],
+            [Event::Completed(Completion {
+                outcome: Outcome::TimedOut,
+                ..
+            })]
+        ));
+    }
+
+    #[test]
+    fn acks_for_others_or_other_commands_are_ignored() {
+        let mut t = tracker();
+        t.submit(0, T, EKF2).unwrap();
+        let mut other = ack(&EKF2, CommandResult::Accepted);
+        other.target_component = 190; // a GCS's ack
+        assert_eq!(t.on_ack(1, &other), None);
+        let mut wrong_sys = ack(&EKF2, CommandResult::Accepted);
+        wrong_sys.system_id = 2;
+        assert_eq!(t.on_ack(1, &wrong_sys), None);
+        let mode = Command::SetMode(CopterMode::Land);
+        assert_eq!(t.on_ack(1, &ack(&mode, CommandResult::Accepted)), None);
+        assert!(t.is_in_flight(EKF2.command_id()));
+        // A MAVLink 1 ack (no target fields) is accepted.
+        let mut v1 = ack(&EKF2, CommandResult::Accepted);
+        v1.target_system = 0;
+        v1.target_component = 0;
+        assert!(t.on_ack(2, &v1).is_some());
+    }
+}

@@ -1,0 +1,735 @@
+//! Builders for everything the companion sends (DESIGN.md §6), each with an explicit
+//! header: our system id is the vehicle's, our component id is
+//! [`COMPANION_COMPONENT_ID`] (191, MAV_COMP_ID_ONBOARD_COMPUTER) — never the crate's
+//! default 255/0 (a ground station's).
+//!
+//! Every field is set explicitly: the generated `Default` of a bitflags type is its
+//! first flag, not empty (a default HEARTBEAT claims MAV_MODE_FLAG_SAFETY_ARMED), so
+//! nothing here spreads `..Default::default()` over a flag or enum field that matters.
+//!
+//! Commands are described by the mavlink-free [`Command`] so that the command protocol
+//! ([`super::command`]) and the response policy never touch MAVLink types; they become
+//! COMMAND_LONG only in [`command_long`].
+
+use mavlink::MavlinkVersion;
+use thiserror::Error;
+
+use super::{MavHeader, MavMessage, dialect};
+
+/// MAV_COMP_ID_ONBOARD_COMPUTER: the companion's component id.
+pub const COMPANION_COMPONENT_ID: u8 = 191;
+/// MAV_COMP_ID_AUTOPILOT1: the flight controller's component id.
+pub const AUTOPILOT_COMPONENT_ID: u8 = 1;
+
+/// STATUSTEXT carries at most this many bytes of text per chunk.
+pub const STATUSTEXT_CHUNK_BYTES: usize = 50;
+/// NAMED_VALUE_FLOAT names are at most this many bytes.
+pub const NAMED_VALUE_NAME_BYTES: usize = 10;
+/// A long STATUSTEXT is split into at most this many chunks.
+pub const STATUSTEXT_MAX_CHUNKS: usize = 4;
+/// Largest velocity setpoint accepted per axis (m/s).
+pub const SETPOINT_SPEED_MAX_M_S: f64 = 50.0;
+
+/// Why an outgoing message could not be built.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum EncodeError {
+    /// A float argument is NaN or infinite.
+    #[error("{field} is not finite")]
+    NotFinite {
+        /// Argument name.
+        field: &'static str,
+    },
+    /// A float argument is out of range.
+    #[error("{field} = {value} is outside [{min}, {max}]")]
+    OutOfRange {
+        /// Argument name.
+        field: &'static str,
+        /// The value.
+        value: f64,
+        /// Lower bound.
+        min: f64,
+        /// Upper bound.
+        max: f64,
+    },
+    /// A NAMED_VALUE_FLOAT name longer than 10 bytes or not ASCII.
+    #[error("named value name {name:?} must be 1 to 10 ASCII bytes")]
+    BadName {
+        /// The name.
+        name: String,
+    },
+    /// A STATUSTEXT longer than [`STATUSTEXT_MAX_CHUNKS`] chunks.
+    #[error("status text of {bytes} bytes is longer than {max} bytes")]
+    TextTooLong {
+        /// Its length in bytes.
+        bytes: usize,
+        /// The maximum.
+        max: usize,
+    },
+    /// A MAVLink 1 frame was asked for a MAVLink 2 only message.
+    #[error("message {name} exists only in MAVLink 2")]
+    Mavlink2Only {
+        /// Message name.
+        name: &'static str,
+    },
+}
+
+/// Who we are on the link: the header every outgoing frame carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Identity {
+    /// Our system id (the vehicle's).
+    pub system_id: u8,
+    /// Our component id.
+    pub component_id: u8,
+}
+
+impl Identity {
+    /// The companion on the vehicle `system_id`: component 191.
+    #[must_use]
+    pub fn companion(system_id: u8) -> Self {
+        Self {
+            system_id,
+            component_id: COMPANION_COMPONENT_ID,
+        }
+    }
+
+    /// An autopilot (component 1) of system `system_id` (what the SITL is).
+    #[must_use]
+    pub fn autopilot(system_id: u8) -> Self {
+        Self {
+            system_id,
+            component_id: AUTOPILOT_COMPONENT_ID,
+        }
+    }
+
+    /// The header for a frame with `sequence` (connections overwrite the sequence).
+    #[must_use]
+    pub fn header(&self, sequence: u8) -> MavHeader {
+        MavHeader {
+            system_id: u32::from(self.system_id),
+            component_id: self.component_id,
+            sequence,
+        }
+    }
+}
+
+/// The addressee of a command or setpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Target {
+    /// Target system id.
+    pub system_id: u8,
+    /// Target component id (0 = all).
+    pub component_id: u8,
+}
+
+impl Target {
+    /// The autopilot (component 1) of `system_id`.
+    #[must_use]
+    pub fn autopilot(system_id: u8) -> Self {
+        Self {
+            system_id,
+            component_id: AUTOPILOT_COMPONENT_ID,
+        }
+    }
+}
+
+/// ArduCopter flight modes and their `custom_mode` numbers
+/// (ArduPilot `ArduCopter/mode.h`, `enum class Number`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum CopterMode {
+    /// 0.
+    Stabilize,
+    /// 2.
+    AltHold,
+    /// 3.
+    Auto,
+    /// 4.
+    Guided,
+    /// 5.
+    Loiter,
+    /// 6.
+    Rtl,
+    /// 9.
+    Land,
+    /// 16.
+    PosHold,
+    /// 17.
+    Brake,
+    /// 21.
+    SmartRtl,
+}
+
+impl CopterMode {
+    /// All modes known here.
+    pub const ALL: [Self; 10] = [
+        Self::Stabilize,
+        Self::AltHold,
+        Self::Auto,
+        Self::Guided,
+        Self::Loiter,
+        Self::Rtl,
+        Self::Land,
+        Self::PosHold,
+        Self::Brake,
+        Self::SmartRtl,
+    ];
+
+    /// The ArduCopter `custom_mode` number.
+    #[must_use]
+    pub fn custom_mode(self) -> u32 {
+        match self {
+            Self::Stabilize => 0,
+            Self::AltHold => 2,
+            Self::Auto => 3,
+            Self::Guided => 4,
+            Self::Loiter => 5,
+            Self::Rtl => 6,
+            Self::Land => 9,
+            Self::PosHold => 16,
+            Self::Brake => 17,
+            Self::SmartRtl => 21,
+        }
+    }
+
+    /// The mode with this `custom_mode` number, if known here.
+    #[must_use]
+    pub fn from_custom_mode(n: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.custom_mode() == n)
+    }
+
+    /// Upper-case name as ArduPilot and MAVProxy print it (`GUIDED`, `RTL`, …).
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Stabilize => "STABILIZE",
+            Self::AltHold => "ALT_HOLD",
+            Self::Auto => "AUTO",
+            Self::Guided => "GUIDED",
+            Self::Loiter => "LOITER",
+            Self::Rtl => "RTL",
+            Self::Land => "LAND",
+            Self::PosHold => "POSHOLD",
+            Self::Brake => "BRAKE",
+            Self::SmartRtl => "SMART_RTL",
+        }
+    }
+
+    /// Parse a name, case-insensitively.
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name().eq_ignore_ascii_case(name))
+    }
+}
+
+/// A command the companion sends with COMMAND_LONG (mavlink-free description).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// MAV_CMD_SET_MESSAGE_INTERVAL: stream `message_id` every `interval_us`
+    /// (−1 disables, 0 restores the default rate).
+    SetMessageInterval {
+        /// MAVLink message id.
+        message_id: u32,
+        /// Interval (µs).
+        interval_us: i32,
+    },
+    /// MAV_CMD_REQUEST_MESSAGE: send `message_id` once.
+    RequestMessage {
+        /// MAVLink message id.
+        message_id: u32,
+    },
+    /// MAV_CMD_DO_SET_MODE with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and an ArduCopter mode.
+    SetMode(CopterMode),
+    /// MAV_CMD_SET_EKF_SOURCE_SET (ArduPilot): 1 = primary (GNSS), 2, 3.
+    SetEkfSourceSet {
+        /// Source set number, 1 to 3.
+        set: u8,
+    },
+}
+
+/// MAV_CMD_DO_SET_MODE id.
+pub const MAV_CMD_DO_SET_MODE: u32 = 176;
+/// MAV_CMD_SET_MESSAGE_INTERVAL id.
+pub const MAV_CMD_SET_MESSAGE_INTERVAL: u32 = 511;
+/// MAV_CMD_REQUEST_MESSAGE id.
+pub const MAV_CMD_REQUEST_MESSAGE: u32 = 512;
+/// MAV_CMD_SET_EKF_SOURCE_SET id (ArduPilot dialect).
+pub const MAV_CMD_SET_EKF_SOURCE_SET: u32 = 42007;
+
+impl Command {
+    /// The MAV_CMD id (what COMMAND_ACK.command echoes).
+    #[must_use]
+    pub fn command_id(&self) -> u32 {
+        match self {
+            Self::SetMessageInterval { .. } => MAV_CMD_SET_MESSAGE_INTERVAL,
+            Self::RequestMessage { .. } => MAV_CMD_REQUEST_MESSAGE,
+            Self::SetMode(_) => MAV_CMD_DO_SET_MODE,
+            Self::SetEkfSourceSet { .. } => MAV_CMD_SET_EKF_SOURCE_SET,
+        }
+    }
+
+    /// Short name for logs (`SET_EKF_SOURCE_SET(2)`, `DO_SET_MODE(RTL)`, …).
+    #[must_use]
+    pub fn describe(&self) -> String {
+        match self {
+            Self::SetMessageInterval {
+                message_id,
+                interval_us,
+            } => format!("SET_MESSAGE_INTERVAL({message_id}, {interval_us} us)"),
+            Self::RequestMessage { message_id } => format!("REQUEST_MESSAGE({message_id})"),
+            Self::SetMode(m) => format!("DO_SET_MODE({})", m.name()),
+            Self::SetEkfSourceSet { set } => format!("SET_EKF_SOURCE_SET({set})"),
+        }
+    }
+
+    fn mav_cmd(&self) -> dialect::MavCmd {
+        match self {
+            Self::SetMessageInterval { .. } => dialect::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            Self::RequestMessage { .. } => dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            Self::SetMode(_) => dialect::MavCmd::MAV_CMD_DO_SET_MODE,
+            Self::SetEkfSourceSet { .. } => dialect::MavCmd::MAV_CMD_SET_EKF_SOURCE_SET,
+        }
+    }
+
+    /// param1..param7 of the COMMAND_LONG.
+    fn params(&self) -> [f32; 7] {
+        // Message ids and intervals are integers carried in floats, as the MAVLink
+        // command definitions specify; ids < 2^24 are exact in f32.
+        match *self {
+            Self::SetMessageInterval {
+                message_id,
+                interval_us,
+            } => [
+                message_id as f32,
+                interval_us as f32,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ],
+            Self::RequestMessage { message_id } => {
+                [message_id as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            }
+            // param1: MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2: custom mode.
+            Self::SetMode(mode) => [1.0, mode.custom_mode() as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
+            Self::SetEkfSourceSet { set } => [f32::from(set), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        }
+    }
+}
+
+/// HEARTBEAT of the companion: MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID,
+/// base_mode explicitly empty (not armed), custom_mode 0, MAV_STATE_ACTIVE.
+#[must_use]
+pub fn heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: dialect::MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: dialect::MavModeFlag::empty(),
+        system_status: dialect::MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
+/// COMMAND_LONG for `command` to `target`; `confirmation` is 0 on the first
+/// transmission and incremented on each resend (MAVLink command protocol).
+#[must_use]
+pub fn command_long(target: Target, command: &Command, confirmation: u8) -> MavMessage {
+    let [param1, param2, param3, param4, param5, param6, param7] = command.params();
+    MavMessage::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
+        param1,
+        param2,
+        param3,
+        param4,
+        param5,
+        param6,
+        param7,
+        command: command.mav_cmd(),
+        target_system: target.system_id,
+        target_component: target.component_id,
+        confirmation,
+    })
+}
+
+/// RFC 5424 severities of STATUSTEXT.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Severity {
+    /// System is unusable.
+    Emergency,
+    /// Action must be taken immediately.
+    Alert,
+    /// Critical conditions.
+    Critical,
+    /// Error conditions.
+    Error,
+    /// Warning conditions.
+    Warning,
+    /// Normal but significant.
+    Notice,
+    /// Informational.
+    Info,
+    /// Debug.
+    Debug,
+}
+
+impl Severity {
+    fn mav(self) -> dialect::MavSeverity {
+        use dialect::MavSeverity as S;
+        match self {
+            Self::Emergency => S::MAV_SEVERITY_EMERGENCY,
+            Self::Alert => S::MAV_SEVERITY_ALERT,
+            Self::Critical => S::MAV_SEVERITY_CRITICAL,
+            Self::Error => S::MAV_SEVERITY_ERROR,
+            Self::Warning => S::MAV_SEVERITY_WARNING,
+            Self::Notice => S::MAV_SEVERITY_NOTICE,
+            Self::Info => S::MAV_SEVERITY_INFO,
+            Self::Debug => S::MAV_SEVERITY_DEBUG,
+        }
+    }
+}
+
+/// STATUSTEXT frames for `text`: one frame (id 0) when it fits in 50 bytes, else up
+/// to [`STATUSTEXT_MAX_CHUNKS`] chunks sharing the non-zero `id` with `chunk_seq`
+/// 0, 1, … (split at UTF-8 character boundaries).
+///
+/// # Errors
+/// [`EncodeError::TextTooLong`] when the text needs more chunks.
+pub fn statustext(severity: Severity, text: &str, id: u16) -> Result<Vec<MavMessage>, EncodeError> {
+    let max = STATUSTEXT_CHUNK_BYTES * STATUSTEXT_MAX_CHUNKS;
+    if text.len() > max {
+        return Err(EncodeError::TextTooLong {
+            bytes: text.len(),
+            max,
+        });
+    }
+    let mut chunks: Vec<&str> = Vec::new();
+    let mut rest = text;
+    while rest.len() > STATUSTEXT_CHUNK_BYTES {
+        let mut cut = STATUSTEXT_CHUNK_BYTES;
+        while !rest.is_char_boundary(cut) {
+            cut -= 1;
+        }
+        let (head, tail) = rest.split_at(cut);
+        chunks.push(head);
+        rest = tail;
+    }
+    chunks.push(rest);
+    if chunks.len() > STATUSTEXT_MAX_CHUNKS {
+        return Err(EncodeError::TextTooLong {
+            bytes: text.len(),
+            max,
+        });
+    }
+    let single = chunks.len() == 1;
+    Ok(chunks
+        .into_iter()
+        .enumerate()
+        .map(|(i, chunk)| {
+            let mut data = [0u8; STATUSTEXT_CHUNK_BYTES];
+            data[..chunk.len()].copy_from_slice(chunk.as_bytes());
+            MavMessage::STATUSTEXT(dialect::STATUSTEXT_DATA {
+                severity: severity.mav(),
+                text: data.into(),
+                id: if single { 0 } else { id.max(1) },
+                chunk_seq: u8::try_from(i).unwrap_or(u8::MAX),
+            })
+        })
+        .collect())
+}
+
+/// GPS_SPOOFING_STATE of GNSS_INTEGRITY.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum SpoofingState {
+    /// Unknown (not monitoring, e.g. warming up or link lost).
+    Unknown,
+    /// Monitored, nothing detected.
+    NotSpoofed,
+    /// Detected and mitigated (fallback acknowledged).
+    Mitigated,
+    /// Detected.
+    Detected,
+}
+
+/// GNSS_INTEGRITY for receiver `receiver_id` reporting `spoofing`; everything this
+/// monitor does not assess is sent as unknown (255 / UINT16_MAX / *_UNKNOWN) and the
+/// error bitmask explicitly empty.
+#[must_use]
+pub fn gnss_integrity(receiver_id: u8, spoofing: SpoofingState) -> MavMessage {
+    use dialect::GpsSpoofingState as S;
+    MavMessage::GNSS_INTEGRITY(dialect::GNSS_INTEGRITY_DATA {
+        system_errors: dialect::GpsSystemErrorFlags::empty(),
+        raim_hfom: u16::MAX,
+        raim_vfom: u16::MAX,
+        id: receiver_id,
+        authentication_state: dialect::GpsAuthenticationState::GPS_AUTHENTICATION_STATE_UNKNOWN,
+        jamming_state: dialect::GpsJammingState::GPS_JAMMING_STATE_UNKNOWN,
+        spoofing_state: match spoofing {
+            SpoofingState::Unknown => S::GPS_SPOOFING_STATE_UNKNOWN,
+            SpoofingState::NotSpoofed => S::GPS_SPOOFING_STATE_NOT_SPOOFED,
+            SpoofingState::Mitigated => S::GPS_SPOOFING_STATE_MITIGATED,
+            SpoofingState::Detected => S::GPS_SPOOFING_STATE_DETECTED,
+        },
+        raim_state: dialect::GpsRaimState::GPS_RAIM_STATE_UNKNOWN,
+        corrections_quality: u8::MAX,
+        system_status_summary: u8::MAX,
+        gnss_signal_quality: u8::MAX,
+        post_processing_quality: u8::MAX,
+    })
+}
+
+/// NAMED_VALUE_FLOAT `name = value` at `time_boot_ms` (a GCS plots these).
+///
+/// # Errors
+/// [`EncodeError::BadName`] for an empty, non-ASCII or longer-than-10-byte name;
+/// [`EncodeError::NotFinite`] for a NaN/infinite value.
+pub fn named_value_float(
+    time_boot_ms: u32,
+    name: &str,
+    value: f32,
+) -> Result<MavMessage, EncodeError> {
+    if name.is_empty() || name.len() > NAMED_VALUE_NAME_BYTES || !name.is_ascii() {
+        return Err(EncodeError::BadName {
+            name: name.to_owned(),
+        });
+    }
+    if !value.is_finite() {
+        return Err(EncodeError::NotFinite { field: "value" });
+    }
+    Ok(MavMessage::NAMED_VALUE_FLOAT(
+        dialect::NAMED_VALUE_FLOAT_DATA {
+            time_boot_ms,
+            value,
+            name: name.into(),
+        },
+    ))
+}
+
+/// SET_POSITION_TARGET_LOCAL_NED type mask for a velocity-only setpoint: ignore
+/// position, acceleration, yaw and yaw rate (0b1101_1100_0111 = 3527, as ArduPilot's
+/// guided-mode velocity control documents).
+pub const VELOCITY_ONLY_TYPE_MASK: u16 = 0b1101_1100_0111;
+
+/// SET_POSITION_TARGET_LOCAL_NED velocity setpoint (m/s, north-east-down) in
+/// MAV_FRAME_LOCAL_NED.
+///
+/// # Errors
+/// [`EncodeError::NotFinite`] / [`EncodeError::OutOfRange`] when a component is NaN
+/// or beyond [`SETPOINT_SPEED_MAX_M_S`].
+pub fn velocity_setpoint_ned(
+    target: Target,
+    time_boot_ms: u32,
+    velocity_ned_m_s: [f64; 3],
+) -> Result<MavMessage, EncodeError> {
+    let names = ["vn", "ve", "vd"];
+    let mut v = [0f32; 3];
+    for ((out, value), field) in v.iter_mut().zip(velocity_ned_m_s).zip(names) {
+        if !value.is_finite() {
+            return Err(EncodeError::NotFinite { field });
+        }
+        if value.abs() > SETPOINT_SPEED_MAX_M_S {
+            return Err(EncodeError::OutOfRange {
+                field,
+                value,
+                min: -SETPOINT_SPEED_MAX_M_S,
+                max: SETPOINT_SPEED_MAX_M_S,
+            });
+        }
+        *out = value as f32;
+    }
+    Ok(MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+        dialect::SET_POSITION_TARGET_LOCAL_NED_DATA {
+            time_boot_ms,
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            vx: v[0],
+            vy: v[1],
+            vz: v[2],
+            afx: 0.0,
+            afy: 0.0,
+            afz: 0.0,
+            yaw: 0.0,
+            yaw_rate: 0.0,
+            type_mask: dialect::PositionTargetTypemask::from_bits_retain(VELOCITY_ONLY_TYPE_MASK),
+            target_system: target.system_id,
+            target_component: target.component_id,
+            coordinate_frame: dialect::MavFrame::MAV_FRAME_LOCAL_NED,
+        },
+    ))
+}
+
+/// The raw bytes of one frame (`header` + `msg`, unsigned) in `version`, as the crate
+/// serialises it: what tlogs store and what goes on the wire.
+///
+/// # Errors
+/// [`EncodeError::Mavlink2Only`] when a MAVLink 1 frame is asked for a message id
+/// above 255.
+pub fn frame_bytes(
+    header: MavHeader,
+    version: MavlinkVersion,
+    msg: &MavMessage,
+) -> Result<Vec<u8>, EncodeError> {
+    use mavlink::Message;
+    let mut out = Vec::with_capacity(64);
+    mavlink::write_versioned_msg(&mut out, version, header, msg).map_err(|_| {
+        EncodeError::Mavlink2Only {
+            name: msg.message_name(),
+        }
+    })?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::telemetry::{Decoded, TargetSystem, Telemetry, TelemetryDecoder};
+    use mavlink::Message;
+
+    #[test]
+    fn heartbeat_is_not_armed_and_not_an_autopilot() {
+        let MavMessage::HEARTBEAT(hb) = heartbeat() else {
+            panic!("not a heartbeat");
+        };
+        assert_eq!(
+            hb.base_mode.bits(),
+            0,
+            "a default base_mode would claim ARMED"
+        );
+        assert_eq!(hb.mavtype as u8, 18);
+        assert_eq!(hb.autopilot as u8, 8);
+        // And the generated default really is the trap the module doc describes.
+        assert_eq!(dialect::HEARTBEAT_DATA::default().base_mode.bits(), 128);
+    }
+
+    #[test]
+    fn identity_is_never_the_gcs_default() {
+        let h = Identity::companion(7).header(0);
+        assert_eq!((h.system_id, h.component_id), (7, 191));
+        assert_ne!(h, MavHeader::default());
+    }
+
+    #[test]
+    fn command_long_params_follow_the_definitions() {
+        let t = Target::autopilot(1);
+        let MavMessage::COMMAND_LONG(c) = command_long(t, &Command::SetMode(CopterMode::Rtl), 2)
+        else {
+            panic!("not a command");
+        };
+        assert_eq!(c.command as u32, MAV_CMD_DO_SET_MODE);
+        assert_eq!((c.param1, c.param2), (1.0, 6.0));
+        assert_eq!(c.confirmation, 2);
+        assert_eq!((c.target_system, c.target_component), (1, 1));
+
+        let MavMessage::COMMAND_LONG(c) = command_long(t, &Command::SetEkfSourceSet { set: 2 }, 0)
+        else {
+            panic!("not a command");
+        };
+        assert_eq!(c.command as u32, 42007);
+        assert_eq!(c.param1, 2.0);
+
+        let MavMessage::COMMAND_LONG(c) = command_long(
+            t,
+            &Command::SetMessageInterval {
+                message_id: 24,
+                interval_us: 200_000,
+            },
+            0,
+        ) else {
+            panic!("not a command");
+        };
+        assert_eq!(c.command as u32, 511);
+        assert_eq!((c.param1, c.param2), (24.0, 200_000.0));
+    }
+
+    #[test]
+    fn copter_mode_numbers_and_names_round_trip() {
+        assert_eq!(CopterMode::Guided.custom_mode(), 4);
+        assert_eq!(CopterMode::Brake.custom_mode(), 17);
+        for m in CopterMode::ALL {
+            assert_eq!(CopterMode::from_custom_mode(m.custom_mode()), Some(m));
+            assert_eq!(CopterMode::from_name(&m.name().to_lowercase()), Some(m));
+        }
+        assert_eq!(CopterMode::from_name("nope"), None);
+    }
+
+    #[test]
+    fn statustext_chunks_long_text_at_char_boundaries() {
+        let short = statustext(Severity::Warning, "GNSS spoofing suspected", 9).unwrap();
+        assert_eq!(short.len(), 1);
+        let MavMessage::STATUSTEXT(s) = &short[0] else {
+            panic!()
+        };
+        assert_eq!(s.id, 0);
+        assert_eq!(s.text.to_str().unwrap(), "GNSS spoofing suspected");
+
+        let long = "é".repeat(40); // 80 bytes, 2-byte chars
+        let parts = statustext(Severity::Info, &long, 3).unwrap();
+        assert_eq!(parts.len(), 2);
+        let mut joined = String::new();
+        for (i, p) in parts.iter().enumerate() {
+            let MavMessage::STATUSTEXT(s) = p else {
+                panic!()
+            };
+            assert_eq!((s.id, usize::from(s.chunk_seq)), (3, i));
+            joined.push_str(s.text.to_str().unwrap());
+        }
+        assert_eq!(joined, long);
+        assert!(statustext(Severity::Info, &"x".repeat(201), 1).is_err());
+    }
+
+    #[test]
+    fn named_value_and_setpoint_validate() {
+        assert!(named_value_float(0, "q", 1.0).is_ok());
+        assert!(matches!(
+            named_value_float(0, "much_too_long", 1.0),
+            Err(EncodeError::BadName { .. })
+        ));
+        assert!(named_value_float(0, "q", f32::NAN).is_err());
+        let t = Target::autopilot(1);
+        let MavMessage::SET_POSITION_TARGET_LOCAL_NED(s) =
+            velocity_setpoint_ned(t, 5, [1.0, -2.0, 0.5]).unwrap()
+        else {
+            panic!()
+        };
+        assert_eq!((s.vx, s.vy, s.vz), (1.0, -2.0, 0.5));
+        assert_eq!(s.type_mask.bits(), 3527);
+        assert!(velocity_setpoint_ned(t, 5, [f64::NAN, 0.0, 0.0]).is_err());
+        assert!(velocity_setpoint_ned(t, 5, [0.0, 99.0, 0.0]).is_err());
+    }
+
+    #[test]
+    fn gnss_integrity_round_trips_through_the_wire() {
+        let msg = gnss_integrity(0, SpoofingState::Detected);
+        let bytes =
+            frame_bytes(Identity::companion(1).header(5), MavlinkVersion::V2, &msg).unwrap();
+        let mut r = mavlink::MavlinkReader::new(&bytes[..]);
+        let (h, back) = r.read_any_message::<MavMessage>().unwrap();
+        assert_eq!((h.system_id, h.component_id, h.sequence), (1, 191, 5));
+        assert_eq!(back.message_name(), "GNSS_INTEGRITY");
+        let MavMessage::GNSS_INTEGRITY(g) = back else {
+            panic!()
+        };
+        assert_eq!(g.spoofing_state as u8, 3);
+        assert_eq!(g.system_errors.bits(), 0);
+        // MAVLink 1 cannot carry GNSS_INTEGRITY (id 441).
+        assert!(frame_bytes(Identity::companion(1).header(0), MavlinkVersion::V1, &msg).is_err());
+        // Our own heartbeat decodes as a non-autopilot and does not lock a decoder.
+        let hb = frame_bytes(
+            Identity::companion(1).header(0),
+            MavlinkVersion::V2,
+            &heartbeat(),
+        )
+        .unwrap();
+        let (h, m) = mavlink::MavlinkReader::new(&hb[..])
+            .read_any_message::<MavMessage>()
+            .unwrap();
+        let mut d = TelemetryDecoder::new(TargetSystem::FirstAutopilot);
+        assert!(matches!(d.decode(&h, &m), Ok(Decoded::OtherSystem { .. })));
+        let mut d = TelemetryDecoder::new(TargetSystem::Fixed(1));
+        let Ok(Decoded::Telemetry(Telemetry::Heartbeat(b))) = d.decode(&h, &m) else {
+            panic!()
+        };
+        assert!(!b.armed && !b.is_autopilot());
+    }
+}

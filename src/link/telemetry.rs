@@ -1,0 +1,1189 @@
+//! Typed, validated telemetry: the ONE conversion from received MAVLink messages to
+//! what the monitor's tick consumes (STYLE.md "one decode path").
+//!
+//! Conversions happen here and only here (DESIGN.md §3 "conversions only at the link
+//! boundary"): lat/lon degE7 → degrees, altitudes mm → m, speeds cm/s → m/s, headings
+//! cdeg → degrees, GNSS accuracies mm → m; "unknown" sentinels (UINT16_MAX, 0 for
+//! MAVLink 2 extension fields) become `None`.
+//!
+//! Invariants of every value this module returns:
+//! - all floats are finite; latitudes lie in [−90°, 90°], longitudes in [−180°, 180°],
+//!   altitudes in [[`ALT_MIN_M`], [`ALT_MAX_M`]], speeds at most [`SPEED_MAX_M_S`];
+//!   anything else is a typed [`TelemetryError`] and never reaches the tick;
+//! - only messages from the target system (configured, or the first autopilot heard)
+//!   are converted; the rest are [`Decoded::OtherSystem`];
+//! - time going backwards on GPS_RAW_INT.time_usec or GLOBAL_POSITION_INT.time_boot_ms
+//!   is reported once as [`TelemetryError::TimeWentBackwards`]; the reference then
+//!   restarts from the new time (a reboot resets boot time; a stream that keeps jumping
+//!   back is reported at every jump).
+//!
+//! Messages that are not telemetry for the tick (PARAM_VALUE, SYS_STATUS, …) are
+//! [`Decoded::Ignored`] and counted by name in [`DecodeStats`].
+
+use std::collections::BTreeMap;
+
+use mavlink::Message;
+use thiserror::Error;
+
+use super::{MavHeader, MavMessage, dialect};
+
+/// Lowest altitude accepted (m, MSL or ellipsoid): below the Dead Sea shore with margin.
+pub const ALT_MIN_M: f64 = -1_000.0;
+/// Highest altitude accepted (m): above any UAV or airliner ceiling.
+pub const ALT_MAX_M: f64 = 50_000.0;
+/// Highest speed accepted (m/s), per axis or ground speed: about Mach 1 at sea level,
+/// beyond any UAV and any ADS-B target a UAV must deconflict with.
+pub const SPEED_MAX_M_S: f64 = 340.0;
+/// Largest GNSS accuracy or estimator variance accepted (m, m², or m/s).
+pub const ACCURACY_MAX: f64 = 1.0e6;
+
+/// MAV_AUTOPILOT_INVALID: the sender is not a flight controller.
+const MAV_AUTOPILOT_INVALID: u8 = 8;
+/// MAV_TYPE_GCS: a ground station.
+const MAV_TYPE_GCS: u8 = 6;
+
+/// Why a message was rejected before reaching the tick.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum TelemetryError {
+    /// A field lies outside its physical range.
+    #[error("{message}.{field} = {value} is outside [{min}, {max}]")]
+    OutOfRange {
+        /// MAVLink message name.
+        message: &'static str,
+        /// Field name (in the MAVLink definition).
+        field: &'static str,
+        /// The value, converted to the unit of `min`/`max`.
+        value: f64,
+        /// Lower bound.
+        min: f64,
+        /// Upper bound.
+        max: f64,
+    },
+    /// A float field is NaN or infinite.
+    #[error("{message}.{field} is not finite")]
+    NotFinite {
+        /// MAVLink message name.
+        message: &'static str,
+        /// Field name.
+        field: &'static str,
+    },
+    /// A timestamp is earlier than the previous one of the same stream.
+    #[error("{message}.{field} went backwards: {previous} -> {current}")]
+    TimeWentBackwards {
+        /// MAVLink message name.
+        message: &'static str,
+        /// Field name.
+        field: &'static str,
+        /// Previous timestamp (field units).
+        previous: u64,
+        /// This timestamp (field units).
+        current: u64,
+    },
+}
+
+impl TelemetryError {
+    /// A short stable name for counting rejections by reason.
+    #[must_use]
+    pub fn reason(&self) -> &'static str {
+        match self {
+            Self::OutOfRange { .. } => "out_of_range",
+            Self::NotFinite { .. } => "not_finite",
+            Self::TimeWentBackwards { .. } => "time_went_backwards",
+        }
+    }
+}
+
+/// MAV_STATE of a heartbeat.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum SystemStatus {
+    /// MAV_STATE_UNINIT.
+    Uninit,
+    /// MAV_STATE_BOOT.
+    Boot,
+    /// MAV_STATE_CALIBRATING.
+    Calibrating,
+    /// MAV_STATE_STANDBY: ready, on the ground.
+    Standby,
+    /// MAV_STATE_ACTIVE: flying.
+    Active,
+    /// MAV_STATE_CRITICAL.
+    Critical,
+    /// MAV_STATE_EMERGENCY.
+    Emergency,
+    /// MAV_STATE_POWEROFF.
+    Poweroff,
+    /// MAV_STATE_FLIGHT_TERMINATION.
+    FlightTermination,
+}
+
+impl SystemStatus {
+    fn from_mav(s: dialect::MavState) -> Self {
+        use dialect::MavState as S;
+        match s {
+            S::MAV_STATE_UNINIT => Self::Uninit,
+            S::MAV_STATE_BOOT => Self::Boot,
+            S::MAV_STATE_CALIBRATING => Self::Calibrating,
+            S::MAV_STATE_STANDBY => Self::Standby,
+            S::MAV_STATE_ACTIVE => Self::Active,
+            S::MAV_STATE_CRITICAL => Self::Critical,
+            S::MAV_STATE_EMERGENCY => Self::Emergency,
+            S::MAV_STATE_POWEROFF => Self::Poweroff,
+            S::MAV_STATE_FLIGHT_TERMINATION => Self::FlightTermination,
+        }
+    }
+}
+
+/// HEARTBEAT: liveness, vehicle type, mode and armed state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Heartbeat {
+    /// Sender system id.
+    pub system_id: u8,
+    /// Sender component id.
+    pub component_id: u8,
+    /// MAV_TYPE code (2 = quadrotor, 6 = GCS, 18 = onboard controller, …).
+    pub mav_type: u8,
+    /// MAV_AUTOPILOT code (3 = ArduPilot, 12 = PX4, 8 = invalid / not an autopilot).
+    pub autopilot: u8,
+    /// MAV_MODE_FLAG bits.
+    pub base_mode: u8,
+    /// Autopilot-specific mode (ArduCopter mode number when custom mode is enabled).
+    pub custom_mode: u32,
+    /// MAV_MODE_FLAG_SAFETY_ARMED is set.
+    pub armed: bool,
+    /// MAV_STATE.
+    pub system_status: SystemStatus,
+    /// MAVLink version field of the heartbeat (3 for MAVLink 2 stacks).
+    pub mavlink_version: u8,
+}
+
+impl Heartbeat {
+    /// The sender is a flight controller (not a GCS, companion, camera, …).
+    #[must_use]
+    pub fn is_autopilot(&self) -> bool {
+        self.autopilot != MAV_AUTOPILOT_INVALID && self.mav_type != MAV_TYPE_GCS
+    }
+}
+
+/// GPS_RAW_INT fix type.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum FixType {
+    /// No GPS connected.
+    NoGps,
+    /// No position information.
+    NoFix,
+    /// 2D position.
+    Fix2d,
+    /// 3D position.
+    Fix3d,
+    /// DGPS/SBAS aided 3D position.
+    Dgps,
+    /// RTK float.
+    RtkFloat,
+    /// RTK fixed.
+    RtkFixed,
+    /// Static fixed (base stations).
+    Static,
+    /// PPP 3D position.
+    Ppp,
+}
+
+impl FixType {
+    fn from_mav(f: dialect::GpsFixType) -> Self {
+        use dialect::GpsFixType as F;
+        match f {
+            F::GPS_FIX_TYPE_NO_GPS => Self::NoGps,
+            F::GPS_FIX_TYPE_NO_FIX => Self::NoFix,
+            F::GPS_FIX_TYPE_2D_FIX => Self::Fix2d,
+            F::GPS_FIX_TYPE_3D_FIX => Self::Fix3d,
+            F::GPS_FIX_TYPE_DGPS => Self::Dgps,
+            F::GPS_FIX_TYPE_RTK_FLOAT => Self::RtkFloat,
+            F::GPS_FIX_TYPE_RTK_FIXED => Self::RtkFixed,
+            F::GPS_FIX_TYPE_STATIC => Self::Static,
+            F::GPS_FIX_TYPE_PPP => Self::Ppp,
+        }
+    }
+
+    /// At least a 3D fix (a position the tick can use).
+    #[must_use]
+    pub fn is_3d(self) -> bool {
+        self >= Self::Fix3d
+    }
+
+    /// Short name for reports.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::NoGps => "no_gps",
+            Self::NoFix => "no_fix",
+            Self::Fix2d => "2d",
+            Self::Fix3d => "3d",
+            Self::Dgps => "dgps",
+            Self::RtkFloat => "rtk_float",
+            Self::RtkFixed => "rtk_fixed",
+            Self::Static => "static",
+            Self::Ppp => "ppp",
+        }
+    }
+}
+
+/// GPS_RAW_INT: the GNSS receiver's fix (spoofed or not), including the MAVLink 2
+/// extension fields.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GpsRaw {
+    /// Receiver timestamp (µs, UNIX epoch or since boot; 0 = unknown).
+    pub time_us: u64,
+    /// Latitude (deg, WGS84).
+    pub lat_deg: f64,
+    /// Longitude (deg, WGS84).
+    pub lon_deg: f64,
+    /// Altitude above mean sea level (m).
+    pub alt_msl_m: f64,
+    /// Altitude above the WGS84 ellipsoid (m); `None` when not sent (MAVLink 1 or 0).
+    pub alt_ellipsoid_m: Option<f64>,
+    /// Horizontal dilution of precision (eph / 100); `None` if unknown.
+    pub hdop: Option<f64>,
+    /// Vertical dilution of precision (epv / 100); `None` if unknown.
+    pub vdop: Option<f64>,
+    /// Ground speed (m/s); `None` if unknown.
+    pub ground_speed_m_s: Option<f64>,
+    /// Course over ground (deg, [0, 360)); `None` if unknown.
+    pub course_deg: Option<f64>,
+    /// Fix type.
+    pub fix_type: FixType,
+    /// Satellites visible; `None` if unknown.
+    pub satellites_visible: Option<u8>,
+    /// Horizontal position uncertainty (m); `None` if not sent.
+    pub h_acc_m: Option<f64>,
+    /// Vertical position uncertainty (m); `None` if not sent.
+    pub v_acc_m: Option<f64>,
+    /// Speed uncertainty (m/s); `None` if not sent.
+    pub vel_acc_m_s: Option<f64>,
+    /// Heading uncertainty (deg); `None` if not sent.
+    pub hdg_acc_deg: Option<f64>,
+}
+
+/// GLOBAL_POSITION_INT: the autopilot's fused estimate (GNSS or inertial source).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GlobalPosition {
+    /// Time since autopilot boot (ms).
+    pub time_boot_ms: u32,
+    /// Latitude (deg).
+    pub lat_deg: f64,
+    /// Longitude (deg).
+    pub lon_deg: f64,
+    /// Altitude above mean sea level (m).
+    pub alt_msl_m: f64,
+    /// Altitude above home (m).
+    pub relative_alt_m: f64,
+    /// Velocity north (m/s).
+    pub vn_m_s: f64,
+    /// Velocity east (m/s).
+    pub ve_m_s: f64,
+    /// Velocity down (m/s).
+    pub vd_m_s: f64,
+    /// Heading (deg, [0, 360)); `None` if unknown.
+    pub heading_deg: Option<f64>,
+}
+
+/// ADSB_VEHICLE: one traffic report (the obstacle of the state Φ, eq 9).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AdsbVehicle {
+    /// ICAO 24-bit address.
+    pub icao_address: u32,
+    /// Latitude (deg).
+    pub lat_deg: f64,
+    /// Longitude (deg).
+    pub lon_deg: f64,
+    /// Altitude (m, ASL, barometric or geometric per `altitude_geometric`).
+    pub altitude_m: f64,
+    /// The altitude is GNSS (geometric) rather than pressure (QNH).
+    pub altitude_geometric: bool,
+    /// Course over ground (deg, [0, 360)).
+    pub heading_deg: f64,
+    /// Horizontal speed (m/s).
+    pub hor_velocity_m_s: f64,
+    /// Vertical speed, positive up (m/s).
+    pub ver_velocity_m_s: f64,
+    /// ADSB_FLAGS bits (validity of each field).
+    pub flags: u16,
+    /// Callsign (trimmed; empty if none).
+    pub callsign: String,
+    /// Squawk code.
+    pub squawk: u16,
+    /// Age of the report (s).
+    pub tslc_s: u8,
+}
+
+impl AdsbVehicle {
+    /// ADSB_FLAGS_VALID_COORDS.
+    #[must_use]
+    pub fn coords_valid(&self) -> bool {
+        self.flags & 1 != 0
+    }
+    /// ADSB_FLAGS_VALID_ALTITUDE.
+    #[must_use]
+    pub fn altitude_valid(&self) -> bool {
+        self.flags & 2 != 0
+    }
+    /// ADSB_FLAGS_VALID_HEADING.
+    #[must_use]
+    pub fn heading_valid(&self) -> bool {
+        self.flags & 4 != 0
+    }
+    /// ADSB_FLAGS_VALID_VELOCITY.
+    #[must_use]
+    pub fn velocity_valid(&self) -> bool {
+        self.flags & 8 != 0
+    }
+}
+
+/// HOME_POSITION: the local origin.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HomePosition {
+    /// Latitude (deg).
+    pub lat_deg: f64,
+    /// Longitude (deg).
+    pub lon_deg: f64,
+    /// Altitude above mean sea level (m).
+    pub alt_msl_m: f64,
+    /// Home in the autopilot's local NED frame (m): north, east, down.
+    pub local_ned_m: [f64; 3],
+    /// Timestamp (µs); 0 if not sent.
+    pub time_us: u64,
+}
+
+/// MAV_RESULT of a COMMAND_ACK.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum CommandResult {
+    /// Executed.
+    Accepted,
+    /// Valid but not executable now; retrying later may work.
+    TemporarilyRejected,
+    /// Invalid (bad parameters) and will not be executed.
+    Denied,
+    /// Not supported by the receiver.
+    Unsupported,
+    /// Executed but failed.
+    Failed,
+    /// Being executed; a final ack follows.
+    InProgress,
+    /// Cancelled.
+    Cancelled,
+    /// Only accepted as COMMAND_LONG.
+    CommandLongOnly,
+    /// Only accepted as COMMAND_INT.
+    CommandIntOnly,
+    /// The frame is not supported.
+    UnsupportedFrame,
+    /// The sender is not in control of the vehicle.
+    NotInControl,
+}
+
+impl CommandResult {
+    fn from_mav(r: dialect::MavResult) -> Self {
+        use dialect::MavResult as R;
+        match r {
+            R::MAV_RESULT_ACCEPTED => Self::Accepted,
+            R::MAV_RESULT_TEMPORARILY_REJECTED => Self::TemporarilyRejected,
+            R::MAV_RESULT_DENIED => Self::Denied,
+            R::MAV_RESULT_UNSUPPORTED => Self::Unsupported,
+            R::MAV_RESULT_FAILED => Self::Failed,
+            R::MAV_RESULT_IN_PROGRESS => Self::InProgress,
+            R::MAV_RESULT_CANCELLED => Self::Cancelled,
+            R::MAV_RESULT_COMMAND_LONG_ONLY => Self::CommandLongOnly,
+            R::MAV_RESULT_COMMAND_INT_ONLY => Self::CommandIntOnly,
+            R::MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME => Self::UnsupportedFrame,
+            R::MAV_RESULT_NOT_IN_CONTROL => Self::NotInControl,
+        }
+    }
+
+    /// Short name for reports and logs.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Accepted => "accepted",
+            Self::TemporarilyRejected => "temporarily_rejected",
+            Self::Denied => "denied",
+            Self::Unsupported => "unsupported",
+            Self::Failed => "failed",
+            Self::InProgress => "in_progress",
+            Self::Cancelled => "cancelled",
+            Self::CommandLongOnly => "command_long_only",
+            Self::CommandIntOnly => "command_int_only",
+            Self::UnsupportedFrame => "unsupported_frame",
+            Self::NotInControl => "not_in_control",
+        }
+    }
+}
+
+/// COMMAND_ACK: the answer to a COMMAND_LONG.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CommandAck {
+    /// Sender system id.
+    pub system_id: u8,
+    /// Sender component id.
+    pub component_id: u8,
+    /// MAV_CMD id of the acknowledged command.
+    pub command_id: u32,
+    /// Result.
+    pub result: CommandResult,
+    /// Progress (%) when in progress; 255 if unknown.
+    pub progress: u8,
+    /// Command-specific extra result.
+    pub result_param2: i32,
+    /// Addressee system id (0 when not sent: MAVLink 1).
+    pub target_system: u8,
+    /// Addressee component id (0 when not sent).
+    pub target_component: u8,
+}
+
+/// SIM_STATE: ground truth from a simulator (scores true deviation in rehearsals).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimState {
+    /// True latitude (deg).
+    pub lat_deg: f64,
+    /// True longitude (deg).
+    pub lon_deg: f64,
+    /// True altitude (m).
+    pub alt_m: f64,
+    /// True velocity north (m/s).
+    pub vn_m_s: f64,
+    /// True velocity east (m/s).
+    pub ve_m_s: f64,
+    /// True velocity down (m/s).
+    pub vd_m_s: f64,
+    /// Roll (rad).
+    pub roll_rad: f64,
+    /// Pitch (rad).
+    pub pitch_rad: f64,
+    /// Yaw (rad).
+    pub yaw_rad: f64,
+}
+
+/// EKF_STATUS_REPORT: the estimator's health.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EkfStatus {
+    /// EKF_STATUS_FLAGS bits.
+    pub flags: u16,
+    /// Velocity variance (normalised innovation test ratio, ArduPilot).
+    pub velocity_variance: f64,
+    /// Horizontal position variance.
+    pub pos_horiz_variance: f64,
+    /// Vertical position variance.
+    pub pos_vert_variance: f64,
+    /// Compass variance.
+    pub compass_variance: f64,
+    /// Terrain altitude variance.
+    pub terrain_alt_variance: f64,
+}
+
+impl EkfStatus {
+    /// EKF_GPS_GLITCHING: the EKF believes the GNSS input is faulty.
+    #[must_use]
+    pub fn gps_glitching(&self) -> bool {
+        self.flags & 0x8000 != 0
+    }
+}
+
+/// One validated telemetry item for the tick.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Telemetry {
+    /// HEARTBEAT.
+    Heartbeat(Heartbeat),
+    /// GPS_RAW_INT.
+    GpsRaw(GpsRaw),
+    /// GLOBAL_POSITION_INT.
+    GlobalPosition(GlobalPosition),
+    /// ADSB_VEHICLE.
+    AdsbVehicle(AdsbVehicle),
+    /// HOME_POSITION.
+    HomePosition(HomePosition),
+    /// COMMAND_ACK.
+    CommandAck(CommandAck),
+    /// SIM_STATE.
+    SimState(SimState),
+    /// EKF_STATUS_REPORT.
+    EkfStatus(EkfStatus),
+}
+
+impl Telemetry {
+    /// Short kind name (stable; used as a count key).
+    #[must_use]
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::Heartbeat(_) => "heartbeat",
+            Self::GpsRaw(_) => "gps_raw",
+            Self::GlobalPosition(_) => "global_position",
+            Self::AdsbVehicle(_) => "adsb_vehicle",
+            Self::HomePosition(_) => "home_position",
+            Self::CommandAck(_) => "command_ack",
+            Self::SimState(_) => "sim_state",
+            Self::EkfStatus(_) => "ekf_status",
+        }
+    }
+}
+
+/// What [`TelemetryDecoder::decode`] made of one message.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Decoded {
+    /// Telemetry for the tick.
+    Telemetry(Telemetry),
+    /// From the target system, but not a message the tick consumes.
+    Ignored,
+    /// From another system (or before the target is known): not ours.
+    OtherSystem {
+        /// The sender's system id.
+        system_id: u32,
+    },
+}
+
+/// Which system the decoder listens to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TargetSystem {
+    /// Exactly this system id.
+    Fixed(u8),
+    /// The first system whose autopilot sends a HEARTBEAT (see [`Heartbeat::is_autopilot`]).
+    FirstAutopilot,
+}
+
+/// Counts kept by the decoder (deterministic order: `BTreeMap`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DecodeStats {
+    /// Every message handed to the decoder, by MAVLink name.
+    pub messages: BTreeMap<&'static str, u64>,
+    /// Telemetry produced, by [`Telemetry::kind`].
+    pub telemetry: BTreeMap<&'static str, u64>,
+    /// Messages of the target system that are not telemetry.
+    pub ignored: u64,
+    /// Messages from other systems (or before the target was known).
+    pub other_system: u64,
+    /// Rejections, by [`TelemetryError::reason`].
+    pub rejected: BTreeMap<&'static str, u64>,
+}
+
+fn bump(map: &mut BTreeMap<&'static str, u64>, key: &'static str) {
+    *map.entry(key).or_insert(0) += 1;
+}
+
+/// The stateful conversion: target-system filter, time monotonicity, counts.
+#[derive(Debug, Clone)]
+pub struct TelemetryDecoder {
+    target: TargetSystem,
+    locked_system: Option<u8>,
+    last_gps_time_us: Option<u64>,
+    last_global_time_ms: Option<u32>,
+    stats: DecodeStats,
+}
+
+impl TelemetryDecoder {
+    /// A decoder listening to `target`.
+    #[must_use]
+    pub fn new(target: TargetSystem) -> Self {
+        let locked_system = match target {
+            TargetSystem::Fixed(id) => Some(id),
+            TargetSystem::FirstAutopilot => None,
+        };
+        Self {
+            target,
+            locked_system,
+            last_gps_time_us: None,
+            last_global_time_ms: None,
+            stats: DecodeStats::default(),
+        }
+    }
+
+    /// The system id listened to, once known.
+    #[must_use]
+    pub fn target_system(&self) -> Option<u8> {
+        self.locked_system
+    }
+
+    /// How the target is chosen.
+    #[must_use]
+    pub fn target(&self) -> TargetSystem {
+        self.target
+    }
+
+    /// Counts so far.
+    #[must_use]
+    pub fn stats(&self) -> &DecodeStats {
+        &self.stats
+    }
+
+    /// Convert one received message.
+    ///
+    /// # Errors
+    /// [`TelemetryError`] when a field is NaN, out of range, or a timestamp went
+    /// backwards; the message must then not reach the tick.
+    pub fn decode(
+        &mut self,
+        header: &MavHeader,
+        msg: &MavMessage,
+    ) -> Result<Decoded, TelemetryError> {
+        bump(&mut self.stats.messages, msg.message_name());
+        let result = self.decode_inner(header, msg);
+        match &result {
+            Ok(Decoded::Telemetry(t)) => bump(&mut self.stats.telemetry, t.kind()),
+            Ok(Decoded::Ignored) => self.stats.ignored += 1,
+            Ok(Decoded::OtherSystem { .. }) => self.stats.other_system += 1,
+            Err(e) => bump(&mut self.stats.rejected, e.reason()),
+        }
+        result
+    }
+
+    fn decode_inner(
+        &mut self,
+        header: &MavHeader,
+        msg: &MavMessage,
+    ) -> Result<Decoded, TelemetryError> {
+        let Ok(system_id) = u8::try_from(header.system_id) else {
+            return Ok(Decoded::OtherSystem {
+                system_id: header.system_id,
+            });
+        };
+        if self.locked_system.is_none()
+            && let MavMessage::HEARTBEAT(hb) = msg
+        {
+            let beat = heartbeat(system_id, header.component_id, hb);
+            if beat.is_autopilot() {
+                self.locked_system = Some(system_id);
+            }
+        }
+        if self.locked_system != Some(system_id) {
+            return Ok(Decoded::OtherSystem {
+                system_id: header.system_id,
+            });
+        }
+        let telemetry = match msg {
+            MavMessage::HEARTBEAT(hb) => {
+                Telemetry::Heartbeat(heartbeat(system_id, header.component_id, hb))
+            }
+            MavMessage::GPS_RAW_INT(m) => {
+                let fix = gps_raw(m)?;
+                if fix.time_us != 0 {
+                    check_monotonic(
+                        &mut self.last_gps_time_us,
+                        fix.time_us,
+                        "GPS_RAW_INT",
+                        "time_usec",
+                    )?;
+                }
+                Telemetry::GpsRaw(fix)
+            }
+            MavMessage::GLOBAL_POSITION_INT(m) => {
+                let pos = global_position(m)?;
+                let mut last = self.last_global_time_ms.map(u64::from);
+                let checked = check_monotonic(
+                    &mut last,
+                    u64::from(pos.time_boot_ms),
+                    "GLOBAL_POSITION_INT",
+                    "time_boot_ms",
+                );
+                self.last_global_time_ms = Some(pos.time_boot_ms);
+                checked?;
+                Telemetry::GlobalPosition(pos)
+            }
+            MavMessage::ADSB_VEHICLE(m) => Telemetry::AdsbVehicle(adsb_vehicle(m)?),
+            MavMessage::HOME_POSITION(m) => Telemetry::HomePosition(home_position(m)?),
+            MavMessage::COMMAND_ACK(m) => Telemetry::CommandAck(CommandAck {
+                system_id,
+                component_id: header.component_id,
+                command_id: m.command as u32,
+                result: CommandResult::from_mav(m.result),
+                progress: m.progress,
+                result_param2: m.result_param2,
+                target_system: m.target_system,
+                target_component: m.target_component,
+            }),
+            MavMessage::SIM_STATE(m) => Telemetry::SimState(sim_state(m)?),
+            MavMessage::EKF_STATUS_REPORT(m) => Telemetry::EkfStatus(ekf_status(m)?),
+            _ => return Ok(Decoded::Ignored),
+        };
+        Ok(Decoded::Telemetry(telemetry))
+    }
+}
+
+/// Update `last` to `current`, reporting a step backwards (once; see the module doc).
+fn check_monotonic(
+    last: &mut Option<u64>,
+    current: u64,
+    message: &'static str,
+    field: &'static str,
+) -> Result<(), TelemetryError> {
+    let previous = last.replace(current);
+    match previous {
+        Some(previous) if current < previous => Err(TelemetryError::TimeWentBackwards {
+            message,
+            field,
+            previous,
+            current,
+        }),
+        _ => Ok(()),
+    }
+}
+
+fn heartbeat(system_id: u8, component_id: u8, hb: &dialect::HEARTBEAT_DATA) -> Heartbeat {
+    let base_mode = hb.base_mode.bits();
+    Heartbeat {
+        system_id,
+        component_id,
+        mav_type: hb.mavtype as u8,
+        autopilot: hb.autopilot as u8,
+        base_mode,
+        custom_mode: hb.custom_mode,
+        armed: hb
+            .base_mode
+            .contains(dialect::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
+        system_status: SystemStatus::from_mav(hb.system_status),
+        mavlink_version: hb.mavlink_version,
+    }
+}
+
+fn in_range(
+    value: f64,
+    min: f64,
+    max: f64,
+    message: &'static str,
+    field: &'static str,
+) -> Result<f64, TelemetryError> {
+    if !value.is_finite() {
+        return Err(TelemetryError::NotFinite { message, field });
+    }
+    if value < min || value > max {
+        return Err(TelemetryError::OutOfRange {
+            message,
+            field,
+            value,
+            min,
+            max,
+        });
+    }
+    Ok(value)
+}
+
+fn lat_e7(v: i32, message: &'static str, field: &'static str) -> Result<f64, TelemetryError> {
+    in_range(f64::from(v) * 1e-7, -90.0, 90.0, message, field)
+}
+
+fn lon_e7(v: i32, message: &'static str, field: &'static str) -> Result<f64, TelemetryError> {
+    in_range(f64::from(v) * 1e-7, -180.0, 180.0, message, field)
+}
+
+fn alt_mm(v: i32, message: &'static str, field: &'static str) -> Result<f64, TelemetryError> {
+    in_range(f64::from(v) * 1e-3, ALT_MIN_M, ALT_MAX_M, message, field)
+}
+
+fn speed_cm(v: f64, message: &'static str, field: &'static str) -> Result<f64, TelemetryError> {
+    in_range(v * 1e-2, -SPEED_MAX_M_S, SPEED_MAX_M_S, message, field)
+}
+
+fn finite(v: f32, message: &'static str, field: &'static str) -> Result<f64, TelemetryError> {
+    let v = f64::from(v);
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(TelemetryError::NotFinite { message, field })
+    }
+}
+
+/// Optional u16 with UINT16_MAX meaning unknown, scaled.
+fn opt_u16(v: u16, scale: f64) -> Option<f64> {
+    (v != u16::MAX).then(|| f64::from(v) * scale)
+}
+
+/// Optional MAVLink 2 extension accuracy (mm or 1e-5 deg), 0 meaning not sent.
+fn opt_acc(
+    v: u32,
+    scale: f64,
+    message: &'static str,
+    field: &'static str,
+) -> Result<Option<f64>, TelemetryError> {
+    if v == 0 || v == u32::MAX {
+        return Ok(None);
+    }
+    in_range(f64::from(v) * scale, 0.0, ACCURACY_MAX, message, field).map(Some)
+}
+
+fn heading_cdeg(v: u16, message: &'static str, field: &'static str) -> Result<f64, TelemetryError> {
+    in_range(f64::from(v) * 1e-2, 0.0, 360.0, message, field)
+}
+
+fn gps_raw(m: &dialect::GPS_RAW_INT_DATA) -> Result<GpsRaw, TelemetryError> {
+    const M: &str = "GPS_RAW_INT";
+    let ground_speed_m_s = match opt_u16(m.vel, 1e-2) {
+        Some(v) => Some(in_range(v, 0.0, SPEED_MAX_M_S, M, "vel")?),
+        None => None,
+    };
+    let course_deg = match m.cog {
+        u16::MAX => None,
+        c => Some(heading_cdeg(c, M, "cog")?),
+    };
+    let alt_ellipsoid_m = match m.alt_ellipsoid {
+        0 => None,
+        a => Some(alt_mm(a, M, "alt_ellipsoid")?),
+    };
+    Ok(GpsRaw {
+        time_us: m.time_usec,
+        lat_deg: lat_e7(m.lat, M, "lat")?,
+        lon_deg: lon_e7(m.lon, M, "lon")?,
+        alt_msl_m: alt_mm(m.alt, M, "alt")?,
+        alt_ellipsoid_m,
+        hdop: opt_u16(m.eph, 1e-2),
+        vdop: opt_u16(m.epv, 1e-2),
+        ground_speed_m_s,
+        course_deg,
+        fix_type: FixType::from_mav(m.fix_type),
+        satellites_visible: (m.satellites_visible != u8::MAX).then_some(m.satellites_visible),
+        h_acc_m: opt_acc(m.h_acc, 1e-3, M, "h_acc")?,
+        v_acc_m: opt_acc(m.v_acc, 1e-3, M, "v_acc")?,
+        vel_acc_m_s: opt_acc(m.vel_acc, 1e-3, M, "vel_acc")?,
+        hdg_acc_deg: opt_acc(m.hdg_acc, 1e-5, M, "hdg_acc")?,
+    })
+}
+
+fn global_position(
+    m: &dialect::GLOBAL_POSITION_INT_DATA,
+) -> Result<GlobalPosition, TelemetryError> {
+    const M: &str = "GLOBAL_POSITION_INT";
+    let heading_deg = match m.hdg {
+        u16::MAX => None,
+        h => Some(heading_cdeg(h, M, "hdg")?),
+    };
+    Ok(GlobalPosition {
+        time_boot_ms: m.time_boot_ms,
+        lat_deg: lat_e7(m.lat, M, "lat")?,
+        lon_deg: lon_e7(m.lon, M, "lon")?,
+        alt_msl_m: alt_mm(m.alt, M, "alt")?,
+        relative_alt_m: in_range(
+            f64::from(m.relative_alt) * 1e-3,
+            ALT_MIN_M - ALT_MAX_M,
+            ALT_MAX_M - ALT_MIN_M,
+            M,
+            "relative_alt",
+        )?,
+        vn_m_s: speed_cm(f64::from(m.vx), M, "vx")?,
+        ve_m_s: speed_cm(f64::from(m.vy), M, "vy")?,
+        vd_m_s: speed_cm(f64::from(m.vz), M, "vz")?,
+        heading_deg,
+    })
+}
+
+fn adsb_vehicle(m: &dialect::ADSB_VEHICLE_DATA) -> Result<AdsbVehicle, TelemetryError> {
+    const M: &str = "ADSB_VEHICLE";
+    let callsign = String::from_utf8_lossy(&m.callsign[..])
+        .trim_matches(|c: char| c == '\0' || c.is_whitespace())
+        .to_owned();
+    Ok(AdsbVehicle {
+        icao_address: m.ICAO_address,
+        lat_deg: lat_e7(m.lat, M, "lat")?,
+        lon_deg: lon_e7(m.lon, M, "lon")?,
+        altitude_m: alt_mm(m.altitude, M, "altitude")?,
+        altitude_geometric: matches!(
+            m.altitude_type,
+            dialect::AdsbAltitudeType::ADSB_ALTITUDE_TYPE_GEOMETRIC
+        ),
+        heading_deg: heading_cdeg(m.heading, M, "heading")?,
+        hor_velocity_m_s: in_range(
+            f64::from(m.hor_velocity) * 1e-2,
+            0.0,
+            SPEED_MAX_M_S,
+            M,
+            "hor_velocity",
+        )?,
+        ver_velocity_m_s: speed_cm(f64::from(m.ver_velocity), M, "ver_velocity")?,
+        flags: m.flags.bits(),
+        callsign,
+        squawk: m.squawk,
+        tslc_s: m.tslc,
+    })
+}
+
+fn home_position(m: &dialect::HOME_POSITION_DATA) -> Result<HomePosition, TelemetryError> {
+    const M: &str = "HOME_POSITION";
+    let local = |v: f32, field| in_range(f64::from(v), -ACCURACY_MAX, ACCURACY_MAX, M, field);
+    Ok(HomePosition {
+        lat_deg: lat_e7(m.latitude, M, "latitude")?,
+        lon_deg: lon_e7(m.longitude, M, "longitude")?,
+        alt_msl_m: alt_mm(m.altitude, M, "altitude")?,
+        local_ned_m: [local(m.x, "x")?, local(m.y, "y")?, local(m.z, "z")?],
+        time_us: m.time_usec,
+    })
+}
+
+fn sim_state(m: &dialect::SIM_STATE_DATA) -> Result<SimState, TelemetryError> {
+    const M: &str = "SIM_STATE";
+    // The *_int fields (degE7) are preferred when non-zero (MAVLink definition).
+    let lat_deg = if m.lat_int != 0 {
+        lat_e7(m.lat_int, M, "lat_int")?
+    } else {
+        in_range(finite(m.lat, M, "lat")?, -90.0, 90.0, M, "lat")?
+    };
+    let lon_deg = if m.lon_int != 0 {
+        lon_e7(m.lon_int, M, "lon_int")?
+    } else {
+        in_range(finite(m.lon, M, "lon")?, -180.0, 180.0, M, "lon")?
+    };
+    let speed = |v: f32, field| in_range(f64::from(v), -SPEED_MAX_M_S, SPEED_MAX_M_S, M, field);
+    let angle = |v: f32, field| {
+        in_range(
+            f64::from(v),
+            -2.0 * std::f64::consts::PI,
+            2.0 * std::f64::consts::PI,
+            M,
+            field,
+        )
+    };
+    Ok(SimState {
+        lat_deg,
+        lon_deg,
+        alt_m: in_range(f64::from(m.alt), ALT_MIN_M, ALT_MAX_M, M, "alt")?,
+        vn_m_s: speed(m.vn, "vn")?,
+        ve_m_s: speed(m.ve, "ve")?,
+        vd_m_s: speed(m.vd, "vd")?,
+        roll_rad: angle(m.roll, "roll")?,
+        pitch_rad: angle(m.pitch, "pitch")?,
+        yaw_rad: angle(m.yaw, "yaw")?,
+    })
+}
+
+fn ekf_status(m: &dialect::EKF_STATUS_REPORT_DATA) -> Result<EkfStatus, TelemetryError> {
+    const M: &str = "EKF_STATUS_REPORT";
+    let var = |v: f32, field| in_range(f64::from(v), 0.0, ACCURACY_MAX, M, field);
+    Ok(EkfStatus {
+        flags: m.flags.bits(),
+        velocity_variance: var(m.velocity_variance, "velocity_variance")?,
+        pos_horiz_variance: var(m.pos_horiz_variance, "pos_horiz_variance")?,
+        pos_vert_variance: var(m.pos_vert_variance, "pos_vert_variance")?,
+        compass_variance: var(m.compass_variance, "compass_variance")?,
+        terrain_alt_variance: var(m.terrain_alt_variance, "terrain_alt_variance")?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::MavMessage;
+    use dialect::*;
+
+    fn hdr(system_id: u32, component_id: u8) -> MavHeader {
+        MavHeader {
+            system_id,
+            component_id,
+            sequence: 0,
+        }
+    }
+
+    fn autopilot_heartbeat() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 4,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+                | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+
+    fn gps(time_usec: u64, lat: i32) -> MavMessage {
+        MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+            time_usec,
+            lat,
+            lon: 1_234_567_890,
+            alt: 100_500,
+            eph: 120,
+            epv: u16::MAX,
+            vel: 550,
+            cog: 9_000,
+            fix_type: GpsFixType::GPS_FIX_TYPE_3D_FIX,
+            satellites_visible: 11,
+            h_acc: 1_500,
+            ..GPS_RAW_INT_DATA::DEFAULT
+        })
+    }
+
+    fn locked() -> TelemetryDecoder {
+        TelemetryDecoder::new(TargetSystem::Fixed(1))
+    }
+
+    #[test]
+    fn gps_raw_converts_units_and_sentinels() {
+        let mut d = locked();
+        let Ok(Decoded::Telemetry(Telemetry::GpsRaw(f))) =
+            d.decode(&hdr(1, 1), &gps(10, 473_977_420))
+        else {
+            panic!("expected a fix");
+        };
+        assert!((f.lat_deg - 47.397742).abs() < 1e-9);
+        assert!((f.lon_deg - 123.456789).abs() < 1e-9);
+        assert!((f.alt_msl_m - 100.5).abs() < 1e-9);
+        assert_eq!(f.hdop, Some(1.2));
+        assert_eq!(f.vdop, None);
+        assert_eq!(f.ground_speed_m_s, Some(5.5));
+        assert_eq!(f.course_deg, Some(90.0));
+        assert_eq!(f.h_acc_m, Some(1.5));
+        assert_eq!(f.v_acc_m, None);
+        assert_eq!(f.fix_type, FixType::Fix3d);
+        assert!(f.fix_type.is_3d());
+        assert_eq!(f.satellites_visible, Some(11));
+    }
+
+    #[test]
+    fn latitude_beyond_ninety_degrees_is_rejected() {
+        let mut d = locked();
+        let err = d.decode(&hdr(1, 1), &gps(10, 900_000_001));
+        assert!(matches!(
+            err,
+            Err(TelemetryError::OutOfRange { field: "lat", .. })
+        ));
+        assert_eq!(d.stats().rejected.get("out_of_range"), Some(&1));
+    }
+
+    #[test]
+    fn absurd_altitude_and_nan_are_rejected() {
+        let mut d = locked();
+        let mut m = GPS_RAW_INT_DATA {
+            alt: 90_000_000,
+            ..GPS_RAW_INT_DATA::DEFAULT
+        };
+        assert!(matches!(
+            d.decode(&hdr(1, 1), &MavMessage::GPS_RAW_INT(m.clone())),
+            Err(TelemetryError::OutOfRange { field: "alt", .. })
+        ));
+        m.alt = 0;
+        assert!(d.decode(&hdr(1, 1), &MavMessage::GPS_RAW_INT(m)).is_ok());
+        let sim = SIM_STATE_DATA {
+            vn: f32::NAN,
+            ..SIM_STATE_DATA::DEFAULT
+        };
+        assert!(matches!(
+            d.decode(&hdr(1, 1), &MavMessage::SIM_STATE(sim)),
+            Err(TelemetryError::NotFinite { field: "vn", .. })
+        ));
+        let ekf = EKF_STATUS_REPORT_DATA {
+            pos_horiz_variance: -1.0,
+            ..EKF_STATUS_REPORT_DATA::DEFAULT
+        };
+        assert!(
+            d.decode(&hdr(1, 1), &MavMessage::EKF_STATUS_REPORT(ekf))
+                .is_err()
+        );
+    }
+
+    #[test]
+    fn time_going_backwards_is_reported_once() {
+        let mut d = locked();
+        assert!(d.decode(&hdr(1, 1), &gps(2_000, 0)).is_ok());
+        assert!(d.decode(&hdr(1, 1), &gps(3_000, 0)).is_ok());
+        assert!(matches!(
+            d.decode(&hdr(1, 1), &gps(1_000, 0)),
+            Err(TelemetryError::TimeWentBackwards {
+                previous: 3_000,
+                current: 1_000,
+                ..
+            })
+        ));
+        // The reference restarted at 1000 (a reboot): the next fix is fine.
+        assert!(d.decode(&hdr(1, 1), &gps(1_200, 0)).is_ok());
+        // Unknown time (0) is never compared.
+        assert!(d.decode(&hdr(1, 1), &gps(0, 0)).is_ok());
+
+        let gp = |t| {
+            MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                time_boot_ms: t,
+                ..GLOBAL_POSITION_INT_DATA::DEFAULT
+            })
+        };
+        assert!(d.decode(&hdr(1, 1), &gp(500)).is_ok());
+        assert!(d.decode(&hdr(1, 1), &gp(499)).is_err());
+        assert!(d.decode(&hdr(1, 1), &gp(600)).is_ok());
+    }
+
+    #[test]
+    fn other_systems_are_filtered_and_first_autopilot_locks() {
+        let mut d = TelemetryDecoder::new(TargetSystem::FirstAutopilot);
+        // A GCS heartbeat does not lock the target.
+        let gcs = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            ..HEARTBEAT_DATA::DEFAULT
+        });
+        assert_eq!(
+            d.decode(&hdr(255, 190), &gcs),
+            Ok(Decoded::OtherSystem { system_id: 255 })
+        );
+        assert_eq!(d.target_system(), None);
+        let Ok(Decoded::Telemetry(Telemetry::Heartbeat(hb))) =
+            d.decode(&hdr(7, 1), &autopilot_heartbeat())
+        else {
+            panic!("expected a heartbeat");
+        };
+        assert!(hb.armed && hb.is_autopilot());
+        assert_eq!(hb.custom_mode, 4);
+        assert_eq!(hb.system_status, SystemStatus::Active);
+        assert_eq!(d.target_system(), Some(7));
+        assert_eq!(
+            d.decode(&hdr(8, 1), &gps(1, 0)),
+            Ok(Decoded::OtherSystem { system_id: 8 })
+        );
+        assert!(matches!(
+            d.decode(&hdr(7, 1), &gps(1, 0)),
+            Ok(Decoded::Telemetry(Telemetry::GpsRaw(_)))
+        ));
+        assert_eq!(
+            d.decode(
+                &hdr(7, 1),
+                &MavMessage::PARAM_VALUE(PARAM_VALUE_DATA::DEFAULT)
+            ),
+            Ok(Decoded::Ignored)
+        );
+        assert_eq!(d.stats().other_system, 2);
+        assert_eq!(d.stats().ignored, 1);
+        assert_eq!(d.stats().messages.get("HEARTBEAT"), Some(&2));
+    }
+
+    #[test]
+    fn adsb_and_ack_convert() {
+        let mut d = locked();
+        let adsb = ADSB_VEHICLE_DATA {
+            ICAO_address: 0xABCDEF,
+            lat: 100_000_000,
+            lon: -200_000_000,
+            altitude: 150_000,
+            heading: 27_000,
+            hor_velocity: 1_250,
+            ver_velocity: -50,
+            flags: AdsbFlags::ADSB_FLAGS_VALID_COORDS | AdsbFlags::ADSB_FLAGS_VALID_VELOCITY,
+            callsign: "OBST1".into(),
+            ..ADSB_VEHICLE_DATA::DEFAULT
+        };
+        let Ok(Decoded::Telemetry(Telemetry::AdsbVehicle(a))) =
+            d.decode(&hdr(1, 1), &MavMessage::ADSB_VEHICLE(adsb))
+        else {
+            panic!("expected adsb");
+        };
+        assert_eq!(a.icao_address, 0xABCDEF);
+        assert!((a.lon_deg + 20.0).abs() < 1e-12);
+        assert_eq!(a.heading_deg, 270.0);
+        assert_eq!(a.hor_velocity_m_s, 12.5);
+        assert_eq!(a.ver_velocity_m_s, -0.5);
+        assert_eq!(a.callsign, "OBST1");
+        assert!(a.coords_valid() && a.velocity_valid() && !a.heading_valid());
+
+        let ack = COMMAND_ACK_DATA {
+            command: MavCmd::MAV_CMD_SET_EKF_SOURCE_SET,
+            result: MavResult::MAV_RESULT_DENIED,
+            target_system: 1,
+            target_component: 191,
+            ..COMMAND_ACK_DATA::DEFAULT
+        };
+        let Ok(Decoded::Telemetry(Telemetry::CommandAck(a))) =
+            d.decode(&hdr(1, 1), &MavMessage::COMMAND_ACK(ack))
+        else {
+            panic!("expected ack");
+        };
+        assert_eq!(a.command_id, 42007);
+        assert_eq!(a.result, CommandResult::Denied);
+        assert_eq!(a.target_component, 191);
+    }
+}

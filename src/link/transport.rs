@@ -1,0 +1,601 @@
+//! A thin tokio wrapper over the mavlink crate's connections — the only code here that
+//! knows about sockets (STYLE.md "own the socket, bound every wait").
+//!
+//! - Connection strings as the crate knows them: `udpin:HOST:PORT`, `udpout:HOST:PORT`,
+//!   `tcpin:HOST:PORT`, `tcpout:HOST:PORT`, `serial:PORT:BAUD`.
+//! - MAVLink 1 and 2 are both received (`set_allow_recv_any_version(true)`); we send
+//!   MAVLink 2.
+//! - Every receive has a timeout ([`LinkOptions::recv_timeout`]); connecting too.
+//! - Frames are received raw and decoded here with the crate's parser, so an unknown
+//!   enum value is a counted [`LinkError::Parse`], never a silent drop or a stop, and
+//!   the raw bytes are available for `--record`.
+//! - We serialise (and sign) outgoing frames ourselves with our own sequence counter
+//!   and send them raw: [`Sent::frame`] is exactly what went on the wire. A send that
+//!   wrote nothing (a `udpin` link that has not heard its peer yet) is
+//!   [`LinkError::NothingSent`].
+//! - Errors are sorted by [`LinkError::class`] into silent (a quiet link: the watchdog
+//!   decides), transient (log rate-limited, carry on) and fatal (reconnect or stop).
+//! - Optional MAVLink 2 signing ([`SigningKey`]): outgoing frames are signed, incoming
+//!   unsigned or wrongly signed frames are dropped by the crate's reader.
+//!
+//! # Signing key files
+//! A key file holds the 32-byte secret either as 64 hexadecimal characters (surrounding
+//! whitespace ignored) or as exactly 32 raw bytes. MAVProxy's `signing setup
+//! PASSPHRASE` derives its secret as SHA-256 of the UTF-8 passphrase; the same key file
+//! is produced by
+//!
+//! ```sh
+//! printf '%s' 'my passphrase' | sha256sum | cut -d' ' -f1 > driftguard.key
+//! chmod 600 driftguard.key
+//! ```
+
+use std::fmt;
+use std::io;
+use std::path::Path;
+use std::sync::atomic::{AtomicU8, Ordering};
+use std::time::Duration;
+
+use mavlink::error::{MessageReadError, MessageWriteError, ParserError};
+use mavlink::{
+    AsyncConnectable, AsyncMavConnection, ConnectionAddress, MAVLinkMessageRaw,
+    MAVLinkV2MessageRaw, MavlinkVersion, Message, SigningConfig, SigningData, UdpConfig, UdpMode,
+};
+use thiserror::Error;
+
+use super::encode::Identity;
+use super::{MavHeader, MavMessage};
+
+/// Default bound on one receive.
+pub const DEFAULT_RECV_TIMEOUT: Duration = Duration::from_millis(500);
+/// Default bound on connecting (`tcpin` waits for its peer this long).
+pub const DEFAULT_CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Which kind of transport a link runs on (decides how errors are sorted).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TransportKind {
+    /// `udpin:` / `udpout:`.
+    Udp,
+    /// `tcpin:` / `tcpout:`.
+    Tcp,
+    /// `serial:PORT:BAUD`.
+    Serial,
+}
+
+/// How the caller should react to an error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum ErrorClass {
+    /// Nothing arrived in time; not an error of the link (the watchdog decides).
+    Silent,
+    /// Log (rate-limited), count, carry on.
+    Transient,
+    /// The link is unusable: reconnect or stop.
+    Fatal,
+}
+
+/// Errors of a link.
+#[derive(Debug, Error)]
+pub enum LinkError {
+    /// The connection string is not one the crate knows.
+    #[error(
+        "bad connection string {address:?} (want udpin:, udpout:, tcpin:, tcpout: or serial:PORT:BAUD): {reason}"
+    )]
+    BadAddress {
+        /// The string.
+        address: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Opening the connection failed.
+    #[error("cannot open {address}: {source}")]
+    Connect {
+        /// The connection string.
+        address: String,
+        /// The I/O error.
+        #[source]
+        source: io::Error,
+    },
+    /// Opening the connection did not finish in time (`tcpin` with no peer).
+    #[error("opening {address} timed out after {timeout_ms} ms")]
+    ConnectTimeout {
+        /// The connection string.
+        address: String,
+        /// The bound.
+        timeout_ms: u64,
+    },
+    /// No frame arrived within the receive timeout.
+    #[error("no MAVLink frame within {timeout_ms} ms")]
+    RecvTimeout {
+        /// The bound.
+        timeout_ms: u64,
+    },
+    /// A CRC-valid frame the parser rejected (unknown enum value, bad payload).
+    #[error("undecodable frame (message id {message_id}): {detail}")]
+    Parse {
+        /// Its message id.
+        message_id: u32,
+        /// It was an unknown enum value (`ParserError::InvalidEnum`).
+        invalid_enum: bool,
+        /// The parser's description.
+        detail: String,
+    },
+    /// Receiving failed.
+    #[error("receive failed on {kind:?} link: {source}")]
+    Recv {
+        /// Transport kind.
+        kind: TransportKind,
+        /// The I/O error.
+        #[source]
+        source: io::Error,
+    },
+    /// Sending failed.
+    #[error("send failed on {kind:?} link: {source}")]
+    Send {
+        /// Transport kind.
+        kind: TransportKind,
+        /// The I/O error.
+        #[source]
+        source: io::Error,
+    },
+    /// The connection wrote nothing: a `udpin` link that has not heard its peer yet.
+    #[error("nothing was sent: no peer heard yet")]
+    NothingSent,
+    /// The message cannot be serialised (MAVLink 1 for an id above 255).
+    #[error("cannot serialise {name}")]
+    Encode {
+        /// Message name.
+        name: &'static str,
+    },
+}
+
+fn io_class(kind: TransportKind, e: &io::Error) -> ErrorClass {
+    use io::ErrorKind as K;
+    match e.kind() {
+        K::WouldBlock | K::TimedOut | K::Interrupted => ErrorClass::Silent,
+        // A UDP socket does not "close": ICMP unreachable (peer not up yet), an empty
+        // datagram (read as EOF by the reader) and the like are passing.
+        _ if kind == TransportKind::Udp => ErrorClass::Transient,
+        K::UnexpectedEof
+        | K::ConnectionReset
+        | K::ConnectionAborted
+        | K::BrokenPipe
+        | K::NotConnected => ErrorClass::Fatal,
+        _ => ErrorClass::Transient,
+    }
+}
+
+impl LinkError {
+    /// Silent, transient or fatal (see the module doc).
+    #[must_use]
+    pub fn class(&self) -> ErrorClass {
+        match self {
+            Self::RecvTimeout { .. } => ErrorClass::Silent,
+            Self::Parse { .. } | Self::NothingSent => ErrorClass::Transient,
+            Self::Recv { kind, source } | Self::Send { kind, source } => io_class(*kind, source),
+            Self::BadAddress { .. }
+            | Self::Connect { .. }
+            | Self::ConnectTimeout { .. }
+            | Self::Encode { .. } => ErrorClass::Fatal,
+        }
+    }
+}
+
+/// Errors loading a signing key.
+#[derive(Debug, Error)]
+pub enum KeyError {
+    /// The file cannot be read.
+    #[error("signing key {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        #[source]
+        source: io::Error,
+    },
+    /// The content is neither 64 hex characters nor 32 raw bytes.
+    #[error("signing key {path}: expected 64 hex characters or 32 raw bytes, found {len} bytes")]
+    Format {
+        /// The file.
+        path: String,
+        /// Bytes found (after trimming whitespace for the hex form).
+        len: usize,
+    },
+}
+
+/// A MAVLink 2 signing secret (32 bytes). Its `Debug` never shows the secret.
+#[derive(Clone, PartialEq, Eq)]
+pub struct SigningKey([u8; 32]);
+
+impl fmt::Debug for SigningKey {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("SigningKey(<redacted>)")
+    }
+}
+
+impl SigningKey {
+    /// A key from its 32 secret bytes.
+    #[must_use]
+    pub fn from_secret(secret: [u8; 32]) -> Self {
+        Self(secret)
+    }
+
+    /// Parse key file content: exactly 32 raw bytes, or 64 hex characters with
+    /// optional surrounding whitespace. `None` otherwise.
+    #[must_use]
+    pub fn parse(content: &[u8]) -> Option<Self> {
+        if let Ok(raw) = <[u8; 32]>::try_from(content) {
+            return Some(Self(raw));
+        }
+        let text = content.trim_ascii();
+        if text.len() != 64 {
+            return None;
+        }
+        let mut key = [0u8; 32];
+        for (out, pair) in key.iter_mut().zip(text.chunks_exact(2)) {
+            let hi = char::from(pair[0]).to_digit(16)?;
+            let lo = char::from(pair[1]).to_digit(16)?;
+            *out = u8::try_from(hi * 16 + lo).ok()?;
+        }
+        Some(Self(key))
+    }
+
+    /// Load a key file (see the module doc for the format).
+    ///
+    /// # Errors
+    /// [`KeyError::Io`] when unreadable, [`KeyError::Format`] when malformed; both name
+    /// the path.
+    pub fn load(path: &Path) -> Result<Self, KeyError> {
+        let content = std::fs::read(path).map_err(|source| KeyError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::parse(&content).ok_or_else(|| KeyError::Format {
+            path: path.display().to_string(),
+            len: content.trim_ascii().len(),
+        })
+    }
+
+    fn config(&self, link_id: u8) -> SigningConfig {
+        // Sign what we send; accept only correctly signed MAVLink 2 frames.
+        SigningConfig::new(self.0, link_id, true, false)
+    }
+}
+
+/// Options of a link.
+#[derive(Debug, Clone)]
+pub struct LinkOptions {
+    /// The header of everything we send.
+    pub identity: Identity,
+    /// Bound on one receive.
+    pub recv_timeout: Duration,
+    /// Bound on opening the connection.
+    pub connect_timeout: Duration,
+    /// MAVLink 2 signing, if a key is given.
+    pub signing: Option<SigningKey>,
+    /// Signing link id.
+    pub signing_link_id: u8,
+}
+
+impl LinkOptions {
+    /// Defaults for `identity`: 500 ms receive timeout, 10 s connect timeout, unsigned.
+    #[must_use]
+    pub fn new(identity: Identity) -> Self {
+        Self {
+            identity,
+            recv_timeout: DEFAULT_RECV_TIMEOUT,
+            connect_timeout: DEFAULT_CONNECT_TIMEOUT,
+            signing: None,
+            signing_link_id: 0,
+        }
+    }
+}
+
+/// One received, decoded frame.
+#[derive(Debug, Clone)]
+pub struct Received {
+    /// Sender and sequence.
+    pub header: MavHeader,
+    /// Frame version.
+    pub version: MavlinkVersion,
+    /// The message.
+    pub message: MavMessage,
+    /// The raw frame bytes (for a tlog recording).
+    pub frame: Vec<u8>,
+}
+
+/// One sent frame.
+#[derive(Debug, Clone)]
+pub struct Sent {
+    /// Bytes written.
+    pub bytes: usize,
+    /// The frame exactly as written.
+    pub frame: Vec<u8>,
+}
+
+/// A MAVLink link over one of the crate's async connections.
+pub struct Link {
+    conn: mavlink::AsyncConnection<MavMessage>,
+    kind: TransportKind,
+    options: LinkOptions,
+    signing: Option<SigningData>,
+    sequence: AtomicU8,
+}
+
+impl fmt::Debug for Link {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Link")
+            .field("kind", &self.kind)
+            .field("options", &self.options)
+            .finish_non_exhaustive()
+    }
+}
+
+fn kind_of(address: &str) -> Option<TransportKind> {
+    let (scheme, _) = address.split_once(':')?;
+    match scheme {
+        "udpin" | "udpout" => Some(TransportKind::Udp),
+        "tcpin" | "tcpout" => Some(TransportKind::Tcp),
+        "serial" => Some(TransportKind::Serial),
+        _ => None,
+    }
+}
+
+impl Link {
+    /// Open `address` (see the module doc for the forms).
+    ///
+    /// # Errors
+    /// [`LinkError::BadAddress`], [`LinkError::Connect`] or
+    /// [`LinkError::ConnectTimeout`].
+    pub async fn connect(address: &str, options: LinkOptions) -> Result<Self, LinkError> {
+        let bad = |reason: String| LinkError::BadAddress {
+            address: address.to_owned(),
+            reason,
+        };
+        let kind = kind_of(address).ok_or_else(|| bad("unknown scheme".to_owned()))?;
+        let parsed = ConnectionAddress::parse_address(address).map_err(|e| bad(e.to_string()))?;
+        Self::open(address, kind, parsed, options).await
+    }
+
+    /// A link on an already bound UDP socket: `inbound` = `udpin` semantics (reply to
+    /// whoever spoke last), else `udpout` (the socket must be connected to its peer).
+    /// Tests bind `127.0.0.1:0` and hand the socket over: no fixed ports.
+    ///
+    /// # Errors
+    /// [`LinkError::Connect`].
+    pub async fn from_udp_socket(
+        socket: std::net::UdpSocket,
+        inbound: bool,
+        options: LinkOptions,
+    ) -> Result<Self, LinkError> {
+        let mode = if inbound {
+            UdpMode::Udpin
+        } else {
+            UdpMode::Udpout
+        };
+        let label = socket
+            .local_addr()
+            .map(|a| format!("udp socket {a}"))
+            .unwrap_or_else(|_| "udp socket".to_owned());
+        let config = UdpConfig::from_socket(socket, mode).map_err(|source| LinkError::Connect {
+            address: label.clone(),
+            source,
+        })?;
+        Self::open(&label, TransportKind::Udp, config.into(), options).await
+    }
+
+    async fn open(
+        label: &str,
+        kind: TransportKind,
+        address: ConnectionAddress,
+        options: LinkOptions,
+    ) -> Result<Self, LinkError> {
+        let timeout_ms = u64::try_from(options.connect_timeout.as_millis()).unwrap_or(u64::MAX);
+        let opened = tokio::time::timeout(
+            options.connect_timeout,
+            address.connect_async::<MavMessage>(),
+        )
+        .await
+        .map_err(|_| LinkError::ConnectTimeout {
+            address: label.to_owned(),
+            timeout_ms,
+        })?;
+        let mut conn = opened.map_err(|source| LinkError::Connect {
+            address: label.to_owned(),
+            source,
+        })?;
+        conn.set_protocol_version(MavlinkVersion::V2);
+        conn.set_allow_recv_any_version(true);
+        conn.setup_signing(
+            options
+                .signing
+                .as_ref()
+                .map(|k| k.config(options.signing_link_id)),
+        );
+        let signing = options
+            .signing
+            .as_ref()
+            .map(|k| SigningData::from_config(k.config(options.signing_link_id)));
+        Ok(Self {
+            conn,
+            kind,
+            options,
+            signing,
+            sequence: AtomicU8::new(0),
+        })
+    }
+
+    /// Transport kind.
+    #[must_use]
+    pub fn kind(&self) -> TransportKind {
+        self.kind
+    }
+
+    /// Our identity.
+    #[must_use]
+    pub fn identity(&self) -> Identity {
+        self.options.identity
+    }
+
+    /// Receive one frame, waiting at most the receive timeout.
+    ///
+    /// # Errors
+    /// [`LinkError::RecvTimeout`] (silent), [`LinkError::Parse`] (transient; the frame
+    /// is consumed, call again), [`LinkError::Recv`] (see [`LinkError::class`]).
+    pub async fn recv(&self) -> Result<Received, LinkError> {
+        let timeout = self.options.recv_timeout;
+        let raw = tokio::time::timeout(timeout, self.conn.recv_raw())
+            .await
+            .map_err(|_| LinkError::RecvTimeout {
+                timeout_ms: u64::try_from(timeout.as_millis()).unwrap_or(u64::MAX),
+            })?
+            .map_err(|e| match e {
+                MessageReadError::Io(source) => LinkError::Recv {
+                    kind: self.kind,
+                    source,
+                },
+                MessageReadError::Parse(p) => parse_error(0, &p),
+            })?;
+        let header = MavHeader {
+            system_id: raw.system_id(),
+            component_id: raw.component_id(),
+            sequence: raw.sequence(),
+        };
+        let version = raw.version();
+        let message_id = raw.message_id();
+        let message = MavMessage::parse(version, message_id, raw.payload())
+            .map_err(|p| parse_error(message_id, &p))?;
+        let frame = match &raw {
+            MAVLinkMessageRaw::V1(r) => r.raw_bytes().to_vec(),
+            MAVLinkMessageRaw::V2(r) => r.raw_bytes().to_vec(),
+        };
+        Ok(Received {
+            header,
+            version,
+            message,
+            frame,
+        })
+    }
+
+    /// Send `message` with our identity's header (MAVLink 2, signed if configured).
+    ///
+    /// # Errors
+    /// [`LinkError::NothingSent`] when no peer is known yet (`udpin`),
+    /// [`LinkError::Send`] on I/O errors.
+    pub async fn send(&self, message: &MavMessage) -> Result<Sent, LinkError> {
+        let header = self.options.identity.header(0);
+        self.send_as(header, message).await
+    }
+
+    /// Send `message` with `header`'s system and component ids (the SITL speaks as
+    /// the autopilot); the sequence is this link's own counter.
+    ///
+    /// # Errors
+    /// As [`Link::send`].
+    pub async fn send_as(
+        &self,
+        header: MavHeader,
+        message: &MavMessage,
+    ) -> Result<Sent, LinkError> {
+        let header = MavHeader {
+            sequence: self.sequence.fetch_add(1, Ordering::Relaxed),
+            ..header
+        };
+        let mut raw = MAVLinkV2MessageRaw::new();
+        match &self.signing {
+            Some(signing) => {
+                raw.serialize_message_for_signing(header, message);
+                signing.sign_message(&mut raw);
+            }
+            None => raw.serialize_message(header, message),
+        }
+        let frame = raw.raw_bytes().to_vec();
+        let bytes = self.send_frame(MAVLinkMessageRaw::V2(raw)).await?;
+        Ok(Sent { bytes, frame })
+    }
+
+    /// Send a MAVLink 1 frame (for tests and old peers; never signed).
+    ///
+    /// # Errors
+    /// [`LinkError::Encode`] for an id above 255, else as [`Link::send`].
+    pub async fn send_v1_as(
+        &self,
+        header: MavHeader,
+        message: &MavMessage,
+    ) -> Result<Sent, LinkError> {
+        if message.message_id() > 255 {
+            return Err(LinkError::Encode {
+                name: message.message_name(),
+            });
+        }
+        let header = MavHeader {
+            sequence: self.sequence.fetch_add(1, Ordering::Relaxed),
+            ..header
+        };
+        let mut raw = mavlink::MAVLinkV1MessageRaw::new();
+        raw.serialize_message(header, message);
+        let frame = raw.raw_bytes().to_vec();
+        let bytes = self.send_frame(MAVLinkMessageRaw::V1(raw)).await?;
+        Ok(Sent { bytes, frame })
+    }
+
+    async fn send_frame(&self, raw: MAVLinkMessageRaw) -> Result<usize, LinkError> {
+        match self.conn.send_raw(&raw).await {
+            Ok(0) => Err(LinkError::NothingSent),
+            Ok(n) => Ok(n),
+            Err(MessageWriteError::Io(source)) => Err(LinkError::Send {
+                kind: self.kind,
+                source,
+            }),
+            Err(_) => Err(LinkError::Encode { name: "frame" }),
+        }
+    }
+}
+
+fn parse_error(message_id: u32, p: &ParserError) -> LinkError {
+    LinkError::Parse {
+        message_id,
+        invalid_enum: matches!(p, ParserError::InvalidEnum { .. }),
+        detail: p.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn key_parses_hex_and_raw_and_rejects_the_rest() {
+        let hex = "00112233445566778899aabbccddeeff00112233445566778899AABBCCDDEEFF\n";
+        let k = SigningKey::parse(hex.as_bytes()).unwrap();
+        assert_eq!(k.0[0..3], [0x00, 0x11, 0x22]);
+        assert_eq!(k.0[31], 0xFF);
+        let raw = [7u8; 32];
+        assert_eq!(SigningKey::parse(&raw), Some(SigningKey::from_secret(raw)));
+        assert!(SigningKey::parse(b"abc").is_none());
+        assert!(SigningKey::parse(&hex.replace('a', "g").into_bytes()).is_none());
+        assert_eq!(format!("{k:?}"), "SigningKey(<redacted>)");
+    }
+
+    #[test]
+    fn errors_are_sorted() {
+        let timeout = LinkError::RecvTimeout { timeout_ms: 1 };
+        assert_eq!(timeout.class(), ErrorClass::Silent);
+        assert_eq!(LinkError::NothingSent.class(), ErrorClass::Transient);
+        let eof = |kind| LinkError::Recv {
+            kind,
+            source: io::ErrorKind::UnexpectedEof.into(),
+        };
+        assert_eq!(eof(TransportKind::Tcp).class(), ErrorClass::Fatal);
+        assert_eq!(eof(TransportKind::Serial).class(), ErrorClass::Fatal);
+        assert_eq!(eof(TransportKind::Udp).class(), ErrorClass::Transient);
+        let refused = LinkError::Send {
+            kind: TransportKind::Udp,
+            source: io::ErrorKind::ConnectionRefused.into(),
+        };
+        assert_eq!(refused.class(), ErrorClass::Transient);
+        assert_eq!(
+            kind_of("serial:/dev/ttyAMA0:921600"),
+            Some(TransportKind::Serial)
+        );
+        assert_eq!(kind_of("bogus:1"), None);
+    }
+}
