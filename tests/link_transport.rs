@@ -1,0 +1,243 @@
+//! The tokio transport over loopback UDP on ephemeral ports (`127.0.0.1:0`), with a
+//! deadline on every wait and no sleeps: identities, the udpin "no peer yet" send,
+//! junk and unknown-enum frames, MAVLink 1, and MAVLink 2 signing.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::future::Future;
+use std::net::UdpSocket;
+use std::time::Duration;
+
+use driftguard::link::encode::{self, Identity, Severity};
+use driftguard::link::telemetry::{Decoded, TargetSystem, Telemetry, TelemetryDecoder};
+use driftguard::link::transport::{ErrorClass, Link, LinkError, LinkOptions, SigningKey};
+use driftguard::link::{MavMessage, MavlinkVersion, dialect};
+
+/// Every test as a whole must finish within this (each receive is bounded too).
+const DEADLINE: Duration = Duration::from_secs(20);
+
+async fn within<T>(f: impl Future<Output = T>) -> T {
+    tokio::time::timeout(DEADLINE, f)
+        .await
+        .expect("test deadline")
+}
+
+fn options(identity: Identity, key: Option<&SigningKey>) -> LinkOptions {
+    LinkOptions {
+        recv_timeout: Duration::from_secs(5),
+        signing: key.cloned(),
+        ..LinkOptions::new(identity)
+    }
+}
+
+/// A `udpin` link on an ephemeral port and its address.
+async fn udpin(identity: Identity, key: Option<&SigningKey>) -> (Link, String) {
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr = socket.local_addr().unwrap().to_string();
+    let link = Link::from_udp_socket(socket, true, options(identity, key))
+        .await
+        .unwrap();
+    (link, addr)
+}
+
+async fn udpout(addr: &str, identity: Identity, key: Option<&SigningKey>) -> Link {
+    Link::connect(&format!("udpout:{addr}"), options(identity, key))
+        .await
+        .unwrap()
+}
+
+fn statustext(text: &str) -> MavMessage {
+    encode::statustext(Severity::Info, text, 0)
+        .unwrap()
+        .remove(0)
+}
+
+fn text_of(m: &MavMessage) -> String {
+    match m {
+        MavMessage::STATUSTEXT(s) => s.text.to_str().unwrap().to_owned(),
+        other => panic!("expected STATUSTEXT, got {other:?}"),
+    }
+}
+
+#[tokio::test]
+async fn udpin_answers_only_after_hearing_its_peer() {
+    within(async {
+        let vehicle = Identity::autopilot(1);
+        let (sitl, addr) = udpin(vehicle, None).await;
+        // No peer heard yet: the crate writes 0 bytes, which is not a send.
+        let err = sitl.send(&encode::heartbeat()).await.unwrap_err();
+        assert!(matches!(err, LinkError::NothingSent), "{err:?}");
+        assert_eq!(err.class(), ErrorClass::Transient);
+
+        let companion = udpout(&addr, Identity::companion(1), None).await;
+        let sent = companion.send(&encode::heartbeat()).await.unwrap();
+        assert_eq!(sent.bytes, sent.frame.len());
+        let got = sitl.recv().await.unwrap();
+        assert_eq!((got.header.system_id, got.header.component_id), (1, 191));
+        assert_eq!(got.version, MavlinkVersion::V2);
+        assert_eq!(got.frame, sent.frame, "raw frame kept for recording");
+        let MavMessage::HEARTBEAT(hb) = &got.message else {
+            panic!("{:?}", got.message)
+        };
+        assert_eq!(hb.base_mode.bits(), 0);
+
+        // Now the SITL knows its peer and can answer as the autopilot.
+        let ack = MavMessage::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
+            command: dialect::MavCmd::MAV_CMD_SET_EKF_SOURCE_SET,
+            result: dialect::MavResult::MAV_RESULT_ACCEPTED,
+            progress: 0,
+            result_param2: 0,
+            target_system: 1,
+            target_component: 191,
+        });
+        sitl.send(&ack).await.unwrap();
+        let back = companion.recv().await.unwrap();
+        assert_eq!((back.header.system_id, back.header.component_id), (1, 1));
+        let mut decoder = TelemetryDecoder::new(TargetSystem::Fixed(1));
+        let Ok(Decoded::Telemetry(Telemetry::CommandAck(a))) =
+            decoder.decode(&back.header, &back.message)
+        else {
+            panic!("expected an ack");
+        };
+        assert_eq!(a.command_id, encode::MAV_CMD_SET_EKF_SOURCE_SET);
+        // Our own sequence counter numbers the frames.
+        let s2 = companion.send(&encode::heartbeat()).await.unwrap();
+        assert_eq!(s2.frame[4], sent.frame[4].wrapping_add(1));
+    })
+    .await;
+}
+
+#[tokio::test]
+async fn junk_unknown_enums_and_mavlink1_are_survived() {
+    within(async {
+        let (link, addr) = udpin(Identity::companion(1), None).await;
+        let raw = UdpSocket::bind("127.0.0.1:0").unwrap();
+        // One datagram: garbage, a CRC-valid HEARTBEAT whose MAV_TYPE byte (250) is no
+        // enum value, then a MAVLink 1 heartbeat from the autopilot.
+        let mut bad = encode::frame_bytes(
+            Identity::autopilot(1).header(7),
+            MavlinkVersion::V2,
+            &encode::heartbeat(),
+        )
+        .unwrap();
+        bad[10 + 4] = 250;
+        let crc_at = bad.len() - 2;
+        let crc = mavlink::calculate_crc(&bad[1..crc_at], 50);
+        bad[crc_at..].copy_from_slice(&crc.to_le_bytes());
+        let v1 = encode::frame_bytes(
+            Identity::autopilot(1).header(8),
+            MavlinkVersion::V1,
+            &statustext("mavlink one"),
+        )
+        .unwrap();
+        let mut datagram = vec![0x00, 0xFD, 0x55, 0xFE, 0x13, 0x37];
+        datagram.extend_from_slice(&bad);
+        datagram.extend_from_slice(&v1);
+        raw.send_to(&datagram, &addr).unwrap();
+
+        let first = link.recv().await.unwrap_err();
+        assert!(
+            matches!(
+                first,
+                LinkError::Parse {
+                    message_id: 0,
+                    invalid_enum: true,
+                    ..
+                }
+            ),
+            "{first:?}"
+        );
+        assert_eq!(first.class(), ErrorClass::Transient);
+        let second = link.recv().await.unwrap();
+        assert_eq!(second.version, MavlinkVersion::V1);
+        assert_eq!(text_of(&second.message), "mavlink one");
+        // An empty datagram is passing on UDP, not a closed link.
+        raw.send_to(&[], &addr).unwrap();
+        raw.send_to(
+            &encode::frame_bytes(
+                Identity::autopilot(1).header(9),
+                MavlinkVersion::V2,
+                &statustext("still here"),
+            )
+            .unwrap(),
+            &addr,
+        )
+        .unwrap();
+        let mut texts = Vec::new();
+        for _ in 0..3 {
+            match link.recv().await {
+                Ok(r) => {
+                    texts.push(text_of(&r.message));
+                    break;
+                }
+                Err(e) => assert_ne!(e.class(), ErrorClass::Fatal, "{e:?}"),
+            }
+        }
+        assert_eq!(texts, ["still here"]);
+    })
+    .await;
+}
+
+#[tokio::test]
+async fn a_quiet_link_times_out_silently() {
+    within(async {
+        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let link = Link::from_udp_socket(
+            socket,
+            true,
+            LinkOptions {
+                recv_timeout: Duration::from_millis(50),
+                ..LinkOptions::new(Identity::companion(1))
+            },
+        )
+        .await
+        .unwrap();
+        let err = link.recv().await.unwrap_err();
+        assert!(matches!(err, LinkError::RecvTimeout { timeout_ms: 50 }));
+        assert_eq!(err.class(), ErrorClass::Silent);
+    })
+    .await;
+}
+
+#[tokio::test]
+async fn signing_accepts_the_right_key_and_drops_the_rest() {
+    within(async {
+        let key = SigningKey::from_secret([0x5A; 32]);
+        let wrong = SigningKey::from_secret([0xA5; 32]);
+        let (monitor, addr) = udpin(Identity::companion(1), Some(&key)).await;
+        let unsigned = udpout(&addr, Identity::autopilot(1), None).await;
+        let forger = udpout(&addr, Identity::autopilot(1), Some(&wrong)).await;
+        let good = udpout(&addr, Identity::autopilot(1), Some(&key)).await;
+
+        unsigned.send(&statustext("unsigned")).await.unwrap();
+        forger.send(&statustext("wrong key")).await.unwrap();
+        let sent = good.send(&statustext("signed")).await.unwrap();
+        assert_eq!(sent.frame[2] & 0x01, 0x01, "the frame carries a signature");
+        assert_eq!(sent.frame.len(), 10 + usize::from(sent.frame[1]) + 2 + 13);
+
+        let got = monitor.recv().await.unwrap();
+        assert_eq!(text_of(&got.message), "signed");
+        assert_eq!(got.frame, sent.frame);
+
+        // The monitor signs its answers, and the keyed peer accepts them.
+        monitor.send(&statustext("reply")).await.unwrap();
+        assert_eq!(text_of(&good_recv(&good).await), "reply");
+    })
+    .await;
+}
+
+async fn good_recv(link: &Link) -> MavMessage {
+    link.recv().await.unwrap().message
+}
+
+#[tokio::test]
+async fn bad_addresses_are_one_fatal_error() {
+    within(async {
+        let err = Link::connect("carrier-pigeon:1", LinkOptions::new(Identity::companion(1)))
+            .await
+            .unwrap_err();
+        assert!(matches!(err, LinkError::BadAddress { .. }));
+        assert_eq!(err.class(), ErrorClass::Fatal);
+        assert!(err.to_string().contains("carrier-pigeon:1"));
+    })
+    .await;
+}
