@@ -92,7 +92,7 @@ pub struct FixRecord {
 pub struct FixCollector {
     /// Every GPS_RAW_INT of the target system, in order.
     pub fixes: Vec<FixRecord>,
-    /// Fixes by [`FixType::name`].
+    /// Fixes by [`FixType::name`](super::telemetry::FixType::name).
     pub fix_types: BTreeMap<&'static str, u64>,
     /// Rejections, as one-line messages, in order (first 100 kept).
     pub rejections: Vec<(u64, String)>,

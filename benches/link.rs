@@ -1,0 +1,64 @@
+//! Link-layer costs: one received GPS_RAW_INT frame through the crate's parser and the
+//! telemetry conversion (the link's share of the tick latency budget), and a whole
+//! real tlog through the reader and decoder (replay throughput).
+//! Run: `cargo bench --bench link`.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::hint::black_box;
+use std::path::PathBuf;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use driftguard::link::encode::{self, Identity};
+use driftguard::link::replay::{FixCollector, replay};
+use driftguard::link::telemetry::{TargetSystem, TelemetryDecoder};
+use driftguard::link::tlog::TlogReader;
+use driftguard::link::{MavMessage, MavlinkVersion, dialect};
+
+fn gps_frame() -> Vec<u8> {
+    let msg = MavMessage::GPS_RAW_INT(dialect::GPS_RAW_INT_DATA {
+        time_usec: 0,
+        lat: 473_977_420,
+        lon: 85_455_940,
+        alt: 488_000,
+        eph: 90,
+        epv: 140,
+        vel: 520,
+        cog: 18_000,
+        fix_type: dialect::GpsFixType::GPS_FIX_TYPE_3D_FIX,
+        satellites_visible: 12,
+        h_acc: 800,
+        v_acc: 1_400,
+        ..dialect::GPS_RAW_INT_DATA::DEFAULT
+    });
+    encode::frame_bytes(Identity::autopilot(1).header(0), MavlinkVersion::V2, &msg).unwrap()
+}
+
+fn bench(c: &mut Criterion) {
+    let frame = gps_frame();
+    c.bench_function("link/gps_raw_frame_to_telemetry", |b| {
+        let mut decoder = TelemetryDecoder::new(TargetSystem::Fixed(1));
+        b.iter(|| {
+            let mut reader = mavlink::MavlinkReader::new(black_box(&frame[..]));
+            let (header, msg) = reader.read_any_message::<MavMessage>().unwrap();
+            black_box(decoder.decode(&header, &msg).unwrap());
+        });
+    });
+
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/tlogs/ardusub-small.tlog");
+    let bytes = std::fs::read(path).unwrap();
+    let mut group = c.benchmark_group("link/replay");
+    group.throughput(Throughput::Bytes(bytes.len() as u64));
+    group.sample_size(20);
+    group.bench_function("ardusub_small_tlog", |b| {
+        b.iter(|| {
+            let mut reader = TlogReader::new(black_box(&bytes[..]));
+            let mut decoder = TelemetryDecoder::new(TargetSystem::FirstAutopilot);
+            let mut sink = FixCollector::default();
+            black_box(replay(&mut reader, &mut decoder, &mut sink).unwrap());
+        });
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
