@@ -241,3 +241,24 @@ async fn bad_addresses_are_one_fatal_error() {
     })
     .await;
 }
+
+#[tokio::test]
+async fn tcp_links_carry_frames_and_a_closed_peer_is_fatal() {
+    within(async {
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let out = format!("tcpout:{}", listener.local_addr().unwrap());
+        let (server, client) = tokio::join!(
+            Link::from_tcp_listener(listener, options(Identity::autopilot(1), None)),
+            Link::connect(&out, options(Identity::companion(1), None)),
+        );
+        let (server, client) = (server.unwrap(), client.unwrap());
+        client.send(&statustext("over tcp")).await.unwrap();
+        let got = server.recv().await.unwrap();
+        assert_eq!(text_of(&got.message), "over tcp");
+        assert_eq!(got.header.component_id, 191);
+        drop(client);
+        let err = server.recv().await.unwrap_err();
+        assert_eq!(err.class(), ErrorClass::Fatal, "{err:?}");
+    })
+    .await;
+}

@@ -38,7 +38,8 @@ use std::time::Duration;
 use mavlink::error::{MessageReadError, MessageWriteError, ParserError};
 use mavlink::{
     AsyncConnectable, AsyncMavConnection, ConnectionAddress, MAVLinkMessageRaw,
-    MAVLinkV2MessageRaw, MavlinkVersion, Message, SigningConfig, SigningData, UdpConfig, UdpMode,
+    MAVLinkV2MessageRaw, MavlinkVersion, Message, SigningConfig, SigningData, TcpConfig, UdpConfig,
+    UdpMode,
 };
 use thiserror::Error;
 
@@ -380,6 +381,26 @@ impl Link {
             source,
         })?;
         Self::open(&label, TransportKind::Udp, config.into(), options).await
+    }
+
+    /// A `tcpin` link on an already bound listener: waits (at most the connect
+    /// timeout) for one peer to connect. Tests bind `127.0.0.1:0`: no fixed ports.
+    ///
+    /// # Errors
+    /// [`LinkError::Connect`] or [`LinkError::ConnectTimeout`].
+    pub async fn from_tcp_listener(
+        listener: std::net::TcpListener,
+        options: LinkOptions,
+    ) -> Result<Self, LinkError> {
+        let label = listener
+            .local_addr()
+            .map(|a| format!("tcpin:{a}"))
+            .unwrap_or_else(|_| "tcp listener".to_owned());
+        let config = TcpConfig::from_listener(listener).map_err(|source| LinkError::Connect {
+            address: label.clone(),
+            source,
+        })?;
+        Self::open(&label, TransportKind::Tcp, config.into(), options).await
     }
 
     async fn open(
