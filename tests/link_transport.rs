@@ -262,3 +262,54 @@ async fn tcp_links_carry_frames_and_a_closed_peer_is_fatal() {
     })
     .await;
 }
+
+/// `serial:PORT:BAUD` over a pseudo-terminal pair bridged by a small Python helper
+/// (standard library only; skipped with a message if `python3` is absent).
+#[tokio::test]
+async fn serial_links_work_over_a_pty_pair() {
+    use std::io::BufRead;
+    use std::process::{Command, Stdio};
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/support/pty_pair.py");
+    let mut child = match Command::new("python3")
+        .arg(script)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+    {
+        Ok(c) => c,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            eprintln!("skipped: python3 not found");
+            return;
+        }
+        Err(e) => panic!("spawning the pty helper: {e}"),
+    };
+    let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
+    let a_path = lines.next().unwrap().unwrap();
+    let b_path = lines.next().unwrap().unwrap();
+    let result = tokio::time::timeout(DEADLINE, async {
+        let a = Link::connect(
+            &format!("serial:{a_path}:115200"),
+            options(Identity::companion(1), None),
+        )
+        .await
+        .unwrap();
+        let b = Link::connect(
+            &format!("serial:{b_path}:115200"),
+            options(Identity::autopilot(1), None),
+        )
+        .await
+        .unwrap();
+        assert_eq!(a.kind(), driftguard::link::transport::TransportKind::Serial);
+        a.send(&encode::heartbeat()).await.unwrap();
+        let got = b.recv().await.unwrap();
+        assert!(matches!(got.message, MavMessage::HEARTBEAT(_)));
+        assert_eq!(got.header.component_id, 191);
+        b.send(&statustext("over serial")).await.unwrap();
+        assert_eq!(text_of(&a.recv().await.unwrap().message), "over serial");
+    })
+    .await;
+    drop(child.stdin.take()); // the helper exits when its stdin closes
+    let _ = child.kill();
+    let _ = child.wait();
+    result.expect("test deadline");
+}

@@ -14,7 +14,8 @@
 //!   wrote nothing (a `udpin` link that has not heard its peer yet) is
 //!   [`LinkError::NothingSent`].
 //! - Errors are sorted by [`LinkError::class`] into silent (a quiet link: the watchdog
-//!   decides), transient (log rate-limited, carry on) and fatal (reconnect or stop).
+//!   decides), transient (log rate-limited with [`RateLimit`], carry on) and fatal
+//!   (reconnect or stop).
 //! - Optional MAVLink 2 signing ([`SigningKey`]): outgoing frames are signed, incoming
 //!   unsigned or wrongly signed frames are dropped by the crate's reader.
 //!
@@ -571,6 +572,42 @@ impl Link {
     }
 }
 
+/// Rate limit for logging transient errors (time is an argument): at most one line
+/// per `interval_us`, reporting how many were suppressed in between.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RateLimit {
+    interval_us: u64,
+    last_us: Option<u64>,
+    suppressed: u64,
+}
+
+impl RateLimit {
+    /// At most one admitted event per `interval_us`.
+    #[must_use]
+    pub fn new(interval_us: u64) -> Self {
+        Self {
+            interval_us,
+            last_us: None,
+            suppressed: 0,
+        }
+    }
+
+    /// Whether to log an event at `now_us`: `Some(n)` with the number suppressed since
+    /// the last admitted one, or `None` (counted as suppressed).
+    pub fn admit(&mut self, now_us: u64) -> Option<u64> {
+        match self.last_us {
+            Some(last) if now_us.saturating_sub(last) < self.interval_us => {
+                self.suppressed += 1;
+                None
+            }
+            _ => {
+                self.last_us = Some(now_us);
+                Some(std::mem::take(&mut self.suppressed))
+            }
+        }
+    }
+}
+
 fn parse_error(message_id: u32, p: &ParserError) -> LinkError {
     LinkError::Parse {
         message_id,
@@ -594,6 +631,16 @@ mod tests {
         assert!(SigningKey::parse(b"abc").is_none());
         assert!(SigningKey::parse(&hex.replace('a', "g").into_bytes()).is_none());
         assert_eq!(format!("{k:?}"), "SigningKey(<redacted>)");
+    }
+
+    #[test]
+    fn rate_limit_admits_one_per_interval_and_counts_the_rest() {
+        let mut r = RateLimit::new(1_000);
+        assert_eq!(r.admit(0), Some(0));
+        assert_eq!(r.admit(10), None);
+        assert_eq!(r.admit(999), None);
+        assert_eq!(r.admit(1_000), Some(2));
+        assert_eq!(r.admit(5_000), Some(0));
     }
 
     #[test]
