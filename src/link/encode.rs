@@ -583,7 +583,7 @@ pub fn frame_bytes(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::link::telemetry::{Decoded, TargetSystem, Telemetry, TelemetryDecoder};
+    use crate::link::telemetry::{Decoded, TargetSystem, TelemetryDecoder};
     use mavlink::Message;
 
     #[test]
@@ -726,10 +726,8 @@ mod tests {
             .unwrap();
         let mut d = TelemetryDecoder::new(TargetSystem::FirstAutopilot);
         assert!(matches!(d.decode(&h, &m), Ok(Decoded::OtherSystem { .. })));
+        // Even with the vehicle's system id, our own frames are not telemetry.
         let mut d = TelemetryDecoder::new(TargetSystem::Fixed(1));
-        let Ok(Decoded::Telemetry(Telemetry::Heartbeat(b))) = d.decode(&h, &m) else {
-            panic!()
-        };
-        assert!(!b.armed && !b.is_autopilot());
+        assert_eq!(d.decode(&h, &m), Ok(Decoded::Ignored));
     }
 }

@@ -17,14 +17,18 @@
 //!   restarts from the new time (a reboot resets boot time; a stream that keeps jumping
 //!   back is reported at every jump).
 //!
-//! Messages that are not telemetry for the tick (PARAM_VALUE, SYS_STATUS, …) are
-//! [`Decoded::Ignored`] and counted by name in [`DecodeStats`].
+//! Messages that are not telemetry for the tick (PARAM_VALUE, SYS_STATUS, …), our own
+//! frames (component 191: a `--record` tlog holds both directions) and HEARTBEATs of
+//! components that are not the autopilot (cameras, gimbals, companions: only the
+//! autopilot's heartbeat is the vehicle's liveness) are [`Decoded::Ignored`]; every
+//! message is counted by name in [`DecodeStats`].
 
 use std::collections::BTreeMap;
 
 use mavlink::Message;
 use thiserror::Error;
 
+use super::encode::COMPANION_COMPONENT_ID;
 use super::{MavHeader, MavMessage, dialect};
 
 /// Lowest altitude accepted (m, MSL or ellipsoid): below the Dead Sea shore with margin.
@@ -654,9 +658,18 @@ impl TelemetryDecoder {
                 system_id: header.system_id,
             });
         }
+        if header.component_id == COMPANION_COMPONENT_ID {
+            // Our own traffic (a `--record` tlog holds both directions).
+            return Ok(Decoded::Ignored);
+        }
         let telemetry = match msg {
             MavMessage::HEARTBEAT(hb) => {
-                Telemetry::Heartbeat(heartbeat(system_id, header.component_id, hb))
+                let beat = heartbeat(system_id, header.component_id, hb);
+                if !beat.is_autopilot() {
+                    // Cameras, gimbals, companions: not the vehicle's liveness.
+                    return Ok(Decoded::Ignored);
+                }
+                Telemetry::Heartbeat(beat)
             }
             MavMessage::GPS_RAW_INT(m) => {
                 let fix = gps_raw(m)?;
@@ -1140,6 +1153,22 @@ mod tests {
         assert_eq!(d.stats().other_system, 2);
         assert_eq!(d.stats().ignored, 1);
         assert_eq!(d.stats().messages.get("HEARTBEAT"), Some(&2));
+    }
+
+    #[test]
+    fn only_the_autopilot_heartbeat_is_liveness_and_our_frames_are_ignored() {
+        let mut d = locked();
+        let camera = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            mavtype: MavType::MAV_TYPE_CAMERA,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            ..HEARTBEAT_DATA::DEFAULT
+        });
+        assert_eq!(d.decode(&hdr(1, 100), &camera), Ok(Decoded::Ignored));
+        assert_eq!(d.decode(&hdr(1, 191), &gps(5, 0)), Ok(Decoded::Ignored));
+        assert!(matches!(
+            d.decode(&hdr(1, 1), &autopilot_heartbeat()),
+            Ok(Decoded::Telemetry(Telemetry::Heartbeat(_)))
+        ));
     }
 
     #[test]
