@@ -90,6 +90,16 @@ fn replay_counts_match_the_logs() {
     assert_eq!(fixes.fix_types.get("no_gps"), Some(&36));
     let text = report(&args("rust-mavlink-log.tlog"), &s, &fixes);
     assert!(text.contains("gps fixes: 36 (no_gps 36)"), "{text}");
+    assert!(!text.contains("t_s"), "no fix table unless asked");
+    let listed = report(
+        &ReplayArgs {
+            fixes: true,
+            ..args("rust-mavlink-log.tlog")
+        },
+        &s,
+        &fixes,
+    );
+    assert_eq!(listed.lines().count(), text.lines().count() + 1 + 36);
 }
 
 /// The replay loop calls whatever sink it is given: the tick will be one.

@@ -313,3 +313,10 @@ async fn serial_links_work_over_a_pty_pair() {
     let _ = child.wait();
     result.expect("test deadline");
 }
+
+/// The daemon shares one link between its receive and send tasks (`Arc<Link>`).
+#[test]
+fn a_link_can_be_shared_between_tasks() {
+    fn shareable<T: Send + Sync + 'static>() {}
+    shareable::<Link>();
+}
