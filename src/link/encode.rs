@@ -14,6 +14,7 @@
 use mavlink::MavlinkVersion;
 use thiserror::Error;
 
+use super::telemetry::SystemStatus;
 use super::{MavHeader, MavMessage, dialect};
 
 /// MAV_COMP_ID_ONBOARD_COMPUTER: the companion's component id.
@@ -322,14 +323,85 @@ impl Command {
 /// base_mode explicitly empty (not armed), custom_mode 0, MAV_STATE_ACTIVE.
 #[must_use]
 pub fn heartbeat() -> MavMessage {
+    heartbeat_with_status(SystemStatus::Active)
+}
+
+/// [`heartbeat`] with another MAV_STATE (e.g. `Critical` while the monitor is degraded).
+#[must_use]
+pub fn heartbeat_with_status(status: SystemStatus) -> MavMessage {
+    use dialect::MavState as S;
     MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
         custom_mode: 0,
         mavtype: dialect::MavType::MAV_TYPE_ONBOARD_CONTROLLER,
         autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_INVALID,
         base_mode: dialect::MavModeFlag::empty(),
-        system_status: dialect::MavState::MAV_STATE_ACTIVE,
+        system_status: match status {
+            SystemStatus::Uninit => S::MAV_STATE_UNINIT,
+            SystemStatus::Boot => S::MAV_STATE_BOOT,
+            SystemStatus::Calibrating => S::MAV_STATE_CALIBRATING,
+            SystemStatus::Standby => S::MAV_STATE_STANDBY,
+            SystemStatus::Active => S::MAV_STATE_ACTIVE,
+            SystemStatus::Critical => S::MAV_STATE_CRITICAL,
+            SystemStatus::Emergency => S::MAV_STATE_EMERGENCY,
+            SystemStatus::Poweroff => S::MAV_STATE_POWEROFF,
+            SystemStatus::FlightTermination => S::MAV_STATE_FLIGHT_TERMINATION,
+        },
         mavlink_version: 3,
     })
+}
+
+/// The messages the monitor asks the autopilot to stream (ArduCopter streams nothing
+/// but HEARTBEAT until asked), by name, so callers need no MAVLink ids.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Stream {
+    /// GPS_RAW_INT (24): the receiver's fix — the tick's clock.
+    GpsRawInt,
+    /// GLOBAL_POSITION_INT (33): the autopilot's estimate.
+    GlobalPositionInt,
+    /// SYS_STATUS (1).
+    SysStatus,
+    /// SIM_STATE (108): ground truth (simulators only).
+    SimState,
+    /// EKF_STATUS_REPORT (193).
+    EkfStatusReport,
+    /// HOME_POSITION (242): usually requested once with [`Command::RequestMessage`].
+    HomePosition,
+    /// ADSB_VEHICLE (246): traffic.
+    AdsbVehicle,
+}
+
+impl Stream {
+    /// The MAVLink message id.
+    #[must_use]
+    pub fn message_id(self) -> u32 {
+        use mavlink::MessageData;
+        match self {
+            Self::GpsRawInt => dialect::GPS_RAW_INT_DATA::ID,
+            Self::GlobalPositionInt => dialect::GLOBAL_POSITION_INT_DATA::ID,
+            Self::SysStatus => dialect::SYS_STATUS_DATA::ID,
+            Self::SimState => dialect::SIM_STATE_DATA::ID,
+            Self::EkfStatusReport => dialect::EKF_STATUS_REPORT_DATA::ID,
+            Self::HomePosition => dialect::HOME_POSITION_DATA::ID,
+            Self::AdsbVehicle => dialect::ADSB_VEHICLE_DATA::ID,
+        }
+    }
+
+    /// SET_MESSAGE_INTERVAL for this stream every `interval_us`.
+    #[must_use]
+    pub fn at_interval(self, interval_us: i32) -> Command {
+        Command::SetMessageInterval {
+            message_id: self.message_id(),
+            interval_us,
+        }
+    }
+
+    /// REQUEST_MESSAGE for one instance of this message.
+    #[must_use]
+    pub fn request_once(self) -> Command {
+        Command::RequestMessage {
+            message_id: self.message_id(),
+        }
+    }
 }
 
 /// COMMAND_LONG for `command` to `target`; `confirmation` is 0 on the first
@@ -640,6 +712,34 @@ mod tests {
         };
         assert_eq!(c.command as u32, 511);
         assert_eq!((c.param1, c.param2), (24.0, 200_000.0));
+    }
+
+    #[test]
+    fn streams_have_their_mavlink_ids() {
+        let ids: Vec<u32> = [
+            Stream::GpsRawInt,
+            Stream::GlobalPositionInt,
+            Stream::SysStatus,
+            Stream::SimState,
+            Stream::EkfStatusReport,
+            Stream::HomePosition,
+            Stream::AdsbVehicle,
+        ]
+        .into_iter()
+        .map(Stream::message_id)
+        .collect();
+        assert_eq!(ids, [24, 33, 1, 108, 193, 242, 246]);
+        assert_eq!(
+            Stream::GpsRawInt.at_interval(200_000),
+            Command::SetMessageInterval {
+                message_id: 24,
+                interval_us: 200_000
+            }
+        );
+        let MavMessage::HEARTBEAT(hb) = heartbeat_with_status(SystemStatus::Critical) else {
+            panic!()
+        };
+        assert_eq!((hb.system_status as u8, hb.base_mode.bits()), (5, 0));
     }
 
     #[test]
