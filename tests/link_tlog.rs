@@ -153,3 +153,69 @@ fn extension_fields_survive_decoding() {
             .all(|e| e.version == driftguard::link::MavlinkVersion::V1)
     );
 }
+
+/// Property (seeded, deterministic): records separated by random garbage that holds no
+/// frame marker are all recovered, in order, and every garbage byte is counted.
+#[test]
+fn garbage_between_records_is_skipped_and_counted() {
+    use driftguard::link::encode::{self, Identity, Severity};
+    use driftguard::link::{MavlinkVersion, dialect};
+    use driftguard_sitl::rng;
+    use rand_core::RngCore;
+
+    let mut r = rng::seeded(6);
+    let mut log = Vec::new();
+    let mut expected = Vec::new();
+    let mut garbage = 0u64;
+    let mut ts = 1_000_000u64;
+    for i in 0..400u32 {
+        let msg = match i % 3 {
+            0 => encode::heartbeat(),
+            1 => driftguard::link::MavMessage::GPS_RAW_INT(dialect::GPS_RAW_INT_DATA {
+                lat: (r.next_u32() % 1_800_000_000) as i32 - 900_000_000,
+                h_acc: r.next_u32() % 10_000,
+                ..dialect::GPS_RAW_INT_DATA::DEFAULT
+            }),
+            _ => encode::statustext(Severity::Info, &format!("record {i}"), 0)
+                .unwrap()
+                .remove(0),
+        };
+        let version = if r.next_u32().is_multiple_of(4) {
+            MavlinkVersion::V1
+        } else {
+            MavlinkVersion::V2
+        };
+        let frame =
+            encode::frame_bytes(Identity::autopilot(1).header(i as u8), version, &msg).unwrap();
+        // Timestamps without marker bytes, so garbage cannot borrow one.
+        ts += 1_000;
+        while ts.to_be_bytes().iter().any(|b| matches!(b, 0xFD | 0xFE)) {
+            ts += 4;
+        }
+        log.extend_from_slice(&ts.to_be_bytes());
+        log.extend_from_slice(&frame);
+        expected.push((ts, frame));
+        for _ in 0..r.next_u32() % 25 {
+            let b = loop {
+                let b = (r.next_u32() & 0xFF) as u8;
+                if !matches!(b, 0xFD | 0xFE) {
+                    break b;
+                }
+            };
+            log.push(b);
+            garbage += 1;
+        }
+    }
+    let (entries, skipped) = read(&log);
+    assert_eq!(entries.len(), expected.len());
+    for (e, (ts, frame)) in entries.iter().zip(&expected) {
+        assert_eq!((&e.timestamp_raw, &e.frame), (ts, frame));
+    }
+    // A tail of garbage shorter than a record is "truncated", not garbage.
+    assert_eq!(
+        skipped.garbage_bytes + skipped.truncated_bytes,
+        garbage,
+        "{skipped:?}"
+    );
+    assert_eq!(skipped.frames(), 0, "{skipped:?}");
+}
