@@ -1,5 +1,6 @@
 //! Link-layer costs: one received GPS_RAW_INT frame through the crate's parser and the
-//! telemetry conversion (the link's share of the tick latency budget), and a whole
+//! telemetry conversion (with a fresh `MavlinkReader`, which allocates its 16 KiB
+//! buffer, and as `Link::recv` does it: payload parse + conversion) (the link's share of the tick latency budget), and a whole
 //! real tlog through the reader and decoder (replay throughput).
 //! Run: `cargo bench --bench link`.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
@@ -40,6 +41,22 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             let mut reader = mavlink::MavlinkReader::new(black_box(&frame[..]));
             let (header, msg) = reader.read_any_message::<MavMessage>().unwrap();
+            black_box(decoder.decode(&header, &msg).unwrap());
+        });
+    });
+
+    // What `Link::recv` does after the crate's framing: parse the payload, convert.
+    let header = Identity::autopilot(1).header(0);
+    let payload = frame[10..frame.len() - 2].to_vec();
+    c.bench_function("link/gps_raw_payload_parse_and_decode", |b| {
+        let mut decoder = TelemetryDecoder::new(TargetSystem::Fixed(1));
+        b.iter(|| {
+            let msg = <MavMessage as mavlink::Message>::parse(
+                MavlinkVersion::V2,
+                24,
+                black_box(&payload),
+            )
+            .unwrap();
             black_box(decoder.decode(&header, &msg).unwrap());
         });
     });
