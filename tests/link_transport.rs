@@ -320,3 +320,75 @@ fn a_link_can_be_shared_between_tasks() {
     fn shareable<T: Send + Sync + 'static>() {}
     shareable::<Link>();
 }
+
+/// The command protocol over a real link: the autopilot ignores the first
+/// transmission and acknowledges the resend (confirmation 1). The tracker's clock is
+/// manual; only the frames travel over loopback UDP.
+#[tokio::test]
+async fn a_lost_command_is_resent_and_then_acknowledged() {
+    use driftguard::link::command::{CommandConfig, CommandTracker, Event, Outcome};
+    use driftguard::link::encode::{Command, Target};
+    within(async {
+        let (sitl, addr) = udpin(Identity::autopilot(1), None).await;
+        let companion = udpout(&addr, Identity::companion(1), None).await;
+        let mut tracker = CommandTracker::new(companion.identity(), CommandConfig::default());
+        let mut decoder = TelemetryDecoder::new(TargetSystem::Fixed(1));
+
+        let tx = tracker
+            .submit(0, Target::autopilot(1), Command::SetEkfSourceSet { set: 2 })
+            .unwrap();
+        companion
+            .send(&encode::command_long(
+                tx.target,
+                &tx.command,
+                tx.confirmation,
+            ))
+            .await
+            .unwrap();
+        let first = sitl.recv().await.unwrap();
+        let MavMessage::COMMAND_LONG(c) = &first.message else {
+            panic!("{:?}", first.message)
+        };
+        assert_eq!((c.confirmation, c.param1), (0, 2.0)); // "lost": no ack
+
+        let mut events = Vec::new();
+        tracker.poll(1_000_000, &mut events);
+        let [Event::Transmit(resend)] = events[..] else {
+            panic!("{events:?}")
+        };
+        companion
+            .send(&encode::command_long(
+                resend.target,
+                &resend.command,
+                resend.confirmation,
+            ))
+            .await
+            .unwrap();
+        let second = sitl.recv().await.unwrap();
+        let MavMessage::COMMAND_LONG(c) = &second.message else {
+            panic!("{:?}", second.message)
+        };
+        assert_eq!(c.confirmation, 1);
+        sitl.send(&MavMessage::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
+            command: c.command,
+            result: dialect::MavResult::MAV_RESULT_ACCEPTED,
+            progress: 0,
+            result_param2: 0,
+            target_system: second.header.system_id as u8,
+            target_component: second.header.component_id,
+        }))
+        .await
+        .unwrap();
+
+        let rx = companion.recv().await.unwrap();
+        let Ok(Decoded::Telemetry(Telemetry::CommandAck(ack))) =
+            decoder.decode(&rx.header, &rx.message)
+        else {
+            panic!("{:?}", rx.message)
+        };
+        let done = tracker.on_ack(1_200_000, &ack).unwrap();
+        assert_eq!((done.outcome, done.attempts), (Outcome::Accepted, 2));
+        assert_eq!(tracker.in_flight_count(), 0);
+    })
+    .await;
+}
