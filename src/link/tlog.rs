@@ -298,7 +298,9 @@ impl<R: Read> TlogReader<R> {
                     self.eof = k == 0;
                 }
                 Err(e) => {
+                    // An I/O error ends the stream: iteration stops after reporting it.
                     self.buf.truncate(old);
+                    self.eof = true;
                     return Err(e);
                 }
             }
