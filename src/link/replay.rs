@@ -4,7 +4,10 @@
 //! ([`FixCollector`]); the monitor's tick implements the same trait later, so the loop
 //! does not change when decisions are added.
 //!
-//! Time: the record timestamp (µs, link-id bits masked) is the `now` given to the sink;
+//! Time: the record timestamp (µs, link-id bits masked) is the `now` given to the sink.
+//! A live run that wants its replay to be identical must therefore tick with the same
+//! 4 µs-quantised time it records (`now_us & !3`, see
+//! [`timestamp_with_link`](super::tlog::timestamp_with_link));
 //! a record earlier than the previous one is counted in
 //! [`ReplaySummary::timestamps_backwards`] and still delivered (tlogs from several
 //! links interleave slightly out of order).

@@ -28,7 +28,7 @@ use std::collections::BTreeMap;
 use mavlink::Message;
 use thiserror::Error;
 
-use super::encode::COMPANION_COMPONENT_ID;
+use super::encode::{COMPANION_COMPONENT_ID, CopterMode};
 use super::{MavHeader, MavMessage, dialect};
 
 /// Lowest altitude accepted (m, MSL or ellipsoid): below the Dead Sea shore with margin.
@@ -45,6 +45,8 @@ pub const ACCURACY_MAX: f64 = 1.0e6;
 const MAV_AUTOPILOT_INVALID: u8 = 8;
 /// MAV_TYPE_GCS: a ground station.
 const MAV_TYPE_GCS: u8 = 6;
+/// MAV_AUTOPILOT_ARDUPILOTMEGA: ArduPilot.
+const MAV_AUTOPILOT_ARDUPILOTMEGA: u8 = 3;
 
 /// Why a message was rejected before reaching the tick.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -165,6 +167,16 @@ impl Heartbeat {
     #[must_use]
     pub fn is_autopilot(&self) -> bool {
         self.autopilot != MAV_AUTOPILOT_INVALID && self.mav_type != MAV_TYPE_GCS
+    }
+
+    /// The ArduCopter mode, when this is an ArduPilot heartbeat with
+    /// MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and a mode number known to [`CopterMode`].
+    #[must_use]
+    pub fn copter_mode(&self) -> Option<CopterMode> {
+        let custom_mode_enabled = self.base_mode & 1 != 0;
+        (self.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA && custom_mode_enabled)
+            .then(|| CopterMode::from_custom_mode(self.custom_mode))
+            .flatten()
     }
 }
 
@@ -976,6 +988,7 @@ fn ekf_status(m: &dialect::EKF_STATUS_REPORT_DATA) -> Result<EkfStatus, Telemetr
 mod tests {
     use super::*;
     use crate::link::MavMessage;
+    use crate::link::encode::CopterMode;
     use dialect::*;
 
     fn hdr(system_id: u32, component_id: u8) -> MavHeader {
@@ -1133,6 +1146,7 @@ mod tests {
         };
         assert!(hb.armed && hb.is_autopilot());
         assert_eq!(hb.custom_mode, 4);
+        assert_eq!(hb.copter_mode(), Some(CopterMode::Guided));
         assert_eq!(hb.system_status, SystemStatus::Active);
         assert_eq!(d.target_system(), Some(7));
         assert_eq!(
