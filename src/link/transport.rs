@@ -22,8 +22,9 @@
 //! # Signing key files
 //! A key file holds the 32-byte secret either as 64 hexadecimal characters (surrounding
 //! whitespace ignored) or as exactly 32 raw bytes. MAVProxy's `signing setup
-//! PASSPHRASE` derives its secret as SHA-256 of the UTF-8 passphrase; the same key file
-//! is produced by
+//! PASSPHRASE` and `signing key PASSPHRASE` derive the secret as SHA-256 of the ASCII
+//! passphrase (`passphrase_to_key` in MAVProxy's `mavproxy_signing.py`); the same key
+//! file is produced by
 //!
 //! ```sh
 //! printf '%s' 'my passphrase' | sha256sum | cut -d' ' -f1 > driftguard.key
