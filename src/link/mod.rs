@@ -13,6 +13,8 @@
 //!   frame); bad frames are counted and skipped, never fatal.
 //! - [`replay`]: the replay loop over a tlog, feeding telemetry to a swappable sink
 //!   (the tick, later).
+//! - [`watchdog`]: link liveness from the autopilot's heartbeat (connected / lost /
+//!   recovered), pure, time as an argument.
 //! - [`transport`]: a thin tokio wrapper over the crate's connections (`udpin:`,
 //!   `udpout:`, `tcpin:`, `tcpout:`, `serial:PORT:BAUD`) with a bounded wait on every
 //!   receive, errors sorted silent/transient/fatal, and optional MAVLink 2 signing.
@@ -26,6 +28,7 @@ pub mod replay;
 pub mod telemetry;
 pub mod tlog;
 pub mod transport;
+pub mod watchdog;
 
 /// The MAVLink message set used on every link (the crate's `all` dialect).
 pub use mavlink::dialects::all as dialect;
