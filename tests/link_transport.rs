@@ -235,9 +235,11 @@ async fn bad_addresses_are_one_fatal_error() {
         let err = Link::connect("carrier-pigeon:1", LinkOptions::new(Identity::companion(1)))
             .await
             .unwrap_err();
-        assert!(matches!(err, LinkError::BadAddress { .. }));
+        let LinkError::BadAddress { address, .. } = &err else {
+            panic!("{err:?}")
+        };
+        assert_eq!(address, "carrier-pigeon:1");
         assert_eq!(err.class(), ErrorClass::Fatal);
-        assert!(err.to_string().contains("carrier-pigeon:1"));
     })
     .await;
 }
