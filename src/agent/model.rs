@@ -534,27 +534,30 @@ impl Model {
         write(META_FILE, json.as_bytes())
     }
 
-    /// A batch-1, allocation-free evaluator of this model.
-    pub fn policy(&self) -> Policy<'_> {
-        Policy::new(&self.actor, &self.critic)
+    /// A batch-1, allocation-free evaluator of this model (owns copies of
+    /// the networks).
+    pub fn policy(&self) -> Policy {
+        Policy::new(self.actor.clone(), self.critic.clone())
     }
 }
 
-/// The per-tick evaluator: a = μ(Φ), q = Q(Φ, a), with preallocated scratch
-/// (no allocation after construction).
+/// The per-tick evaluator: a = μ(Φ), q = Q(Φ, a), owning its networks and
+/// preallocated scratch (no allocation after construction), so a daemon can
+/// keep one in its state without borrowing the [`Model`].
 #[derive(Debug, Clone)]
-pub struct Policy<'m> {
-    actor: &'m Mlp,
-    critic: &'m Mlp,
+pub struct Policy {
+    actor: Mlp,
+    critic: Mlp,
     sa: Scratch,
     sc: Scratch,
     critic_in: Vec<f32>,
     action: [f32; ACTION_DIM],
 }
 
-impl<'m> Policy<'m> {
-    /// Scratch for these networks (which must be 9 → … → 3 and 12 → … → 1).
-    pub fn new(actor: &'m Mlp, critic: &'m Mlp) -> Self {
+impl Policy {
+    /// An evaluator for these networks (9 → … → 3 and 12 → … → 1; other
+    /// widths make [`Policy::act`] / [`Policy::q`] return shape errors).
+    pub fn new(actor: Mlp, critic: Mlp) -> Self {
         Self {
             sa: actor.scratch(),
             sc: critic.scratch(),
@@ -571,9 +574,8 @@ impl<'m> Policy<'m> {
     /// [`crate::nn::NnError`] if Φ has the wrong width.
     pub fn act(&mut self, phi: &[f32]) -> Result<[f32; ACTION_DIM], crate::nn::NnError> {
         let a = self.actor.forward_one(phi, &mut self.sa)?;
-        for (dst, &src) in self.action.iter_mut().zip(a) {
-            *dst = src;
-        }
+        crate::nn::gemm::check_len("policy actor output", a.len(), ACTION_DIM)?;
+        self.action.copy_from_slice(a);
         Ok(self.action)
     }
 
@@ -584,6 +586,11 @@ impl<'m> Policy<'m> {
     pub fn q(&mut self, phi: &[f32], action: &[f32]) -> Result<f32, crate::nn::NnError> {
         crate::nn::gemm::check_len("policy state", phi.len(), STATE_DIM)?;
         crate::nn::gemm::check_len("policy action", action.len(), ACTION_DIM)?;
+        crate::nn::gemm::check_len(
+            "policy critic input",
+            self.critic_in.len(),
+            STATE_DIM + ACTION_DIM,
+        )?;
         self.critic_in[..STATE_DIM].copy_from_slice(phi);
         self.critic_in[STATE_DIM..].copy_from_slice(action);
         let q = self.critic.forward_one(&self.critic_in, &mut self.sc)?;
