@@ -143,10 +143,12 @@ fn outcomes_are_judged_on_the_truth() {
     }
     assert_eq!(w.outcome(), Some(Outcome::Timeout));
     assert_eq!(w.observation().step, 30);
-    // After the outcome nothing moves.
+    // After the outcome the simulation goes on; the outcome stays latched.
     let before = w.observation().clone();
-    w.step(&Command::Velocity(Vector3::new(5.0, 0.0, 0.0)));
-    assert_eq!(&before, w.observation());
+    w.step(&Command::Velocity(Vector3::new(0.0, 0.0, -3.0)));
+    assert_eq!(w.observation().step, 31);
+    assert!(w.observation().truth.pos_enu_m.z < before.truth.pos_enu_m.z);
+    assert_eq!(w.outcome(), Some(Outcome::Timeout));
 }
 
 #[test]
@@ -223,4 +225,21 @@ fn action_command_is_the_decoded_flow_and_eq9_state_is_geometric() {
             o.obstacle.vel_enu_m_s.z
         ]
     );
+}
+
+#[test]
+fn every_attack_is_deterministic_and_flags_its_onset() {
+    use driftguard_sitl::gnss::AttackKind;
+    let s = paper();
+    let cmd = Command::Flow(FlowParams::nominal());
+    for kind in AttackKind::ALL {
+        let mut a = World::new(&s, Some(kind), 17).unwrap();
+        let mut b = World::new(&s, Some(kind), 17).unwrap();
+        for k in 1..=130u32 {
+            let oa = a.step(&cmd).clone();
+            assert_eq!(&oa, b.step(&cmd), "{kind} step {k}");
+            assert_eq!(oa.attack_active, k >= 100, "{kind} step {k}");
+        }
+        assert_eq!(a.attack(), Some(kind));
+    }
 }
