@@ -374,16 +374,32 @@ impl Mlp {
                 .zip(w.chunks_exact(n_in))
                 .zip(b)
             {
-                let mut s = bias;
-                for (wi, xi) in row.iter().zip(input) {
-                    s += wi * xi;
-                }
-                *y = act.apply(s);
+                *y = act.apply(bias + dot(row, input));
             }
             std::mem::swap(&mut scratch.x, &mut scratch.y);
         }
         Ok(&scratch.x[..self.out_dim()])
     }
+}
+
+/// Dot product with eight independent partial sums (a fixed summation order,
+/// so deterministic, and one the compiler can vectorise).
+#[inline]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let ca = a.chunks_exact(8);
+    let cb = b.chunks_exact(8);
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for i in 0..8 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    let mut tail = 0.0f32;
+    for (x, y) in ra.iter().zip(rb) {
+        tail += x * y;
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
 #[cfg(test)]
