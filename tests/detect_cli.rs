@@ -216,3 +216,78 @@ fn bad_input_is_one_line_naming_the_row_or_flag() {
     extra.extend(["--delta", "0.1"]);
     fails_with(&extra, "x\n1\n", "--delta");
 }
+
+#[test]
+fn lstm_ae_flags_are_checked() {
+    fails_with(&["--detector", "lstm-ae"], "x\n1\n", "--lstm-model");
+    fails_with(
+        &[
+            "--detector",
+            "lstm-ae",
+            "--lstm-model",
+            "/nonexistent/model.safetensors",
+        ],
+        "x\n1\n",
+        "--lstm-model",
+    );
+    fails_with(
+        &[
+            "--detector",
+            "lstm-ae",
+            "--lstm-model",
+            "m",
+            "--window",
+            "5",
+        ],
+        "x\n1\n",
+        "--window",
+    );
+    fails_with(
+        &["--detector", "bocpd", "--lstm-model", "m"],
+        "x\n1\n",
+        "--lstm-model",
+    );
+    // A file that is not a model.
+    let p = tmp("not_a_model.safetensors");
+    std::fs::write(&p, b"garbage").unwrap();
+    fails_with(
+        &["--detector", "lstm-ae", "--lstm-model", p.to_str().unwrap()],
+        "x\n1\n",
+        "--lstm-model",
+    );
+    std::fs::remove_file(&p).unwrap();
+}
+
+#[test]
+fn lstm_ae_runs_a_model_file() {
+    use driftguard::detect::lstm_ae::{LstmAe, LstmAeConfig};
+    let series: Vec<Vec<f32>> = (0..4)
+        .map(|k| (0..60).map(|t| ((t + 7 * k) as f32 * 0.4).sin()).collect())
+        .collect();
+    let cfg = LstmAeConfig {
+        window: 6,
+        hidden: 4,
+        epochs: 3,
+        ..LstmAeConfig::default()
+    };
+    let ae = LstmAe::train(&series, cfg, "test").unwrap();
+    let p = tmp("model.safetensors");
+    std::fs::write(&p, ae.to_bytes().unwrap()).unwrap();
+    let mut input = String::from("x\n");
+    for t in 0..10 {
+        input.push_str(&format!("{}\n", (t as f32 * 0.4).sin()));
+    }
+    let o = run(
+        &["--detector", "lstm-ae", "--lstm-model", p.to_str().unwrap()],
+        &input,
+    );
+    assert!(o.ok, "{}", o.stderr);
+    let lines: Vec<&str> = o.stdout.lines().collect();
+    assert_eq!(lines[0], "t,x,error,alarm");
+    assert_eq!(lines.len(), 11);
+    // No error until the 6th row, then a number.
+    assert!(lines[5].split(',').nth(2).unwrap().is_empty());
+    let e: f64 = lines[6].split(',').nth(2).unwrap().parse().unwrap();
+    assert!(e.is_finite() && e >= 0.0);
+    std::fs::remove_file(&p).unwrap();
+}

@@ -14,12 +14,20 @@
 //!   also the long CSV `t,run_length,log_prob` of every kept run length after
 //!   each step (shortest run first).
 //! - `page-hinkley`: `t,x,alarm`.
+//! - `lstm-ae` with `--lstm-model FILE`: `t,x,error,alarm` (`error` empty
+//!   until a full window has been seen). With `--train-lstm-ae FILE` instead:
+//!   fly nominal episodes with the shipped agent, train, write FILE, print the
+//!   model's metadata as JSON.
 
+use crate::agent::{CALIBRATION_SEED_BASE, Model, fly_episode};
 use crate::detect::bocpd::{
     Bocpd, BocpdConfig, ConjugateModel, GaussianKnownVariance, NormalGamma,
 };
+use crate::detect::lstm_ae::{LstmAe, LstmAeConfig, LstmAeError};
 use crate::detect::page_hinkley::{PageHinkley, PageHinkleyConfig, PhMode};
+use crate::detect::{Detector, Diagnostics, Sample};
 use anyhow::{Context, bail};
+use driftguard_sitl::scenario::Scenario;
 use std::io::{BufWriter, Read, Write};
 use std::path::PathBuf;
 
@@ -32,6 +40,9 @@ pub enum DetectorKind {
     BocpdT,
     /// Page-Hinkley (River 0.26 semantics).
     PageHinkley,
+    /// LSTM encoder-decoder on windows (Malhotra et al.); needs
+    /// `--lstm-model FILE`, or `--train-lstm-ae FILE` to make one.
+    LstmAe,
 }
 
 /// Arguments of `driftguard detect`.
@@ -105,6 +116,32 @@ pub struct DetectParams {
     /// page-hinkley: direction watched.
     #[arg(long, value_enum)]
     pub mode: Option<PhMode>,
+
+    /// lstm-ae: the trained model file (safetensors).
+    #[arg(long)]
+    pub lstm_model: Option<PathBuf>,
+    /// lstm-ae: instead of reading a CSV, fly nominal episodes with the
+    /// shipped agent, train on their q and write the model to FILE.
+    #[arg(long)]
+    pub train_lstm_ae: Option<PathBuf>,
+    /// lstm-ae training: nominal episodes to fly [default: 50].
+    #[arg(long)]
+    pub episodes: Option<u64>,
+    /// lstm-ae training: window length L [default: 20].
+    #[arg(long)]
+    pub window: Option<usize>,
+    /// lstm-ae training: hidden size H [default: 16].
+    #[arg(long)]
+    pub hidden: Option<usize>,
+    /// lstm-ae training: epochs [default: 30].
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// lstm-ae training: threshold = mean + k·std of held-out errors [default: 3].
+    #[arg(long)]
+    pub k_sigma: Option<f64>,
+    /// lstm-ae training: seed of weights and shuffling [default: 1].
+    #[arg(long)]
+    pub seed: Option<u64>,
 }
 
 /// Run `driftguard detect`.
@@ -113,6 +150,9 @@ pub struct DetectParams {
 /// Bad input or parameters (one line naming the row or flag), or I/O errors.
 pub fn run(args: DetectArgs) -> anyhow::Result<()> {
     check_flags(&args)?;
+    if let Some(out) = &args.params.train_lstm_ae {
+        return train_lstm_ae(&args, out);
+    }
     let text = match &args.input {
         Some(p) => std::fs::read_to_string(p)
             .with_context(|| format!("--input {}: cannot read", p.display()))?,
@@ -156,10 +196,29 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
                 mode: need(args.params.mode, "mode", args.detector)?,
             };
             let mut d = PageHinkley::new(cfg).map_err(flag_error)?;
+            if args.params.lstm_model.is_some() {
+                bail!("--lstm-model does not apply to --detector page-hinkley");
+            }
             writeln!(out, "t,x,alarm")?;
             for (i, &x) in xs.iter().enumerate() {
                 let alarm = d.observe(x).unwrap_or(false);
                 writeln!(out, "{},{},{}", i + 1, x, u8::from(alarm))?;
+            }
+        }
+        DetectorKind::LstmAe => {
+            let path = need(args.params.lstm_model.clone(), "lstm-model", args.detector)?;
+            let bytes = std::fs::read(&path)
+                .with_context(|| format!("--lstm-model {}: cannot read", path.display()))?;
+            let mut d = LstmAe::from_bytes(&bytes)
+                .with_context(|| format!("--lstm-model {}", path.display()))?;
+            writeln!(out, "t,x,error,alarm")?;
+            for (i, &x) in xs.iter().enumerate() {
+                let v = d.update(&Sample::scalar(x));
+                let err = match v.diagnostics {
+                    Diagnostics::LstmAe { error: Some(e), .. } => e.to_string(),
+                    _ => String::new(),
+                };
+                writeln!(out, "{},{},{},{}", i + 1, x, err, u8::from(v.alarm))?;
             }
         }
     }
@@ -173,6 +232,7 @@ fn kind_name(k: DetectorKind) -> &'static str {
         DetectorKind::Bocpd => "bocpd",
         DetectorKind::BocpdT => "bocpd-t",
         DetectorKind::PageHinkley => "page-hinkley",
+        DetectorKind::LstmAe => "lstm-ae",
     }
 }
 
@@ -193,8 +253,9 @@ fn flag_error(e: crate::detect::DetectError) -> anyhow::Error {
 /// Refuse flags that do not apply to the chosen detector (a silent no-op
 /// flag is a configuration error waiting to happen).
 fn check_flags(a: &DetectArgs) -> anyhow::Result<()> {
-    let given: [(&str, bool, &[DetectorKind]); 16] = {
-        use DetectorKind::{Bocpd as A, BocpdT as B, PageHinkley as P};
+    let p = &a.params;
+    let given: [(&str, bool, &[DetectorKind]); 24] = {
+        use DetectorKind::{Bocpd as A, BocpdT as B, LstmAe as L, PageHinkley as P};
         [
             ("mu0", a.params.mu0.is_some(), &[A, B]),
             ("var0", a.params.var0.is_some(), &[A]),
@@ -212,6 +273,14 @@ fn check_flags(a: &DetectArgs) -> anyhow::Result<()> {
             ("threshold", a.params.threshold.is_some(), &[P]),
             ("alpha", a.params.alpha.is_some(), &[P]),
             ("mode", a.params.mode.is_some(), &[P]),
+            ("lstm-model", p.lstm_model.is_some(), &[L]),
+            ("train-lstm-ae", p.train_lstm_ae.is_some(), &[L]),
+            ("episodes", p.episodes.is_some(), &[L]),
+            ("window", p.window.is_some(), &[L]),
+            ("hidden", p.hidden.is_some(), &[L]),
+            ("epochs", p.epochs.is_some(), &[L]),
+            ("k-sigma", p.k_sigma.is_some(), &[L]),
+            ("seed", p.seed.is_some(), &[L]),
         ]
     };
     for (flag, present, applies) in given {
@@ -222,6 +291,72 @@ fn check_flags(a: &DetectArgs) -> anyhow::Result<()> {
             );
         }
     }
+    let training_only = [
+        ("episodes", p.episodes.is_some()),
+        ("window", p.window.is_some()),
+        ("hidden", p.hidden.is_some()),
+        ("epochs", p.epochs.is_some()),
+        ("k-sigma", p.k_sigma.is_some()),
+        ("seed", p.seed.is_some()),
+    ];
+    if p.train_lstm_ae.is_none() {
+        if let Some((flag, _)) = training_only.iter().find(|(_, g)| *g) {
+            bail!("--{flag} only applies with --train-lstm-ae");
+        }
+    } else if p.lstm_model.is_some() || a.input.is_some() {
+        bail!("--train-lstm-ae trains from flown episodes: drop --lstm-model / --input");
+    }
+    Ok(())
+}
+
+/// `--train-lstm-ae FILE`: fly nominal episodes with the shipped agent on
+/// the calibration seeds, train the LSTM autoencoder on their q, write FILE
+/// and print the metadata as JSON.
+fn train_lstm_ae(a: &DetectArgs, out: &std::path::Path) -> anyhow::Result<()> {
+    let p = &a.params;
+    let d = LstmAeConfig::default();
+    let cfg = LstmAeConfig {
+        window: p.window.unwrap_or(d.window),
+        hidden: p.hidden.unwrap_or(d.hidden),
+        epochs: p.epochs.unwrap_or(d.epochs),
+        k_sigma: p.k_sigma.unwrap_or(d.k_sigma),
+        seed: p.seed.unwrap_or(d.seed),
+        ..d
+    };
+    let episodes = p.episodes.unwrap_or(50);
+    if episodes < 2 {
+        bail!("--episodes {episodes}: need at least 2 (training and held out)");
+    }
+    let model = Model::shipped().context("the shipped agent")?;
+    let scenario = Scenario::paper().context("the embedded paper scenario")?;
+    let mut series = Vec::new();
+    for j in 0..episodes {
+        let seed = CALIBRATION_SEED_BASE + j;
+        let rec = fly_episode(&model, &scenario, None, seed)
+            .with_context(|| format!("nominal episode (world seed {seed})"))?;
+        series.push(rec.q);
+    }
+    let provenance = format!(
+        "driftguard detect --detector lstm-ae --train-lstm-ae {} --episodes {episodes} \
+         --window {} --hidden {} --epochs {} --k-sigma {} --seed {} \
+         (shipped agent, paper scenario, nominal world seeds {}..{})",
+        out.display(),
+        cfg.window,
+        cfg.hidden,
+        cfg.epochs,
+        cfg.k_sigma,
+        cfg.seed,
+        CALIBRATION_SEED_BASE,
+        CALIBRATION_SEED_BASE + episodes
+    );
+    let ae = LstmAe::train(&series, cfg, &provenance).map_err(|e| match e {
+        LstmAeError::Setting { name, reason } => anyhow::anyhow!("--{name}: {reason}"),
+        other => anyhow::anyhow!(other),
+    })?;
+    let bytes = ae.to_bytes()?;
+    std::fs::write(out, bytes)
+        .with_context(|| format!("--train-lstm-ae {}: cannot write", out.display()))?;
+    println!("{}", serde_json::to_string_pretty(ae.meta())?);
     Ok(())
 }
 
