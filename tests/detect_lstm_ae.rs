@@ -71,6 +71,16 @@ fn detectors_on_flown_episodes() {
             ),
         ),
         (
+            "bocpd (mu0, var0 = sigma0^2, obs-var = (sigma0/4)^2, H 1/100, tau 10, w 50)",
+            Box::new(
+                Bocpd::new(
+                    GaussianKnownVariance::new(cal.mu0, var, var / 16.0).unwrap(),
+                    BocpdConfig::default(),
+                )
+                .unwrap(),
+            ),
+        ),
+        (
             "page-hinkley (River defaults)",
             Box::new(PageHinkley::new(PageHinkleyConfig::default()).unwrap()),
         ),
