@@ -33,14 +33,14 @@
 //! buffer and, once full, scores the window ending at each tick.
 //!
 //! # File format
-//! One safetensors file: tensors `enc.weight_ih` [4H, 1], `enc.weight_hh`
-//! [4H, H], `enc.bias` [4H], `dec.weight_hh` [4H, H], `dec.bias` [4H],
-//! `out.weight` [1, H], `out.bias` [1] (f32, PyTorch `nn.LSTM` gate order
-//! and layout, a single bias per gate), and the metadata key
-//! `driftguard_lstm_ae` holding [`LstmAeMeta`] as JSON. The five calibration
-//! numbers (x_mean, x_std, err_mean, err_std, threshold) are also stored
-//! exactly as the f64 tensor `calibration` [5], which the loader uses (JSON
-//! text need not round-trip an f64 to the last bit).
+//! One safetensors file: tensors (shapes in brackets) `enc.weight_ih`
+//! `[4H, 1]`, `enc.weight_hh` `[4H, H]`, `enc.bias` `[4H]`, `dec.weight_hh`
+//! `[4H, H]`, `dec.bias` `[4H]`, `out.weight` `[1, H]`, `out.bias` `[1]` (f32,
+//! PyTorch `nn.LSTM` gate order and layout, a single bias per gate), and the
+//! metadata key `driftguard_lstm_ae` holding [`LstmAeMeta`] as JSON. The five
+//! calibration numbers (x_mean, x_std, err_mean, err_std, threshold) are also
+//! stored exactly as the f64 tensor `calibration` `[5]`, which the loader uses
+//! (JSON text need not round-trip an f64 to the last bit).
 
 use super::{Detector, Diagnostics, Sample, SkipReason, Verdict};
 use crate::nn::{Adam, AdamConfig, NnError, Op, gemm};
