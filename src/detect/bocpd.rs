@@ -75,6 +75,43 @@ pub trait ConjugateModel: Clone {
     fn log_predictive(&self, stats: &Self::Stats, x: f64) -> f64;
     /// Add x to the run.
     fn update(&self, stats: &mut Self::Stats, x: f64);
+    /// `out[i] = lp[i] + log_predictive(&stats[i], x)` for all i (the three
+    /// slices have the same length; `stats` ordered longest run first, run
+    /// lengths strictly decreasing); returns the max of `out`. Models
+    /// override it to vectorise; the result must equal the default's.
+    fn joint_batch(&self, stats: &[Self::Stats], lp: &[f64], x: f64, out: &mut [f64]) -> f64 {
+        for ((a, l), s) in out.iter_mut().zip(lp).zip(stats) {
+            *a = l + self.log_predictive(s, x);
+        }
+        max4(out)
+    }
+    /// `update(s, x)` for every s (same ordering as [`Self::joint_batch`]).
+    fn update_batch(&self, stats: &mut [Self::Stats], x: f64) {
+        for s in stats {
+            self.update(s, x);
+        }
+    }
+}
+
+/// The max of `v` (−∞ when empty; NaNs ignored), in four independent lanes
+/// so no single compare chain runs through the whole slice.
+pub fn max4(v: &[f64]) -> f64 {
+    let mut m = [f64::NEG_INFINITY; 4];
+    let mut chunks = v.chunks_exact(4);
+    for c in &mut chunks {
+        for (mj, &x) in m.iter_mut().zip(c) {
+            if x > *mj {
+                *mj = x;
+            }
+        }
+    }
+    let mut best = f64::NEG_INFINITY;
+    for &x in m.iter().chain(chunks.remainder()) {
+        if x > best {
+            best = x;
+        }
+    }
+    best
 }
 
 /// Model A: known observation variance σ², Gaussian prior N(μ0, σ0²) on the
@@ -89,21 +126,19 @@ pub struct GaussianKnownVariance {
     mu0: f64,
     var0: f64,
     obs_var: f64,
-    /// Per count n: [log_norm, inv_two_var, gain] (see [`GaussianKnownVariance::constants`]).
-    table: Vec<[f64; 3]>,
+    /// Per count n, the three [`GaussianKnownVariance::constants`] in
+    /// separate columns (log_norm, inv_two_var, gain), so that a run of
+    /// consecutive counts reads them as contiguous slices.
+    table: [Vec<f64>; 3],
 }
 
-/// Per-run statistics of [`GaussianKnownVariance`], with the run's row of
-/// the constants table copied in (so the predictive pass reads memory
-/// sequentially).
+/// Per-run statistics of [`GaussianKnownVariance`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GaussianStats {
     /// Posterior mean of the segment mean, μ_n.
     pub mean: f64,
     /// Values in the run, n.
     pub n: usize,
-    /// [`GaussianKnownVariance::constants`] of n.
-    consts: [f64; 3],
 }
 
 impl GaussianKnownVariance {
@@ -129,7 +164,7 @@ impl GaussianKnownVariance {
             mu0,
             var0,
             obs_var,
-            table: Vec::new(),
+            table: [Vec::new(), Vec::new(), Vec::new()],
         })
     }
 
@@ -164,10 +199,31 @@ impl GaussianKnownVariance {
 
     #[inline]
     fn lookup(&self, n: usize) -> [f64; 3] {
-        match self.table.get(n) {
-            Some(c) => *c,
-            None => self.constants(n),
+        match (
+            self.table[0].get(n),
+            self.table[1].get(n),
+            self.table[2].get(n),
+        ) {
+            (Some(&a), Some(&b), Some(&c)) => [a, b, c],
+            _ => self.constants(n),
         }
+    }
+
+    /// When the runs' counts are consecutive (n0, n0 − 1, …) and cached,
+    /// the table rows for them, as slices in increasing n (iterate them in
+    /// reverse alongside the runs).
+    fn rows(&self, stats: &[GaussianStats]) -> Option<(&[f64], &[f64], &[f64])> {
+        let first = stats.first()?.n;
+        let last = stats.last()?.n;
+        // Counts strictly decrease along `stats`, so this span means consecutive.
+        if first - last + 1 != stats.len() || first >= self.table[0].len() {
+            return None;
+        }
+        Some((
+            &self.table[0][last..=first],
+            &self.table[1][last..=first],
+            &self.table[2][last..=first],
+        ))
     }
 }
 
@@ -178,7 +234,6 @@ impl ConjugateModel for GaussianKnownVariance {
         GaussianStats {
             mean: self.mu0,
             n: 0,
-            consts: self.lookup(0),
         }
     }
 
@@ -186,24 +241,60 @@ impl ConjugateModel for GaussianKnownVariance {
         let need = usize::try_from(longest_run)
             .unwrap_or(usize::MAX)
             .saturating_add(2);
-        while self.table.len() < need {
-            let c = self.constants(self.table.len());
-            self.table.push(c);
+        while self.table[0].len() < need {
+            let c = self.constants(self.table[0].len());
+            for (col, v) in self.table.iter_mut().zip(c) {
+                col.push(v);
+            }
         }
     }
 
     #[inline]
     fn log_predictive(&self, s: &GaussianStats, x: f64) -> f64 {
-        let [log_norm, inv_two_var, _] = s.consts;
+        let [log_norm, inv_two_var, _] = self.lookup(s.n);
         let d = x - s.mean;
         log_norm - d * d * inv_two_var
     }
 
     #[inline]
     fn update(&self, s: &mut GaussianStats, x: f64) {
-        s.mean += s.consts[2] * (x - s.mean);
+        let [_, _, gain] = self.lookup(s.n);
+        s.mean += gain * (x - s.mean);
         s.n += 1;
-        s.consts = self.lookup(s.n);
+    }
+
+    fn joint_batch(&self, stats: &[GaussianStats], lp: &[f64], x: f64, out: &mut [f64]) -> f64 {
+        match self.rows(stats) {
+            Some((log_norm, inv_two_var, _)) => {
+                let rows = log_norm.iter().rev().zip(inv_two_var.iter().rev());
+                for (((a, l), s), (ln, iv)) in out.iter_mut().zip(lp).zip(stats).zip(rows) {
+                    let d = x - s.mean;
+                    *a = l + (ln - d * d * iv);
+                }
+            }
+            None => {
+                for ((a, l), s) in out.iter_mut().zip(lp).zip(stats) {
+                    *a = l + self.log_predictive(s, x);
+                }
+            }
+        }
+        max4(out)
+    }
+
+    fn update_batch(&self, stats: &mut [GaussianStats], x: f64) {
+        let gains = match self.rows(stats) {
+            Some((_, _, g)) => g,
+            None => {
+                for s in stats {
+                    self.update(s, x);
+                }
+                return;
+            }
+        };
+        for (s, g) in stats.iter_mut().zip(gains.iter().rev()) {
+            s.mean += g * (x - s.mean);
+            s.n += 1;
+        }
     }
 }
 
@@ -446,22 +537,16 @@ impl<M: ConjugateModel> Bocpd<M> {
         let longest = self.begin.get(h).map_or(0, |b| self.t - b);
         self.model.prepare(longest);
         let n = self.begin.len() - h;
-        self.scratch.clear();
-        self.scratch.resize(n, 0.0);
+        if self.scratch.len() < n {
+            self.scratch.resize(n, 0.0);
+        }
         let model = &self.model;
         let log_prob = &mut self.log_prob[h..];
         let stats = &mut self.stats[h..];
-        let scratch = &mut self.scratch[..];
+        let scratch = &mut self.scratch[..n];
 
         // Pass 1: the joint a_l = ln P(l_{t−1} = l) + ln p(x | run l), and its max.
-        let mut max = f64::NEG_INFINITY;
-        for ((a, lp), s) in scratch.iter_mut().zip(log_prob.iter()).zip(stats.iter()) {
-            let v = lp + model.log_predictive(s, x);
-            *a = v;
-            if v > max {
-                max = v;
-            }
-        }
+        let max = model.joint_batch(stats, log_prob, x, scratch);
         // Pass 2: ln S = logsumexp a_l. Eight accumulators so the
         // exponentials pipeline (and vectorise).
         let mut acc = [0.0_f64; 8];
@@ -482,30 +567,20 @@ impl<M: ConjugateModel> Bocpd<M> {
         }
         let shift = max + sum.ln() - self.log_1mh;
 
-        // Pass 3: growth probabilities (eq 19), statistics update (eq 17),
-        // the MAP (newest wins ties) and what pruning would drop.
+        // Pass 3: growth probabilities (eq 19), the MAP (newest wins ties)
+        // and what pruning would drop.
         let log_prune = self.log_prune;
-        let mut best = f64::NEG_INFINITY;
-        let mut best_i = 0;
-        let mut prunable = 0usize;
-        let mut lead = 0usize;
-        for (i, ((lp, s), a)) in log_prob
-            .iter_mut()
-            .zip(stats.iter_mut())
-            .zip(scratch.iter())
-            .enumerate()
-        {
-            let v = a - shift;
-            *lp = v;
-            model.update(s, x);
-            if v >= best {
-                best = v;
-                best_i = i;
-            }
-            let p = v < log_prune;
-            prunable += usize::from(p);
-            lead += usize::from(p && lead == i);
+        for (lp, a) in log_prob.iter_mut().zip(scratch.iter()) {
+            *lp = a - shift;
         }
+        // The MAP is where a_l = max (the newest such run on ties).
+        let best_i = scratch.iter().rposition(|&a| a == max).unwrap_or(0);
+        let best = log_prob.get(best_i).copied().unwrap_or(f64::NEG_INFINITY);
+        let mut prunable = log_prob.iter().filter(|&&v| v < log_prune).count();
+        let mut lead = log_prob
+            .iter()
+            .position(|&v| v >= log_prune)
+            .unwrap_or(log_prob.len());
         // The MAP hypothesis is never pruned.
         if best < log_prune {
             prunable -= 1;
@@ -545,6 +620,9 @@ impl<M: ConjugateModel> Bocpd<M> {
             self.head = 0;
             map -= k;
         }
+        // Pass 4: the kept runs absorb x (eq 17).
+        let h = self.head;
+        self.model.update_batch(&mut self.stats[h..], x);
         self.t += 1;
         // The new run: probability H, the prior's statistics.
         self.begin.push(self.t);
@@ -927,6 +1005,46 @@ mod tests {
         }
         assert!(d.support() < 600);
         assert!(d.begin.len() < 2 * d.support() + 64 + 1);
+    }
+
+    #[test]
+    fn model_a_batch_paths_equal_the_scalar_ones() {
+        let mut m = GaussianKnownVariance::new(0.5, 2.0, 0.7).unwrap();
+        m.prepare(40);
+        let mut r = rng::seeded(21);
+        // Consecutive counts (the fast path) and counts with holes (the fallback).
+        for counts in [
+            (0..30).rev().collect::<Vec<usize>>(),
+            vec![39, 30, 12, 11, 3, 0],
+        ] {
+            let stats: Vec<GaussianStats> = counts
+                .iter()
+                .map(|&n| GaussianStats {
+                    mean: rng::gaussian(&mut r),
+                    n,
+                })
+                .collect();
+            let lp: Vec<f64> = stats.iter().map(|_| -rng::uniform(&mut r) * 20.0).collect();
+            let x = rng::gaussian(&mut r);
+            let mut out = vec![0.0; stats.len()];
+            let max = m.joint_batch(&stats, &lp, x, &mut out);
+            let want: Vec<f64> = stats
+                .iter()
+                .zip(&lp)
+                .map(|(s, l)| l + m.log_predictive(s, x))
+                .collect();
+            assert_eq!(out, want);
+            assert_eq!(max, want.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b)));
+            let mut batch = stats.clone();
+            m.update_batch(&mut batch, x);
+            let mut one = stats.clone();
+            for s in &mut one {
+                m.update(s, x);
+            }
+            assert_eq!(batch, one);
+        }
+        assert_eq!(max4(&[]), f64::NEG_INFINITY);
+        assert_eq!(max4(&[1.0, f64::NAN, 3.0, -1.0, 2.0, 5.0]), 5.0);
     }
 
     #[test]
