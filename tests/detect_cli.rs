@@ -291,3 +291,31 @@ fn lstm_ae_runs_a_model_file() {
     assert!(e.is_finite() && e >= 0.0);
     std::fs::remove_file(&p).unwrap();
 }
+
+#[test]
+fn negative_numbers_and_quoted_headers_are_accepted() {
+    let o = run(
+        &[
+            "--column",
+            "q value",
+            "--detector",
+            "bocpd",
+            "--mu0",
+            "-20",
+            "--var0",
+            "300",
+            "--obs-var",
+            "20",
+            "--hazard",
+            "0.01",
+            "--warmup",
+            "0",
+        ],
+        "\u{feff}t,\"q value\"\r\n1,-19.5\r\n2,\"-21\"\r\n",
+    );
+    assert!(o.ok, "{}", o.stderr);
+    assert_eq!(
+        o.stdout.lines().collect::<Vec<_>>(),
+        vec!["t,x,map_run_length,alarm", "1,-19.5,1,1", "2,-21,2,1"]
+    );
+}
