@@ -221,6 +221,8 @@ struct Work {
     dc: Vec<f32>,
     dz: Vec<f32>,
     dh_prev: Vec<f32>,
+    /// One time step of the batch's inputs, B values.
+    xt: Vec<f32>,
 }
 
 /// One LSTM step: gates from x (optional, B values) and h_prev; writes the
@@ -386,7 +388,8 @@ impl LstmAeNet {
             .resize_with(l.saturating_sub(1), StepCache::default);
         work.hd.resize_with(l, Vec::new);
         work.xhat.resize(b * l, 0.0);
-        let mut xt = vec![0.0_f32; b];
+        let mut xt = std::mem::take(&mut work.xt);
+        xt.resize(b, 0.0);
         for t in 0..l {
             for r in 0..b {
                 xt[r] = x[r * l + t];
@@ -403,6 +406,7 @@ impl LstmAeNet {
                 &mut work.c,
             )?;
         }
+        work.xt = xt;
         let w_out = &th[lay.out_w..lay.out_b];
         let b_out = th[lay.out_b];
         // Output positions s = L−1 (from the code) down to 0.
@@ -495,7 +499,8 @@ impl LstmAeNet {
             }
         }
         // Back through the encoder.
-        let mut xt = vec![0.0_f32; b];
+        let mut xt = std::mem::take(&mut work.xt);
+        xt.resize(b, 0.0);
         for t in (0..l).rev() {
             for r in 0..b {
                 xt[r] = x[r * l + t];
@@ -518,6 +523,7 @@ impl LstmAeNet {
             )?;
             std::mem::swap(&mut work.dh, &mut work.dh_prev);
         }
+        work.xt = xt;
         Ok(loss)
     }
 }
