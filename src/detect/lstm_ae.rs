@@ -33,14 +33,14 @@
 //! buffer and, once full, scores the window ending at each tick.
 //!
 //! # File format
-//! One safetensors file: tensors `enc.weight_ih` [4H, 1], `enc.weight_hh`
-//! [4H, H], `enc.bias` [4H], `dec.weight_hh` [4H, H], `dec.bias` [4H],
-//! `out.weight` [1, H], `out.bias` [1] (f32, PyTorch `nn.LSTM` gate order
-//! and layout, a single bias per gate), and the metadata key
-//! `driftguard_lstm_ae` holding [`LstmAeMeta`] as JSON. The five calibration
-//! numbers (x_mean, x_std, err_mean, err_std, threshold) are also stored
-//! exactly as the f64 tensor `calibration` [5], which the loader uses (JSON
-//! text need not round-trip an f64 to the last bit).
+//! One safetensors file: tensors (shapes in brackets) `enc.weight_ih`
+//! `[4H, 1]`, `enc.weight_hh` `[4H, H]`, `enc.bias` `[4H]`, `dec.weight_hh`
+//! `[4H, H]`, `dec.bias` `[4H]`, `out.weight` `[1, H]`, `out.bias` `[1]` (f32,
+//! PyTorch `nn.LSTM` gate order and layout, a single bias per gate), and the
+//! metadata key `driftguard_lstm_ae` holding [`LstmAeMeta`] as JSON. The five
+//! calibration numbers (x_mean, x_std, err_mean, err_std, threshold) are also
+//! stored exactly as the f64 tensor `calibration` `[5]`, which the loader uses
+//! (JSON text need not round-trip an f64 to the last bit).
 
 use super::{Detector, Diagnostics, Sample, SkipReason, Verdict};
 use crate::nn::{Adam, AdamConfig, NnError, Op, gemm};
@@ -221,6 +221,8 @@ struct Work {
     dc: Vec<f32>,
     dz: Vec<f32>,
     dh_prev: Vec<f32>,
+    /// One time step of the batch's inputs, B values.
+    xt: Vec<f32>,
 }
 
 /// One LSTM step: gates from x (optional, B values) and h_prev; writes the
@@ -386,7 +388,8 @@ impl LstmAeNet {
             .resize_with(l.saturating_sub(1), StepCache::default);
         work.hd.resize_with(l, Vec::new);
         work.xhat.resize(b * l, 0.0);
-        let mut xt = vec![0.0_f32; b];
+        let mut xt = std::mem::take(&mut work.xt);
+        xt.resize(b, 0.0);
         for t in 0..l {
             for r in 0..b {
                 xt[r] = x[r * l + t];
@@ -403,6 +406,7 @@ impl LstmAeNet {
                 &mut work.c,
             )?;
         }
+        work.xt = xt;
         let w_out = &th[lay.out_w..lay.out_b];
         let b_out = th[lay.out_b];
         // Output positions s = L−1 (from the code) down to 0.
@@ -495,7 +499,8 @@ impl LstmAeNet {
             }
         }
         // Back through the encoder.
-        let mut xt = vec![0.0_f32; b];
+        let mut xt = std::mem::take(&mut work.xt);
+        xt.resize(b, 0.0);
         for t in (0..l).rev() {
             for r in 0..b {
                 xt[r] = x[r * l + t];
@@ -518,6 +523,7 @@ impl LstmAeNet {
             )?;
             std::mem::swap(&mut work.dh, &mut work.dh_prev);
         }
+        work.xt = xt;
         Ok(loss)
     }
 }
