@@ -13,8 +13,10 @@
 //! - [`obstacle`]: the moving sphere and its ADS-B track.
 //! - [`inertial`]: dead reckoning, the non-GNSS fallback.
 //! - [`world`]: one episode, stepped one tick at a time.
+//! - [`autopilot`]: the world behind an ArduCopter-like MAVLink endpoint (`serve`).
 //! - [`cli`]: the command line.
 
+pub mod autopilot;
 pub mod cli;
 pub mod flow;
 pub mod geo;

@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 
 pub mod gnss_solve;
 pub mod run;
+pub mod serve;
 
 /// driftguard-sitl: the simulated world driftguard rehearses against.
 #[derive(Debug, Parser)]
@@ -21,6 +22,8 @@ pub enum Command {
     Run(run::RunArgs),
     /// Position a real receiver from RINEX 2 observation + navigation files.
     GnssSolve(gnss_solve::GnssSolveArgs),
+    /// Serve the world over MAVLink as an ArduCopter-like autopilot.
+    Serve(serve::ServeArgs),
 }
 
 /// Dispatch a parsed command line.
@@ -31,5 +34,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Run(a) => run::run(a),
         Command::GnssSolve(a) => gnss_solve::run(a),
+        Command::Serve(a) => serve::run(a),
     }
 }

@@ -1,0 +1,131 @@
+//! `driftguard-sitl serve`: put the world behind an ArduCopter-like MAVLink
+//! endpoint (system 1, component 1); see [`crate::autopilot`].
+//!
+//! Prints nothing on stdout until the end; with `--exit-on-outcome` the last
+//! line on stdout is the JSON summary ([`ServeSummary::to_json_line`]).
+//! Ctrl-C ends the process (nothing to flush: the SITL keeps no files).
+
+use crate::autopilot::{
+    Clock, LinkSpec, ServeConfig, ServeSummary, TickMessage, load_signing_key, serve,
+};
+use crate::cli::run::parse_attack;
+use crate::scenario::Scenario;
+use crate::world::World;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Arguments.
+#[derive(Debug, clap::Args)]
+pub struct ServeArgs {
+    /// Where to serve: udpin:HOST:PORT, udpout:HOST:PORT, tcpin:, tcpout:,
+    /// serial:PORT:BAUD.
+    #[arg(long, value_name = "ADDR", default_value = "udpout:127.0.0.1:14550")]
+    pub connect: String,
+    /// Scenario TOML file (default: the embedded fixtures/scenarios/paper.toml).
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Seed of every random draw in the episode.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Attack to run (drift, jump, const-velocity, smooth-drift, altitude,
+    /// time-push, partial, replay); nominal when absent.
+    #[arg(long, value_name = "NAME")]
+    pub attack: Option<String>,
+    /// Run the world this many times faster than real time.
+    #[arg(long, value_name = "X", conflicts_with = "lockstep")]
+    pub speedup: Option<f64>,
+    /// Advance one tick per tick message from the companion (deterministic).
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Lockstep: advance anyway after this long without a tick message (ms).
+    #[arg(long, value_name = "MS", default_value_t = 1000)]
+    pub lockstep_timeout_ms: u64,
+    /// Lockstep: the message that advances a tick (a MAVLink message name,
+    /// or NAMED_VALUE_FLOAT:NAME for one named value).
+    #[arg(
+        long,
+        value_name = "NAME",
+        default_value = "SET_POSITION_TARGET_LOCAL_NED"
+    )]
+    pub tick_message: String,
+    /// Exit at the world's outcome and print a JSON summary line.
+    #[arg(long)]
+    pub exit_on_outcome: bool,
+    /// MAVLink 2 signing key file (64 hex characters or 32 raw bytes).
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
+    /// Our MAVLink system id.
+    #[arg(long, default_value_t = 1)]
+    pub system_id: u8,
+}
+
+/// Build the library configuration from the arguments.
+///
+/// # Errors
+/// A bad scenario, attack, tick message, speed-up or signing key.
+pub fn config(args: &ServeArgs) -> anyhow::Result<ServeConfig> {
+    let scenario = match &args.scenario {
+        Some(p) => Scenario::load(p)?,
+        None => Scenario::paper()?,
+    };
+    let attack = args.attack.as_deref().map(parse_attack).transpose()?;
+    let world = World::new(&scenario, attack, args.seed)?;
+    let clock = if args.lockstep {
+        if args.lockstep_timeout_ms == 0 {
+            anyhow::bail!("--lockstep-timeout-ms: must be >= 1");
+        }
+        Clock::Lockstep {
+            timeout: Duration::from_millis(args.lockstep_timeout_ms),
+            tick: TickMessage::parse(&args.tick_message)?,
+        }
+    } else {
+        Clock::Realtime {
+            speedup: args.speedup.unwrap_or(1.0),
+        }
+    };
+    if args.system_id == 0 {
+        anyhow::bail!("--system-id: must be 1..=255");
+    }
+    let signing_key = args
+        .signing_key
+        .as_deref()
+        .map(load_signing_key)
+        .transpose()?;
+    Ok(ServeConfig {
+        world,
+        link: LinkSpec::Address(args.connect.clone()),
+        clock,
+        exit_on_outcome: args.exit_on_outcome,
+        signing_key,
+        system_id: args.system_id,
+    })
+}
+
+/// Run it.
+///
+/// # Errors
+/// A bad argument (one line naming the flag) or a failed link.
+pub fn run(args: ServeArgs) -> anyhow::Result<()> {
+    let cfg = config(&args)?;
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .try_init();
+    tracing::info!(
+        connect = %args.connect,
+        seed = args.seed,
+        attack = args.attack.as_deref().unwrap_or("none"),
+        lockstep = args.lockstep,
+        "driftguard-sitl serve: system {} component 1",
+        args.system_id
+    );
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let summary: ServeSummary = rt.block_on(serve(cfg, std::future::pending::<()>()))?;
+    println!("{}", summary.to_json_line());
+    Ok(())
+}

@@ -1,0 +1,603 @@
+//! `serve` over loopback UDP: a raw-mavlink client (this file) against the
+//! SITL autopilot run in-process on its own thread. The client binds
+//! 127.0.0.1:0 and the SITL sends to it (`udpout:`); every wait has a
+//! deadline, nothing sleeps.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use driftguard_sitl::autopilot::messages::{self, MavMessage};
+use driftguard_sitl::autopilot::{
+    Clock, LinkSpec, Mode, ServeConfig, ServeSummary, TickMessage, serve,
+};
+use driftguard_sitl::gnss::AttackKind;
+use driftguard_sitl::scenario::Scenario;
+use driftguard_sitl::world::{Command, Outcome, Source, World};
+use mavlink::dialects::all as dialect;
+use mavlink::{MavHeader, MavlinkVersion, Message, SigningConfig, SigningData};
+use nalgebra::Vector3;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+const WAIT: Duration = Duration::from_secs(10);
+
+struct Sitl {
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<ServeSummary>>,
+}
+
+impl Sitl {
+    /// Stop it and return its summary.
+    fn stop(mut self) -> ServeSummary {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        self.thread.take().unwrap().join().unwrap()
+    }
+
+    /// Wait for it to end by itself (exit on outcome).
+    fn join(mut self) -> ServeSummary {
+        self.thread.take().unwrap().join().unwrap()
+    }
+}
+
+impl Drop for Sitl {
+    fn drop(&mut self) {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+    }
+}
+
+struct Client {
+    sock: UdpSocket,
+    peer: Option<SocketAddr>,
+    seq: u8,
+    signing: Option<SigningData>,
+    buf: Vec<u8>,
+}
+
+fn world(attack: Option<AttackKind>, seed: u64) -> World {
+    World::new(&Scenario::paper().unwrap(), attack, seed).unwrap()
+}
+
+fn start(world: World, clock: Clock, exit: bool, key: Option<[u8; 32]>) -> (Sitl, Client) {
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = sock.local_addr().unwrap().port();
+    let cfg = ServeConfig {
+        world,
+        link: LinkSpec::Address(format!("udpout:127.0.0.1:{port}")),
+        clock,
+        exit_on_outcome: exit,
+        signing_key: key,
+        system_id: 1,
+    };
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let thread = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(serve(cfg, async {
+            let _ = rx.await;
+        }))
+        .unwrap()
+    });
+    let client = Client {
+        sock,
+        peer: None,
+        seq: 0,
+        signing: None,
+        buf: vec![0u8; 4096],
+    };
+    (
+        Sitl {
+            stop: Some(tx),
+            thread: Some(thread),
+        },
+        client,
+    )
+}
+
+fn lockstep() -> Clock {
+    Clock::Lockstep {
+        timeout: Duration::from_secs(30),
+        tick: TickMessage::setpoint(),
+    }
+}
+
+impl Client {
+    /// The next frame, waiting at most until `deadline`.
+    fn recv(&mut self, deadline: Instant) -> Option<(MavHeader, MavMessage)> {
+        loop {
+            let left = deadline.checked_duration_since(Instant::now())?;
+            self.sock
+                .set_read_timeout(Some(left.max(Duration::from_millis(1))))
+                .unwrap();
+            let Ok((n, from)) = self.sock.recv_from(&mut self.buf) else {
+                return None;
+            };
+            self.peer = Some(from);
+            let mut r = mavlink::MavlinkReader::new(&self.buf[..n]);
+            if let Ok(frame) = r.read_any_message::<MavMessage>() {
+                return Some(frame);
+            }
+        }
+    }
+
+    /// Receive until `f` accepts a frame (deadline [`WAIT`]).
+    fn wait_for<T>(
+        &mut self,
+        what: &str,
+        mut f: impl FnMut(&MavHeader, &MavMessage) -> Option<T>,
+    ) -> T {
+        let deadline = Instant::now() + WAIT;
+        while let Some((h, m)) = self.recv(deadline) {
+            if let Some(t) = f(&h, &m) {
+                return t;
+            }
+        }
+        panic!("no {what} within {WAIT:?}");
+    }
+
+    fn heartbeat(&mut self) -> dialect::HEARTBEAT_DATA {
+        self.wait_for("HEARTBEAT", |h, m| match m {
+            MavMessage::HEARTBEAT(hb) => {
+                assert_eq!((h.system_id, h.component_id), (1, 1));
+                Some(hb.clone())
+            }
+            _ => None,
+        })
+    }
+
+    fn send_version(&mut self, msg: &MavMessage, version: MavlinkVersion) {
+        let peer = match self.peer {
+            Some(p) => p,
+            None => {
+                self.heartbeat();
+                self.peer.unwrap()
+            }
+        };
+        let header = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: self.seq,
+        };
+        self.seq = self.seq.wrapping_add(1);
+        let mut out = Vec::new();
+        mavlink::write_versioned_msg_signed(&mut out, version, header, msg, self.signing.as_ref())
+            .unwrap();
+        self.sock.send_to(&out, peer).unwrap();
+    }
+
+    fn send(&mut self, msg: &MavMessage) {
+        self.send_version(msg, MavlinkVersion::V2);
+    }
+
+    fn send_raw(&mut self, bytes: &[u8]) {
+        let peer = self.peer.unwrap();
+        self.sock.send_to(bytes, peer).unwrap();
+    }
+
+    fn command_msg(cmd: dialect::MavCmd, p: [f32; 7]) -> MavMessage {
+        MavMessage::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command: cmd,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 0,
+        })
+    }
+
+    /// Send a COMMAND_LONG and wait for its ack.
+    fn command(&mut self, cmd: dialect::MavCmd, p: [f32; 7]) -> dialect::MavResult {
+        self.send(&Self::command_msg(cmd, p));
+        self.ack(cmd)
+    }
+
+    fn ack(&mut self, cmd: dialect::MavCmd) -> dialect::MavResult {
+        self.wait_for("COMMAND_ACK", |_, m| match m {
+            MavMessage::COMMAND_ACK(a) if a.command == cmd => {
+                assert_eq!((a.target_system, a.target_component), (255, 190));
+                Some(a.result)
+            }
+            _ => None,
+        })
+    }
+
+    fn stream(&mut self, id: u32, interval_us: f32) {
+        let r = self.command(
+            dialect::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [id as f32, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        assert_eq!(r, dialect::MavResult::MAV_RESULT_ACCEPTED, "stream {id}");
+    }
+
+    fn set_mode(&mut self, mode: u32) -> dialect::MavResult {
+        self.command(
+            dialect::MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+    }
+
+    /// A GUIDED velocity setpoint (NED m/s) stamped `time_boot_ms`.
+    fn setpoint(&mut self, time_boot_ms: u32, v_ned: [f32; 3]) {
+        self.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+            dialect::SET_POSITION_TARGET_LOCAL_NED_DATA {
+                time_boot_ms,
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                vx: v_ned[0],
+                vy: v_ned[1],
+                vz: v_ned[2],
+                afx: 0.0,
+                afy: 0.0,
+                afz: 0.0,
+                yaw: 0.0,
+                yaw_rate: 0.0,
+                type_mask: dialect::PositionTargetTypemask::from_bits_retain(0b1101_1100_0111),
+                target_system: 1,
+                target_component: 1,
+                coordinate_frame: dialect::MavFrame::MAV_FRAME_LOCAL_NED,
+            },
+        ));
+    }
+
+    fn gps(&mut self) -> dialect::GPS_RAW_INT_DATA {
+        self.wait_for("GPS_RAW_INT", |_, m| match m {
+            MavMessage::GPS_RAW_INT(g) => Some(g.clone()),
+            _ => None,
+        })
+    }
+}
+
+#[test]
+fn streams_on_request_and_mode_changes_show_in_the_next_heartbeat() {
+    let (sitl, mut c) = start(
+        world(None, 3),
+        Clock::Realtime { speedup: 20.0 },
+        false,
+        None,
+    );
+    let hb = c.heartbeat();
+    assert_eq!(hb.mavtype, dialect::MavType::MAV_TYPE_QUADROTOR);
+    assert_eq!(
+        hb.autopilot,
+        dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA
+    );
+    assert_eq!(hb.custom_mode, 4, "starts in GUIDED");
+    assert!(
+        hb.base_mode
+            .contains(dialect::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+    );
+    assert!(
+        hb.base_mode
+            .contains(dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    );
+    // Nothing but HEARTBEAT until asked (one more heartbeat period; the
+    // world ticks 100 times a second meanwhile).
+    let mut others = Vec::new();
+    c.wait_for("second HEARTBEAT", |_, m| match m {
+        MavMessage::HEARTBEAT(_) => Some(()),
+        other => {
+            others.push(other.message_name());
+            None
+        }
+    });
+    assert!(others.is_empty(), "unrequested: {others:?}");
+
+    for id in [
+        messages::ids::GPS_RAW_INT,
+        messages::ids::ADSB_VEHICLE,
+        messages::ids::SIM_STATE,
+    ] {
+        c.stream(id, 200_000.0);
+    }
+    let gps = c.gps();
+    assert_eq!(gps.fix_type, dialect::GpsFixType::GPS_FIX_TYPE_3D_FIX);
+    assert!(gps.h_acc > 0 && gps.v_acc > 0, "extension fields sent");
+    assert!((gps.lat as f64 * 1e-7 - 52.07).abs() < 0.01);
+    assert!(gps.satellites_visible >= 4);
+    let chi2 = c.wait_for("GPS_CHI2", |_, m| match m {
+        MavMessage::NAMED_VALUE_FLOAT(n) if n.name.to_str().unwrap() == "GPS_CHI2" => Some(n.value),
+        _ => None,
+    });
+    assert!(chi2.is_finite() && chi2 >= 0.0);
+    let adsb = c.wait_for("ADSB_VEHICLE", |_, m| match m {
+        MavMessage::ADSB_VEHICLE(a) => Some(a.clone()),
+        _ => None,
+    });
+    assert_eq!(adsb.ICAO_address, 0xABC123);
+    assert!(
+        adsb.flags
+            .contains(dialect::AdsbFlags::ADSB_FLAGS_VALID_COORDS)
+    );
+    let sim = c.wait_for("SIM_STATE", |_, m| match m {
+        MavMessage::SIM_STATE(s) => Some(s.clone()),
+        _ => None,
+    });
+    assert!((sim.lat_int as f64 * 1e-7 - 52.07).abs() < 0.01);
+
+    assert_eq!(c.set_mode(5), dialect::MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(c.heartbeat().custom_mode, 5, "LOITER in the next heartbeat");
+    assert_eq!(c.set_mode(99), dialect::MavResult::MAV_RESULT_DENIED);
+    assert_eq!(c.heartbeat().custom_mode, 5);
+    // An unknown command.
+    assert_eq!(
+        c.command(dialect::MavCmd::MAV_CMD_DO_PARACHUTE, [0.0; 7]),
+        dialect::MavResult::MAV_RESULT_UNSUPPORTED
+    );
+    // A command for another system gets no answer: the next ack is ours.
+    let mut other = Client::command_msg(
+        dialect::MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    if let MavMessage::COMMAND_LONG(cl) = &mut other {
+        cl.target_system = 7;
+    }
+    c.send(&other);
+    assert_eq!(c.set_mode(17), dialect::MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(c.heartbeat().custom_mode, 17);
+    let s = sitl.stop();
+    assert_eq!(s.report.mode, Mode::Brake);
+    assert_eq!(s.counters.unsupported, 1);
+    assert!(s.report.steps > 0, "real-time clock ticked");
+}
+
+#[test]
+fn lockstep_advances_exactly_one_tick_per_setpoint_and_replays_the_world() {
+    let seed = 11;
+    let (sitl, mut c) = start(world(None, seed), lockstep(), false, None);
+    let mut replica = world(None, seed);
+    c.stream(messages::ids::GPS_RAW_INT, 200_000.0);
+    let mut gps = c.gps();
+    assert_eq!(gps.time_usec, 1_000_000, "step 0 at boot + 1 s");
+    let v_ned = [3.0f32, 2.5, -0.5];
+    let v_enu = Vector3::new(
+        f64::from(v_ned[1]),
+        f64::from(v_ned[0]),
+        -f64::from(v_ned[2]),
+    );
+    for k in 1..=20u64 {
+        let stamp = u32::try_from(gps.time_usec / 1000).unwrap();
+        c.setpoint(stamp, v_ned);
+        if k % 5 == 0 {
+            c.setpoint(stamp, v_ned); // a duplicate: stale, must not advance
+        }
+        gps = c.gps();
+        assert_eq!(
+            gps.time_usec,
+            1_000_000 + k * 200_000,
+            "one tick per setpoint"
+        );
+        replica.step(&Command::Velocity(v_enu));
+        let obs = replica.observation();
+        let MavMessage::GPS_RAW_INT(want) = messages::gps_raw_int(
+            obs,
+            replica.frame(),
+            replica.scenario().gnss.code_sigma_m,
+            gps.time_usec,
+        ) else {
+            panic!()
+        };
+        assert_eq!((gps.lat, gps.lon, gps.alt), (want.lat, want.lon, want.alt));
+    }
+    let s = sitl.stop();
+    assert_eq!(s.report.steps, 20);
+    assert_eq!(s.tick_messages, 20);
+    assert_eq!(s.stale_tick_messages, 4);
+    assert_eq!(s.lockstep_timeouts, 0);
+    assert_eq!(s.counters.setpoints, 24);
+}
+
+#[test]
+fn ekf_source_set_2_is_acked_and_global_position_follows_the_inertial_estimate() {
+    let seed = 5;
+    let (sitl, mut c) = start(world(None, seed), lockstep(), false, None);
+    let mut replica = world(None, seed);
+    c.stream(messages::ids::GLOBAL_POSITION_INT, 200_000.0);
+    c.stream(messages::ids::EKF_STATUS_REPORT, 200_000.0);
+    c.stream(messages::ids::GPS_RAW_INT, 200_000.0);
+    let mut gps = c.gps();
+    let v_ned = [2.0f32, 2.0, 0.0];
+    let v_enu = Vector3::new(2.0, 2.0, 0.0);
+    let fly = |c: &mut Client, replica: &mut World, gps: &mut dialect::GPS_RAW_INT_DATA| {
+        let stamp = u32::try_from(gps.time_usec / 1000).unwrap();
+        c.setpoint(stamp, v_ned);
+        replica.step(&Command::Velocity(v_enu));
+        let (pos, ekf) = c.wait_for("GLOBAL_POSITION_INT + EKF", {
+            let mut ekf = None;
+            move |_, m| match m {
+                MavMessage::EKF_STATUS_REPORT(e) => {
+                    ekf = Some(e.flags);
+                    None
+                }
+                MavMessage::GLOBAL_POSITION_INT(p) => Some((p.clone(), ekf.unwrap())),
+                _ => None,
+            }
+        });
+        *gps = c.gps();
+        (pos, ekf)
+    };
+    for _ in 0..5 {
+        let (_, ekf) = fly(&mut c, &mut replica, &mut gps);
+        assert!(ekf.contains(dialect::EkfStatusFlags::EKF_POS_HORIZ_ABS));
+    }
+    let r = c.command(
+        dialect::MavCmd::MAV_CMD_SET_EKF_SOURCE_SET,
+        [2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, dialect::MavResult::MAV_RESULT_ACCEPTED);
+    let text = c.wait_for("STATUSTEXT", |_, m| match m {
+        MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap().to_owned()),
+        _ => None,
+    });
+    assert_eq!(text, "SITL: EKF source set 2 (inertial)");
+    replica.set_source(Source::Inertial);
+    for _ in 0..10 {
+        let (pos, ekf) = fly(&mut c, &mut replica, &mut gps);
+        assert!(!ekf.contains(dialect::EkfStatusFlags::EKF_POS_HORIZ_ABS));
+        let obs = replica.observation();
+        assert_eq!(obs.estimator.source, Source::Inertial);
+        let MavMessage::GLOBAL_POSITION_INT(want) =
+            messages::global_position_int(obs, replica.frame(), pos.time_boot_ms)
+        else {
+            panic!()
+        };
+        assert_eq!((pos.lat, pos.lon, pos.alt), (want.lat, want.lon, want.alt));
+    }
+    // Source set 3 is not configured.
+    let r = c.command(
+        dialect::MavCmd::MAV_CMD_SET_EKF_SOURCE_SET,
+        [3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, dialect::MavResult::MAV_RESULT_DENIED);
+    let s = sitl.stop();
+    assert_eq!(s.report.source, Source::Inertial);
+    assert_eq!(s.report.steps, 15);
+}
+
+#[test]
+fn auto_flies_to_the_goal_and_the_sitl_exits_on_the_outcome() {
+    let (sitl, mut c) = start(world(None, 2), lockstep(), true, None);
+    c.stream(messages::ids::GPS_RAW_INT, 200_000.0);
+    let mut gps = c.gps();
+    assert_eq!(c.set_mode(3), dialect::MavResult::MAV_RESULT_ACCEPTED);
+    let mut outcome = None;
+    for _ in 0..600 {
+        // In AUTO the setpoint is ignored but still ticks the lockstep.
+        c.setpoint(u32::try_from(gps.time_usec / 1000).unwrap(), [0.0; 3]);
+        let next = c.wait_for("GPS_RAW_INT or outcome", |_, m| match m {
+            MavMessage::GPS_RAW_INT(g) => Some(Ok(g.clone())),
+            MavMessage::STATUSTEXT(t) => Some(Err(t.text.to_str().unwrap().to_owned())),
+            _ => None,
+        });
+        match next {
+            Ok(g) => gps = g,
+            Err(text) => {
+                outcome = Some(text);
+                break;
+            }
+        }
+    }
+    assert_eq!(outcome.as_deref(), Some("SITL: outcome goal"));
+    let s = sitl.join();
+    assert_eq!(s.report.outcome, Some(Outcome::Goal));
+    assert!(s.report.goal_distance_m <= 5.0);
+    assert!((250..400).contains(&s.report.steps), "{}", s.report.steps);
+    let line = s.to_json_line();
+    assert!(
+        line.starts_with("{\"outcome\":\"goal\",\"steps\":"),
+        "{line}"
+    );
+    assert!(line.contains("\"lockstep_timeouts\":0"), "{line}");
+}
+
+/// A CRC-valid MAVLink 2 HEARTBEAT whose MAV_TYPE is not in the enum.
+fn invalid_enum_heartbeat() -> Vec<u8> {
+    let hb = MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: dialect::MavType::MAV_TYPE_GCS,
+        autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: dialect::MavModeFlag::empty(),
+        system_status: dialect::MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    });
+    let header = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let mut f = Vec::new();
+    mavlink::write_versioned_msg(&mut f, MavlinkVersion::V2, header, &hb).unwrap();
+    let len = usize::from(f[1]);
+    f[10 + 4] = 250; // payload: custom_mode (4 bytes), then type
+    let crc = mavlink::calculate_crc(&f[1..10 + len], MavMessage::extra_crc(0));
+    f[10 + len..10 + len + 2].copy_from_slice(&crc.to_le_bytes());
+    f
+}
+
+#[test]
+fn mavlink1_junk_and_unknown_enums_are_survived_and_counted() {
+    let (sitl, mut c) = start(world(None, 1), lockstep(), false, None);
+    c.heartbeat();
+    c.send_raw(b"\x00\x01garbage, not mavlink");
+    c.send_raw(&invalid_enum_heartbeat());
+    // pymavlink's default: MAVLink 1.
+    c.send_version(
+        &Client::command_msg(
+            dialect::MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        MavlinkVersion::V1,
+    );
+    assert_eq!(
+        c.ack(dialect::MavCmd::MAV_CMD_DO_SET_MODE),
+        dialect::MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(c.heartbeat().custom_mode, 6, "RTL");
+    let s = sitl.stop();
+    assert_eq!(s.invalid_enum, 1);
+    assert_eq!(s.parse_errors, 1);
+    assert_eq!(s.report.mode, Mode::Rtl);
+}
+
+#[test]
+fn with_a_signing_key_only_signed_commands_are_obeyed() {
+    let key = [0x5a; 32];
+    let (sitl, mut c) = start(world(None, 1), lockstep(), false, Some(key));
+    c.heartbeat();
+    // Unsigned: dropped (no HOME_POSITION, no ack).
+    c.send(&Client::command_msg(
+        dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [
+            messages::ids::HOME_POSITION as f32,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ],
+    ));
+    c.signing = Some(SigningData::from_config(SigningConfig::new(
+        key, 0, true, false,
+    )));
+    c.send(&Client::command_msg(
+        dialect::MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 17.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    ));
+    let first = c.wait_for("a reply", |_, m| match m {
+        MavMessage::COMMAND_ACK(a) => Some(a.command),
+        MavMessage::HOME_POSITION(_) => Some(dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE),
+        _ => None,
+    });
+    assert_eq!(first, dialect::MavCmd::MAV_CMD_DO_SET_MODE);
+    assert_eq!(c.heartbeat().custom_mode, 17);
+    // A wrong key is as bad as none.
+    c.signing = Some(SigningData::from_config(SigningConfig::new(
+        [1; 32], 0, true, false,
+    )));
+    c.send(&Client::command_msg(
+        dialect::MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    ));
+    c.signing = Some(SigningData::from_config(SigningConfig::new(
+        key, 0, true, false,
+    )));
+    assert_eq!(
+        c.command(
+            dialect::MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 9.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        dialect::MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(c.heartbeat().custom_mode, 9, "LAND, never LOITER");
+    let s = sitl.stop();
+    assert_eq!(s.counters.commands, 2);
+}
