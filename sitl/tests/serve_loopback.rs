@@ -526,7 +526,8 @@ fn invalid_enum_heartbeat() -> Vec<u8> {
 fn mavlink1_junk_and_unknown_enums_are_survived_and_counted() {
     let (sitl, mut c) = start(world(None, 1), lockstep(), false, None);
     c.heartbeat();
-    c.send_raw(b"\x00\x01garbage, not mavlink");
+    // Junk ending in what looks like the start of a long frame.
+    c.send_raw(b"\x00\x01garbage, not mavlink \xfe\xfd");
     c.send_raw(&invalid_enum_heartbeat());
     // pymavlink's default: MAVLink 1.
     c.send_version(

@@ -5,15 +5,18 @@
 //! - [`core`]: the pure state machine (modes, commands, setpoints, streams,
 //!   outcome), one world tick per [`core::Autopilot::step`].
 //! - [`messages`]: MAVLink messages built from an observation (ENU → WGS84).
+//! - `transport`: UDP on a socket we own (one datagram parsed at a time),
+//!   TCP and serial through the mavlink crate.
 //! - [`shell`]: the tokio loop — the connection, the clocks (real time,
 //!   speed-up, lockstep), HEARTBEAT at 1 Hz, shutdown. Entry point [`serve`].
 //!
-//! The MAVLink pitfalls handled here: MAVLink 1 peers are heard
-//! (`set_allow_recv_any_version(true)`; we send MAVLink 2); a CRC-valid frame
+//! The MAVLink pitfalls handled here: MAVLink 1 peers are heard (our UDP
+//! parser takes both versions; the crate's TCP/serial connections get
+//! `set_allow_recv_any_version(true)`; we send MAVLink 2); a CRC-valid frame
 //! whose payload does not parse (e.g. an unknown enum value,
 //! `ParserError::InvalidEnum`) is counted and skipped, never fatal; a `udpin`
-//! endpoint that has not heard its peer yet sends nothing (`Ok(0)` from the
-//! crate): counted as unsent, not as sent; every frame carries the explicit
+//! endpoint that has not heard its peer yet sends nothing (`Ok(0)`): counted
+//! as unsent, not as sent; junk in one UDP datagram never swallows the next; every frame carries the explicit
 //! header 1/1 (never the crate's default 255/0).
 //!
 //! Clocks (see [`Clock`]): real time advances one tick per dt of wall time
@@ -25,6 +28,7 @@
 pub mod core;
 pub mod messages;
 pub mod shell;
+mod transport;
 
 pub use self::core::{Autopilot, Counters, EpisodeReport, Mode};
 pub use self::shell::{

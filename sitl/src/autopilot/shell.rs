@@ -32,15 +32,11 @@
 
 use super::core::{Autopilot, Counters, EpisodeReport};
 use super::messages::MavMessage;
+use super::transport::{Incoming, Transport};
 use crate::world::World;
-use mavlink::error::MessageReadError;
-use mavlink::{
-    AsyncConnectable, AsyncMavConnection, ConnectionAddress, MavHeader, MavlinkVersion, Message,
-    MessageData, SigningConfig, UdpConfig, UdpMode,
-};
+use mavlink::{Message, MessageData};
 use std::future::Future;
 use std::io;
-use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
@@ -52,8 +48,6 @@ pub const DEFAULT_LOCKSTEP_TIMEOUT: Duration = Duration::from_secs(1);
 /// In real time, at most this many ticks are taken at once to catch up
 /// after a stall; the rest of the backlog is dropped (the clock re-bases).
 const MAX_CATCH_UP_TICKS: u32 = 10;
-
-type Connection = mavlink::AsyncConnection<MavMessage>;
 
 /// Errors of [`serve`].
 #[derive(Debug, thiserror::Error)]
@@ -322,93 +316,6 @@ impl ServeSummary {
     }
 }
 
-/// What the receive task hands over.
-enum Incoming {
-    Frame(MavHeader, Box<MavMessage>),
-    ParseError { invalid_enum: bool },
-    Failed(io::Error),
-}
-
-async fn open(
-    link: LinkSpec,
-    signing_key: Option<[u8; 32]>,
-) -> Result<(Connection, bool), ServeError> {
-    let (label, address, is_udp) = match link {
-        LinkSpec::Address(a) => {
-            let parsed =
-                ConnectionAddress::parse_address(&a).map_err(|e| ServeError::BadAddress {
-                    address: a.clone(),
-                    reason: e.to_string(),
-                })?;
-            let is_udp = matches!(parsed, ConnectionAddress::Udp(_));
-            (a, parsed, is_udp)
-        }
-        LinkSpec::Udp { socket, inbound } => {
-            let label = socket
-                .local_addr()
-                .map(|a| format!("udp socket {a}"))
-                .unwrap_or_else(|_| "udp socket".to_owned());
-            let mode = if inbound {
-                UdpMode::Udpin
-            } else {
-                UdpMode::Udpout
-            };
-            let cfg =
-                UdpConfig::from_socket(socket, mode).map_err(|source| ServeError::Connect {
-                    address: label.clone(),
-                    source,
-                })?;
-            (label, cfg.into(), true)
-        }
-    };
-    let mut conn = address
-        .connect_async::<MavMessage>()
-        .await
-        .map_err(|source| ServeError::Connect {
-            address: label,
-            source,
-        })?;
-    conn.set_protocol_version(MavlinkVersion::V2);
-    conn.set_allow_recv_any_version(true);
-    conn.setup_signing(signing_key.map(|k| SigningConfig::new(k, 0, true, false)));
-    Ok((conn, is_udp))
-}
-
-async fn receive(conn: Arc<Connection>, is_udp: bool, tx: mpsc::Sender<Incoming>) {
-    loop {
-        let item = match conn.recv_raw().await {
-            Ok(raw) => {
-                let header = MavHeader {
-                    system_id: raw.system_id(),
-                    component_id: raw.component_id(),
-                    sequence: raw.sequence(),
-                };
-                match MavMessage::parse(raw.version(), raw.message_id(), raw.payload()) {
-                    Ok(msg) => Incoming::Frame(header, Box::new(msg)),
-                    Err(e) => Incoming::ParseError {
-                        invalid_enum: matches!(e, mavlink::error::ParserError::InvalidEnum { .. }),
-                    },
-                }
-            }
-            Err(MessageReadError::Parse(e)) => Incoming::ParseError {
-                invalid_enum: matches!(e, mavlink::error::ParserError::InvalidEnum { .. }),
-            },
-            // UDP never "closes"; the crate retries its errors itself.
-            Err(MessageReadError::Io(e)) if is_udp => {
-                tracing::debug!("udp receive error: {e}");
-                continue;
-            }
-            Err(MessageReadError::Io(e)) => {
-                let _ = tx.send(Incoming::Failed(e)).await;
-                return;
-            }
-        };
-        if tx.send(item).await.is_err() {
-            return;
-        }
-    }
-}
-
 /// Serve `config.world` over `config.link` until `shutdown` resolves, the
 /// link fails, or (with `exit_on_outcome`) the world's outcome.
 ///
@@ -426,10 +333,9 @@ where
     {
         return Err(ServeError::BadSpeedup(speedup));
     }
-    let (conn, is_udp) = open(config.link, config.signing_key).await?;
-    let conn = Arc::new(conn);
+    let conn = Transport::open(config.link, config.signing_key).await?;
     let (tx, rx) = mpsc::channel(256);
-    let reader = tokio::spawn(receive(Arc::clone(&conn), is_udp, tx));
+    let reader = conn.spawn_receiver(tx);
     let ap = Autopilot::new(config.world, config.system_id, 1);
     let mut run = Run {
         conn: &conn,
@@ -460,7 +366,7 @@ struct Counts {
 }
 
 struct Run<'a> {
-    conn: &'a Connection,
+    conn: &'a Transport,
     system_id: u8,
     ap: Autopilot,
     clock: Clock,
