@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Interop: pymavlink, installed into a throw-away virtual environment, talks
+# to `driftguard-sitl serve` (scripts/interop/sitl_pymavlink.py). Bounded:
+# the whole script is killed after 300 s.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+TMP="$(mktemp -d)"
+trap 'rm -rf "$TMP"' EXIT
+python3 -m venv "$TMP/venv"
+"$TMP/venv/bin/pip" install --quiet --disable-pip-version-check pymavlink==2.4.50
+cargo build --quiet -p driftguard-sitl
+timeout 300 "$TMP/venv/bin/python" scripts/interop/sitl_pymavlink.py --sitl target/debug/driftguard-sitl
