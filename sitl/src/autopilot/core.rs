@@ -23,6 +23,9 @@
 //! parameters (1, 1, 0); LOITER and BRAKE hold (zero velocity); RTL flies
 //! horizontally to home (the ENU origin) at the scene's cruise speed, then
 //! lands; LAND descends at [`LAND_SPEED_M_S`] and disarms on the ground.
+//! The world's kinematics limit the flight-path angle (30° in the paper's
+//! scene), so climbs (NAV_TAKEOFF) and descents are flown as tight spirals
+//! over their point, not straight up or down.
 //! Navigation uses the estimator's idea of the position
 //! ([`crate::world::Observation::nav_pos_enu_m`]), so a spoofed fix also
 //! misleads RTL and LAND, as on a real vehicle. The episode starts armed in
@@ -45,7 +48,10 @@ pub const GUIDED_TIMEOUT_S: f64 = 3.0;
 /// Descent speed of LAND and of the final phase of RTL, m/s.
 pub const LAND_SPEED_M_S: f64 = 1.0;
 /// RTL switches to landing within this horizontal distance of home, m.
-pub const RTL_ARRIVED_M: f64 = 1.0;
+pub const RTL_ARRIVED_M: f64 = 2.0;
+/// Within this horizontal distance of the point a climb or descent is flown
+/// over, the vehicle keeps its course (and circles back), m.
+pub const ORBIT_RADIUS_M: f64 = 2.0;
 /// Below this height above home the vehicle counts as landed, m.
 pub const LANDED_HEIGHT_M: f64 = 0.1;
 /// COMPONENT_ARM_DISARM param2 that forces a disarm in flight (ArduPilot).
@@ -144,8 +150,10 @@ pub struct Autopilot {
     armed: bool,
     /// Last GUIDED velocity setpoint (ENU m/s) and the world time it came.
     setpoint: Option<(Vector3<f64>, f64)>,
-    /// NAV_TAKEOFF target height above home, m.
-    takeoff_alt_m: Option<f64>,
+    /// NAV_TAKEOFF target height above home (m) and the ENU point to climb over.
+    takeoff: Option<(f64, [f64; 2])>,
+    /// The ENU point LAND descends over (set when the descent starts).
+    land_over: Option<[f64; 2]>,
     /// Per entry of [`ids::STREAMS`].
     streams: [Option<Schedule>; ids::STREAMS.len()],
     outcome_reported: bool,
@@ -188,7 +196,8 @@ impl Autopilot {
             mode: Mode::Guided,
             armed: true,
             setpoint: None,
-            takeoff_alt_m: None,
+            takeoff: None,
+            land_over: None,
             streams: [None; ids::STREAMS.len()],
             outcome_reported: false,
             counters: Counters::default(),
@@ -352,7 +361,7 @@ impl Autopilot {
         // NED → ENU: east = vy, north = vx, up = −vz.
         let v = Vector3::new(f64::from(s.vy), f64::from(s.vx), -f64::from(s.vz));
         self.setpoint = Some((v, self.world.observation().t_s));
-        self.takeoff_alt_m = None;
+        self.takeoff = None;
     }
 
     fn command(
@@ -416,7 +425,8 @@ impl Autopilot {
         if mode != self.mode {
             self.mode = mode;
             self.setpoint = None;
-            self.takeoff_alt_m = None;
+            self.takeoff = None;
+            self.land_over = None;
         }
         R::MAV_RESULT_ACCEPTED
     }
@@ -451,7 +461,8 @@ impl Autopilot {
         if !alt.is_finite() || alt <= 0.0 || alt > self.world.scenario().arena.max_enu_m.z {
             return R::MAV_RESULT_DENIED;
         }
-        self.takeoff_alt_m = Some(alt);
+        let nav = self.world.observation().nav_pos_enu_m();
+        self.takeoff = Some((alt, [nav.x, nav.y]));
         self.setpoint = None;
         R::MAV_RESULT_ACCEPTED
     }
@@ -559,13 +570,13 @@ impl Autopilot {
         let sc = self.world.scenario();
         match self.mode {
             Mode::Guided => {
-                if let Some(alt) = self.takeoff_alt_m {
+                if let Some((alt, over)) = self.takeoff {
                     if nav.z >= alt {
-                        self.takeoff_alt_m = None;
+                        self.takeoff = None;
                         return hold;
                     }
                     let climb = sc.limits.climb_rate_m_s.min((alt - nav.z) / sc.dt_s);
-                    return Command::Velocity(Vector3::new(0.0, 0.0, climb));
+                    return self.vertical_over(over, climb);
                 }
                 match self.setpoint {
                     Some((v, t0)) if t_s - t0 <= GUIDED_TIMEOUT_S => Command::Velocity(v),
@@ -582,23 +593,52 @@ impl Autopilot {
                 let d = to_home.norm();
                 if d <= RTL_ARRIVED_M {
                     self.mode = Mode::Land;
-                    return self.land_command(nav.z);
+                    self.land_over = Some([0.0, 0.0]);
+                    return self.land_command();
                 }
                 let speed = sc.cruise_speed_m_s.min(d / sc.dt_s);
                 Command::Velocity(to_home * (speed / d))
             }
-            Mode::Land => self.land_command(nav.z),
+            Mode::Land => self.land_command(),
         }
     }
 
-    fn land_command(&mut self, height_m: f64) -> Command {
-        if height_m <= LANDED_HEIGHT_M {
+    fn land_command(&mut self) -> Command {
+        let nav = self.world.observation().nav_pos_enu_m();
+        if nav.z <= LANDED_HEIGHT_M {
             self.armed = false; // ArduCopter disarms after landing
             return Command::Velocity(Vector3::zeros());
         }
-        let dt = self.world.dt_s();
-        let v = LAND_SPEED_M_S.min((height_m - 0.0) / dt);
-        Command::Velocity(Vector3::new(0.0, 0.0, -v))
+        let over = *self.land_over.get_or_insert([nav.x, nav.y]);
+        let v = LAND_SPEED_M_S.min(nav.z / self.world.dt_s());
+        self.vertical_over(over, -v)
+    }
+
+    /// Climb (`v_up_m_s` > 0) or descend over the ENU point `over`. The
+    /// world's kinematics limit the flight-path angle (the paper's
+    /// constraint), so a vertical command is flown with the least horizontal
+    /// speed that angle allows, steered back toward `over`: a tight spiral
+    /// (radius ≈ speed / yaw rate, a few metres) instead of a glide away.
+    fn vertical_over(&self, over: [f64; 2], v_up_m_s: f64) -> Command {
+        let obs = self.world.observation();
+        let nav = obs.nav_pos_enu_m();
+        let lim = &self.world.scenario().limits;
+        let tan = lim.flight_path_angle_deg.to_radians().tan();
+        let h_speed = if tan > 1e3 {
+            0.0
+        } else {
+            (1.01 * v_up_m_s.abs() / tan.max(1e-3)).min(lim.speed_m_s)
+        };
+        let to = Vector3::new(over[0] - nav.x, over[1] - nav.y, 0.0);
+        let vel = obs.estimator.vel_enu_m_s;
+        let dir = if to.norm() > ORBIT_RADIUS_M {
+            to / to.norm()
+        } else if vel.x.hypot(vel.y) > 1e-6 {
+            Vector3::new(vel.x, vel.y, 0.0) / vel.x.hypot(vel.y)
+        } else {
+            Vector3::new(1.0, 0.0, 0.0)
+        };
+        Command::Velocity(dir * h_speed + Vector3::new(0.0, 0.0, v_up_m_s))
     }
 
     fn track_deviation(&mut self) {
@@ -678,4 +718,414 @@ impl Autopilot {
 /// non-negative integers only).
 fn id_param(x: f32) -> Option<u32> {
     ((0.0..=16_777_216.0).contains(&x) && x.fract() == 0.0).then_some(x as u32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+    use dialect::MavCmd as C;
+    use dialect::MavResult as R;
+    use mavlink::Message;
+
+    fn ap(seed: u64) -> Autopilot {
+        let w = World::new(&Scenario::paper().unwrap(), None, seed).unwrap();
+        Autopilot::new(w, 1, 1)
+    }
+
+    const GCS: MavHeader = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+
+    fn cmd(ap: &mut Autopilot, c: C, p: [f32; 7]) -> (dialect::MavResult, Vec<MavMessage>) {
+        let msg = MavMessage::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command: c,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 0,
+        });
+        let mut out = Vec::new();
+        ap.on_message(&GCS, &msg, 0, &mut out);
+        let MavMessage::COMMAND_ACK(a) = out.remove(0) else {
+            panic!("first reply is not an ack")
+        };
+        assert_eq!(
+            (a.command, a.target_system, a.target_component),
+            (c, 255, 190)
+        );
+        (a.result, out)
+    }
+
+    fn p1(a: f32, b: f32) -> [f32; 7] {
+        [a, b, 0.0, 0.0, 0.0, 0.0, 0.0]
+    }
+
+    fn setpoint(ap: &mut Autopilot, v_ned: [f32; 3], frame: dialect::MavFrame) {
+        let msg = MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+            dialect::SET_POSITION_TARGET_LOCAL_NED_DATA {
+                time_boot_ms: 0,
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                vx: v_ned[0],
+                vy: v_ned[1],
+                vz: v_ned[2],
+                afx: 0.0,
+                afy: 0.0,
+                afz: 0.0,
+                yaw: 0.0,
+                yaw_rate: 0.0,
+                type_mask: dialect::PositionTargetTypemask::from_bits_retain(3527),
+                target_system: 1,
+                target_component: 1,
+                coordinate_frame: frame,
+            },
+        );
+        ap.on_message(&GCS, &msg, 0, &mut Vec::new());
+    }
+
+    fn steps(ap: &mut Autopilot, n: usize) -> Vec<MavMessage> {
+        let mut out = Vec::new();
+        for _ in 0..n {
+            ap.step(0, &mut out);
+        }
+        out
+    }
+
+    fn names(v: &[MavMessage]) -> Vec<&'static str> {
+        v.iter().map(|m| m.message_name()).collect()
+    }
+
+    #[test]
+    fn heartbeat_is_built_explicitly() {
+        let a = ap(0);
+        let MavMessage::HEARTBEAT(hb) = a.heartbeat() else {
+            panic!()
+        };
+        // custom mode enabled 1 | guided 8 | stabilize 16 | armed 128.
+        assert_eq!(hb.base_mode.bits(), 1 | 8 | 16 | 128);
+        assert_eq!(
+            (hb.custom_mode, hb.mavtype as u32, hb.autopilot as u32),
+            (4, 2, 3)
+        );
+        assert_eq!(a.header().system_id, 1);
+        assert_eq!(a.header().component_id, 1);
+    }
+
+    #[test]
+    fn guided_setpoints_are_ned_to_enu_and_time_out() {
+        let mut a = ap(1);
+        // North 2, east 1, down −1 (climbing 1 m/s).
+        setpoint(
+            &mut a,
+            [2.0, 1.0, -1.0],
+            dialect::MavFrame::MAV_FRAME_LOCAL_NED,
+        );
+        steps(&mut a, 8); // turn onto the course within the yaw-rate limit
+        let v = a.world().observation().truth.vel_enu_m_s;
+        assert!((v - Vector3::new(1.0, 2.0, 1.0)).norm() < 1e-9, "{v:?}");
+        // Held until the guided timeout (3 s of world time), then stop.
+        steps(&mut a, 8);
+        assert!(a.world().observation().truth.vel_enu_m_s.norm() > 2.0);
+        steps(&mut a, 1);
+        assert_eq!(a.world().observation().truth.vel_enu_m_s.norm(), 0.0);
+        // A body-frame setpoint is not obeyed (counted).
+        setpoint(
+            &mut a,
+            [2.0, 0.0, 0.0],
+            dialect::MavFrame::MAV_FRAME_BODY_FRD,
+        );
+        assert_eq!(a.counters().setpoints, 2);
+        assert_eq!(a.counters().setpoints_ignored, 1);
+    }
+
+    #[test]
+    fn modes_change_only_with_custom_mode_flag_and_known_numbers() {
+        let mut a = ap(2);
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_DO_SET_MODE, p1(0.0, 5.0)).0,
+            R::MAV_RESULT_DENIED
+        );
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_DO_SET_MODE, p1(1.0, 0.0)).0,
+            R::MAV_RESULT_DENIED
+        );
+        assert_eq!(a.mode(), Mode::Guided);
+        for m in Mode::ALL {
+            let n = m.custom_mode() as f32;
+            assert_eq!(
+                cmd(&mut a, C::MAV_CMD_DO_SET_MODE, p1(1.0, n)).0,
+                R::MAV_RESULT_ACCEPTED
+            );
+            assert_eq!(a.mode(), m);
+            let MavMessage::HEARTBEAT(hb) = a.heartbeat() else {
+                panic!()
+            };
+            assert_eq!(hb.custom_mode, m.custom_mode());
+        }
+        // In LOITER setpoints are ignored and the vehicle holds.
+        cmd(&mut a, C::MAV_CMD_DO_SET_MODE, p1(1.0, 5.0));
+        setpoint(
+            &mut a,
+            [3.0, 0.0, 0.0],
+            dialect::MavFrame::MAV_FRAME_LOCAL_NED,
+        );
+        steps(&mut a, 3);
+        assert_eq!(a.world().observation().truth.vel_enu_m_s.norm(), 0.0);
+        assert_eq!(a.counters().setpoints_ignored, 1);
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_DO_PARACHUTE, p1(0.0, 0.0)).0,
+            R::MAV_RESULT_UNSUPPORTED
+        );
+        assert_eq!(a.counters().unsupported, 1);
+    }
+
+    #[test]
+    fn rtl_returns_home_lands_and_disarms() {
+        let mut a = ap(3);
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_DO_SET_MODE, p1(1.0, 6.0)).0,
+            R::MAV_RESULT_ACCEPTED
+        );
+        let start_z = a.world().observation().truth.pos_enu_m.z;
+        let mut near = None;
+        for k in 0..60 {
+            steps(&mut a, 1);
+            let p = a.world().observation().truth.pos_enu_m;
+            if p.x.hypot(p.y) < 4.0 {
+                near = Some((k, p));
+                break;
+            }
+        }
+        let (k, p) = near.expect("RTL reaches home");
+        assert!(k < 40, "{k} ticks");
+        assert!((p.z - start_z).abs() < 1e-9, "RTL keeps its height first");
+        // Disarming in the air fails, unless forced.
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_COMPONENT_ARM_DISARM, p1(0.0, 0.0)).0,
+            R::MAV_RESULT_FAILED
+        );
+        assert!(a.armed());
+        steps(&mut a, 200);
+        assert_eq!(a.mode(), Mode::Land);
+        assert!(!a.armed(), "disarmed after landing");
+        let nav = a.world().observation().nav_pos_enu_m();
+        assert!(nav.z <= LANDED_HEIGHT_M, "{nav:?}");
+        assert!(nav.x.hypot(nav.y) < 8.0, "landed near home: {nav:?}");
+        let MavMessage::HEARTBEAT(hb) = a.heartbeat() else {
+            panic!()
+        };
+        assert_eq!(hb.base_mode.bits() & 128, 0);
+        assert_eq!(hb.system_status, dialect::MavState::MAV_STATE_STANDBY);
+        // On the ground disarming is fine, and arming again too.
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_COMPONENT_ARM_DISARM, p1(0.0, 0.0)).0,
+            R::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_COMPONENT_ARM_DISARM, p1(1.0, 0.0)).0,
+            R::MAV_RESULT_ACCEPTED
+        );
+    }
+
+    #[test]
+    fn forced_disarm_and_takeoff() {
+        let mut a = ap(4);
+        let mut p = p1(1.0, 0.0);
+        p[6] = 40.0;
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_NAV_TAKEOFF, p).0,
+            R::MAV_RESULT_ACCEPTED
+        );
+        let pos0 = a.world().observation().truth.pos_enu_m;
+        steps(&mut a, 30);
+        let pos = a.world().observation().truth.pos_enu_m;
+        assert!((pos.z - 40.0).abs() < 4.0, "{pos:?}");
+        // Orbit radius ≈ 5.2 m/s / (60°/s) ≈ 5 m at a 3 m/s climb.
+        assert!(
+            (pos - pos0).xy().norm() < 15.0,
+            "climbed over the spot: {pos0:?} -> {pos:?}"
+        );
+        p[6] = 1.0e4;
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_NAV_TAKEOFF, p).0,
+            R::MAV_RESULT_DENIED
+        );
+        let forced = p1(0.0, FORCE_DISARM_MAGIC);
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_COMPONENT_ARM_DISARM, forced).0,
+            R::MAV_RESULT_ACCEPTED
+        );
+        assert!(!a.armed());
+        p[6] = 50.0;
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_NAV_TAKEOFF, p).0,
+            R::MAV_RESULT_FAILED
+        );
+    }
+
+    #[test]
+    fn streams_follow_the_requested_intervals_on_the_world_clock() {
+        let mut a = ap(5);
+        assert!(steps(&mut a, 3).is_empty(), "nothing streams unasked");
+        // 1 s: the first instance at once (with its named values), then
+        // every 5 ticks of 0.2 s.
+        let (r, now) = cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(24.0, 1e6));
+        assert_eq!(r, R::MAV_RESULT_ACCEPTED);
+        assert_eq!(
+            names(&now),
+            ["GPS_RAW_INT", "NAMED_VALUE_FLOAT", "NAMED_VALUE_FLOAT"]
+        );
+        let gps_per_tick: Vec<usize> = (0..10)
+            .map(|_| {
+                names(&steps(&mut a, 1))
+                    .iter()
+                    .filter(|n| **n == "GPS_RAW_INT")
+                    .count()
+            })
+            .collect();
+        assert_eq!(gps_per_tick, [0, 0, 0, 0, 1, 0, 0, 0, 0, 1]);
+        // Faster than the tick: every tick; and the order within a tick.
+        cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(24.0, 1e5));
+        cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(246.0, 1e5));
+        cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(33.0, 1e5));
+        assert_eq!(
+            names(&steps(&mut a, 1)),
+            [
+                "ADSB_VEHICLE",
+                "GLOBAL_POSITION_INT",
+                "GPS_RAW_INT",
+                "NAMED_VALUE_FLOAT",
+                "NAMED_VALUE_FLOAT"
+            ]
+        );
+        // Off again.
+        for id in [24.0, 246.0, 33.0] {
+            assert_eq!(
+                cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(id, -1.0)).0,
+                R::MAV_RESULT_ACCEPTED
+            );
+        }
+        assert!(steps(&mut a, 5).is_empty());
+        // Unknown ids are denied; a one-shot request answers after the ack.
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(30.0, 1e5)).0,
+            R::MAV_RESULT_DENIED
+        );
+        let (r, once) = cmd(&mut a, C::MAV_CMD_REQUEST_MESSAGE, p1(242.0, 0.0));
+        assert_eq!(
+            (r, names(&once)),
+            (R::MAV_RESULT_ACCEPTED, vec!["HOME_POSITION"])
+        );
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_REQUEST_MESSAGE, p1(24.5, 0.0)).0,
+            R::MAV_RESULT_DENIED
+        );
+    }
+
+    #[test]
+    fn stamps_of_earlier_ticks_are_recognised() {
+        let mut a = ap(6);
+        assert_eq!(a.time_boot_ms(), 1000);
+        assert!(!a.is_earlier_tick_stamp(1000));
+        steps(&mut a, 3);
+        assert_eq!(a.time_boot_ms(), 1600);
+        assert_eq!(a.time_boot_us(), 1_600_000);
+        for (stamp, earlier) in [
+            (1000, true),
+            (1200, true),
+            (1400, true),
+            (1600, false),
+            (1100, false),
+            (0, false),
+            (999, false),
+            (5000, false),
+        ] {
+            assert_eq!(a.is_earlier_tick_stamp(stamp), earlier, "{stamp}");
+        }
+    }
+
+    #[test]
+    fn ekf_source_switch_changes_the_estimator_and_reports_once() {
+        let mut a = ap(7);
+        let (r, extra) = cmd(&mut a, C::MAV_CMD_SET_EKF_SOURCE_SET, p1(2.0, 0.0));
+        assert_eq!(r, R::MAV_RESULT_ACCEPTED);
+        assert_eq!(names(&extra), ["STATUSTEXT"]);
+        assert_eq!(a.world().source(), Source::Inertial);
+        let (_, again) = cmd(&mut a, C::MAV_CMD_SET_EKF_SOURCE_SET, p1(2.0, 0.0));
+        assert!(again.is_empty(), "no news, no text");
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_SET_EKF_SOURCE_SET, p1(1.5, 0.0)).0,
+            R::MAV_RESULT_DENIED
+        );
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_SET_EKF_SOURCE_SET, p1(1.0, 0.0)).0,
+            R::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(a.world().source(), Source::Gnss);
+    }
+
+    #[test]
+    fn auto_reaches_the_goal_and_the_outcome_is_reported_once() {
+        let mut a = ap(8);
+        cmd(&mut a, C::MAV_CMD_DO_SET_MODE, p1(1.0, 3.0));
+        let out = steps(&mut a, 450);
+        let texts: Vec<String> = out
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap().to_owned()),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(texts, ["SITL: outcome goal"]);
+        let r = a.report();
+        assert_eq!(r.outcome, Some(Outcome::Goal));
+        assert_eq!(r.steps, 450);
+        // Hovering after the outcome.
+        assert_eq!(a.world().observation().truth.vel_enu_m_s.norm(), 0.0);
+        assert!(
+            r.max_true_deviation_m < 10.0,
+            "nominal: {}",
+            r.max_true_deviation_m
+        );
+    }
+
+    #[test]
+    fn commands_for_others_and_our_own_echo_are_ignored() {
+        let mut a = ap(9);
+        let mut out = Vec::new();
+        let mut c = dialect::COMMAND_LONG_DATA {
+            param1: 1.0,
+            param2: 6.0,
+            command: C::MAV_CMD_DO_SET_MODE,
+            target_system: 2,
+            target_component: 1,
+            ..Default::default()
+        };
+        a.on_message(&GCS, &MavMessage::COMMAND_LONG(c.clone()), 0, &mut out);
+        c.target_system = 1;
+        a.on_message(
+            &a.header(),
+            &MavMessage::COMMAND_LONG(c.clone()),
+            0,
+            &mut out,
+        );
+        assert!(out.is_empty());
+        assert_eq!(a.mode(), Mode::Guided);
+        // Broadcast (0/0) is for us.
+        c.target_system = 0;
+        c.target_component = 0;
+        a.on_message(&GCS, &MavMessage::COMMAND_LONG(c), 0, &mut out);
+        assert_eq!(names(&out), ["COMMAND_ACK"]);
+        assert_eq!(a.mode(), Mode::Rtl);
+    }
 }
