@@ -387,6 +387,13 @@ fn lockstep_advances_exactly_one_tick_per_setpoint_and_replays_the_world() {
         };
         assert_eq!((gps.lat, gps.lon, gps.alt), (want.lat, want.lon, want.alt));
     }
+    // An acked command after the last duplicate: everything before it has
+    // been handled when the ack comes.
+    let r = c.command(
+        dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, dialect::MavResult::MAV_RESULT_ACCEPTED);
     let s = sitl.stop();
     assert_eq!(s.report.steps, 20);
     assert_eq!(s.tick_messages, 20);
