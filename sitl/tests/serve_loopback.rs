@@ -476,6 +476,7 @@ fn auto_flies_to_the_goal_and_the_sitl_exits_on_the_outcome() {
     let mut gps = c.gps();
     assert_eq!(c.set_mode(3), dialect::MavResult::MAV_RESULT_ACCEPTED);
     let mut outcome = None;
+    let t0 = Instant::now();
     for _ in 0..600 {
         // In AUTO the setpoint is ignored but still ticks the lockstep.
         c.setpoint(u32::try_from(gps.time_usec / 1000).unwrap(), [0.0; 3]);
@@ -494,6 +495,15 @@ fn auto_flies_to_the_goal_and_the_sitl_exits_on_the_outcome() {
     }
     assert_eq!(outcome.as_deref(), Some("SITL: outcome goal"));
     let s = sitl.join();
+    // Information only (not asserted): the lockstep round-trip speed.
+    let wall_s = t0.elapsed().as_secs_f64();
+    eprintln!(
+        "lockstep: {} ticks in {:.1} ms = {:.0} ticks/s = {:.0}x real time",
+        s.report.steps,
+        wall_s * 1e3,
+        f64::from(s.report.steps) / wall_s,
+        s.report.t_s / wall_s
+    );
     assert_eq!(s.report.outcome, Some(Outcome::Goal));
     assert!(s.report.goal_distance_m <= 5.0);
     assert!((250..400).contains(&s.report.steps), "{}", s.report.steps);
@@ -608,4 +618,95 @@ fn with_a_signing_key_only_signed_commands_are_obeyed() {
     assert_eq!(c.heartbeat().custom_mode, 9, "LAND, never LOITER");
     let s = sitl.stop();
     assert_eq!(s.counters.commands, 2);
+}
+
+#[test]
+fn a_designated_named_value_ticks_the_lockstep_and_silence_times_out() {
+    let clock = Clock::Lockstep {
+        // Long enough that the client's `q` always comes first, even on a
+        // loaded box; the silence below then costs one timeout.
+        timeout: Duration::from_millis(1500),
+        tick: TickMessage::parse("NAMED_VALUE_FLOAT:q").unwrap(),
+    };
+    let (sitl, mut c) = start(world(None, 6), clock, false, None);
+    c.stream(messages::ids::GPS_RAW_INT, 200_000.0);
+    let g0 = c.gps();
+    let nvf = |name: &str, t: u32| {
+        MavMessage::NAMED_VALUE_FLOAT(dialect::NAMED_VALUE_FLOAT_DATA {
+            time_boot_ms: t,
+            value: 0.5,
+            name: name.into(),
+        })
+    };
+    // A value of another name does not tick; `q` does, once per stamp.
+    c.send(&nvf("rl", 0));
+    let stamp = u32::try_from(g0.time_usec / 1000).unwrap();
+    c.send(&nvf("q", stamp));
+    let g1 = c.gps();
+    assert_eq!(g1.time_usec, g0.time_usec + 200_000);
+    // Silence: the timeout advances anyway (counted).
+    let g2 = c.gps();
+    assert_eq!(g2.time_usec, g1.time_usec + 200_000);
+    let s = sitl.stop();
+    assert_eq!(s.tick_messages, 1);
+    assert!(s.lockstep_timeouts >= 1);
+    assert!(TickMessage::parse("NOT_A_MESSAGE").is_err());
+    assert!(TickMessage::parse("HEARTBEAT:q").is_err());
+}
+
+#[test]
+fn serves_over_tcp_too() {
+    use std::io::Write;
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(listener.accept().map(|(s, _)| s));
+    });
+    let mut cfg = ServeConfig::new(
+        world(None, 1),
+        LinkSpec::Address(format!("tcpout:127.0.0.1:{port}")),
+    );
+    cfg.clock = lockstep();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let thread = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(serve(cfg, async {
+            let _ = stop_rx.await;
+        }))
+        .unwrap()
+    });
+    let stream = rx.recv_timeout(WAIT).unwrap().unwrap();
+    stream.set_read_timeout(Some(WAIT)).unwrap();
+    let mut writer = stream.try_clone().unwrap();
+    let mut reader = mavlink::MavlinkReader::new(std::io::BufReader::new(stream));
+    let (h, m) = reader.read_any_message::<MavMessage>().unwrap();
+    assert_eq!((h.system_id, h.component_id), (1, 1));
+    assert_eq!(m.message_name(), "HEARTBEAT");
+    let mut out = Vec::new();
+    let header = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let cmd = Client::command_msg(
+        dialect::MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    mavlink::write_versioned_msg(&mut out, MavlinkVersion::V2, header, &cmd).unwrap();
+    writer.write_all(&out).unwrap();
+    let deadline = Instant::now() + WAIT;
+    let ack = loop {
+        assert!(Instant::now() < deadline, "no ack over TCP");
+        if let (_, MavMessage::COMMAND_ACK(a)) = reader.read_any_message::<MavMessage>().unwrap() {
+            break a;
+        }
+    };
+    assert_eq!(ack.result, dialect::MavResult::MAV_RESULT_ACCEPTED);
+    let _ = stop_tx.send(());
+    let s = thread.join().unwrap();
+    assert_eq!(s.report.mode, Mode::Loiter);
 }
