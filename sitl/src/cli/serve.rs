@@ -79,9 +79,11 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServeConfig> {
             tick: TickMessage::parse(&args.tick_message)?,
         }
     } else {
-        Clock::Realtime {
-            speedup: args.speedup.unwrap_or(1.0),
+        let speedup = args.speedup.unwrap_or(1.0);
+        if !(speedup.is_finite() && speedup > 0.0) {
+            anyhow::bail!("--speedup {speedup}: must be a positive number");
         }
+        Clock::Realtime { speedup }
     };
     if args.system_id == 0 {
         anyhow::bail!("--system-id: must be 1..=255");
