@@ -1,7 +1,9 @@
 //! The ArduCopter-like autopilot as a pure state machine: messages in,
-//! messages out, one [`World`] tick per [`Autopilot::step`]. No sockets, no
-//! clocks: the shell ([`super::shell`]) decides when to step (real time,
-//! speed-up or lockstep) and when to send HEARTBEAT.
+//! messages out, one [`World`] tick per [`Autopilot::step`] (the mode's
+//! velocity command flown under the kinematic limits, eq 8; AUTO flies the
+//! flow field ū of eq 8 at (1, 1, 0)). No sockets, no clocks: the shell
+//! ([`super::shell`]) decides when to step (real time, speed-up or lockstep)
+//! and when to send HEARTBEAT.
 //!
 //! Invariants:
 //! - every outgoing message is built explicitly ([`super::messages`]); the
