@@ -710,3 +710,60 @@ fn serves_over_tcp_too() {
     let s = thread.join().unwrap();
     assert_eq!(s.report.mode, Mode::Loiter);
 }
+
+#[test]
+fn a_prebound_udpin_socket_answers_whoever_spoke() {
+    let sitl_sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let sitl_addr = sitl_sock.local_addr().unwrap();
+    let mut cfg = ServeConfig::new(
+        world(None, 1),
+        LinkSpec::Udp {
+            socket: sitl_sock,
+            inbound: true,
+        },
+    );
+    cfg.clock = lockstep();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let thread = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(serve(cfg, async {
+            let _ = stop_rx.await;
+        }))
+        .unwrap()
+    });
+    let mut c = Client {
+        sock: UdpSocket::bind("127.0.0.1:0").unwrap(),
+        peer: Some(sitl_addr),
+        seq: 0,
+        signing: None,
+        buf: vec![0u8; 4096],
+    };
+    // The SITL knows nobody until we speak; then it answers us.
+    assert_eq!(
+        c.command(
+            dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [
+                messages::ids::HOME_POSITION as f32,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0
+            ]
+        ),
+        dialect::MavResult::MAV_RESULT_ACCEPTED
+    );
+    let home = c.wait_for("HOME_POSITION", |_, m| match m {
+        MavMessage::HOME_POSITION(h) => Some(h.clone()),
+        _ => None,
+    });
+    assert_eq!(home.latitude, 520_700_000);
+    assert_eq!(c.heartbeat().custom_mode, 4);
+    let _ = stop_tx.send(());
+    let s = thread.join().unwrap();
+    assert_eq!(s.counters.commands, 1);
+}
