@@ -268,7 +268,8 @@ pub fn sim_state(obs: &Observation, frame: &LocalFrame) -> MavMessage {
 }
 
 /// SYS_STATUS: gyro, accelerometer, barometer and GNSS present, enabled and
-/// healthy; a nominal 4S battery; no communication errors counted.
+/// healthy; a nominal 4S battery (16 V, current and remaining unknown);
+/// `errors_comm` = the frames received that did not parse (saturating).
 pub fn sys_status(parse_errors: u64) -> MavMessage {
     use dialect::MavSysStatusSensor as S;
     let sensors = S::MAV_SYS_STATUS_SENSOR_3D_GYRO

@@ -501,6 +501,9 @@ impl Run<'_> {
                 Clock::Realtime { .. } => {
                     let mut n = 0;
                     while now >= next_tick && n < MAX_CATCH_UP_TICKS {
+                        if self.exit_on_outcome && self.ap.outcome_reported() {
+                            break; // the episode ends at its outcome's tick
+                        }
                         self.step();
                         next_tick += period;
                         n += 1;
