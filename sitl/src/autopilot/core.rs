@@ -13,7 +13,9 @@
 //!   seed;
 //! - streams are scheduled on that clock, at most one instance per tick per
 //!   stream (an interval shorter than dt streams every tick); nothing but
-//!   HEARTBEAT is sent until SET_MESSAGE_INTERVAL or REQUEST_MESSAGE asks;
+//!   HEARTBEAT is sent until SET_MESSAGE_INTERVAL or REQUEST_MESSAGE asks
+//!   (or a GCS's legacy REQUEST_DATA_STREAM, which never overrides an
+//!   interval set with SET_MESSAGE_INTERVAL);
 //! - within a tick the streams go out in [`ids::STREAMS`] order, GPS_RAW_INT
 //!   (with its NAMED_VALUE_FLOATs) last, so a companion that ticks on the fix
 //!   has seen the tick's other messages.
@@ -140,6 +142,9 @@ pub struct Counters {
 struct Schedule {
     interval_us: u64,
     next_due_us: u64,
+    /// Started by the legacy REQUEST_DATA_STREAM (which then never overrides
+    /// nor stops a stream set with SET_MESSAGE_INTERVAL).
+    by_data_stream: bool,
 }
 
 /// The autopilot: the world plus modes, setpoints, streams and counters.
@@ -339,6 +344,11 @@ impl Autopilot {
             {
                 self.setpoint(s);
             }
+            MavMessage::REQUEST_DATA_STREAM(r)
+                if self.addressed_to_us(r.target_system, r.target_component) =>
+            {
+                self.data_stream(r, parse_errors, out);
+            }
             _ => {}
         }
     }
@@ -506,18 +516,73 @@ impl Autopilot {
             Some(s) => {
                 s.interval_us = interval_us;
                 s.next_due_us = s.next_due_us.min(now + interval_us);
+                s.by_data_stream = false;
             }
-            None => {
-                // The first instance goes out at once (a lockstep companion
-                // waits for it), then one per interval.
-                self.streams[slot] = Some(Schedule {
-                    interval_us,
-                    next_due_us: now + interval_us,
-                });
-                after.extend(self.message(id, parse_errors));
-            }
+            None => self.start_stream(slot, interval_us, false, parse_errors, after),
         }
         R::MAV_RESULT_ACCEPTED
+    }
+
+    /// Start stream `slot`: the first instance goes out at once (a lockstep
+    /// companion waits for it), then one per interval.
+    fn start_stream(
+        &mut self,
+        slot: usize,
+        interval_us: u64,
+        by_data_stream: bool,
+        parse_errors: u64,
+        after: &mut Vec<MavMessage>,
+    ) {
+        let now = self.time_boot_us();
+        self.streams[slot] = Some(Schedule {
+            interval_us,
+            next_due_us: now + interval_us,
+            by_data_stream,
+        });
+        after.extend(self.message(ids::STREAMS[slot], parse_errors));
+    }
+
+    /// The legacy REQUEST_DATA_STREAM (MAVProxy's `--streamrate`, default 4
+    /// Hz), mapped like ArduPilot's stream groups: ALL → every stream but
+    /// HOME_POSITION; EXTENDED_STATUS → SYS_STATUS, GPS_RAW_INT; POSITION →
+    /// GLOBAL_POSITION_INT, ADSB_VEHICLE; EXTRA1 → SIM_STATE; EXTRA3 →
+    /// EKF_STATUS_REPORT. A stream set with SET_MESSAGE_INTERVAL keeps its
+    /// interval (a GCS in the middle must not slow the companion's ticks).
+    fn data_stream(
+        &mut self,
+        r: &dialect::REQUEST_DATA_STREAM_DATA,
+        parse_errors: u64,
+        out: &mut Vec<MavMessage>,
+    ) {
+        use dialect::MavDataStream as D;
+        let group: &[u32] = match r.req_stream_id {
+            D::MAV_DATA_STREAM_ALL => &[
+                ids::SYS_STATUS,
+                ids::EKF_STATUS_REPORT,
+                ids::SIM_STATE,
+                ids::ADSB_VEHICLE,
+                ids::GLOBAL_POSITION_INT,
+                ids::GPS_RAW_INT,
+            ],
+            D::MAV_DATA_STREAM_EXTENDED_STATUS => &[ids::SYS_STATUS, ids::GPS_RAW_INT],
+            D::MAV_DATA_STREAM_POSITION => &[ids::ADSB_VEHICLE, ids::GLOBAL_POSITION_INT],
+            D::MAV_DATA_STREAM_EXTRA1 => &[ids::SIM_STATE],
+            D::MAV_DATA_STREAM_EXTRA3 => &[ids::EKF_STATUS_REPORT],
+            _ => &[],
+        };
+        let start = r.start_stop != 0 && r.req_message_rate > 0;
+        let interval_us = 1_000_000 / u64::from(r.req_message_rate.max(1));
+        for id in group {
+            let Some(slot) = ids::STREAMS.iter().position(|s| s == id) else {
+                continue;
+            };
+            match (start, &mut self.streams[slot]) {
+                (true, None) => self.start_stream(slot, interval_us, true, parse_errors, out),
+                (true, Some(s)) if s.by_data_stream => s.interval_us = interval_us,
+                (false, Some(s)) if s.by_data_stream => self.streams[slot] = None,
+                _ => {}
+            }
+        }
     }
 
     fn switch_source(&mut self, source: Source, after: &mut Vec<MavMessage>) {
@@ -1032,6 +1097,65 @@ mod tests {
             cmd(&mut a, C::MAV_CMD_REQUEST_MESSAGE, p1(24.5, 0.0)).0,
             R::MAV_RESULT_DENIED
         );
+    }
+
+    #[test]
+    fn legacy_data_streams_never_override_message_intervals() {
+        let mut a = ap(10);
+        let mut out = Vec::new();
+        let rds = |id, rate, start| {
+            MavMessage::REQUEST_DATA_STREAM(dialect::REQUEST_DATA_STREAM_DATA {
+                req_message_rate: rate,
+                target_system: 1,
+                target_component: 1,
+                req_stream_id: id,
+                start_stop: start,
+            })
+        };
+        // The companion asked for GPS every tick (200 ms)…
+        cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(24.0, 2e5));
+        // …then a GCS in the middle asks for everything at 1 Hz.
+        a.on_message(
+            &GCS,
+            &rds(dialect::MavDataStream::MAV_DATA_STREAM_ALL, 1, 1),
+            0,
+            &mut out,
+        );
+        assert_eq!(
+            names(&out),
+            [
+                "SYS_STATUS",
+                "EKF_STATUS_REPORT",
+                "SIM_STATE",
+                "ADSB_VEHICLE",
+                "GLOBAL_POSITION_INT"
+            ],
+            "no ack (legacy message); first instances at once; GPS not restarted"
+        );
+        let count = |v: &[MavMessage], n: &str| names(v).iter().filter(|x| **x == n).count();
+        let five = steps(&mut a, 5);
+        assert_eq!(
+            count(&five, "GPS_RAW_INT"),
+            5,
+            "GPS keeps the companion's rate"
+        );
+        assert_eq!(count(&five, "SIM_STATE"), 1, "1 Hz");
+        // Stopping ALL stops what it started, not the companion's GPS.
+        a.on_message(
+            &GCS,
+            &rds(dialect::MavDataStream::MAV_DATA_STREAM_ALL, 0, 0),
+            0,
+            &mut out,
+        );
+        let five = steps(&mut a, 5);
+        assert_eq!(
+            names(&five)
+                .iter()
+                .filter(|n| **n != "NAMED_VALUE_FLOAT")
+                .count(),
+            5
+        );
+        assert_eq!(count(&five, "GPS_RAW_INT"), 5);
     }
 
     #[test]
