@@ -344,6 +344,7 @@ impl Autopilot {
             {
                 self.setpoint(s);
             }
+            #[allow(deprecated)]
             MavMessage::REQUEST_DATA_STREAM(r)
                 if self.addressed_to_us(r.target_system, r.target_component) =>
             {
@@ -548,6 +549,7 @@ impl Autopilot {
     /// GLOBAL_POSITION_INT, ADSB_VEHICLE; EXTRA1 → SIM_STATE; EXTRA3 →
     /// EKF_STATUS_REPORT. A stream set with SET_MESSAGE_INTERVAL keeps its
     /// interval (a GCS in the middle must not slow the companion's ticks).
+    #[allow(deprecated)] // superseded by SET_MESSAGE_INTERVAL, still what GCSs send
     fn data_stream(
         &mut self,
         r: &dialect::REQUEST_DATA_STREAM_DATA,
@@ -1100,6 +1102,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(deprecated)]
     fn legacy_data_streams_never_override_message_intervals() {
         let mut a = ap(10);
         let mut out = Vec::new();
