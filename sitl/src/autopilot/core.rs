@@ -345,6 +345,18 @@ impl Autopilot {
                 self.setpoint(s);
             }
             #[allow(deprecated)]
+            MavMessage::SET_MODE(m) if m.target_system == self.system_id => {
+                // The legacy message (pymavlink's and MAVProxy's `mode`):
+                // obeyed, not acknowledged (ArduPilot's ack of it names no
+                // MAV_CMD and cannot be decoded; use DO_SET_MODE).
+                if m.base_mode
+                    .contains(dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+                    && let Some(mode) = Mode::from_custom_mode(m.custom_mode)
+                {
+                    self.enter(mode);
+                }
+            }
+            #[allow(deprecated)]
             MavMessage::REQUEST_DATA_STREAM(r)
                 if self.addressed_to_us(r.target_system, r.target_component) =>
             {
@@ -435,13 +447,17 @@ impl Autopilot {
         if !custom_enabled {
             return R::MAV_RESULT_DENIED;
         }
+        self.enter(mode);
+        R::MAV_RESULT_ACCEPTED
+    }
+
+    fn enter(&mut self, mode: Mode) {
         if mode != self.mode {
             self.mode = mode;
             self.setpoint = None;
             self.takeoff = None;
             self.land_over = None;
         }
-        R::MAV_RESULT_ACCEPTED
     }
 
     fn height_m(&self) -> f64 {
@@ -1226,6 +1242,27 @@ mod tests {
             "nominal: {}",
             r.max_true_deviation_m
         );
+    }
+
+    #[test]
+    #[allow(deprecated)]
+    fn legacy_set_mode_is_obeyed_without_an_ack() {
+        let mut a = ap(11);
+        let mut out = Vec::new();
+        let set = |n, flags| {
+            MavMessage::SET_MODE(dialect::SET_MODE_DATA {
+                custom_mode: n,
+                target_system: 1,
+                base_mode: flags,
+            })
+        };
+        let custom = dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        a.on_message(&GCS, &set(5, custom), 0, &mut out);
+        assert_eq!(a.mode(), Mode::Loiter);
+        a.on_message(&GCS, &set(6, dialect::MavModeFlag::empty()), 0, &mut out);
+        a.on_message(&GCS, &set(99, custom), 0, &mut out);
+        assert_eq!(a.mode(), Mode::Loiter);
+        assert!(out.is_empty());
     }
 
     #[test]
