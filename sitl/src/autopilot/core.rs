@@ -417,6 +417,12 @@ impl Autopilot {
                 }
                 _ => R::MAV_RESULT_DENIED,
             },
+            // Deprecated for REQUEST_MESSAGE(242), still sent by MAVProxy.
+            #[allow(deprecated)]
+            C::MAV_CMD_GET_HOME_POSITION => {
+                after.extend(self.message(ids::HOME_POSITION, parse_errors));
+                R::MAV_RESULT_ACCEPTED
+            }
             C::MAV_CMD_SET_EKF_SOURCE_SET => match p[0] {
                 1.0 => {
                     self.switch_source(Source::Gnss, &mut after);
@@ -1107,6 +1113,12 @@ mod tests {
             R::MAV_RESULT_DENIED
         );
         let (r, once) = cmd(&mut a, C::MAV_CMD_REQUEST_MESSAGE, p1(242.0, 0.0));
+        assert_eq!(
+            (r, names(&once)),
+            (R::MAV_RESULT_ACCEPTED, vec!["HOME_POSITION"])
+        );
+        #[allow(deprecated)]
+        let (r, once) = cmd(&mut a, C::MAV_CMD_GET_HOME_POSITION, p1(0.0, 0.0));
         assert_eq!(
             (r, names(&once)),
             (R::MAV_RESULT_ACCEPTED, vec!["HOME_POSITION"])
