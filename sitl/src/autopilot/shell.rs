@@ -319,7 +319,14 @@ impl ServeSummary {
 /// Serve `config.world` over `config.link` until `shutdown` resolves, the
 /// link fails, or (with `exit_on_outcome`) the world's outcome.
 ///
-/// Must run inside a tokio runtime (a current-thread one is enough).
+/// Must run inside a tokio runtime with the time and I/O drivers enabled (a
+/// current-thread one is enough); the future is `Send` when `shutdown` is, so
+/// it can be `tokio::spawn`ed next to a companion in the same process.
+///
+/// Shutdown: when `shutdown` resolves the loop returns at once; messages not
+/// yet flushed in that iteration are dropped (nothing is in flight on the
+/// SITL's side: it only answers), the receive task is aborted and awaited,
+/// and the summary describes the world as it stands.
 ///
 /// # Errors
 /// [`ServeError::BadAddress`] / [`ServeError::Connect`] when the link cannot
