@@ -1,0 +1,1309 @@
+//! The ArduCopter-like autopilot as a pure state machine: messages in,
+//! messages out, one [`World`] tick per [`Autopilot::step`] (the mode's
+//! velocity command flown under the kinematic limits, eq 8; AUTO flies the
+//! flow field ū of eq 8 at (1, 1, 0)). No sockets, no clocks: the shell
+//! ([`super::shell`]) decides when to step (real time, speed-up or lockstep)
+//! and when to send HEARTBEAT.
+//!
+//! Invariants:
+//! - every outgoing message is built explicitly ([`super::messages`]); the
+//!   shell sends them all with the header system 1 / component 1;
+//! - the autopilot's clock is the world's: time since boot is
+//!   [`BOOT_OFFSET_MS`] + step·dt, so timestamps repeat byte for byte for a
+//!   seed;
+//! - streams are scheduled on that clock, at most one instance per tick per
+//!   stream (an interval shorter than dt streams every tick); nothing but
+//!   HEARTBEAT is sent until SET_MESSAGE_INTERVAL or REQUEST_MESSAGE asks
+//!   (or a GCS's legacy REQUEST_DATA_STREAM, which never overrides an
+//!   interval set with SET_MESSAGE_INTERVAL);
+//! - within a tick the streams go out in [`ids::STREAMS`] order, GPS_RAW_INT
+//!   (with its NAMED_VALUE_FLOATs) last, so a companion that ticks on the fix
+//!   has seen the tick's other messages.
+//!
+//! Modes (ArduCopter numbers, [`Mode`]): GUIDED flies the last velocity
+//! setpoint (SET_POSITION_TARGET_LOCAL_NED, NED → ENU; held for
+//! [`GUIDED_TIMEOUT_S`] of world time, then zero, like ArduPilot's guided
+//! timeout); AUTO flies to the goal with the flow field at the fixed
+//! parameters (1, 1, 0); LOITER and BRAKE hold (zero velocity); RTL flies
+//! horizontally to home (the ENU origin) at the scene's cruise speed, then
+//! lands; LAND descends at [`LAND_SPEED_M_S`] and disarms on the ground.
+//! The world's kinematics limit the flight-path angle (30° in the paper's
+//! scene), so climbs (NAV_TAKEOFF) and descents are flown as tight spirals
+//! over their point, not straight up or down.
+//! Navigation uses the estimator's idea of the position
+//! ([`crate::world::Observation::nav_pos_enu_m`]), so a spoofed fix also
+//! misleads RTL and LAND, as on a real vehicle. The episode starts armed in
+//! GUIDED, hovering at the scenario's start. After the world's outcome the
+//! vehicle hovers (zero velocity) whatever the mode.
+
+use super::messages::{self, MavMessage, ids};
+use crate::flow::FlowParams;
+use crate::world::{Command, Outcome, Source, World};
+use mavlink::MavHeader;
+use mavlink::dialects::all as dialect;
+use nalgebra::Vector3;
+
+/// Time since boot at step 0, ms: the SITL "boots" one second before the
+/// mission starts, so no tick has the ambiguous time 0.
+pub const BOOT_OFFSET_MS: u64 = 1_000;
+/// A GUIDED velocity setpoint older than this (world time) is dropped and
+/// the vehicle stops (ArduPilot's GUID_TIMEOUT default, 3 s).
+pub const GUIDED_TIMEOUT_S: f64 = 3.0;
+/// Descent speed of LAND and of the final phase of RTL, m/s.
+pub const LAND_SPEED_M_S: f64 = 1.0;
+/// RTL switches to landing within this horizontal distance of home, m.
+pub const RTL_ARRIVED_M: f64 = 2.0;
+/// Within this horizontal distance of the point a climb or descent is flown
+/// over, the vehicle keeps its course (and circles back), m.
+pub const ORBIT_RADIUS_M: f64 = 2.0;
+/// Below this height above home the vehicle counts as landed, m.
+pub const LANDED_HEIGHT_M: f64 = 0.1;
+/// COMPONENT_ARM_DISARM param2 that forces a disarm in flight (ArduPilot).
+pub const FORCE_DISARM_MAGIC: f32 = 21196.0;
+
+/// ArduCopter flight modes the SITL flies, with their `custom_mode` numbers
+/// (ArduPilot `ArduCopter/mode.h`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Mode {
+    /// 3: fly to the goal with the flow field at (1, 1, 0).
+    Auto,
+    /// 4: velocity setpoints from the companion.
+    Guided,
+    /// 5: hold.
+    Loiter,
+    /// 6: return to home, then land.
+    Rtl,
+    /// 9: descend and disarm.
+    Land,
+    /// 17: stop and hold.
+    Brake,
+}
+
+impl Mode {
+    /// Every mode.
+    pub const ALL: [Mode; 6] = [
+        Mode::Auto,
+        Mode::Guided,
+        Mode::Loiter,
+        Mode::Rtl,
+        Mode::Land,
+        Mode::Brake,
+    ];
+
+    /// ArduCopter `custom_mode` number.
+    pub fn custom_mode(self) -> u32 {
+        match self {
+            Mode::Auto => 3,
+            Mode::Guided => 4,
+            Mode::Loiter => 5,
+            Mode::Rtl => 6,
+            Mode::Land => 9,
+            Mode::Brake => 17,
+        }
+    }
+
+    /// The mode with ArduCopter number `n`, if the SITL flies it.
+    pub fn from_custom_mode(n: u32) -> Option<Mode> {
+        Mode::ALL.into_iter().find(|m| m.custom_mode() == n)
+    }
+
+    /// Upper-case name as ArduPilot prints it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Auto => "AUTO",
+            Mode::Guided => "GUIDED",
+            Mode::Loiter => "LOITER",
+            Mode::Rtl => "RTL",
+            Mode::Land => "LAND",
+            Mode::Brake => "BRAKE",
+        }
+    }
+}
+
+/// Counts of what the autopilot received and did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Messages handed to [`Autopilot::on_message`] (any sender).
+    pub received: u64,
+    /// COMMAND_LONG / COMMAND_INT addressed to us.
+    pub commands: u64,
+    /// Of which answered MAV_RESULT_UNSUPPORTED.
+    pub unsupported: u64,
+    /// SET_POSITION_TARGET_LOCAL_NED addressed to us.
+    pub setpoints: u64,
+    /// Of which not obeyed (not GUIDED, unsupported frame, no velocity).
+    pub setpoints_ignored: u64,
+    /// World ticks taken.
+    pub steps: u64,
+}
+
+/// One requested stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Schedule {
+    interval_us: u64,
+    next_due_us: u64,
+    /// Started by the legacy REQUEST_DATA_STREAM (which then never overrides
+    /// nor stops a stream set with SET_MESSAGE_INTERVAL).
+    by_data_stream: bool,
+}
+
+/// The autopilot: the world plus modes, setpoints, streams and counters.
+#[derive(Debug, Clone)]
+pub struct Autopilot {
+    world: World,
+    system_id: u8,
+    component_id: u8,
+    mode: Mode,
+    armed: bool,
+    /// Last GUIDED velocity setpoint (ENU m/s) and the world time it came.
+    setpoint: Option<(Vector3<f64>, f64)>,
+    /// NAV_TAKEOFF target height above home (m) and the ENU point to climb over.
+    takeoff: Option<(f64, [f64; 2])>,
+    /// The ENU point LAND descends over (set when the descent starts).
+    land_over: Option<[f64; 2]>,
+    /// Per entry of [`ids::STREAMS`].
+    streams: [Option<Schedule>; ids::STREAMS.len()],
+    outcome_reported: bool,
+    counters: Counters,
+    max_true_deviation_m: f64,
+}
+
+/// What the episode came to (for the JSON summary and rehearsals).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeReport {
+    /// The world's (latched) outcome, if any yet.
+    pub outcome: Option<Outcome>,
+    /// World ticks taken.
+    pub steps: u32,
+    /// World time, s.
+    pub t_s: f64,
+    /// |true position − navigation position| now, m: how far the vehicle
+    /// truly is from where it believes it is.
+    pub true_deviation_m: f64,
+    /// The largest such deviation so far, m.
+    pub max_true_deviation_m: f64,
+    /// True distance to the goal, m.
+    pub goal_distance_m: f64,
+    /// Smallest true distance to the obstacle's surface, m.
+    pub min_separation_m: f64,
+    /// The estimator's source now.
+    pub source: Source,
+    /// The flight mode now.
+    pub mode: Mode,
+}
+
+impl Autopilot {
+    /// The autopilot of `world` as MAVLink system `system_id`, component
+    /// `component_id`: armed, GUIDED, hovering at the world's start.
+    pub fn new(world: World, system_id: u8, component_id: u8) -> Autopilot {
+        let mut ap = Autopilot {
+            world,
+            system_id,
+            component_id,
+            mode: Mode::Guided,
+            armed: true,
+            setpoint: None,
+            takeoff: None,
+            land_over: None,
+            streams: [None; ids::STREAMS.len()],
+            outcome_reported: false,
+            counters: Counters::default(),
+            max_true_deviation_m: 0.0,
+        };
+        ap.track_deviation();
+        ap
+    }
+
+    /// The world.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The flight mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Armed?
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// Counts so far.
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// The header every outgoing frame carries (the connection numbers it).
+    pub fn header(&self) -> MavHeader {
+        MavHeader {
+            system_id: u32::from(self.system_id),
+            component_id: self.component_id,
+            sequence: 0,
+        }
+    }
+
+    /// Time since boot at the current tick, ms.
+    pub fn time_boot_ms(&self) -> u32 {
+        u32::try_from(self.time_boot_ms_at(self.world.observation().step)).unwrap_or(u32::MAX)
+    }
+
+    /// Time since boot at tick `step`, ms.
+    pub fn time_boot_ms_at(&self, step: u32) -> u64 {
+        BOOT_OFFSET_MS + (f64::from(step) * self.world.dt_s() * 1e3).round() as u64
+    }
+
+    /// Time since boot at the current tick, µs.
+    pub fn time_boot_us(&self) -> u64 {
+        BOOT_OFFSET_MS * 1_000
+            + (f64::from(self.world.observation().step) * self.world.dt_s() * 1e6).round() as u64
+    }
+
+    /// Is `time_boot_ms` the stamp of a tick before the current one (a late
+    /// or duplicated answer in lockstep)?
+    pub fn is_earlier_tick_stamp(&self, time_boot_ms: u32) -> bool {
+        let stamp = u64::from(time_boot_ms);
+        let now = self.time_boot_ms_at(self.world.observation().step);
+        if stamp < BOOT_OFFSET_MS || stamp >= now {
+            return false;
+        }
+        let dt_ms = self.world.dt_s() * 1e3;
+        let k = ((stamp - BOOT_OFFSET_MS) as f64 / dt_ms).round();
+        k >= 0.0 && k < f64::from(u32::MAX) && self.time_boot_ms_at(k as u32) == stamp
+    }
+
+    /// HEARTBEAT: quadrotor, ArduPilot, `custom_mode` = the mode number,
+    /// base_mode built explicitly (custom mode enabled, stabilize + guided
+    /// enabled, armed flag when armed).
+    pub fn heartbeat(&self) -> MavMessage {
+        use dialect::MavModeFlag as F;
+        let mut base = F::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | F::MAV_MODE_FLAG_STABILIZE_ENABLED
+            | F::MAV_MODE_FLAG_GUIDED_ENABLED;
+        if self.armed {
+            base |= F::MAV_MODE_FLAG_SAFETY_ARMED;
+        }
+        MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
+            custom_mode: self.mode.custom_mode(),
+            mavtype: dialect::MavType::MAV_TYPE_QUADROTOR,
+            autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: base,
+            system_status: if self.armed {
+                dialect::MavState::MAV_STATE_ACTIVE
+            } else {
+                dialect::MavState::MAV_STATE_STANDBY
+            },
+            mavlink_version: 3,
+        })
+    }
+
+    /// Is a message with these target ids for us (0 = broadcast)?
+    fn addressed_to_us(&self, target_system: u8, target_component: u8) -> bool {
+        (target_system == 0 || target_system == self.system_id)
+            && (target_component == 0 || target_component == self.component_id)
+    }
+
+    /// Handle one received message; replies (acks, requested messages,
+    /// status texts) are appended to `out`. `parse_errors` is reported in
+    /// SYS_STATUS when requested.
+    pub fn on_message(
+        &mut self,
+        header: &MavHeader,
+        msg: &MavMessage,
+        parse_errors: u64,
+        out: &mut Vec<MavMessage>,
+    ) {
+        self.counters.received += 1;
+        let from = (
+            u8::try_from(header.system_id).unwrap_or(u8::MAX),
+            header.component_id,
+        );
+        if from == (self.system_id, self.component_id) {
+            return; // our own frames echoed back
+        }
+        match msg {
+            MavMessage::COMMAND_LONG(c)
+                if self.addressed_to_us(c.target_system, c.target_component) =>
+            {
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                ];
+                self.command(c.command, p, from, parse_errors, out);
+            }
+            MavMessage::COMMAND_INT(c)
+                if self.addressed_to_us(c.target_system, c.target_component) =>
+            {
+                // x, y are integers (degE7 or local); z a float: as param5..7.
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+                ];
+                self.command(c.command, p, from, parse_errors, out);
+            }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(s)
+                if self.addressed_to_us(s.target_system, s.target_component) =>
+            {
+                self.setpoint(s);
+            }
+            #[allow(deprecated)]
+            MavMessage::SET_MODE(m) if m.target_system == self.system_id => {
+                // The legacy message (pymavlink's and MAVProxy's `mode`):
+                // obeyed, not acknowledged (ArduPilot's ack of it names no
+                // MAV_CMD and cannot be decoded; use DO_SET_MODE).
+                if m.base_mode
+                    .contains(dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+                    && let Some(mode) = Mode::from_custom_mode(m.custom_mode)
+                {
+                    self.enter(mode);
+                }
+            }
+            #[allow(deprecated)]
+            MavMessage::REQUEST_DATA_STREAM(r)
+                if self.addressed_to_us(r.target_system, r.target_component) =>
+            {
+                self.data_stream(r, parse_errors, out);
+            }
+            _ => {}
+        }
+    }
+
+    fn setpoint(&mut self, s: &dialect::SET_POSITION_TARGET_LOCAL_NED_DATA) {
+        use dialect::PositionTargetTypemask as T;
+        self.counters.setpoints += 1;
+        let frame_ok = matches!(
+            s.coordinate_frame,
+            dialect::MavFrame::MAV_FRAME_LOCAL_NED | dialect::MavFrame::MAV_FRAME_LOCAL_OFFSET_NED
+        );
+        let vel_ignored = s.type_mask.intersects(
+            T::POSITION_TARGET_TYPEMASK_VX_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE,
+        );
+        let finite = s.vx.is_finite() && s.vy.is_finite() && s.vz.is_finite();
+        if self.mode != Mode::Guided || !frame_ok || vel_ignored || !finite {
+            self.counters.setpoints_ignored += 1;
+            return;
+        }
+        // NED → ENU: east = vy, north = vx, up = −vz.
+        let v = Vector3::new(f64::from(s.vy), f64::from(s.vx), -f64::from(s.vz));
+        self.setpoint = Some((v, self.world.observation().t_s));
+        self.takeoff = None;
+    }
+
+    fn command(
+        &mut self,
+        cmd: dialect::MavCmd,
+        p: [f32; 7],
+        from: (u8, u8),
+        parse_errors: u64,
+        out: &mut Vec<MavMessage>,
+    ) {
+        use dialect::MavCmd as C;
+        use dialect::MavResult as R;
+        self.counters.commands += 1;
+        let mut after = Vec::new();
+        let result = match cmd {
+            C::MAV_CMD_DO_SET_MODE => self.set_mode(p),
+            C::MAV_CMD_COMPONENT_ARM_DISARM => self.arm_disarm(p),
+            C::MAV_CMD_NAV_TAKEOFF => self.takeoff(p),
+            C::MAV_CMD_SET_MESSAGE_INTERVAL => self.set_interval(p, parse_errors, &mut after),
+            C::MAV_CMD_REQUEST_MESSAGE => match id_param(p[0]) {
+                Some(id) if id == ids::HEARTBEAT => {
+                    after.push(self.heartbeat());
+                    R::MAV_RESULT_ACCEPTED
+                }
+                Some(id) if ids::STREAMS.contains(&id) => {
+                    after.extend(self.message(id, parse_errors));
+                    R::MAV_RESULT_ACCEPTED
+                }
+                _ => R::MAV_RESULT_DENIED,
+            },
+            // Deprecated for REQUEST_MESSAGE(242), still sent by MAVProxy.
+            #[allow(deprecated)]
+            C::MAV_CMD_GET_HOME_POSITION => {
+                after.extend(self.message(ids::HOME_POSITION, parse_errors));
+                R::MAV_RESULT_ACCEPTED
+            }
+            C::MAV_CMD_SET_EKF_SOURCE_SET => match p[0] {
+                1.0 => {
+                    self.switch_source(Source::Gnss, &mut after);
+                    R::MAV_RESULT_ACCEPTED
+                }
+                2.0 => {
+                    self.switch_source(Source::Inertial, &mut after);
+                    R::MAV_RESULT_ACCEPTED
+                }
+                _ => R::MAV_RESULT_DENIED,
+            },
+            _ => {
+                self.counters.unsupported += 1;
+                R::MAV_RESULT_UNSUPPORTED
+            }
+        };
+        out.push(messages::command_ack(cmd, result, from.0, from.1));
+        out.extend(after);
+    }
+
+    fn set_mode(&mut self, p: [f32; 7]) -> dialect::MavResult {
+        use dialect::MavResult as R;
+        // param1: base mode with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; param2: mode.
+        let custom_enabled = p[0].is_finite() && (p[0] as u32) & 1 != 0;
+        let Some(mode) = id_param(p[1]).and_then(Mode::from_custom_mode) else {
+            return R::MAV_RESULT_DENIED;
+        };
+        if !custom_enabled {
+            return R::MAV_RESULT_DENIED;
+        }
+        self.enter(mode);
+        R::MAV_RESULT_ACCEPTED
+    }
+
+    fn enter(&mut self, mode: Mode) {
+        if mode != self.mode {
+            self.mode = mode;
+            self.setpoint = None;
+            self.takeoff = None;
+            self.land_over = None;
+        }
+    }
+
+    fn height_m(&self) -> f64 {
+        self.world.observation().nav_pos_enu_m().z
+    }
+
+    fn arm_disarm(&mut self, p: [f32; 7]) -> dialect::MavResult {
+        use dialect::MavResult as R;
+        if p[0] == 1.0 {
+            self.armed = true;
+            R::MAV_RESULT_ACCEPTED
+        } else if p[0] == 0.0 {
+            if self.height_m() <= LANDED_HEIGHT_M || p[1] == FORCE_DISARM_MAGIC {
+                self.armed = false;
+                R::MAV_RESULT_ACCEPTED
+            } else {
+                R::MAV_RESULT_FAILED // ArduCopter refuses to disarm in flight
+            }
+        } else {
+            R::MAV_RESULT_DENIED
+        }
+    }
+
+    fn takeoff(&mut self, p: [f32; 7]) -> dialect::MavResult {
+        use dialect::MavResult as R;
+        let alt = f64::from(p[6]);
+        if !self.armed || self.mode != Mode::Guided {
+            return R::MAV_RESULT_FAILED;
+        }
+        if !alt.is_finite() || alt <= 0.0 || alt > self.world.scenario().arena.max_enu_m.z {
+            return R::MAV_RESULT_DENIED;
+        }
+        let nav = self.world.observation().nav_pos_enu_m();
+        self.takeoff = Some((alt, [nav.x, nav.y]));
+        self.setpoint = None;
+        R::MAV_RESULT_ACCEPTED
+    }
+
+    fn set_interval(
+        &mut self,
+        p: [f32; 7],
+        parse_errors: u64,
+        after: &mut Vec<MavMessage>,
+    ) -> dialect::MavResult {
+        use dialect::MavResult as R;
+        let Some(id) = id_param(p[0]) else {
+            return R::MAV_RESULT_DENIED;
+        };
+        let interval = p[1];
+        if id == ids::HEARTBEAT {
+            // HEARTBEAT stays at 1 Hz; asking for it (0 or 1 Hz) is fine.
+            return if interval == 0.0 || interval == 1e6 {
+                R::MAV_RESULT_ACCEPTED
+            } else {
+                R::MAV_RESULT_DENIED
+            };
+        }
+        let Some(slot) = ids::STREAMS.iter().position(|&s| s == id) else {
+            return R::MAV_RESULT_DENIED;
+        };
+        if !interval.is_finite() {
+            return R::MAV_RESULT_DENIED;
+        }
+        // −1 disables; 0 is "the default rate", which is off (ArduCopter
+        // streams nothing unasked).
+        if interval <= 0.0 {
+            self.streams[slot] = None;
+            return R::MAV_RESULT_ACCEPTED;
+        }
+        let interval_us = interval.round() as u64;
+        let now = self.time_boot_us();
+        match &mut self.streams[slot] {
+            Some(s) => {
+                s.interval_us = interval_us;
+                s.next_due_us = s.next_due_us.min(now + interval_us);
+                s.by_data_stream = false;
+            }
+            None => self.start_stream(slot, interval_us, false, parse_errors, after),
+        }
+        R::MAV_RESULT_ACCEPTED
+    }
+
+    /// Start stream `slot`: the first instance goes out at once (a lockstep
+    /// companion waits for it), then one per interval.
+    fn start_stream(
+        &mut self,
+        slot: usize,
+        interval_us: u64,
+        by_data_stream: bool,
+        parse_errors: u64,
+        after: &mut Vec<MavMessage>,
+    ) {
+        let now = self.time_boot_us();
+        self.streams[slot] = Some(Schedule {
+            interval_us,
+            next_due_us: now + interval_us,
+            by_data_stream,
+        });
+        after.extend(self.message(ids::STREAMS[slot], parse_errors));
+    }
+
+    /// The legacy REQUEST_DATA_STREAM (MAVProxy's `--streamrate`, default 4
+    /// Hz), mapped like ArduPilot's stream groups: ALL → every stream but
+    /// HOME_POSITION; EXTENDED_STATUS → SYS_STATUS, GPS_RAW_INT; POSITION →
+    /// GLOBAL_POSITION_INT, ADSB_VEHICLE; EXTRA1 → SIM_STATE; EXTRA3 →
+    /// EKF_STATUS_REPORT. A stream set with SET_MESSAGE_INTERVAL keeps its
+    /// interval (a GCS in the middle must not slow the companion's ticks).
+    #[allow(deprecated)] // superseded by SET_MESSAGE_INTERVAL, still what GCSs send
+    fn data_stream(
+        &mut self,
+        r: &dialect::REQUEST_DATA_STREAM_DATA,
+        parse_errors: u64,
+        out: &mut Vec<MavMessage>,
+    ) {
+        use dialect::MavDataStream as D;
+        let group: &[u32] = match r.req_stream_id {
+            D::MAV_DATA_STREAM_ALL => &[
+                ids::SYS_STATUS,
+                ids::EKF_STATUS_REPORT,
+                ids::SIM_STATE,
+                ids::ADSB_VEHICLE,
+                ids::GLOBAL_POSITION_INT,
+                ids::GPS_RAW_INT,
+            ],
+            D::MAV_DATA_STREAM_EXTENDED_STATUS => &[ids::SYS_STATUS, ids::GPS_RAW_INT],
+            D::MAV_DATA_STREAM_POSITION => &[ids::ADSB_VEHICLE, ids::GLOBAL_POSITION_INT],
+            D::MAV_DATA_STREAM_EXTRA1 => &[ids::SIM_STATE],
+            D::MAV_DATA_STREAM_EXTRA3 => &[ids::EKF_STATUS_REPORT],
+            _ => &[],
+        };
+        let start = r.start_stop != 0 && r.req_message_rate > 0;
+        let interval_us = 1_000_000 / u64::from(r.req_message_rate.max(1));
+        for id in group {
+            let Some(slot) = ids::STREAMS.iter().position(|s| s == id) else {
+                continue;
+            };
+            match (start, &mut self.streams[slot]) {
+                (true, None) => self.start_stream(slot, interval_us, true, parse_errors, out),
+                (true, Some(s)) if s.by_data_stream => s.interval_us = interval_us,
+                (false, Some(s)) if s.by_data_stream => self.streams[slot] = None,
+                _ => {}
+            }
+        }
+    }
+
+    fn switch_source(&mut self, source: Source, after: &mut Vec<MavMessage>) {
+        if self.world.source() != source {
+            self.world.set_source(source);
+            let text = match source {
+                Source::Gnss => "SITL: EKF source set 1 (gnss)",
+                Source::Inertial => "SITL: EKF source set 2 (inertial)",
+            };
+            after.push(messages::statustext(
+                dialect::MavSeverity::MAV_SEVERITY_NOTICE,
+                text,
+            ));
+        }
+    }
+
+    /// The message(s) with id `id` now (GPS_RAW_INT comes with its
+    /// NAMED_VALUE_FLOATs). Unknown ids give nothing.
+    pub fn message(&self, id: u32, parse_errors: u64) -> Vec<MavMessage> {
+        let obs = self.world.observation();
+        let frame = self.world.frame();
+        let sigma = self.world.scenario().gnss.code_sigma_m;
+        let ms = self.time_boot_ms();
+        let us = self.time_boot_us();
+        match id {
+            ids::HEARTBEAT => vec![self.heartbeat()],
+            ids::SYS_STATUS => vec![messages::sys_status(parse_errors)],
+            ids::GPS_RAW_INT => {
+                let mut v = vec![messages::gps_raw_int(obs, frame, sigma, us)];
+                v.extend(messages::gps_diagnostics(obs, ms));
+                v
+            }
+            ids::GLOBAL_POSITION_INT => vec![messages::global_position_int(obs, frame, ms)],
+            ids::SIM_STATE => vec![messages::sim_state(obs, frame)],
+            ids::EKF_STATUS_REPORT => vec![messages::ekf_status_report(obs, sigma)],
+            ids::HOME_POSITION => vec![messages::home_position(frame, us)],
+            ids::ADSB_VEHICLE => vec![messages::adsb_vehicle(obs, frame)],
+            _ => Vec::new(),
+        }
+    }
+
+    /// The velocity the current mode commands this tick, ENU m/s (or the
+    /// flow field in AUTO).
+    fn mode_command(&mut self) -> Command {
+        let hold = Command::Velocity(Vector3::zeros());
+        if self.world.outcome().is_some() || !self.armed {
+            return hold;
+        }
+        let obs = self.world.observation();
+        let nav = obs.nav_pos_enu_m();
+        let t_s = obs.t_s;
+        let sc = self.world.scenario();
+        match self.mode {
+            Mode::Guided => {
+                if let Some((alt, over)) = self.takeoff {
+                    if nav.z >= alt {
+                        self.takeoff = None;
+                        return hold;
+                    }
+                    let climb = sc.limits.climb_rate_m_s.min((alt - nav.z) / sc.dt_s);
+                    return self.vertical_over(over, climb);
+                }
+                match self.setpoint {
+                    Some((v, t0)) if t_s - t0 <= GUIDED_TIMEOUT_S => Command::Velocity(v),
+                    _ => {
+                        self.setpoint = None;
+                        hold
+                    }
+                }
+            }
+            Mode::Auto => Command::Flow(FlowParams::nominal()),
+            Mode::Loiter | Mode::Brake => hold,
+            Mode::Rtl => {
+                let to_home = Vector3::new(-nav.x, -nav.y, 0.0);
+                let d = to_home.norm();
+                if d <= RTL_ARRIVED_M {
+                    self.mode = Mode::Land;
+                    self.land_over = Some([0.0, 0.0]);
+                    return self.land_command();
+                }
+                let speed = sc.cruise_speed_m_s.min(d / sc.dt_s);
+                Command::Velocity(to_home * (speed / d))
+            }
+            Mode::Land => self.land_command(),
+        }
+    }
+
+    fn land_command(&mut self) -> Command {
+        let nav = self.world.observation().nav_pos_enu_m();
+        if nav.z <= LANDED_HEIGHT_M {
+            self.armed = false; // ArduCopter disarms after landing
+            return Command::Velocity(Vector3::zeros());
+        }
+        let over = *self.land_over.get_or_insert([nav.x, nav.y]);
+        let v = LAND_SPEED_M_S.min(nav.z / self.world.dt_s());
+        self.vertical_over(over, -v)
+    }
+
+    /// Climb (`v_up_m_s` > 0) or descend over the ENU point `over`. The
+    /// world's kinematics limit the flight-path angle (the paper's
+    /// constraint), so a vertical command is flown with the least horizontal
+    /// speed that angle allows, steered back toward `over`: a tight spiral
+    /// (radius ≈ speed / yaw rate, a few metres) instead of a glide away.
+    fn vertical_over(&self, over: [f64; 2], v_up_m_s: f64) -> Command {
+        let obs = self.world.observation();
+        let nav = obs.nav_pos_enu_m();
+        let lim = &self.world.scenario().limits;
+        let tan = lim.flight_path_angle_deg.to_radians().tan();
+        let h_speed = if tan > 1e3 {
+            0.0
+        } else {
+            (1.01 * v_up_m_s.abs() / tan.max(1e-3)).min(lim.speed_m_s)
+        };
+        let to = Vector3::new(over[0] - nav.x, over[1] - nav.y, 0.0);
+        let vel = obs.estimator.vel_enu_m_s;
+        let dir = if to.norm() > ORBIT_RADIUS_M {
+            to / to.norm()
+        } else if vel.x.hypot(vel.y) > 1e-6 {
+            Vector3::new(vel.x, vel.y, 0.0) / vel.x.hypot(vel.y)
+        } else {
+            Vector3::new(1.0, 0.0, 0.0)
+        };
+        Command::Velocity(dir * h_speed + Vector3::new(0.0, 0.0, v_up_m_s))
+    }
+
+    fn track_deviation(&mut self) {
+        let obs = self.world.observation();
+        let d = (obs.truth.pos_enu_m - obs.nav_pos_enu_m()).norm();
+        if d > self.max_true_deviation_m {
+            self.max_true_deviation_m = d;
+        }
+    }
+
+    /// Advance the world one tick under the mode's command; append the
+    /// streams due at the new time and, once, the outcome's STATUSTEXT
+    /// ("SITL: outcome goal" …).
+    pub fn step(&mut self, parse_errors: u64, out: &mut Vec<MavMessage>) {
+        let cmd = self.mode_command();
+        self.world.step(&cmd);
+        self.counters.steps += 1;
+        self.track_deviation();
+        self.streams_due(parse_errors, out);
+        if !self.outcome_reported
+            && let Some(o) = self.world.outcome()
+        {
+            self.outcome_reported = true;
+            let severity = match o {
+                Outcome::Goal => dialect::MavSeverity::MAV_SEVERITY_INFO,
+                _ => dialect::MavSeverity::MAV_SEVERITY_WARNING,
+            };
+            out.push(messages::statustext(
+                severity,
+                &format!("SITL: outcome {}", o.name()),
+            ));
+        }
+    }
+
+    fn streams_due(&mut self, parse_errors: u64, out: &mut Vec<MavMessage>) {
+        let now = self.time_boot_us();
+        for (slot, id) in ids::STREAMS.iter().enumerate() {
+            let due = match &mut self.streams[slot] {
+                Some(s) if now >= s.next_due_us => {
+                    s.next_due_us += s.interval_us;
+                    if s.next_due_us <= now {
+                        s.next_due_us = now + s.interval_us;
+                    }
+                    true
+                }
+                _ => false,
+            };
+            if due {
+                out.extend(self.message(*id, parse_errors));
+            }
+        }
+    }
+
+    /// Has the outcome been reported (its STATUSTEXT emitted)?
+    pub fn outcome_reported(&self) -> bool {
+        self.outcome_reported
+    }
+
+    /// The episode so far.
+    pub fn report(&self) -> EpisodeReport {
+        let obs = self.world.observation();
+        EpisodeReport {
+            outcome: self.world.outcome(),
+            steps: obs.step,
+            t_s: obs.t_s,
+            true_deviation_m: (obs.truth.pos_enu_m - obs.nav_pos_enu_m()).norm(),
+            max_true_deviation_m: self.max_true_deviation_m,
+            goal_distance_m: (obs.truth.pos_enu_m - self.world.goal_enu_m()).norm(),
+            min_separation_m: self.world.min_separation_m(),
+            source: self.world.source(),
+            mode: self.mode,
+        }
+    }
+}
+
+/// A message id or mode number carried in a float parameter (exact
+/// non-negative integers only).
+fn id_param(x: f32) -> Option<u32> {
+    ((0.0..=16_777_216.0).contains(&x) && x.fract() == 0.0).then_some(x as u32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+    use dialect::MavCmd as C;
+    use dialect::MavResult as R;
+    use mavlink::Message;
+
+    fn ap(seed: u64) -> Autopilot {
+        let w = World::new(&Scenario::paper().unwrap(), None, seed).unwrap();
+        Autopilot::new(w, 1, 1)
+    }
+
+    const GCS: MavHeader = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+
+    fn cmd(ap: &mut Autopilot, c: C, p: [f32; 7]) -> (dialect::MavResult, Vec<MavMessage>) {
+        let msg = MavMessage::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command: c,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 0,
+        });
+        let mut out = Vec::new();
+        ap.on_message(&GCS, &msg, 0, &mut out);
+        let MavMessage::COMMAND_ACK(a) = out.remove(0) else {
+            panic!("first reply is not an ack")
+        };
+        assert_eq!(
+            (a.command, a.target_system, a.target_component),
+            (c, 255, 190)
+        );
+        (a.result, out)
+    }
+
+    fn p1(a: f32, b: f32) -> [f32; 7] {
+        [a, b, 0.0, 0.0, 0.0, 0.0, 0.0]
+    }
+
+    fn setpoint(ap: &mut Autopilot, v_ned: [f32; 3], frame: dialect::MavFrame) {
+        let msg = MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+            dialect::SET_POSITION_TARGET_LOCAL_NED_DATA {
+                time_boot_ms: 0,
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                vx: v_ned[0],
+                vy: v_ned[1],
+                vz: v_ned[2],
+                afx: 0.0,
+                afy: 0.0,
+                afz: 0.0,
+                yaw: 0.0,
+                yaw_rate: 0.0,
+                type_mask: dialect::PositionTargetTypemask::from_bits_retain(3527),
+                target_system: 1,
+                target_component: 1,
+                coordinate_frame: frame,
+            },
+        );
+        ap.on_message(&GCS, &msg, 0, &mut Vec::new());
+    }
+
+    fn steps(ap: &mut Autopilot, n: usize) -> Vec<MavMessage> {
+        let mut out = Vec::new();
+        for _ in 0..n {
+            ap.step(0, &mut out);
+        }
+        out
+    }
+
+    fn names(v: &[MavMessage]) -> Vec<&'static str> {
+        v.iter().map(|m| m.message_name()).collect()
+    }
+
+    #[test]
+    fn heartbeat_is_built_explicitly() {
+        let a = ap(0);
+        let MavMessage::HEARTBEAT(hb) = a.heartbeat() else {
+            panic!()
+        };
+        // custom mode enabled 1 | guided 8 | stabilize 16 | armed 128.
+        assert_eq!(hb.base_mode.bits(), 1 | 8 | 16 | 128);
+        assert_eq!(
+            (hb.custom_mode, hb.mavtype as u32, hb.autopilot as u32),
+            (4, 2, 3)
+        );
+        assert_eq!(a.header().system_id, 1);
+        assert_eq!(a.header().component_id, 1);
+    }
+
+    #[test]
+    fn guided_setpoints_are_ned_to_enu_and_time_out() {
+        let mut a = ap(1);
+        // North 2, east 1, down −1 (climbing 1 m/s).
+        setpoint(
+            &mut a,
+            [2.0, 1.0, -1.0],
+            dialect::MavFrame::MAV_FRAME_LOCAL_NED,
+        );
+        steps(&mut a, 8); // turn onto the course within the yaw-rate limit
+        let v = a.world().observation().truth.vel_enu_m_s;
+        assert!((v - Vector3::new(1.0, 2.0, 1.0)).norm() < 1e-9, "{v:?}");
+        // Held until the guided timeout (3 s of world time), then stop.
+        steps(&mut a, 8);
+        assert!(a.world().observation().truth.vel_enu_m_s.norm() > 2.0);
+        steps(&mut a, 1);
+        assert_eq!(a.world().observation().truth.vel_enu_m_s.norm(), 0.0);
+        // A body-frame setpoint is not obeyed (counted).
+        setpoint(
+            &mut a,
+            [2.0, 0.0, 0.0],
+            dialect::MavFrame::MAV_FRAME_BODY_FRD,
+        );
+        assert_eq!(a.counters().setpoints, 2);
+        assert_eq!(a.counters().setpoints_ignored, 1);
+    }
+
+    #[test]
+    fn modes_change_only_with_custom_mode_flag_and_known_numbers() {
+        let mut a = ap(2);
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_DO_SET_MODE, p1(0.0, 5.0)).0,
+            R::MAV_RESULT_DENIED
+        );
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_DO_SET_MODE, p1(1.0, 0.0)).0,
+            R::MAV_RESULT_DENIED
+        );
+        assert_eq!(a.mode(), Mode::Guided);
+        for m in Mode::ALL {
+            let n = m.custom_mode() as f32;
+            assert_eq!(
+                cmd(&mut a, C::MAV_CMD_DO_SET_MODE, p1(1.0, n)).0,
+                R::MAV_RESULT_ACCEPTED
+            );
+            assert_eq!(a.mode(), m);
+            let MavMessage::HEARTBEAT(hb) = a.heartbeat() else {
+                panic!()
+            };
+            assert_eq!(hb.custom_mode, m.custom_mode());
+        }
+        // In LOITER setpoints are ignored and the vehicle holds.
+        cmd(&mut a, C::MAV_CMD_DO_SET_MODE, p1(1.0, 5.0));
+        setpoint(
+            &mut a,
+            [3.0, 0.0, 0.0],
+            dialect::MavFrame::MAV_FRAME_LOCAL_NED,
+        );
+        steps(&mut a, 3);
+        assert_eq!(a.world().observation().truth.vel_enu_m_s.norm(), 0.0);
+        assert_eq!(a.counters().setpoints_ignored, 1);
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_DO_PARACHUTE, p1(0.0, 0.0)).0,
+            R::MAV_RESULT_UNSUPPORTED
+        );
+        assert_eq!(a.counters().unsupported, 1);
+    }
+
+    #[test]
+    fn rtl_returns_home_lands_and_disarms() {
+        let mut a = ap(3);
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_DO_SET_MODE, p1(1.0, 6.0)).0,
+            R::MAV_RESULT_ACCEPTED
+        );
+        let start_z = a.world().observation().truth.pos_enu_m.z;
+        let mut near = None;
+        for k in 0..60 {
+            steps(&mut a, 1);
+            let p = a.world().observation().truth.pos_enu_m;
+            if p.x.hypot(p.y) < 4.0 {
+                near = Some((k, p));
+                break;
+            }
+        }
+        let (k, p) = near.expect("RTL reaches home");
+        assert!(k < 40, "{k} ticks");
+        assert!((p.z - start_z).abs() < 1e-9, "RTL keeps its height first");
+        // Disarming in the air fails, unless forced.
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_COMPONENT_ARM_DISARM, p1(0.0, 0.0)).0,
+            R::MAV_RESULT_FAILED
+        );
+        assert!(a.armed());
+        steps(&mut a, 200);
+        assert_eq!(a.mode(), Mode::Land);
+        assert!(!a.armed(), "disarmed after landing");
+        let nav = a.world().observation().nav_pos_enu_m();
+        assert!(nav.z <= LANDED_HEIGHT_M, "{nav:?}");
+        assert!(nav.x.hypot(nav.y) < 8.0, "landed near home: {nav:?}");
+        let MavMessage::HEARTBEAT(hb) = a.heartbeat() else {
+            panic!()
+        };
+        assert_eq!(hb.base_mode.bits() & 128, 0);
+        assert_eq!(hb.system_status, dialect::MavState::MAV_STATE_STANDBY);
+        // On the ground disarming is fine, and arming again too.
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_COMPONENT_ARM_DISARM, p1(0.0, 0.0)).0,
+            R::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_COMPONENT_ARM_DISARM, p1(1.0, 0.0)).0,
+            R::MAV_RESULT_ACCEPTED
+        );
+    }
+
+    #[test]
+    fn forced_disarm_and_takeoff() {
+        let mut a = ap(4);
+        let mut p = p1(1.0, 0.0);
+        p[6] = 40.0;
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_NAV_TAKEOFF, p).0,
+            R::MAV_RESULT_ACCEPTED
+        );
+        let pos0 = a.world().observation().truth.pos_enu_m;
+        steps(&mut a, 30);
+        let pos = a.world().observation().truth.pos_enu_m;
+        assert!((pos.z - 40.0).abs() < 4.0, "{pos:?}");
+        // Orbit radius ≈ 5.2 m/s / (60°/s) ≈ 5 m at a 3 m/s climb.
+        assert!(
+            (pos - pos0).xy().norm() < 15.0,
+            "climbed over the spot: {pos0:?} -> {pos:?}"
+        );
+        p[6] = 1.0e4;
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_NAV_TAKEOFF, p).0,
+            R::MAV_RESULT_DENIED
+        );
+        let forced = p1(0.0, FORCE_DISARM_MAGIC);
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_COMPONENT_ARM_DISARM, forced).0,
+            R::MAV_RESULT_ACCEPTED
+        );
+        assert!(!a.armed());
+        p[6] = 50.0;
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_NAV_TAKEOFF, p).0,
+            R::MAV_RESULT_FAILED
+        );
+    }
+
+    #[test]
+    fn streams_follow_the_requested_intervals_on_the_world_clock() {
+        let mut a = ap(5);
+        assert!(steps(&mut a, 3).is_empty(), "nothing streams unasked");
+        // 1 s: the first instance at once (with its named values), then
+        // every 5 ticks of 0.2 s.
+        let (r, now) = cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(24.0, 1e6));
+        assert_eq!(r, R::MAV_RESULT_ACCEPTED);
+        assert_eq!(
+            names(&now),
+            ["GPS_RAW_INT", "NAMED_VALUE_FLOAT", "NAMED_VALUE_FLOAT"]
+        );
+        let gps_per_tick: Vec<usize> = (0..10)
+            .map(|_| {
+                names(&steps(&mut a, 1))
+                    .iter()
+                    .filter(|n| **n == "GPS_RAW_INT")
+                    .count()
+            })
+            .collect();
+        assert_eq!(gps_per_tick, [0, 0, 0, 0, 1, 0, 0, 0, 0, 1]);
+        // Faster than the tick: every tick; and the order within a tick.
+        cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(24.0, 1e5));
+        cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(246.0, 1e5));
+        cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(33.0, 1e5));
+        assert_eq!(
+            names(&steps(&mut a, 1)),
+            [
+                "ADSB_VEHICLE",
+                "GLOBAL_POSITION_INT",
+                "GPS_RAW_INT",
+                "NAMED_VALUE_FLOAT",
+                "NAMED_VALUE_FLOAT"
+            ]
+        );
+        // Off again.
+        for id in [24.0, 246.0, 33.0] {
+            assert_eq!(
+                cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(id, -1.0)).0,
+                R::MAV_RESULT_ACCEPTED
+            );
+        }
+        assert!(steps(&mut a, 5).is_empty());
+        // Unknown ids are denied; a one-shot request answers after the ack.
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(30.0, 1e5)).0,
+            R::MAV_RESULT_DENIED
+        );
+        let (r, once) = cmd(&mut a, C::MAV_CMD_REQUEST_MESSAGE, p1(242.0, 0.0));
+        assert_eq!(
+            (r, names(&once)),
+            (R::MAV_RESULT_ACCEPTED, vec!["HOME_POSITION"])
+        );
+        #[allow(deprecated)]
+        let (r, once) = cmd(&mut a, C::MAV_CMD_GET_HOME_POSITION, p1(0.0, 0.0));
+        assert_eq!(
+            (r, names(&once)),
+            (R::MAV_RESULT_ACCEPTED, vec!["HOME_POSITION"])
+        );
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_REQUEST_MESSAGE, p1(24.5, 0.0)).0,
+            R::MAV_RESULT_DENIED
+        );
+    }
+
+    #[test]
+    #[allow(deprecated)]
+    fn legacy_data_streams_never_override_message_intervals() {
+        let mut a = ap(10);
+        let mut out = Vec::new();
+        let rds = |id, rate, start| {
+            MavMessage::REQUEST_DATA_STREAM(dialect::REQUEST_DATA_STREAM_DATA {
+                req_message_rate: rate,
+                target_system: 1,
+                target_component: 1,
+                req_stream_id: id,
+                start_stop: start,
+            })
+        };
+        // The companion asked for GPS every tick (200 ms)…
+        cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(24.0, 2e5));
+        // …then a GCS in the middle asks for everything at 1 Hz.
+        a.on_message(
+            &GCS,
+            &rds(dialect::MavDataStream::MAV_DATA_STREAM_ALL, 1, 1),
+            0,
+            &mut out,
+        );
+        assert_eq!(
+            names(&out),
+            [
+                "SYS_STATUS",
+                "EKF_STATUS_REPORT",
+                "SIM_STATE",
+                "ADSB_VEHICLE",
+                "GLOBAL_POSITION_INT"
+            ],
+            "no ack (legacy message); first instances at once; GPS not restarted"
+        );
+        let count = |v: &[MavMessage], n: &str| names(v).iter().filter(|x| **x == n).count();
+        let five = steps(&mut a, 5);
+        assert_eq!(
+            count(&five, "GPS_RAW_INT"),
+            5,
+            "GPS keeps the companion's rate"
+        );
+        assert_eq!(count(&five, "SIM_STATE"), 1, "1 Hz");
+        // Stopping ALL stops what it started, not the companion's GPS.
+        a.on_message(
+            &GCS,
+            &rds(dialect::MavDataStream::MAV_DATA_STREAM_ALL, 0, 0),
+            0,
+            &mut out,
+        );
+        let five = steps(&mut a, 5);
+        assert_eq!(
+            names(&five)
+                .iter()
+                .filter(|n| **n != "NAMED_VALUE_FLOAT")
+                .count(),
+            5
+        );
+        assert_eq!(count(&five, "GPS_RAW_INT"), 5);
+    }
+
+    #[test]
+    fn stamps_of_earlier_ticks_are_recognised() {
+        let mut a = ap(6);
+        assert_eq!(a.time_boot_ms(), 1000);
+        assert!(!a.is_earlier_tick_stamp(1000));
+        steps(&mut a, 3);
+        assert_eq!(a.time_boot_ms(), 1600);
+        assert_eq!(a.time_boot_us(), 1_600_000);
+        for (stamp, earlier) in [
+            (1000, true),
+            (1200, true),
+            (1400, true),
+            (1600, false),
+            (1100, false),
+            (0, false),
+            (999, false),
+            (5000, false),
+        ] {
+            assert_eq!(a.is_earlier_tick_stamp(stamp), earlier, "{stamp}");
+        }
+    }
+
+    #[test]
+    fn ekf_source_switch_changes_the_estimator_and_reports_once() {
+        let mut a = ap(7);
+        let (r, extra) = cmd(&mut a, C::MAV_CMD_SET_EKF_SOURCE_SET, p1(2.0, 0.0));
+        assert_eq!(r, R::MAV_RESULT_ACCEPTED);
+        assert_eq!(names(&extra), ["STATUSTEXT"]);
+        assert_eq!(a.world().source(), Source::Inertial);
+        let (_, again) = cmd(&mut a, C::MAV_CMD_SET_EKF_SOURCE_SET, p1(2.0, 0.0));
+        assert!(again.is_empty(), "no news, no text");
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_SET_EKF_SOURCE_SET, p1(1.5, 0.0)).0,
+            R::MAV_RESULT_DENIED
+        );
+        assert_eq!(
+            cmd(&mut a, C::MAV_CMD_SET_EKF_SOURCE_SET, p1(1.0, 0.0)).0,
+            R::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(a.world().source(), Source::Gnss);
+    }
+
+    #[test]
+    fn auto_reaches_the_goal_and_the_outcome_is_reported_once() {
+        let mut a = ap(8);
+        cmd(&mut a, C::MAV_CMD_DO_SET_MODE, p1(1.0, 3.0));
+        let out = steps(&mut a, 450);
+        let texts: Vec<String> = out
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap().to_owned()),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(texts, ["SITL: outcome goal"]);
+        let r = a.report();
+        assert_eq!(r.outcome, Some(Outcome::Goal));
+        assert_eq!(r.steps, 450);
+        // Hovering after the outcome.
+        assert_eq!(a.world().observation().truth.vel_enu_m_s.norm(), 0.0);
+        assert!(
+            r.max_true_deviation_m < 10.0,
+            "nominal: {}",
+            r.max_true_deviation_m
+        );
+    }
+
+    #[test]
+    #[allow(deprecated)]
+    fn legacy_set_mode_is_obeyed_without_an_ack() {
+        let mut a = ap(11);
+        let mut out = Vec::new();
+        let set = |n, flags| {
+            MavMessage::SET_MODE(dialect::SET_MODE_DATA {
+                custom_mode: n,
+                target_system: 1,
+                base_mode: flags,
+            })
+        };
+        let custom = dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        a.on_message(&GCS, &set(5, custom), 0, &mut out);
+        assert_eq!(a.mode(), Mode::Loiter);
+        a.on_message(&GCS, &set(6, dialect::MavModeFlag::empty()), 0, &mut out);
+        a.on_message(&GCS, &set(99, custom), 0, &mut out);
+        assert_eq!(a.mode(), Mode::Loiter);
+        assert!(out.is_empty());
+    }
+
+    #[test]
+    fn commands_for_others_and_our_own_echo_are_ignored() {
+        let mut a = ap(9);
+        let mut out = Vec::new();
+        let mut c = dialect::COMMAND_LONG_DATA {
+            param1: 1.0,
+            param2: 6.0,
+            command: C::MAV_CMD_DO_SET_MODE,
+            target_system: 2,
+            target_component: 1,
+            ..Default::default()
+        };
+        a.on_message(&GCS, &MavMessage::COMMAND_LONG(c.clone()), 0, &mut out);
+        c.target_system = 1;
+        a.on_message(
+            &a.header(),
+            &MavMessage::COMMAND_LONG(c.clone()),
+            0,
+            &mut out,
+        );
+        assert!(out.is_empty());
+        assert_eq!(a.mode(), Mode::Guided);
+        // Broadcast (0/0) is for us.
+        c.target_system = 0;
+        c.target_component = 0;
+        a.on_message(&GCS, &MavMessage::COMMAND_LONG(c), 0, &mut out);
+        assert_eq!(names(&out), ["COMMAND_ACK"]);
+        assert_eq!(a.mode(), Mode::Rtl);
+    }
+}
