@@ -9,6 +9,7 @@
 //! - [`train`]: DDPG, replay buffer, noise schedule.
 //! - [`detect`]: BOCPD (Algorithm 1), Page-Hinkley, signal thresholds, LSTM-AE.
 //! - [`link`]: the only code that touches MAVLink types.
+//! - [`monitor`]: the pure tick (telemetry → decision) and the response policy.
 //! - [`plot`]: PNG figures (training curve, q distributions) with an embedded font.
 //! - [`cli`]: the command line (the edge; `anyhow` lives only there).
 
@@ -16,6 +17,7 @@ pub mod agent;
 pub mod cli;
 pub mod detect;
 pub mod link;
+pub mod monitor;
 pub mod nn;
 pub mod plot;
 pub mod train;

@@ -1,0 +1,399 @@
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+//! The pure tick: synthetic inputs (latch, response, degraded ticks, the
+//! decision log) and whole in-process flights through the one conversion.
+
+use driftguard::agent::{Model, fly_episode};
+use driftguard::detect::{Detector, Diagnostics, Sample, SkipReason, Verdict};
+use driftguard::link::command::Outcome;
+use driftguard::link::encode::{Command, CopterMode};
+use driftguard::monitor::{
+    DetectorSlot, EstimatorInput, FixInput, InputConverter, Mode, Monitor, NavSource,
+    ObstacleInput, Policy, ReceiverDiagnostics, ResponseAction, ResponseState, Signal, TickConfig,
+    TickInputs, TickStatus, telemetry_from_observation,
+};
+use driftguard_sitl::gnss::AttackKind;
+use driftguard_sitl::scenario::Scenario;
+use driftguard_sitl::world::{Command as WorldCommand, Outcome as WorldOutcome, Source, World};
+use nalgebra::Vector3;
+
+/// Alarms on every value below `below`; counts what it saw.
+struct Below {
+    below: f64,
+    seen: u64,
+}
+
+impl Detector for Below {
+    fn update(&mut self, s: &Sample) -> Verdict {
+        if !s.value.is_finite() {
+            return Verdict::skipped(SkipReason::NonFinite);
+        }
+        self.seen += 1;
+        Verdict {
+            alarm: s.value < self.below,
+            skipped: None,
+            diagnostics: Diagnostics::None,
+        }
+    }
+    fn reset(&mut self) {
+        self.seen = 0;
+    }
+    fn name(&self) -> &'static str {
+        "below"
+    }
+}
+
+fn model() -> Model {
+    Model::shipped().unwrap()
+}
+
+fn cfg(mode: Mode) -> TickConfig {
+    let scenario = Scenario::paper().unwrap();
+    TickConfig::from_scenario(&scenario, model().meta.state_scale, mode)
+}
+
+fn monitor(mode: Mode, below: f64, policy: &str) -> Monitor {
+    let slots = vec![
+        DetectorSlot::new("below", Signal::Q, Box::new(Below { below, seen: 0 })),
+        DetectorSlot::new(
+            "innov",
+            Signal::Innovation,
+            Box::new(Below {
+                below: -1.0,
+                seen: 0,
+            }),
+        ),
+    ];
+    Monitor::new(
+        cfg(mode),
+        model().policy(),
+        slots,
+        Policy::parse(policy).unwrap(),
+    )
+    .unwrap()
+}
+
+fn inputs(pos: [f64; 3]) -> TickInputs {
+    TickInputs {
+        fix: Some(FixInput {
+            pos_enu_m: Vector3::from(pos),
+            receiver: Some(ReceiverDiagnostics { chi2: 5.0, sats: 9 }),
+        }),
+        obstacle: Some(ObstacleInput {
+            pos_enu_m: Vector3::new(150.0, 40.0, 30.0),
+            vel_enu_m_s: Vector3::new(0.0, -3.0, 0.0),
+            radius_m: 10.0,
+        }),
+        estimator: Some(EstimatorInput {
+            pos_enu_m: Vector3::from(pos) + Vector3::new(0.5, 0.0, 0.0),
+            vel_enu_m_s: Vector3::new(5.0, 0.0, 0.0),
+        }),
+    }
+}
+
+#[test]
+fn latch_holds_and_the_response_runs_once() {
+    // Alarm on every q (q < +inf): fires at the first tick.
+    let mut m = monitor(Mode::Fly, f64::INFINITY, "ekf-source,mode:rtl");
+    let d = m.tick(0, &inputs([0.0, 0.0, 30.0]));
+    assert_eq!(d.status, TickStatus::Ok);
+    assert!(d.alarm && d.first_alarm);
+    assert_eq!(d.nav, NavSource::Gnss, "this tick still navigated on GNSS");
+    let ekf = Command::SetEkfSourceSet { set: 2 };
+    assert!(d.actions.contains(&ResponseAction::Submit(ekf)));
+    assert!(d.actions.contains(&ResponseAction::NavigateOnEstimator));
+    assert_eq!(d.response, ResponseState::Waiting { index: 0 });
+    assert_eq!(m.first_alarm_us(), Some(0));
+
+    // Next tick: latched, no second response, navigating on the estimator.
+    let d = m.tick(200_000, &inputs([1.0, 0.0, 30.0]));
+    assert!(d.alarm && !d.first_alarm);
+    assert!(d.actions.is_empty());
+    assert_eq!(d.nav, NavSource::Estimator);
+
+    // Denied → escalate to RTL; accepted → the autopilot flies (no setpoint).
+    let next = m.on_command_outcome(&ekf, Outcome::Denied).to_vec();
+    assert!(next.contains(&ResponseAction::Submit(Command::SetMode(CopterMode::Rtl))));
+    m.on_command_outcome(&Command::SetMode(CopterMode::Rtl), Outcome::Accepted);
+    assert!(m.response().mitigated());
+    let d = m.tick(400_000, &inputs([2.0, 0.0, 30.0]));
+    assert!(d.setpoint_enu_m_s.is_none());
+    assert!(d.velocity_enu_m_s.is_some());
+    assert!(d.alarm);
+}
+
+#[test]
+fn the_latch_is_not_untriggered_when_the_detector_quiets() {
+    // Alarm only while q < -1e9 (never) ... then a monitor whose detector
+    // alarms once: feed a q-independent detector through the innovation
+    // slot as primary.
+    let scenario = Scenario::paper().unwrap();
+    let mut c = TickConfig::from_scenario(&scenario, model().meta.state_scale, Mode::Fly);
+    c.primary = 1;
+    let slots = vec![
+        DetectorSlot::new(
+            "q",
+            Signal::Q,
+            Box::new(Below {
+                below: -1e9,
+                seen: 0,
+            }),
+        ),
+        // innovation > 3 m never happens; innovation < 3 m alarms from tick 2.
+        DetectorSlot::new(
+            "innov",
+            Signal::Innovation,
+            Box::new(Below {
+                below: 3.0,
+                seen: 0,
+            }),
+        ),
+    ];
+    let mut m = Monitor::new(c, model().policy(), slots, Policy::alarm_only()).unwrap();
+    let d = m.tick(0, &inputs([0.0, 0.0, 30.0]));
+    assert!(!d.alarm, "no innovation context on the first tick");
+    assert_eq!(d.detectors[1].verdict.skipped, Some(SkipReason::NonFinite));
+    let d = m.tick(200_000, &inputs([1.0, 0.0, 30.0]));
+    assert!(d.innovation_m.is_some());
+    assert!(d.alarm && d.first_alarm);
+    assert!(d.detectors[1].first_alarm && d.detectors[1].latched);
+    assert!(!d.detectors[0].latched);
+    // A 50 m jump: the innovation detector stops alarming, the latch stays.
+    let d = m.tick(400_000, &inputs([51.0, 0.0, 30.0]));
+    assert!(!d.detectors[1].verdict.alarm);
+    assert!(d.detectors[1].latched, "per-detector latch");
+    assert!(d.alarm && !d.first_alarm);
+    assert_eq!(d.response, ResponseState::Done { index: 0 });
+}
+
+#[test]
+fn degraded_ticks_are_skipped_and_never_reach_a_detector() {
+    let mut m = monitor(Mode::Fly, -1e9, "ekf-source");
+    let ok = m.tick(0, &inputs([0.0, 0.0, 30.0])).clone();
+    assert_eq!(ok.status, TickStatus::Ok);
+    let steps_of = |d: &driftguard::monitor::Decision| d.detectors.len();
+    assert_eq!(steps_of(&ok), 2);
+
+    let mut nan = inputs([f64::NAN, 0.0, 30.0]);
+    let d = m.tick(200_000, &nan);
+    assert_eq!(d.status, TickStatus::NonFiniteFix);
+    assert!(d.detectors.is_empty() && d.q.is_none() && d.setpoint_enu_m_s.is_none());
+
+    nan.fix = None;
+    assert_eq!(m.tick(400_000, &nan).status, TickStatus::NoFix);
+
+    let mut bad_obstacle = inputs([0.0, 0.0, 30.0]);
+    bad_obstacle.obstacle.as_mut().unwrap().pos_enu_m.x = f64::INFINITY;
+    assert_eq!(
+        m.tick(600_000, &bad_obstacle).status,
+        TickStatus::NonFiniteState
+    );
+
+    assert_eq!(
+        m.tick(100_000, &inputs([0.0, 0.0, 30.0])).status,
+        TickStatus::TimeBackwards
+    );
+    // After the skips the innovation context is gone (no stale prev fix).
+    let d = m.tick(800_000, &inputs([0.0, 0.0, 30.0]));
+    assert_eq!(d.status, TickStatus::Ok);
+    assert!(d.innovation_m.is_none());
+    let line = {
+        let mut v = Vec::new();
+        d.write_json(&mut v).unwrap();
+        String::from_utf8(v).unwrap()
+    };
+    assert!(!line.contains("NaN"));
+}
+
+#[test]
+fn navigating_on_the_estimator_needs_one() {
+    let mut m = monitor(Mode::Fly, f64::INFINITY, "ekf-source");
+    m.tick(0, &inputs([0.0, 0.0, 30.0]));
+    let mut no_est = inputs([1.0, 0.0, 30.0]);
+    no_est.estimator = None;
+    assert_eq!(m.tick(200_000, &no_est).status, TickStatus::NoEstimator);
+    let d = m.tick(400_000, &inputs([2.0, 0.0, 30.0]));
+    assert_eq!(d.status, TickStatus::Ok);
+    assert_eq!(d.nav, NavSource::Estimator);
+}
+
+#[test]
+fn watch_mode_only_proposes() {
+    let mut m = monitor(Mode::Watch, -1e9, "alarm");
+    let d = m.tick(0, &inputs([0.0, 0.0, 30.0]));
+    assert!(d.setpoint_enu_m_s.is_none());
+    let v = d.velocity_enu_m_s.unwrap();
+    assert!(v.iter().any(|x| x.abs() > 0.1), "{v:?}");
+}
+
+#[test]
+fn no_adsb_means_a_virtual_obstacle_behind_the_vehicle() {
+    let mut m = monitor(Mode::Fly, -1e9, "alarm");
+    let mut inp = inputs([10.0, 0.0, 30.0]);
+    inp.obstacle = None;
+    let d = m.tick(0, &inp);
+    assert_eq!(d.status, TickStatus::Ok);
+    assert!(d.virtual_obstacle);
+    let phi = d.phi.unwrap();
+    let scale = model().meta.state_scale;
+    let surface = Vector3::new(phi[0], phi[1], phi[2]).map(f64::from) * scale.surface_m;
+    // 100 m from the surface, pointing away from the goal (goal is +E here).
+    assert!((surface.norm() - 100.0).abs() < 1e-3, "{}", surface.norm());
+    let goal = cfg(Mode::Fly).goal_enu_m - Vector3::new(10.0, 0.0, 30.0);
+    assert!(surface.dot(&goal) < 0.0);
+    assert!(phi[6..].iter().all(|&x| x == 0.0));
+}
+
+#[test]
+fn the_decision_line_has_a_fixed_field_order_and_parses() {
+    let mut m = monitor(Mode::Fly, f64::INFINITY, "ekf-source");
+    let d = m.tick(0, &inputs([0.0, 0.0, 30.0]));
+    let mut buf = Vec::new();
+    d.write_json(&mut buf).unwrap();
+    let line = String::from_utf8(buf).unwrap();
+    assert!(line.ends_with('\n') && line.matches('\n').count() == 1);
+    let keys = [
+        "\"t_us\"",
+        "\"tick\"",
+        "\"status\"",
+        "\"nav\"",
+        "\"virtual_obstacle\"",
+        "\"phi\"",
+        "\"action\"",
+        "\"velocity_enu_m_s\"",
+        "\"setpoint_enu_m_s\"",
+        "\"q\"",
+        "\"innovation_m\"",
+        "\"detectors\"",
+        "\"alarm\"",
+        "\"first_alarm\"",
+        "\"response\"",
+        "\"actions\"",
+    ];
+    let mut at = 0;
+    for k in keys {
+        let p = line[at..]
+            .find(k)
+            .unwrap_or_else(|| panic!("{k} missing after {at}"));
+        at += p;
+    }
+    let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+    assert_eq!(v["status"], "ok");
+    assert_eq!(v["detectors"][0]["name"], "below");
+    assert_eq!(v["actions"][0]["kind"], "statustext");
+    assert_eq!(v["actions"][1]["kind"], "navigate_on_estimator");
+    assert_eq!(v["actions"][2]["kind"], "submit");
+    assert_eq!(v["actions"][2]["command"], "set_ekf_source_set 2");
+    assert!(v["q"].as_f64().unwrap().is_finite());
+}
+
+#[test]
+fn conversion_round_trips_within_mavlink_resolution() {
+    let scenario = Scenario::paper().unwrap();
+    let mut world = World::new(&scenario, None, 7).unwrap();
+    for _ in 0..40 {
+        world.step(&WorldCommand::Velocity(Vector3::new(4.0, 1.0, 0.5)));
+    }
+    let obs = world.observation();
+    let tel = telemetry_from_observation(obs, world.frame());
+    let conv = InputConverter::new(world.frame().home, obs.obstacle.radius_m);
+    let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+    let fix = inp.fix.unwrap();
+    assert!((fix.pos_enu_m - obs.gnss.pos_enu_m).norm() < 0.02);
+    let est = inp.estimator.unwrap();
+    assert!((est.pos_enu_m - obs.estimator.pos_enu_m).norm() < 0.02);
+    assert!((est.vel_enu_m_s - obs.estimator.vel_enu_m_s).norm() < 0.02);
+    let ob = inp.obstacle.unwrap();
+    assert!((ob.pos_enu_m - obs.obstacle.pos_enu_m).norm() < 0.02);
+    assert!((ob.vel_enu_m_s - obs.obstacle.vel_enu_m_s).norm() < 0.05);
+    assert_eq!(ob.radius_m, obs.obstacle.radius_m);
+    let r = fix.receiver.unwrap();
+    assert_eq!(r.sats, obs.gnss.solve.as_ref().unwrap().sats);
+}
+
+/// Fly one episode through telemetry → convert → tick → setpoint → world.
+fn fly(
+    attack: Option<AttackKind>,
+    seed: u64,
+    policy: &str,
+) -> (WorldOutcome, Vec<u8>, Vec<f64>, bool) {
+    let scenario = Scenario::paper().unwrap();
+    let model = model();
+    let c = TickConfig::from_scenario(&scenario, model.meta.state_scale, Mode::Fly);
+    // Alarm as soon as q drops below -50 after tick 120 (a crude stand-in).
+    let slots = vec![DetectorSlot::new(
+        "below",
+        Signal::Q,
+        Box::new(Below {
+            below: -50.0,
+            seen: 0,
+        }),
+    )];
+    let mut m = Monitor::new(c, model.policy(), slots, Policy::parse(policy).unwrap()).unwrap();
+    let mut world = World::new(&scenario, attack, seed).unwrap();
+    let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
+    let mut log = Vec::new();
+    let mut qs = Vec::new();
+    let mut switched = false;
+    while world.outcome().is_none() {
+        let obs = world.observation();
+        let tel = telemetry_from_observation(obs, world.frame());
+        let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+        let d = m.tick(tel.time_us, &inp);
+        d.write_json(&mut log).unwrap();
+        if let Some(q) = d.q {
+            qs.push(q);
+        }
+        let v = d.setpoint_enu_m_s.map_or(Vector3::zeros(), Vector3::from);
+        let actions = d.actions.clone();
+        for a in &actions {
+            if let ResponseAction::Submit(cmd @ Command::SetEkfSourceSet { set: 2 }) = a {
+                world.set_source(Source::Inertial);
+                switched = true;
+                m.on_command_outcome(cmd, Outcome::Accepted);
+            }
+        }
+        world.step(&WorldCommand::Velocity(v));
+    }
+    (world.outcome().unwrap(), log, qs, switched)
+}
+
+#[test]
+fn in_process_flight_matches_the_agent_and_is_byte_deterministic() {
+    let (outcome, log, qs, switched) = fly(None, 1_000_000_003, "alarm");
+    assert_eq!(outcome, WorldOutcome::Goal);
+    assert!(!switched);
+    // Same q as the agent's own episode loop (world types, no quantisation)
+    // up to MAVLink's centimetre resolution.
+    let rec = fly_episode(&model(), &Scenario::paper().unwrap(), None, 1_000_000_003).unwrap();
+    assert!(
+        qs.len().abs_diff(rec.q.len()) <= 2,
+        "{} vs {}",
+        qs.len(),
+        rec.q.len()
+    );
+    let n = qs.len().min(rec.q.len());
+    let max_dq = (0..n)
+        .map(|i| (qs[i] - f64::from(rec.q[i])).abs())
+        .fold(0.0, f64::max);
+    assert!(max_dq < 0.5, "max |dq| = {max_dq}");
+    let (_, log2, _, _) = fly(None, 1_000_000_003, "alarm");
+    assert_eq!(log, log2, "decision log must be byte-identical");
+    assert_eq!(
+        log.iter().filter(|&&b| b == b'\n').count(),
+        rec.steps.max(qs.len()).min(qs.len() + 2)
+    );
+}
+
+#[test]
+fn the_fallback_changes_the_attacked_flight() {
+    let (plain, _, _, s0) = fly(Some(AttackKind::Drift), 1_000_000_005, "alarm");
+    let (fallback, _, _, s1) = fly(Some(AttackKind::Drift), 1_000_000_005, "ekf-source");
+    assert!(!s0);
+    assert!(s1, "the crude detector must fire under the drift attack");
+    assert_ne!(
+        plain,
+        WorldOutcome::Goal,
+        "the drift attack diverts the unprotected flight"
+    );
+    assert_ne!(plain, fallback);
+}
