@@ -10,12 +10,14 @@
 //! - [`detect`]: BOCPD (Algorithm 1), Page-Hinkley, signal thresholds, LSTM-AE.
 //! - [`link`]: the only code that touches MAVLink types.
 //! - [`monitor`]: the pure tick (telemetry → decision) and the response policy.
+//! - [`eval`]: the in-process evaluation (episodes, metrics, figures).
 //! - [`plot`]: PNG figures (training curve, q distributions) with an embedded font.
 //! - [`cli`]: the command line (the edge; `anyhow` lives only there).
 
 pub mod agent;
 pub mod cli;
 pub mod detect;
+pub mod eval;
 pub mod link;
 pub mod monitor;
 pub mod nn;

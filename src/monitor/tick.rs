@@ -17,8 +17,9 @@
 //! 3. a_t = μ(Φ_t) (actor), the flow-field velocity for a_t (DESIGN §3,
 //!    eq 8's input) — the setpoint in `fly` mode, only proposed in `watch`;
 //! 4. q_t = Q(Φ_t, a_t) (critic);
-//! 5. every configured detector on its signal (q_t, or the position
-//!    innovation |P̂_t − (P̂_{t−1} + dt·ū_{t−1})|), with the receiver's χ²
+//! 5. every configured detector on its signal (q_t, its increment
+//!    Δq_t = q_t − q_{t−1}, or the position innovation
+//!    |P̂_t − (P̂_{t−1} + dt·ū_{t−1})|), with the receiver's χ²
 //!    when the inputs carry it;
 //! 6. the latch: the primary detector's first alarm latches the monitor's
 //!    alarm for the rest of the flight (a detection triggers a fallback; it
@@ -447,6 +448,10 @@ pub enum Signal {
     Q,
     /// The position innovation |P̂_t − (P̂_{t−1} + dt·ū_{t−1})|, metres.
     Innovation,
+    /// The critic's value increment Δq_t = q_t − q_{t−1} (NaN on the first
+    /// processed tick). Beyond the paper: nominal q climbs steadily towards
+    /// the goal, so its level is non-stationary while its increment is not.
+    DeltaQ,
 }
 
 impl Signal {
@@ -455,6 +460,7 @@ impl Signal {
         match self {
             Signal::Q => "q",
             Signal::Innovation => "innovation",
+            Signal::DeltaQ => "delta_q",
         }
     }
 }
@@ -749,6 +755,7 @@ pub struct Monitor {
     prev_t_us: Option<u64>,
     prev_fix_enu_m: Option<Vector3<f64>>,
     prev_vel_enu_m_s: Option<Vector3<f64>>,
+    prev_q: Option<f64>,
     ticks: u64,
     decision: Decision,
 }
@@ -791,6 +798,7 @@ impl Monitor {
             prev_t_us: None,
             prev_fix_enu_m: None,
             prev_vel_enu_m_s: None,
+            prev_q: None,
             ticks: 0,
             decision,
         })
@@ -849,6 +857,7 @@ impl Monitor {
         self.prev_t_us = None;
         self.prev_fix_enu_m = None;
         self.prev_vel_enu_m_s = None;
+        self.prev_q = None;
         self.ticks = 0;
         self.decision = Decision::empty();
     }
@@ -1009,6 +1018,7 @@ impl Monitor {
             let value = match slot.signal {
                 Signal::Q => q,
                 Signal::Innovation => innovation.unwrap_or(f64::NAN),
+                Signal::DeltaQ => self.prev_q.map_or(f64::NAN, |p| q - p),
             };
             let verdict = slot.detector.update(&Sample {
                 value,
@@ -1043,6 +1053,7 @@ impl Monitor {
         }
 
         self.prev_t_us = Some(now_us);
+        self.prev_q = Some(q);
         self.prev_fix_enu_m = Some(fix.pos_enu_m);
         self.prev_vel_enu_m_s = setpoint.or(estimator.map(|e| e.vel_enu_m_s));
         TickStatus::Ok

@@ -1,0 +1,163 @@
+//! One evaluation episode: the world and the monitor's tick in lockstep,
+//! in-process, through the same conversion the daemon uses
+//! (world observation → [`telemetry_from_observation`] →
+//! [`InputConverter::convert`] → [`Monitor::tick`] → setpoint → world).
+//!
+//! The in-process shell does what the daemon does over MAVLink: it flies
+//! the setpoint, executes a `SET_EKF_SOURCE_SET 2` response as
+//! `World::set_source(Source::Inertial)` and feeds back ACCEPTED, treats a
+//! mode change as ACCEPTED (the world has no autopilot modes: with no
+//! setpoints the vehicle holds its velocity at zero), and records per tick
+//! what the metrics need: the attack flag, q, each detector's first alarm,
+//! and the true position.
+
+use driftguard_sitl::gnss::AttackKind;
+use driftguard_sitl::scenario::Scenario;
+use driftguard_sitl::world::{Command as WorldCommand, Source, World, WorldError};
+use nalgebra::Vector3;
+
+use crate::agent::{Model, Policy as AgentPolicy};
+use crate::link::command::Outcome;
+use crate::link::encode::Command;
+use crate::monitor::{
+    DetectorSlot, InputConverter, Mode, Monitor, Policy, ResponseAction, TickConfig, TickError,
+    telemetry_from_observation,
+};
+
+/// What one episode produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeTrace {
+    /// Ticks flown (one per world step until the outcome).
+    pub steps: usize,
+    /// First tick with the attack active.
+    pub onset_step: Option<usize>,
+    /// The world's outcome name (`goal`, `collision`, `left-arena`, `timeout`).
+    pub outcome: &'static str,
+    /// Per detector (configuration order): the tick of its first alarm.
+    pub first_alarm_step: Vec<Option<usize>>,
+    /// q_t per tick (NaN where the tick was skipped).
+    pub q: Vec<f64>,
+    /// True position per tick, ENU metres.
+    pub truth_enu_m: Vec<[f64; 3]>,
+    /// Perceived (GNSS) position per tick, ENU metres.
+    pub perceived_enu_m: Vec<[f64; 3]>,
+    /// Tick at which the fallback (ekf-source) switched the world's source.
+    pub fallback_step: Option<usize>,
+    /// Ticks the monitor skipped (degraded inputs).
+    pub skipped_ticks: usize,
+    /// The position innovation per tick, metres (NaN without context).
+    pub innovation_m: Vec<f64>,
+}
+
+/// Errors flying an evaluation episode.
+#[derive(Debug, thiserror::Error)]
+pub enum EpisodeError {
+    /// The world could not be built.
+    #[error("world (seed {seed}): {source}")]
+    World {
+        /// World seed.
+        seed: u64,
+        /// Why.
+        source: WorldError,
+    },
+    /// The monitor could not be built.
+    #[error(transparent)]
+    Tick(#[from] TickError),
+}
+
+/// Fly one episode of `scenario` under `attack` with seed `seed`: the
+/// model's agent flies (fly mode), `detectors` watch, `policy` responds to
+/// the primary detector (index `primary`).
+///
+/// # Errors
+/// [`EpisodeError`] if the world or the monitor cannot be built.
+#[allow(clippy::too_many_arguments)]
+pub fn run_episode(
+    scenario: &Scenario,
+    model: &Model,
+    agent: AgentPolicy,
+    detectors: Vec<DetectorSlot>,
+    primary: usize,
+    policy: Policy,
+    attack: Option<AttackKind>,
+    seed: u64,
+) -> Result<EpisodeTrace, EpisodeError> {
+    let mut cfg = TickConfig::from_scenario(scenario, model.meta.state_scale, Mode::Fly);
+    cfg.primary = primary;
+    let n_det = detectors.len();
+    let mut monitor = Monitor::new(cfg, agent, detectors, policy)?;
+    let mut world = World::new(scenario, attack, seed)
+        .map_err(|source| EpisodeError::World { seed, source })?;
+    let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
+    let cap = scenario.max_steps as usize + 1;
+    let mut tr = EpisodeTrace {
+        steps: 0,
+        onset_step: None,
+        outcome: "timeout",
+        first_alarm_step: vec![None; n_det],
+        q: Vec::with_capacity(cap),
+        truth_enu_m: Vec::with_capacity(cap),
+        perceived_enu_m: Vec::with_capacity(cap),
+        fallback_step: None,
+        skipped_ticks: 0,
+        innovation_m: Vec::with_capacity(cap),
+    };
+    let mut pending: Vec<Command> = Vec::new();
+    loop {
+        if let Some(o) = world.outcome() {
+            tr.outcome = o.name();
+            break;
+        }
+        let t = tr.steps;
+        let obs = world.observation();
+        if obs.attack_active && tr.onset_step.is_none() {
+            tr.onset_step = Some(t);
+        }
+        let p = obs.truth.pos_enu_m;
+        tr.truth_enu_m.push([p.x, p.y, p.z]);
+        let g = obs.gnss.pos_enu_m;
+        tr.perceived_enu_m.push([g.x, g.y, g.z]);
+        let tel = telemetry_from_observation(obs, world.frame());
+        let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+        let d = monitor.tick(tel.time_us, &inputs);
+        tr.q.push(d.q.unwrap_or(f64::NAN));
+        tr.innovation_m.push(d.innovation_m.unwrap_or(f64::NAN));
+        if d.status != crate::monitor::TickStatus::Ok {
+            tr.skipped_ticks += 1;
+        }
+        for (i, r) in d.detectors.iter().enumerate() {
+            if let (true, Some(slot)) = (r.first_alarm, tr.first_alarm_step.get_mut(i)) {
+                *slot = Some(t);
+            }
+        }
+        let v = d.setpoint_enu_m_s.map_or(Vector3::zeros(), Vector3::from);
+        pending.clear();
+        collect(&d.actions, &mut pending);
+        // The in-process autopilot: execute and acknowledge every command
+        // (escalations too) before flying this tick's setpoint.
+        let mut guard = 0;
+        while let Some(cmd) = pending.pop() {
+            if let Command::SetEkfSourceSet { set: 2 } = cmd {
+                world.set_source(Source::Inertial);
+                tr.fallback_step.get_or_insert(t);
+            }
+            let next = monitor.on_command_outcome(&cmd, Outcome::Accepted);
+            collect(next, &mut pending);
+            guard += 1;
+            if guard > 16 {
+                break;
+            }
+        }
+        world.step(&WorldCommand::Velocity(v));
+        tr.steps += 1;
+    }
+    Ok(tr)
+}
+
+fn collect(actions: &[ResponseAction], out: &mut Vec<Command>) {
+    for a in actions {
+        if let ResponseAction::Submit(c) = a {
+            out.push(*c);
+        }
+    }
+}
