@@ -12,7 +12,7 @@ fn tmp(tag: &str) -> PathBuf {
     d
 }
 
-const SMALL: [&str; 14] = [
+const SMALL: [&str; 16] = [
     "--episodes",
     "2",
     "--nominal-flights",
@@ -25,6 +25,8 @@ const SMALL: [&str; 14] = [
     "100",
     "--calibration-flights",
     "3",
+    "--calibration-attacked",
+    "2",
     "--no-lstm-ae",
     "--quiet",
 ];

@@ -83,9 +83,14 @@ pub struct EvalOptions {
     /// Skip the LSTM autoencoder (reported as missing).
     #[arg(long)]
     pub no_lstm_ae: bool,
-    /// Nominal calibration flights (seeds calibration_base + j).
-    #[arg(long, default_value_t = 50)]
+    /// Nominal calibration flights (seeds calibration_base + j; the first
+    /// 50 also train the LSTM-AE).
+    #[arg(long, default_value_t = 200)]
     pub calibration_flights: usize,
+    /// Attacked calibration flights (main attack, seeds calibration_base + j)
+    /// for tuning `bocpd_dq`.
+    #[arg(long, default_value_t = 50)]
+    pub calibration_attacked: usize,
     /// Worker threads (results do not depend on it).
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
@@ -183,27 +188,44 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         DetectorSpec::PageHinkley(PageHinkleyConfig::default()),
         DetectorSpec::Threshold(ThresholdConfig::default()),
     ];
+    let main_attack: driftguard_sitl::gnss::AttackKind = args
+        .attack
+        .parse()
+        .map_err(|e| anyhow::anyhow!("--attack: {e}"))?;
     let mut cal_q: Vec<Vec<f32>> = Vec::new();
+    let mut cal_q64: Vec<Vec<f64>> = Vec::new();
+    let mut cal_attacked: Vec<(Vec<f64>, Option<usize>)> = Vec::new();
     let mut innov: Vec<f64> = Vec::new();
     let mut dq: Vec<f64> = Vec::new();
-    for j in 0..args.calibration_flights {
-        let tr = run_episode(
+    let fly_cal = |attack, seed| {
+        run_episode(
             &scenario,
             &model,
             model.policy(),
             eval::detectors::build_all(&base_specs)?,
             0,
             Policy::alarm_only(),
-            None,
-            seeds.calibration_base + j as u64,
-        )?;
-        cal_q.push(tr.q.iter().map(|&q| q as f32).collect());
+            attack,
+            seed,
+        )
+        .map_err(anyhow::Error::from)
+    };
+    for j in 0..args.calibration_flights {
+        let tr = fly_cal(None, seeds.calibration_base + j as u64)?;
+        if j < 50 {
+            cal_q.push(tr.q.iter().map(|&q| q as f32).collect());
+        }
         innov.extend(tr.innovation_m.iter().copied().filter(|x| x.is_finite()));
         dq.extend(
             tr.q.windows(2)
                 .map(|w| w[1] - w[0])
                 .filter(|x| x.is_finite()),
         );
+        cal_q64.push(tr.q);
+    }
+    for j in 0..args.calibration_attacked {
+        let tr = fly_cal(Some(main_attack), seeds.calibration_base + j as u64)?;
+        cal_attacked.push((tr.q, tr.onset_step));
     }
     let stats = |xs: &[f64]| {
         let n = xs.len().max(1) as f64;
@@ -259,10 +281,17 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     specs.push(DetectorSpec::PageHinkley(PageHinkleyConfig::default()));
     specs.push(DetectorSpec::Threshold(threshold));
+    let tuning = eval::calibrate::tune_bocpd_dq(dqmu, dqsd, &cal_q64, &cal_attacked)?;
+    let (dq_hazard, dq_scale) = tuning
+        .choice()
+        .map_or((crate::monitor::tick::PAPER_HAZARD, 1.0), |t| {
+            (t.hazard, t.obs_var_scale)
+        });
     specs.push(DetectorSpec::BocpdDeltaQ {
         mu0: dqmu,
         sigma0: dqsd,
-        cfg: paper_cfg,
+        obs_var_scale: dq_scale,
+        cfg: eval::calibrate::bocpd_config(dq_hazard),
     });
     specs.push(DetectorSpec::BocpdInnovation {
         mu0: imu,
@@ -290,6 +319,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         model: model.meta.command.clone(),
         seed_ranges: [seeds.train_base, seeds.calibration_base, seeds.test_base],
         calibration_flights: args.calibration_flights,
+        calibration_attacked: args.calibration_attacked,
+        tuning: Some(tuning),
     };
     if !specs.iter().any(|s| s.label() == cfg.primary) {
         anyhow::bail!(
@@ -704,6 +735,24 @@ fn markdown(m: &Metrics, dt_s: f64) -> String {
     ));
     for (l, d) in &cfg.detectors {
         s.push_str(&format!("- `{l}`: {d}\n"));
+    }
+    if let Some(t) = &cfg.tuning {
+        s.push_str(&format!(
+            "\n### `bocpd_dq` tuning on calibration seeds ({} nominal, {} attacked flights; Δq: μ0 = {:.5}, σ0 = {:.5})\n\n| hazard | obs_var / var0 | nominal flights alarmed | attacked alarmed before onset | detected | median delay (ticks) | chosen |\n| --- | --- | --- | --- | --- | --- | --- |\n",
+            t.nominal_flights, t.attacked_flights, t.mu0, t.sigma0
+        ));
+        for (i, tr) in t.trials.iter().enumerate() {
+            s.push_str(&format!(
+                "| {} | {} | {} | {} | {} | {} | {} |\n",
+                tr.hazard,
+                tr.obs_var_scale,
+                tr.nominal_false_alarm_flights,
+                tr.attacked_false_alarms,
+                tr.detected,
+                f(tr.median_delay_steps, 1),
+                if i == t.chosen { "yes" } else { "" }
+            ));
+        }
     }
     if !cfg.detectors.iter().any(|(l, _)| l == "lstm_ae") {
         s.push_str("- `lstm_ae`: MISSING from this run (--no-lstm-ae).\n");

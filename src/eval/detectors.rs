@@ -42,6 +42,8 @@ pub enum DetectorSpec {
         mu0: f64,
         /// Its standard deviation.
         sigma0: f64,
+        /// c in obs_var = c·σ0² (tuned on calibration seeds).
+        obs_var_scale: f64,
         /// BOCPD settings.
         cfg: BocpdConfig,
     },
@@ -100,8 +102,13 @@ impl DetectorSpec {
                     m.config.window, m.config.hidden, m.config.k_sigma, m.threshold, m.provenance
                 )
             }
-            DetectorSpec::BocpdDeltaQ { mu0, sigma0, cfg } => format!(
-                "BEYOND THE PAPER: BOCPD on the critic's increment dq_t = q_t - q_(t-1), mu0 = {mu0:.5}, var0 = obs_var = {sigma0:.5}^2 (nominal calibration flights), hazard {}, alarm MAP run length <= {} after {} ticks",
+            DetectorSpec::BocpdDeltaQ {
+                mu0,
+                sigma0,
+                obs_var_scale,
+                cfg,
+            } => format!(
+                "BEYOND THE PAPER: BOCPD on the critic's increment dq_t = q_t - q_(t-1), mu0 = {mu0:.5}, var0 = {sigma0:.5}^2, obs_var = {obs_var_scale} x var0 (nominal calibration flights; hazard and the inflation tuned on calibration seeds, see the tuning table), hazard {}, alarm MAP run length <= {} after {} ticks",
                 cfg.hazard, cfg.tau, cfg.warmup
             ),
             DetectorSpec::BocpdInnovation { mu0, sigma0, cfg } => format!(
@@ -132,13 +139,18 @@ impl DetectorSpec {
             DetectorSpec::LstmAe(l) => {
                 DetectorSlot::new(label, Signal::Q, Box::new(l.as_ref().clone()))
             }
-            DetectorSpec::BocpdDeltaQ { mu0, sigma0, cfg } => {
+            DetectorSpec::BocpdDeltaQ {
+                mu0,
+                sigma0,
+                obs_var_scale,
+                cfg,
+            } => {
                 let var = sigma0 * sigma0;
                 DetectorSlot::new(
                     label,
                     Signal::DeltaQ,
                     Box::new(Bocpd::new(
-                        GaussianKnownVariance::new(*mu0, var, var)?,
+                        GaussianKnownVariance::new(*mu0, var, obs_var_scale * var)?,
                         *cfg,
                     )?),
                 )

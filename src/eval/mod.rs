@@ -36,6 +36,7 @@
 //! parsed records, so a run, any thread count and any `--shard K/N` set
 //! merged with [`merge`] give byte-identical `metrics.json`.
 
+pub mod calibrate;
 pub mod detectors;
 pub mod episode;
 pub mod figures;
@@ -125,8 +126,12 @@ pub struct EvalConfig {
     pub model: String,
     /// Seed ranges (training, calibration, test bases).
     pub seed_ranges: [u64; 3],
-    /// Calibration flights used (seeds calibration_base + j).
+    /// Nominal calibration flights used (seeds calibration_base + j).
     pub calibration_flights: usize,
+    /// Attacked calibration flights used (same seeds, main attack).
+    pub calibration_attacked: usize,
+    /// The `bocpd_dq` tuning on calibration seeds.
+    pub tuning: Option<calibrate::Tuning>,
 }
 
 /// One job of the run.
