@@ -266,9 +266,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             );
         }
         let provenance = format!(
-            "driftguard eval: trained on nominal q of calibration seeds {}..{}",
+            "driftguard eval: trained on nominal q of calibration seeds {}..{} (end exclusive)",
             seeds.calibration_base,
-            seeds.calibration_base + args.calibration_flights as u64
+            seeds.calibration_base + cal_q.len() as u64
         );
         let l = LstmAe::train(&cal_q, LstmAeConfig::default(), &provenance)?;
         write(&out.join("lstm_ae.safetensors"), &l.to_bytes()?)?;
@@ -534,7 +534,11 @@ fn figures_out(
             let d = &m.detectors[l];
             let ms = |x: &eval::MeanStd| (x.mean.unwrap_or(f64::NAN), x.std.unwrap_or(0.0));
             figures::Bars {
-                label: l.clone(),
+                label: match l.as_str() {
+                    "bocpd_innovation" => "bocpd_innov*".to_string(),
+                    "bocpd_dq" => "bocpd_dq*".to_string(),
+                    _ => l.clone(),
+                },
                 accuracy: ms(&d.accuracy),
                 fnr: ms(&d.fnr),
                 fpr: ms(&d.fpr),
@@ -544,7 +548,7 @@ fn figures_out(
     figures::detection_bars(
         &out.join("fig5_detection.png"),
         &format!(
-            "Detection over {} test episodes ({} attack): mean ± 1 std over episodes",
+            "Detection over {} test episodes ({} attack): mean ± 1 std over episodes (* beyond the paper)",
             cfg.episodes, cfg.attack
         ),
         &bars,

@@ -42,7 +42,7 @@ pub fn detection_bars(path: &Path, title: &str, bars: &[Bars]) -> Result<(), Plo
         });
     }
     register_font()?;
-    let root = BitMapBackend::new(path, (1200, 480)).into_drawing_area();
+    let root = BitMapBackend::new(path, (1500, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
     let (top, body) = root.split_vertically(40);
     top.titled(title, ("sans-serif", 22))
@@ -91,7 +91,7 @@ pub fn detection_bars(path: &Path, title: &str, bars: &[Bars]) -> Result<(), Plo
                     String::new()
                 }
             })
-            .label_style(("sans-serif", 12))
+            .label_style(("sans-serif", 11))
             .draw()
             .map_err(|e| draw_err(path, e))?;
         for (i, (m, s)) in vals.iter().enumerate() {
