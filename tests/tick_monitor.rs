@@ -397,3 +397,42 @@ fn the_fallback_changes_the_attacked_flight() {
     );
     assert_ne!(plain, fallback);
 }
+
+#[test]
+fn the_shipped_primary_catches_the_drift_in_the_tick_and_stays_quiet_nominally() {
+    use driftguard::monitor::{SHIPPED_PRIMARY, detector_index, standard_detectors};
+    let scenario = Scenario::paper().unwrap();
+    let model = model();
+    let cal = model.meta.calibration.unwrap();
+    let run = |attack| {
+        let slots = standard_detectors(&cal, None).unwrap();
+        let mut c = TickConfig::from_scenario(&scenario, model.meta.state_scale, Mode::Fly);
+        c.primary = detector_index(&slots, SHIPPED_PRIMARY).unwrap();
+        let mut m = Monitor::new(c, model.policy(), slots, Policy::alarm_only()).unwrap();
+        let mut world = World::new(&scenario, attack, 1_000_000_011).unwrap();
+        let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
+        let mut onset = None;
+        let mut t = 0usize;
+        while world.outcome().is_none() {
+            let obs = world.observation();
+            if obs.attack_active && onset.is_none() {
+                onset = Some(t);
+            }
+            let tel = telemetry_from_observation(obs, world.frame());
+            let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+            let v = m
+                .tick(tel.time_us, &inp)
+                .setpoint_enu_m_s
+                .map_or(Vector3::zeros(), Vector3::from);
+            world.step(&WorldCommand::Velocity(v));
+            t += 1;
+        }
+        (m.first_alarm_us(), onset)
+    };
+    let (alarm, _) = run(None);
+    assert_eq!(alarm, None, "nominal flight must not alarm");
+    let (alarm, onset) = run(Some(AttackKind::Drift));
+    let onset_us = onset.unwrap() as u64 * 200_000;
+    let alarm = alarm.expect("the drift must be detected");
+    assert!(alarm >= onset_us && alarm <= onset_us + 10 * 200_000, "{alarm} vs {onset_us}");
+}

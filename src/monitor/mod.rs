@@ -10,6 +10,7 @@ pub mod tick;
 pub use response::{Policy, PolicyError, Response, ResponseAction, ResponseState, Step};
 pub use tick::{
     Decision, DetectorReport, DetectorSlot, EstimatorInput, FixInput, InputConverter, Mode,
-    Monitor, NavSource, ObservedTelemetry, ObstacleInput, ReceiverDiagnostics, Signal, TickConfig,
-    TickError, TickInputs, TickStatus, paper_bocpd, standard_detectors, telemetry_from_observation,
+    Monitor, NavSource, ObservedTelemetry, ObstacleInput, ReceiverDiagnostics, SHIPPED_PRIMARY,
+    Signal, TickConfig, TickError, TickInputs, TickStatus, detector_index, paper_bocpd,
+    shipped_bocpd_dq, standard_detectors, telemetry_from_observation,
 };

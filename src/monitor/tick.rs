@@ -1126,9 +1126,51 @@ pub fn paper_bocpd(
     )
 }
 
-/// The standard detector set, primary first: `bocpd` (the paper's, on q),
-/// `page_hinkley` (River defaults, on q), `threshold` (χ² + 5σ innovation
-/// gate with σ = 1 m) and, when given, `lstm_ae` (on q).
+/// The shipped model's q calibration (model.json) that the `bocpd_dq`
+/// constants below were measured against.
+pub const SHIPPED_Q_MU0: f64 = -20.083081572694123;
+/// Nominal Δq mean of the shipped model: `driftguard eval` on 200 nominal
+/// calibration flights (docs/results/config.json, `tuning.mu0`).
+pub const SHIPPED_DQ_MU0: f64 = 0.2654321680131348;
+/// Nominal Δq standard deviation (same run, `tuning.sigma0`).
+pub const SHIPPED_DQ_SIGMA0: f64 = 0.20404288331351259;
+/// Hazard chosen for `bocpd_dq` on calibration seeds (same run).
+pub const SHIPPED_DQ_HAZARD: f64 = 1e-3;
+/// Label of the detector that should drive the response with the shipped
+/// model: the paper's `bocpd` on q never alarms on it (q's level is not
+/// stationary), `bocpd_dq` does (docs/results/metrics.md).
+pub const SHIPPED_PRIMARY: &str = "bocpd_dq";
+
+/// BOCPD on Δq_t with the constants measured for the shipped model, or
+/// `None` when `cal` is not the shipped model's calibration (then run
+/// `driftguard eval` on that model and build it from its tuning).
+///
+/// # Errors
+/// [`crate::detect::DetectError`] (not for the shipped constants).
+pub fn shipped_bocpd_dq(
+    cal: &crate::agent::Calibration,
+) -> Result<Option<crate::detect::bocpd::BocpdGaussian>, crate::detect::DetectError> {
+    if cal.mu0.to_bits() != SHIPPED_Q_MU0.to_bits() {
+        return Ok(None);
+    }
+    let var = SHIPPED_DQ_SIGMA0 * SHIPPED_DQ_SIGMA0;
+    Ok(Some(crate::detect::Bocpd::new(
+        crate::detect::GaussianKnownVariance::new(SHIPPED_DQ_MU0, var, var)?,
+        crate::detect::bocpd::BocpdConfig {
+            hazard: SHIPPED_DQ_HAZARD,
+            tau: PAPER_TAU,
+            warmup: PAPER_WARMUP,
+            ..crate::detect::bocpd::BocpdConfig::default()
+        },
+    )?))
+}
+
+/// The standard detector set: `bocpd` (the paper's, on q), `page_hinkley`
+/// (River defaults, on q), `threshold` (χ² + 5σ innovation gate with
+/// σ = 1 m), then `bocpd_dq` (on Δq, only when `cal` is the shipped
+/// model's, see [`shipped_bocpd_dq`]) and, when given, `lstm_ae` (on q).
+/// Find the primary's index with [`detector_index`] (e.g.
+/// [`SHIPPED_PRIMARY`]); index 0 is the paper's `bocpd`.
 ///
 /// # Errors
 /// [`crate::detect::DetectError`] if a detector's parameters are invalid.
@@ -1150,8 +1192,16 @@ pub fn standard_detectors(
             Box::new(SignalThreshold::new(ThresholdConfig::default())?),
         ),
     ];
+    if let Some(d) = shipped_bocpd_dq(cal)? {
+        v.push(DetectorSlot::new("bocpd_dq", Signal::DeltaQ, Box::new(d)));
+    }
     if let Some(l) = lstm_ae {
         v.push(DetectorSlot::new("lstm_ae", Signal::Q, Box::new(l)));
     }
     Ok(v)
+}
+
+/// The index of the detector labelled `label`.
+pub fn detector_index(slots: &[DetectorSlot], label: &str) -> Option<usize> {
+    slots.iter().position(|s| s.label == label)
 }
