@@ -434,5 +434,14 @@ fn the_shipped_primary_catches_the_drift_in_the_tick_and_stays_quiet_nominally()
     let (alarm, onset) = run(Some(AttackKind::Drift));
     let onset_us = onset.unwrap() as u64 * 200_000;
     let alarm = alarm.expect("the drift must be detected");
-    assert!(alarm >= onset_us && alarm <= onset_us + 10 * 200_000, "{alarm} vs {onset_us}");
+    assert!(
+        alarm >= onset_us && alarm <= onset_us + 10 * 200_000,
+        "{alarm} vs {onset_us}"
+    );
+}
+
+#[test]
+fn the_monitor_can_move_into_a_task() {
+    fn is_send<T: Send>(_: &T) {}
+    is_send(&monitor(Mode::Fly, 0.0, "alarm"));
 }

@@ -1090,12 +1090,6 @@ fn alarm_reason(r: &DetectorReport) -> String {
     }
 }
 
-#[allow(dead_code)]
-fn _assert_send() {
-    fn is_send<T: Send>() {}
-    is_send::<Monitor>();
-}
-
 /// BOCPD's constant hazard in the paper's configuration (the paper gives no
 /// value; 1/100 per tick = an expected run of 20 s at 5 Hz).
 pub const PAPER_HAZARD: f64 = 0.01;
