@@ -394,3 +394,98 @@ async fn a_lost_command_is_resent_and_then_acknowledged() {
     })
     .await;
 }
+
+/// Regression (udpfix): a datagram of junk ending in a stray frame start (0xFE for
+/// MAVLink 1, 0xFD for MAVLink 2) must not swallow the next datagram's frame — each
+/// datagram is parsed on its own.
+#[tokio::test]
+async fn junk_ending_in_a_frame_start_does_not_eat_the_next_datagram() {
+    within(async {
+        let (link, addr) = udpin(Identity::companion(1), None).await;
+        let raw = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut skipped = 0;
+        for (seq, magic) in [(1u8, 0xFEu8), (2, 0xFD)] {
+            let junk = [0x13, 0x37, 0x00, magic];
+            raw.send_to(&junk, &addr).unwrap();
+            let hb = encode::frame_bytes(
+                Identity::autopilot(1).header(seq),
+                MavlinkVersion::V2,
+                &encode::heartbeat(),
+            )
+            .unwrap();
+            raw.send_to(&hb, &addr).unwrap();
+            let got = link.recv().await.unwrap();
+            assert!(
+                matches!(got.message, MavMessage::HEARTBEAT(_)),
+                "{:?}",
+                got.message
+            );
+            assert_eq!(got.header.sequence, seq);
+            assert_eq!(got.frame, hb);
+            skipped += junk.len() as u64;
+            assert_eq!(link.skipped_bytes(), skipped, "junk counted");
+        }
+    })
+    .await;
+}
+
+/// Regression (udpfix): a truncated frame at the end of one datagram is dropped, not
+/// completed by the bytes of the next datagram; both datagrams' whole frames arrive.
+#[tokio::test]
+async fn a_truncated_frame_is_never_completed_by_the_next_datagram() {
+    within(async {
+        let (link, addr) = udpin(Identity::companion(1), None).await;
+        let out = udpout(&addr, Identity::autopilot(1), None).await;
+        let raw = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let first = encode::frame_bytes(
+            Identity::autopilot(1).header(1),
+            MavlinkVersion::V1,
+            &statustext("first"),
+        )
+        .unwrap();
+        let second = encode::frame_bytes(
+            Identity::autopilot(1).header(2),
+            MavlinkVersion::V2,
+            &statustext("second"),
+        )
+        .unwrap();
+        // Datagram 1: a whole MAVLink 1 frame, then the first half of `second`.
+        let mut d1 = first.clone();
+        d1.extend_from_slice(&second[..second.len() / 2]);
+        raw.send_to(&d1, &addr).unwrap();
+        // Datagram 2: the rest of `second` (must NOT complete it), then a whole frame.
+        let mut d2 = second[second.len() / 2..].to_vec();
+        // In between, a whole frame from another peer.
+        out.send(&statustext("third")).await.unwrap();
+        d2.extend_from_slice(&second);
+        raw.send_to(&d2, &addr).unwrap();
+        let mut texts = Vec::new();
+        for _ in 0..3 {
+            texts.push(text_of(&link.recv().await.unwrap().message));
+        }
+        assert_eq!(texts, ["first", "third", "second"]);
+        // The two halves of the split frame, and nothing else, were skipped.
+        assert_eq!(link.skipped_bytes(), second.len() as u64);
+    })
+    .await;
+}
+
+/// The reply address of a `udpin` link follows the last datagram holding a valid
+/// frame, not a stranger's junk.
+#[tokio::test]
+async fn junk_from_a_stranger_does_not_redirect_udpin_replies() {
+    within(async {
+        let (link, addr) = udpin(Identity::companion(1), None).await;
+        let peer = udpout(&addr, Identity::autopilot(1), None).await;
+        peer.send(&encode::heartbeat()).await.unwrap();
+        link.recv().await.unwrap();
+        let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
+        stranger.send_to(&[0xFD, 0x09, 0x00], &addr).unwrap();
+        // A frame from the peer behind the junk: still answered to the peer.
+        peer.send(&statustext("after junk")).await.unwrap();
+        assert_eq!(text_of(&link.recv().await.unwrap().message), "after junk");
+        link.send(&statustext("reply")).await.unwrap();
+        assert_eq!(text_of(&peer.recv().await.unwrap().message), "reply");
+    })
+    .await;
+}

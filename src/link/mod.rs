@@ -28,6 +28,7 @@ pub mod replay;
 pub mod telemetry;
 pub mod tlog;
 pub mod transport;
+pub(crate) mod udp;
 pub mod watchdog;
 
 /// The MAVLink message set used on every link (the crate's `all` dialect).

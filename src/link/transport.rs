@@ -1,6 +1,11 @@
 //! A thin tokio wrapper over the mavlink crate's connections — the only code here that
 //! knows about sockets (STYLE.md "own the socket, bound every wait").
 //!
+//! - UDP (`udpin:` / `udpout:`) runs on a socket we own and parses each datagram on its
+//!   own ([`super::udp`]): junk in one datagram, even a stray frame start at its end,
+//!   never eats frames of the next; skipped bytes are counted ([`Link::skipped_bytes`]).
+//!   TCP and serial are byte streams and stay on the crate's connections.
+//!
 //! - Connection strings as the crate knows them: `udpin:HOST:PORT`, `udpout:HOST:PORT`,
 //!   `tcpin:HOST:PORT`, `tcpout:HOST:PORT`, `serial:PORT:BAUD`.
 //! - MAVLink 1 and 2 are both received (`set_allow_recv_any_version(true)`); we send
@@ -40,12 +45,12 @@ use std::time::Duration;
 use mavlink::error::{MessageReadError, MessageWriteError, ParserError};
 use mavlink::{
     AsyncConnectable, AsyncMavConnection, ConnectionAddress, MAVLinkMessageRaw,
-    MAVLinkV2MessageRaw, MavlinkVersion, Message, SigningConfig, SigningData, TcpConfig, UdpConfig,
-    UdpMode,
+    MAVLinkV2MessageRaw, MavlinkVersion, Message, SigningConfig, SigningData, TcpConfig,
 };
 use thiserror::Error;
 
 use super::encode::Identity;
+use super::udp::{Item, UdpConn};
 use super::{MavHeader, MavMessage};
 
 /// Default bound on one receive.
@@ -314,9 +319,17 @@ pub struct Sent {
     pub frame: Vec<u8>,
 }
 
-/// A MAVLink link over one of the crate's async connections.
+/// What a link runs on: our own per-datagram UDP endpoint, or one of the crate's
+/// stream connections (TCP, serial).
+enum Conn {
+    Udp(UdpConn),
+    Stream(mavlink::AsyncConnection<MavMessage>),
+}
+
+/// A MAVLink link: UDP on a socket we own (each datagram parsed on its own, see
+/// [`super::udp`]), TCP and serial over the crate's async connections (byte streams).
 pub struct Link {
-    conn: mavlink::AsyncConnection<MavMessage>,
+    conn: Conn,
     kind: TransportKind,
     options: LinkOptions,
     signing: Option<SigningData>,
@@ -354,6 +367,19 @@ impl Link {
             reason,
         };
         let kind = kind_of(address).ok_or_else(|| bad("unknown scheme".to_owned()))?;
+        if kind == TransportKind::Udp {
+            let (scheme, host_port) = address.split_once(':').unwrap_or((address, ""));
+            let conn = UdpConn::open(scheme == "udpin", host_port)
+                .await
+                .map_err(|source| match source.kind() {
+                    io::ErrorKind::InvalidInput => bad(source.to_string()),
+                    _ => LinkError::Connect {
+                        address: address.to_owned(),
+                        source,
+                    },
+                })?;
+            return Ok(Self::new(Conn::Udp(conn), kind, options));
+        }
         let parsed = ConnectionAddress::parse_address(address).map_err(|e| bad(e.to_string()))?;
         Self::open(address, kind, parsed, options).await
     }
@@ -369,20 +395,15 @@ impl Link {
         inbound: bool,
         options: LinkOptions,
     ) -> Result<Self, LinkError> {
-        let mode = if inbound {
-            UdpMode::Udpin
-        } else {
-            UdpMode::Udpout
-        };
         let label = socket
             .local_addr()
             .map(|a| format!("udp socket {a}"))
             .unwrap_or_else(|_| "udp socket".to_owned());
-        let config = UdpConfig::from_socket(socket, mode).map_err(|source| LinkError::Connect {
-            address: label.clone(),
+        let conn = UdpConn::from_std(socket, inbound).map_err(|source| LinkError::Connect {
+            address: label,
             source,
         })?;
-        Self::open(&label, TransportKind::Udp, config.into(), options).await
+        Ok(Self::new(Conn::Udp(conn), TransportKind::Udp, options))
     }
 
     /// A `tcpin` link on an already bound listener: waits (at most the connect
@@ -433,17 +454,49 @@ impl Link {
                 .as_ref()
                 .map(|k| k.config(options.signing_link_id)),
         );
+        Ok(Self::new(Conn::Stream(conn), kind, options))
+    }
+
+    fn new(conn: Conn, kind: TransportKind, options: LinkOptions) -> Self {
         let signing = options
             .signing
             .as_ref()
             .map(|k| SigningData::from_config(k.config(options.signing_link_id)));
-        Ok(Self {
+        Self {
             conn,
             kind,
             options,
             signing,
             sequence: AtomicU8::new(0),
-        })
+        }
+    }
+
+    /// Bytes of received UDP datagrams that were not part of a delivered frame (junk,
+    /// truncated frames, with signing unsigned or wrongly signed frames); always 0 on
+    /// TCP and serial, whose byte streams the crate resynchronises silently.
+    #[must_use]
+    pub fn skipped_bytes(&self) -> u64 {
+        match &self.conn {
+            Conn::Udp(u) => u.skipped_bytes(),
+            Conn::Stream(_) => 0,
+        }
+    }
+
+    async fn recv_raw(&self) -> Result<MAVLinkMessageRaw, LinkError> {
+        let io_err = |source| LinkError::Recv {
+            kind: self.kind,
+            source,
+        };
+        match &self.conn {
+            Conn::Udp(u) => match u.recv(self.signing.as_ref()).await.map_err(io_err)? {
+                Item::Frame(raw) => Ok(*raw),
+                Item::Bad(p) => Err(parse_error(0, &p)),
+            },
+            Conn::Stream(c) => c.recv_raw().await.map_err(|e| match e {
+                MessageReadError::Io(source) => io_err(source),
+                MessageReadError::Parse(p) => parse_error(0, &p),
+            }),
+        }
     }
 
     /// Transport kind.
@@ -465,18 +518,11 @@ impl Link {
     /// is consumed, call again), [`LinkError::Recv`] (see [`LinkError::class`]).
     pub async fn recv(&self) -> Result<Received, LinkError> {
         let timeout = self.options.recv_timeout;
-        let raw = tokio::time::timeout(timeout, self.conn.recv_raw())
+        let raw = tokio::time::timeout(timeout, self.recv_raw())
             .await
             .map_err(|_| LinkError::RecvTimeout {
                 timeout_ms: u64::try_from(timeout.as_millis()).unwrap_or(u64::MAX),
-            })?
-            .map_err(|e| match e {
-                MessageReadError::Io(source) => LinkError::Recv {
-                    kind: self.kind,
-                    source,
-                },
-                MessageReadError::Parse(p) => parse_error(0, &p),
-            })?;
+            })??;
         let header = MavHeader {
             system_id: raw.system_id(),
             component_id: raw.component_id(),
@@ -561,7 +607,17 @@ impl Link {
     }
 
     async fn send_frame(&self, raw: MAVLinkMessageRaw) -> Result<usize, LinkError> {
-        match self.conn.send_raw(&raw).await {
+        let sent = match &self.conn {
+            Conn::Udp(u) => {
+                let frame = match &raw {
+                    MAVLinkMessageRaw::V1(r) => r.raw_bytes(),
+                    MAVLinkMessageRaw::V2(r) => r.raw_bytes(),
+                };
+                u.send(frame).await.map_err(MessageWriteError::Io)
+            }
+            Conn::Stream(c) => c.send_raw(&raw).await,
+        };
+        match sent {
             Ok(0) => Err(LinkError::NothingSent),
             Ok(n) => Ok(n),
             Err(MessageWriteError::Io(source)) => Err(LinkError::Send {

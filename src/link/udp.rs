@@ -1,0 +1,237 @@
+//! MAVLink over UDP on a socket we own, one datagram at a time.
+//!
+//! Why not the crate's UDP connection: it feeds every datagram into one byte stream, so
+//! junk that ends in what looks like the start of a frame (a stray 0xFE / 0xFD and a
+//! length) swallows the datagrams after it until enough bytes arrived — one corrupt
+//! datagram can eat the next good frames. MAVLink-over-UDP peers send whole frames per
+//! datagram, so here each datagram is parsed on its own:
+//!
+//! - a datagram holds zero or more frames; bytes that are not part of a CRC-valid (and,
+//!   with signing, correctly signed) frame are skipped and counted
+//!   ([`UdpConn::skipped_bytes`]);
+//! - a partial frame at the end of a datagram is dropped, never carried into the next;
+//! - MAVLink 1 and 2 are both accepted (without signing); with a key only correctly
+//!   signed MAVLink 2 frames are (the crate's `read_any_raw_message_signed`);
+//! - `udpin` answers whoever sent the last datagram holding a valid frame (junk from a
+//!   stranger does not redirect our replies); before that a send writes nothing (`Ok(0)`);
+//! - `udpout` sends to its fixed peer.
+//!
+//! Receive timeouts and error sorting stay with [`super::transport::Link`].
+
+use std::collections::VecDeque;
+use std::io;
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use mavlink::error::{MessageReadError, ParserError};
+use mavlink::{MAVLinkMessageRaw, MavlinkReader, SigningData};
+
+use super::MavMessage;
+
+/// Largest UDP datagram we read (the IPv4 payload limit, rounded up).
+const DATAGRAM_MAX_BYTES: usize = 65_536;
+
+/// One item of a datagram, in wire order.
+pub(crate) enum Item {
+    /// A CRC-valid (and verified, when signing) raw frame.
+    Frame(Box<MAVLinkMessageRaw>),
+    /// The crate's reader rejected a frame.
+    Bad(ParserError),
+}
+
+/// A UDP endpoint parsing each datagram on its own.
+pub(crate) struct UdpConn {
+    socket: tokio::net::UdpSocket,
+    /// Where we send: fixed for `udpout`, the last valid sender for `udpin`.
+    peer: Mutex<Option<SocketAddr>>,
+    inbound: bool,
+    /// Frames of the last datagram not yet handed out.
+    pending: Mutex<VecDeque<Item>>,
+    skipped_bytes: AtomicU64,
+}
+
+fn raw_len(raw: &MAVLinkMessageRaw) -> usize {
+    match raw {
+        MAVLinkMessageRaw::V1(r) => r.raw_bytes().len(),
+        MAVLinkMessageRaw::V2(r) => r.raw_bytes().len(),
+    }
+}
+
+/// Split one datagram into its items; returns the number of bytes that were not part of
+/// a delivered frame.
+pub(crate) fn datagram_items(
+    bytes: &[u8],
+    signing: Option<&SigningData>,
+    out: &mut VecDeque<Item>,
+) -> usize {
+    let mut reader = MavlinkReader::new(bytes);
+    let mut framed = 0usize;
+    loop {
+        match reader.read_any_raw_message_signed::<MavMessage>(signing) {
+            Ok(raw) => {
+                framed += raw_len(&raw);
+                out.push_back(Item::Frame(Box::new(raw)));
+            }
+            Err(MessageReadError::Parse(e)) => out.push_back(Item::Bad(e)),
+            // End of the datagram; a truncated frame at its end is dropped here.
+            Err(MessageReadError::Io(_)) => return bytes.len().saturating_sub(framed),
+        }
+    }
+}
+
+fn lock_error() -> io::Error {
+    io::Error::other("udp link state lock poisoned")
+}
+
+impl UdpConn {
+    /// Bind for `udpin:HOST:PORT` (inbound) or an ephemeral local port for
+    /// `udpout:HOST:PORT` (`host_port` is the part after the scheme).
+    pub(crate) async fn open(inbound: bool, host_port: &str) -> io::Result<Self> {
+        let addr = host_port
+            .to_socket_addrs()?
+            .next()
+            .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidInput, "resolves to no address"))?;
+        if inbound {
+            let socket = tokio::net::UdpSocket::bind(addr).await?;
+            Ok(Self::new(socket, None, true))
+        } else {
+            let any: SocketAddr = if addr.is_ipv4() {
+                SocketAddr::from(([0, 0, 0, 0], 0))
+            } else {
+                SocketAddr::from(([0u16; 8], 0))
+            };
+            let socket = tokio::net::UdpSocket::bind(any).await?;
+            Ok(Self::new(socket, Some(addr), false))
+        }
+    }
+
+    /// Take over a bound std socket: inbound = `udpin`, else it must be connected to
+    /// its peer (`udpout`).
+    pub(crate) fn from_std(socket: std::net::UdpSocket, inbound: bool) -> io::Result<Self> {
+        let peer = if inbound {
+            None
+        } else {
+            Some(socket.peer_addr()?)
+        };
+        socket.set_nonblocking(true)?;
+        let socket = tokio::net::UdpSocket::from_std(socket)?;
+        Ok(Self::new(socket, peer, inbound))
+    }
+
+    fn new(socket: tokio::net::UdpSocket, peer: Option<SocketAddr>, inbound: bool) -> Self {
+        Self {
+            socket,
+            peer: Mutex::new(peer),
+            inbound,
+            pending: Mutex::new(VecDeque::new()),
+            skipped_bytes: AtomicU64::new(0),
+        }
+    }
+
+    /// Bytes of received datagrams that were not part of a delivered frame.
+    pub(crate) fn skipped_bytes(&self) -> u64 {
+        self.skipped_bytes.load(Ordering::Relaxed)
+    }
+
+    /// The next item: queued from the last datagram, else from the next datagram that
+    /// holds any. Not bounded in time (the caller bounds it); cancel-safe.
+    ///
+    /// # Errors
+    /// The socket's I/O error (e.g. ICMP port unreachable of an earlier send).
+    pub(crate) async fn recv(&self, signing: Option<&SigningData>) -> io::Result<Item> {
+        let mut buf = vec![0u8; DATAGRAM_MAX_BYTES];
+        loop {
+            if let Some(item) = self.pending.lock().map_err(|_| lock_error())?.pop_front() {
+                return Ok(item);
+            }
+            let (n, from) = self.socket.recv_from(&mut buf).await?;
+            let mut items = VecDeque::new();
+            let skipped = datagram_items(&buf[..n], signing, &mut items);
+            self.skipped_bytes.fetch_add(
+                u64::try_from(skipped).unwrap_or(u64::MAX),
+                Ordering::Relaxed,
+            );
+            if self.inbound && items.iter().any(|i| matches!(i, Item::Frame(_))) {
+                *self.peer.lock().map_err(|_| lock_error())? = Some(from);
+            }
+            self.pending.lock().map_err(|_| lock_error())?.extend(items);
+        }
+    }
+
+    /// Send one whole frame in one datagram; `Ok(0)` when no peer is known yet.
+    ///
+    /// # Errors
+    /// The socket's I/O error.
+    pub(crate) async fn send(&self, frame: &[u8]) -> io::Result<usize> {
+        let peer = *self.peer.lock().map_err(|_| lock_error())?;
+        match peer {
+            Some(peer) => self.socket.send_to(frame, peer).await,
+            None => Ok(0),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::MavHeader;
+    use crate::link::dialect;
+    use mavlink::{MavlinkVersion, SigningConfig};
+
+    fn heartbeat_frame(version: MavlinkVersion, mode: u32) -> Vec<u8> {
+        let hb = MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
+            custom_mode: mode,
+            mavtype: dialect::MavType::MAV_TYPE_QUADROTOR,
+            autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: dialect::MavModeFlag::empty(),
+            system_status: dialect::MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        });
+        let h = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        };
+        let mut v = Vec::new();
+        mavlink::write_versioned_msg(&mut v, version, h, &hb).unwrap();
+        v
+    }
+
+    fn frames(items: &VecDeque<Item>) -> usize {
+        items.iter().filter(|i| matches!(i, Item::Frame(_))).count()
+    }
+
+    #[test]
+    fn frames_and_junk_of_one_datagram_are_split_and_counted() {
+        let mut datagram = b"xx".to_vec();
+        datagram.extend(heartbeat_frame(MavlinkVersion::V2, 1));
+        datagram.extend(b"yyy");
+        datagram.extend(heartbeat_frame(MavlinkVersion::V1, 2));
+        let mut out = VecDeque::new();
+        assert_eq!(datagram_items(&datagram, None, &mut out), 5);
+        assert_eq!(frames(&out), 2);
+    }
+
+    #[test]
+    fn a_partial_frame_at_the_end_is_dropped_with_the_datagram() {
+        for magic in [0xFE, 0xFD] {
+            let mut out = VecDeque::new();
+            let junk = [0x01, 0x02, magic];
+            assert_eq!(datagram_items(&junk, None, &mut out), 3);
+            assert!(out.is_empty());
+            let good = heartbeat_frame(MavlinkVersion::V2, 3);
+            assert_eq!(datagram_items(&good, None, &mut out), 0);
+            assert_eq!(frames(&out), 1);
+        }
+    }
+
+    #[test]
+    fn with_a_key_unsigned_frames_are_skipped() {
+        let key = SigningData::from_config(SigningConfig::new([9; 32], 0, true, false));
+        let mut out = VecDeque::new();
+        let v2 = heartbeat_frame(MavlinkVersion::V2, 1);
+        assert_eq!(datagram_items(&v2, Some(&key), &mut out), v2.len());
+        assert!(out.is_empty());
+    }
+}
