@@ -2,7 +2,7 @@
 //! knows about sockets (STYLE.md "own the socket, bound every wait").
 //!
 //! - UDP (`udpin:` / `udpout:`) runs on a socket we own and parses each datagram on its
-//!   own ([`super::udp`]): junk in one datagram, even a stray frame start at its end,
+//!   own (`src/link/udp.rs`): junk in one datagram, even a stray frame start at its end,
 //!   never eats frames of the next; skipped bytes are counted ([`Link::skipped_bytes`]).
 //!   TCP and serial are byte streams and stay on the crate's connections.
 //!
@@ -327,7 +327,7 @@ enum Conn {
 }
 
 /// A MAVLink link: UDP on a socket we own (each datagram parsed on its own, see
-/// [`super::udp`]), TCP and serial over the crate's async connections (byte streams).
+/// `src/link/udp.rs`), TCP and serial over the crate's async connections (byte streams).
 pub struct Link {
     conn: Conn,
     kind: TransportKind,
