@@ -114,6 +114,40 @@ pub fn max4(v: &[f64]) -> f64 {
     best
 }
 
+/// `lp[i] = a[i] − shift` for all i (equal lengths); returns how many of the
+/// results are below `log_prune`. Four lanes, no branches, so it vectorises.
+fn grow_and_count(lp: &mut [f64], a: &[f64], shift: f64, log_prune: f64) -> usize {
+    let mut count = [0usize; 4];
+    let (lp4, lp_rest) = lp.as_chunks_mut::<4>();
+    let (a4, a_rest) = a.as_chunks::<4>();
+    for (l, v) in lp4.iter_mut().zip(a4) {
+        for ((lj, vj), cj) in l.iter_mut().zip(v).zip(count.iter_mut()) {
+            *lj = vj - shift;
+            *cj += usize::from(*lj < log_prune);
+        }
+    }
+    let mut total = count.iter().sum::<usize>();
+    for (l, v) in lp_rest.iter_mut().zip(a_rest) {
+        *l = v - shift;
+        total += usize::from(*l < log_prune);
+    }
+    total
+}
+
+/// The last index i with `v[i] == target` (0 when there is none): scans
+/// eight-wide blocks from the end with a branch-free test per block, then
+/// locates the hit inside the block.
+pub fn last_index_of(v: &[f64], target: f64) -> usize {
+    let (head, blocks) = v.as_rchunks::<8>();
+    for (k, b) in blocks.iter().enumerate().rev() {
+        if b.iter().fold(false, |hit, &a| hit | (a == target)) {
+            let j = b.iter().rposition(|&a| a == target).unwrap_or(0);
+            return head.len() + 8 * k + j;
+        }
+    }
+    head.iter().rposition(|&a| a == target).unwrap_or(0)
+}
+
 /// Model A: known observation variance σ², Gaussian prior N(μ0, σ0²) on the
 /// mean; predictive N(μ_n, σ² + σ_n²).
 ///
@@ -570,13 +604,11 @@ impl<M: ConjugateModel> Bocpd<M> {
         // Pass 3: growth probabilities (eq 19), the MAP (newest wins ties)
         // and what pruning would drop.
         let log_prune = self.log_prune;
-        for (lp, a) in log_prob.iter_mut().zip(scratch.iter()) {
-            *lp = a - shift;
-        }
+        // One pass: ln P(l_t = l + 1) = a_l − shift, counting the prunable.
+        let mut prunable = grow_and_count(log_prob, scratch, shift, log_prune);
         // The MAP is where a_l = max (the newest such run on ties).
-        let best_i = scratch.iter().rposition(|&a| a == max).unwrap_or(0);
+        let best_i = last_index_of(scratch, max);
         let best = log_prob.get(best_i).copied().unwrap_or(f64::NEG_INFINITY);
-        let mut prunable = log_prob.iter().filter(|&&v| v < log_prune).count();
         let mut lead = log_prob
             .iter()
             .position(|&v| v >= log_prune)
@@ -1045,6 +1077,26 @@ mod tests {
         }
         assert_eq!(max4(&[]), f64::NEG_INFINITY);
         assert_eq!(max4(&[1.0, f64::NAN, 3.0, -1.0, 2.0, 5.0]), 5.0);
+    }
+
+    #[test]
+    fn blocked_scans_equal_the_plain_ones() {
+        let mut r = rng::seeded(5);
+        for n in [0usize, 1, 3, 7, 8, 9, 16, 17, 31, 260] {
+            // Few distinct values, so ties are common.
+            let a: Vec<f64> = (0..n)
+                .map(|_| (rng::uniform(&mut r) * 4.0).floor())
+                .collect();
+            for target in [0.0, 1.0, 3.0, 9.0] {
+                let want = a.iter().rposition(|&v| v == target).unwrap_or(0);
+                assert_eq!(last_index_of(&a, target), want, "n {n} target {target}");
+            }
+            let mut lp = vec![0.0; n];
+            let count = grow_and_count(&mut lp, &a, 1.5, 0.0);
+            let want: Vec<f64> = a.iter().map(|v| v - 1.5).collect();
+            assert_eq!(lp, want);
+            assert_eq!(count, want.iter().filter(|&&v| v < 0.0).count());
+        }
     }
 
     #[test]
