@@ -91,6 +91,24 @@ pub trait ConjugateModel: Clone {
             self.update(s, x);
         }
     }
+    /// [`Self::joint_batch`] and, into `next` (same length), every run's
+    /// statistics after absorbing x, leaving `stats` as it was (so a step
+    /// that is refused changes nothing). Returns the max of `out`. Models
+    /// override it to do both in one pass; the results must equal the
+    /// default's.
+    fn joint_update_batch(
+        &self,
+        stats: &[Self::Stats],
+        lp: &[f64],
+        x: f64,
+        out: &mut [f64],
+        next: &mut [Self::Stats],
+    ) -> f64 {
+        let max = self.joint_batch(stats, lp, x, out);
+        next.copy_from_slice(stats);
+        self.update_batch(next, x);
+        max
+    }
 }
 
 /// The max of `v` (−∞ when empty; NaNs ignored), in four independent lanes
@@ -315,6 +333,38 @@ impl ConjugateModel for GaussianKnownVariance {
         max4(out)
     }
 
+    fn joint_update_batch(
+        &self,
+        stats: &[GaussianStats],
+        lp: &[f64],
+        x: f64,
+        out: &mut [f64],
+        next: &mut [GaussianStats],
+    ) -> f64 {
+        let Some((log_norm, inv_two_var, gain)) = self.rows(stats) else {
+            let max = self.joint_batch(stats, lp, x, out);
+            next.copy_from_slice(stats);
+            self.update_batch(next, x);
+            return max;
+        };
+        // The predictive and the update share d = x − μ_n.
+        let rows = log_norm
+            .iter()
+            .rev()
+            .zip(inv_two_var.iter().rev())
+            .zip(gain.iter().rev());
+        let runs = out.iter_mut().zip(lp).zip(stats).zip(next.iter_mut());
+        for ((((a, l), s), nx), ((ln, iv), g)) in runs.zip(rows) {
+            let d = x - s.mean;
+            *a = l + (ln - d * d * iv);
+            *nx = GaussianStats {
+                mean: s.mean + g * d,
+                n: s.n + 1,
+            };
+        }
+        max4(out)
+    }
+
     fn update_batch(&self, stats: &mut [GaussianStats], x: f64) {
         let gains = match self.rows(stats) {
             Some((_, _, g)) => g,
@@ -467,6 +517,9 @@ pub struct Bocpd<M: ConjugateModel> {
     /// ln P(l_t = t − begin[i] | x_1:t).
     log_prob: Vec<f64>,
     stats: Vec<M::Stats>,
+    /// Double buffer for `stats`: the fused pass writes the updated
+    /// statistics here; swapped in once the step is accepted.
+    stats_next: Vec<M::Stats>,
     /// Scratch: the joint a_l of the step being computed.
     scratch: Vec<f64>,
     /// Entries before `head` are dead (pruned as a prefix, the common case:
@@ -512,6 +565,7 @@ impl<M: ConjugateModel> Bocpd<M> {
             begin: Vec::new(),
             log_prob: Vec::new(),
             stats: Vec::new(),
+            stats_next: Vec::new(),
             scratch: Vec::new(),
             head: 0,
             map_index: 0,
@@ -576,11 +630,15 @@ impl<M: ConjugateModel> Bocpd<M> {
         }
         let model = &self.model;
         let log_prob = &mut self.log_prob[h..];
-        let stats = &mut self.stats[h..];
+        let prior = self.model.prior();
+        self.stats_next.resize(self.stats.len(), prior);
+        let stats = &self.stats[h..];
+        let next = &mut self.stats_next[h..];
         let scratch = &mut self.scratch[..n];
 
         // Pass 1: the joint a_l = ln P(l_{t−1} = l) + ln p(x | run l), and its max.
-        let max = model.joint_batch(stats, log_prob, x, scratch);
+        // The runs' updated statistics (eq 17) go to `next` in the same pass.
+        let max = model.joint_update_batch(stats, log_prob, x, scratch, next);
         // Pass 2: ln S = logsumexp a_l. Eight accumulators so the
         // exponentials pipeline (and vectorise).
         let mut acc = [0.0_f64; 8];
@@ -599,6 +657,8 @@ impl<M: ConjugateModel> Bocpd<M> {
             // nothing sensible to learn from x, keep the state as it is.
             return None;
         }
+        // Accepted: the runs' statistics now include x (eq 17).
+        std::mem::swap(&mut self.stats, &mut self.stats_next);
         let shift = max + sum.ln() - self.log_1mh;
 
         // Pass 3: growth probabilities (eq 19), the MAP (newest wins ties)
@@ -652,9 +712,6 @@ impl<M: ConjugateModel> Bocpd<M> {
             self.head = 0;
             map -= k;
         }
-        // Pass 4: the kept runs absorb x (eq 17).
-        let h = self.head;
-        self.model.update_batch(&mut self.stats[h..], x);
         self.t += 1;
         // The new run: probability H, the prior's statistics.
         self.begin.push(self.t);
@@ -730,6 +787,7 @@ impl<M: ConjugateModel> Detector for Bocpd<M> {
         self.begin.clear();
         self.log_prob.clear();
         self.stats.clear();
+        self.stats_next.clear();
         self.begin.push(0);
         self.log_prob.push(0.0);
         self.stats.push(self.model.prior());
@@ -1074,6 +1132,15 @@ mod tests {
                 m.update(s, x);
             }
             assert_eq!(batch, one);
+            // The fused pass: same joint, same max, `next` = updated, input untouched.
+            let before = stats.clone();
+            let mut fused_out = vec![0.0; stats.len()];
+            let mut next = vec![m.prior(); stats.len()];
+            let fused_max = m.joint_update_batch(&stats, &lp, x, &mut fused_out, &mut next);
+            assert_eq!(fused_out, want);
+            assert_eq!(fused_max, max);
+            assert_eq!(next, one);
+            assert_eq!(stats, before);
         }
         assert_eq!(max4(&[]), f64::NEG_INFINITY);
         assert_eq!(max4(&[1.0, f64::NAN, 3.0, -1.0, 2.0, 5.0]), 5.0);
