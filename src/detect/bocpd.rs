@@ -57,7 +57,7 @@
 //! Buffers are reused: after the support has reached its largest size, a step
 //! allocates nothing.
 
-use super::special::exp_nonpos;
+use super::fastmath::sum_exp_below;
 use super::{DetectError, Detector, Diagnostics, Sample, SkipReason, Verdict, check_param};
 use std::f64::consts::PI;
 
@@ -639,19 +639,8 @@ impl<M: ConjugateModel> Bocpd<M> {
         // Pass 1: the joint a_l = ln P(l_{t−1} = l) + ln p(x | run l), and its max.
         // The runs' updated statistics (eq 17) go to `next` in the same pass.
         let max = model.joint_update_batch(stats, log_prob, x, scratch, next);
-        // Pass 2: ln S = logsumexp a_l. Eight accumulators so the
-        // exponentials pipeline (and vectorise).
-        let mut acc = [0.0_f64; 8];
-        let mut chunks = scratch.chunks_exact(8);
-        for c in &mut chunks {
-            for (s, a) in acc.iter_mut().zip(c) {
-                *s += exp_nonpos(a - max);
-            }
-        }
-        let mut sum = acc.iter().sum::<f64>();
-        for a in chunks.remainder() {
-            sum += exp_nonpos(a - max);
-        }
+        // Pass 2: ln S = logsumexp a_l (the max term is e^0 = 1, so sum ≥ 1).
+        let sum = sum_exp_below(scratch, max);
         if !(max.is_finite() && sum.is_finite() && sum >= 1.0) {
             // Every hypothesis gives x zero density, or a NaN crept in:
             // nothing sensible to learn from x, keep the state as it is.

@@ -25,6 +25,7 @@
 //!   buffers; the others hold only scalars).
 
 pub mod bocpd;
+pub mod fastmath;
 pub mod lstm_ae;
 pub mod page_hinkley;
 pub mod special;
