@@ -57,7 +57,7 @@
 //! Buffers are reused: after the support has reached its largest size, a step
 //! allocates nothing.
 
-use super::special::exp_nonpos;
+use super::fastmath::sum_exp_below;
 use super::{DetectError, Detector, Diagnostics, Sample, SkipReason, Verdict, check_param};
 use std::f64::consts::PI;
 
@@ -91,6 +91,24 @@ pub trait ConjugateModel: Clone {
             self.update(s, x);
         }
     }
+    /// [`Self::joint_batch`] and, into `next` (same length), every run's
+    /// statistics after absorbing x, leaving `stats` as it was (so a step
+    /// that is refused changes nothing). Returns the max of `out`. Models
+    /// override it to do both in one pass; the results must equal the
+    /// default's.
+    fn joint_update_batch(
+        &self,
+        stats: &[Self::Stats],
+        lp: &[f64],
+        x: f64,
+        out: &mut [f64],
+        next: &mut [Self::Stats],
+    ) -> f64 {
+        let max = self.joint_batch(stats, lp, x, out);
+        next.copy_from_slice(stats);
+        self.update_batch(next, x);
+        max
+    }
 }
 
 /// The max of `v` (−∞ when empty; NaNs ignored), in four independent lanes
@@ -112,6 +130,40 @@ pub fn max4(v: &[f64]) -> f64 {
         }
     }
     best
+}
+
+/// `lp[i] = a[i] − shift` for all i (equal lengths); returns how many of the
+/// results are below `log_prune`. Four lanes, no branches, so it vectorises.
+fn grow_and_count(lp: &mut [f64], a: &[f64], shift: f64, log_prune: f64) -> usize {
+    let mut count = [0usize; 4];
+    let (lp4, lp_rest) = lp.as_chunks_mut::<4>();
+    let (a4, a_rest) = a.as_chunks::<4>();
+    for (l, v) in lp4.iter_mut().zip(a4) {
+        for ((lj, vj), cj) in l.iter_mut().zip(v).zip(count.iter_mut()) {
+            *lj = vj - shift;
+            *cj += usize::from(*lj < log_prune);
+        }
+    }
+    let mut total = count.iter().sum::<usize>();
+    for (l, v) in lp_rest.iter_mut().zip(a_rest) {
+        *l = v - shift;
+        total += usize::from(*l < log_prune);
+    }
+    total
+}
+
+/// The last index i with `v[i] == target` (0 when there is none): scans
+/// eight-wide blocks from the end with a branch-free test per block, then
+/// locates the hit inside the block.
+pub fn last_index_of(v: &[f64], target: f64) -> usize {
+    let (head, blocks) = v.as_rchunks::<8>();
+    for (k, b) in blocks.iter().enumerate().rev() {
+        if b.iter().fold(false, |hit, &a| hit | (a == target)) {
+            let j = b.iter().rposition(|&a| a == target).unwrap_or(0);
+            return head.len() + 8 * k + j;
+        }
+    }
+    head.iter().rposition(|&a| a == target).unwrap_or(0)
 }
 
 /// Model A: known observation variance σ², Gaussian prior N(μ0, σ0²) on the
@@ -281,6 +333,38 @@ impl ConjugateModel for GaussianKnownVariance {
         max4(out)
     }
 
+    fn joint_update_batch(
+        &self,
+        stats: &[GaussianStats],
+        lp: &[f64],
+        x: f64,
+        out: &mut [f64],
+        next: &mut [GaussianStats],
+    ) -> f64 {
+        let Some((log_norm, inv_two_var, gain)) = self.rows(stats) else {
+            let max = self.joint_batch(stats, lp, x, out);
+            next.copy_from_slice(stats);
+            self.update_batch(next, x);
+            return max;
+        };
+        // The predictive and the update share d = x − μ_n.
+        let rows = log_norm
+            .iter()
+            .rev()
+            .zip(inv_two_var.iter().rev())
+            .zip(gain.iter().rev());
+        let runs = out.iter_mut().zip(lp).zip(stats).zip(next.iter_mut());
+        for ((((a, l), s), nx), ((ln, iv), g)) in runs.zip(rows) {
+            let d = x - s.mean;
+            *a = l + (ln - d * d * iv);
+            *nx = GaussianStats {
+                mean: s.mean + g * d,
+                n: s.n + 1,
+            };
+        }
+        max4(out)
+    }
+
     fn update_batch(&self, stats: &mut [GaussianStats], x: f64) {
         let gains = match self.rows(stats) {
             Some((_, _, g)) => g,
@@ -433,6 +517,9 @@ pub struct Bocpd<M: ConjugateModel> {
     /// ln P(l_t = t − begin[i] | x_1:t).
     log_prob: Vec<f64>,
     stats: Vec<M::Stats>,
+    /// Double buffer for `stats`: the fused pass writes the updated
+    /// statistics here; swapped in once the step is accepted.
+    stats_next: Vec<M::Stats>,
     /// Scratch: the joint a_l of the step being computed.
     scratch: Vec<f64>,
     /// Entries before `head` are dead (pruned as a prefix, the common case:
@@ -478,6 +565,7 @@ impl<M: ConjugateModel> Bocpd<M> {
             begin: Vec::new(),
             log_prob: Vec::new(),
             stats: Vec::new(),
+            stats_next: Vec::new(),
             scratch: Vec::new(),
             head: 0,
             map_index: 0,
@@ -542,41 +630,34 @@ impl<M: ConjugateModel> Bocpd<M> {
         }
         let model = &self.model;
         let log_prob = &mut self.log_prob[h..];
-        let stats = &mut self.stats[h..];
+        let prior = self.model.prior();
+        self.stats_next.resize(self.stats.len(), prior);
+        let stats = &self.stats[h..];
+        let next = &mut self.stats_next[h..];
         let scratch = &mut self.scratch[..n];
 
         // Pass 1: the joint a_l = ln P(l_{t−1} = l) + ln p(x | run l), and its max.
-        let max = model.joint_batch(stats, log_prob, x, scratch);
-        // Pass 2: ln S = logsumexp a_l. Eight accumulators so the
-        // exponentials pipeline (and vectorise).
-        let mut acc = [0.0_f64; 8];
-        let mut chunks = scratch.chunks_exact(8);
-        for c in &mut chunks {
-            for (s, a) in acc.iter_mut().zip(c) {
-                *s += exp_nonpos(a - max);
-            }
-        }
-        let mut sum = acc.iter().sum::<f64>();
-        for a in chunks.remainder() {
-            sum += exp_nonpos(a - max);
-        }
+        // The runs' updated statistics (eq 17) go to `next` in the same pass.
+        let max = model.joint_update_batch(stats, log_prob, x, scratch, next);
+        // Pass 2: ln S = logsumexp a_l (the max term is e^0 = 1, so sum ≥ 1).
+        let sum = sum_exp_below(scratch, max);
         if !(max.is_finite() && sum.is_finite() && sum >= 1.0) {
             // Every hypothesis gives x zero density, or a NaN crept in:
             // nothing sensible to learn from x, keep the state as it is.
             return None;
         }
+        // Accepted: the runs' statistics now include x (eq 17).
+        std::mem::swap(&mut self.stats, &mut self.stats_next);
         let shift = max + sum.ln() - self.log_1mh;
 
         // Pass 3: growth probabilities (eq 19), the MAP (newest wins ties)
         // and what pruning would drop.
         let log_prune = self.log_prune;
-        for (lp, a) in log_prob.iter_mut().zip(scratch.iter()) {
-            *lp = a - shift;
-        }
+        // One pass: ln P(l_t = l + 1) = a_l − shift, counting the prunable.
+        let mut prunable = grow_and_count(log_prob, scratch, shift, log_prune);
         // The MAP is where a_l = max (the newest such run on ties).
-        let best_i = scratch.iter().rposition(|&a| a == max).unwrap_or(0);
+        let best_i = last_index_of(scratch, max);
         let best = log_prob.get(best_i).copied().unwrap_or(f64::NEG_INFINITY);
-        let mut prunable = log_prob.iter().filter(|&&v| v < log_prune).count();
         let mut lead = log_prob
             .iter()
             .position(|&v| v >= log_prune)
@@ -620,9 +701,6 @@ impl<M: ConjugateModel> Bocpd<M> {
             self.head = 0;
             map -= k;
         }
-        // Pass 4: the kept runs absorb x (eq 17).
-        let h = self.head;
-        self.model.update_batch(&mut self.stats[h..], x);
         self.t += 1;
         // The new run: probability H, the prior's statistics.
         self.begin.push(self.t);
@@ -698,6 +776,7 @@ impl<M: ConjugateModel> Detector for Bocpd<M> {
         self.begin.clear();
         self.log_prob.clear();
         self.stats.clear();
+        self.stats_next.clear();
         self.begin.push(0);
         self.log_prob.push(0.0);
         self.stats.push(self.model.prior());
@@ -1042,9 +1121,38 @@ mod tests {
                 m.update(s, x);
             }
             assert_eq!(batch, one);
+            // The fused pass: same joint, same max, `next` = updated, input untouched.
+            let before = stats.clone();
+            let mut fused_out = vec![0.0; stats.len()];
+            let mut next = vec![m.prior(); stats.len()];
+            let fused_max = m.joint_update_batch(&stats, &lp, x, &mut fused_out, &mut next);
+            assert_eq!(fused_out, want);
+            assert_eq!(fused_max, max);
+            assert_eq!(next, one);
+            assert_eq!(stats, before);
         }
         assert_eq!(max4(&[]), f64::NEG_INFINITY);
         assert_eq!(max4(&[1.0, f64::NAN, 3.0, -1.0, 2.0, 5.0]), 5.0);
+    }
+
+    #[test]
+    fn blocked_scans_equal_the_plain_ones() {
+        let mut r = rng::seeded(5);
+        for n in [0usize, 1, 3, 7, 8, 9, 16, 17, 31, 260] {
+            // Few distinct values, so ties are common.
+            let a: Vec<f64> = (0..n)
+                .map(|_| (rng::uniform(&mut r) * 4.0).floor())
+                .collect();
+            for target in [0.0, 1.0, 3.0, 9.0] {
+                let want = a.iter().rposition(|&v| v == target).unwrap_or(0);
+                assert_eq!(last_index_of(&a, target), want, "n {n} target {target}");
+            }
+            let mut lp = vec![0.0; n];
+            let count = grow_and_count(&mut lp, &a, 1.5, 0.0);
+            let want: Vec<f64> = a.iter().map(|v| v - 1.5).collect();
+            assert_eq!(lp, want);
+            assert_eq!(count, want.iter().filter(|&&v| v < 0.0).count());
+        }
     }
 
     #[test]
