@@ -14,9 +14,8 @@
 //! eps against `f64::exp`). The leading two coefficients are exactly 1, so
 //! e^0 = 1 exactly (BOCPD's sum of exps is ≥ 1 because of that).
 //!
-//! Degree 11 in total against the degree-13 Taylor series of
-//! [`super::special::exp_nonpos`]: 24 multiply/adds per value by Estrin's
-//! scheme instead of 29, same accuracy class. 2^k is assembled in the
+//! Degree 11 in total against the degree-13 Taylor series this replaced: 24
+//! multiply/adds per value by Estrin's scheme instead of 29, same accuracy class. 2^k is assembled in the
 //! exponent bits via the 1.5·2^52 rounding trick (no float→int conversion,
 //! which SSE2 cannot vectorise for 64-bit integers), so a loop over a slice
 //! autovectorises. Inputs below −708 are clamped to −708 (e^{−708} ≈ 3e−308

@@ -14,11 +14,6 @@
 //!   e^{−x} x^a / Γ(a) · 1/(x + 1 − a − 1·(1−a)/(x + 3 − a − …)) evaluated with
 //!   the modified Lentz method otherwise (Numerical Recipes §6.2; Abramowitz &
 //!   Stegun 6.5.29 and 6.5.31).
-//! - e^x for x ≤ 0 ([`exp_nonpos`], the inner loop of BOCPD's log-sum-exp):
-//!   Cody–Waite reduction x = k ln 2 + r with |r| ≤ ln 2 / 2 (ln 2 split in
-//!   the two fdlibm constants), e^r by its Taylor series to degree 13
-//!   (truncation below 5e-18 relative), 2^k assembled in the exponent bits.
-//!   Branch-free so the compiler can unroll and vectorise the loop.
 //! - The χ² quantile: χ²_k has CDF P(k/2, x/2), so the upper-tail quantile
 //!   x with Pr(χ²_k > x) = p solves Q(k/2, x/2) = p; solved by bracketing and
 //!   bisection (Q is strictly decreasing in x) to f64 resolution, then one
@@ -62,59 +57,6 @@ pub fn ln_gamma(x: f64) -> f64 {
     }
     let t = z + LANCZOS_G + 0.5;
     0.5 * (2.0 * PI).ln() + (z + 0.5) * t.ln() - t + sum.ln()
-}
-
-/// e^x for x ≤ 0, within a few ulp of `f64::exp`; inputs below −708 give
-/// e^{−708} ≈ 3e−308 instead of a subnormal or zero (BOCPD only sums these
-/// against a term equal to 1, so that is immaterial). Positive inputs are
-/// not supported (the result is wrong for x > 709).
-#[inline]
-pub fn exp_nonpos(x: f64) -> f64 {
-    // fdlibm's split of ln 2: ln2_hi has 32 trailing zero bits, so k·ln2_hi is exact.
-    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
-    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
-    // 1.5 · 2^52: adding it rounds to an integer held in the low mantissa bits.
-    const MAGIC: f64 = 6_755_399_441_055_744.0;
-    let x = x.max(-708.0);
-    let t = x * std::f64::consts::LOG2_E + MAGIC;
-    let k = t - MAGIC;
-    let r = (x - k * LN2_HI) - k * LN2_LO;
-    // Taylor coefficients c_n = 1/n!, summed by Estrin's scheme (pairs, then
-    // powers r², r⁴, r⁸) for a short dependency chain.
-    const C: [f64; 14] = [
-        1.0,
-        1.0,
-        0.5,
-        1.0 / 6.0,
-        1.0 / 24.0,
-        1.0 / 120.0,
-        1.0 / 720.0,
-        1.0 / 5_040.0,
-        1.0 / 40_320.0,
-        1.0 / 362_880.0,
-        1.0 / 3_628_800.0,
-        1.0 / 39_916_800.0,
-        1.0 / 479_001_600.0,
-        1.0 / 6_227_020_800.0,
-    ];
-    let r2 = r * r;
-    let r4 = r2 * r2;
-    let r8 = r4 * r4;
-    let p01 = C[0] + C[1] * r;
-    let p23 = C[2] + C[3] * r;
-    let p45 = C[4] + C[5] * r;
-    let p67 = C[6] + C[7] * r;
-    let p89 = C[8] + C[9] * r;
-    let p1011 = C[10] + C[11] * r;
-    let p1213 = C[12] + C[13] * r;
-    let p0_3 = p01 + r2 * p23;
-    let p4_7 = p45 + r2 * p67;
-    let p8_11 = p89 + r2 * p1011;
-    let p8_13 = p8_11 + r4 * p1213;
-    let p = (p0_3 + r4 * p4_7) + r8 * p8_13;
-    // The low 12 bits of t's bits hold k (two's complement); k + 1023 ∈ [2, 1023].
-    let scale = f64::from_bits(t.to_bits().wrapping_add(1023) << 52);
-    p * scale
 }
 
 const EPS: f64 = 1e-16;
@@ -286,30 +228,6 @@ mod tests {
             );
         }
         assert_eq!(ln_gamma(0.0), f64::INFINITY);
-    }
-
-    #[test]
-    fn exp_nonpos_matches_std() {
-        let mut worst = 0.0_f64;
-        let mut x = 0.0_f64;
-        while x > -707.0 {
-            worst = worst.max(rel(exp_nonpos(x), x.exp()));
-            x -= 0.013_7;
-        }
-        for &x in &[
-            0.0,
-            -1e-300,
-            -0.5 * std::f64::consts::LN_2,
-            -1.0,
-            -30.0,
-            -700.0,
-        ] {
-            worst = worst.max(rel(exp_nonpos(x), x.exp()));
-        }
-        assert!(worst < 1e-15, "worst relative error {worst:e}");
-        assert_eq!(exp_nonpos(0.0), 1.0);
-        assert!(exp_nonpos(-1e6) > 0.0 && exp_nonpos(-1e6) < 1e-300);
-        assert!(exp_nonpos(f64::NEG_INFINITY) < 1e-300);
     }
 
     #[test]
