@@ -10,10 +10,12 @@
 //! - [`detect`]: BOCPD (Algorithm 1), Page-Hinkley, signal thresholds, LSTM-AE.
 //! - [`link`]: the only code that touches MAVLink types.
 //! - [`plot`]: PNG figures (training curve, q distributions) with an embedded font.
+//! - [`config`]: the monitor's TOML config + flag overrides, validated (fails closed).
 //! - [`cli`]: the command line (the edge; `anyhow` lives only there).
 
 pub mod agent;
 pub mod cli;
+pub mod config;
 pub mod detect;
 pub mod link;
 pub mod nn;

@@ -1,0 +1,811 @@
+//! The monitor's configuration: a TOML file (`driftguard monitor --config FILE`) and the
+//! command-line flags that override it, checked into one validated [`MonitorConfig`].
+//!
+//! Contract (STYLE.md "config fails closed"):
+//! - every table is `deny_unknown_fields`: a misspelt key refuses to start;
+//! - absent means the documented default (the `DEFAULT_*` constants and
+//!   [`MonitorConfig::default`]); present but invalid means a one-line
+//!   [`ConfigError`] that names the key (`streams.gps_raw_int_hz: must be in (0, 50], found 0`);
+//! - flags ([`Overrides`]) replace the file's value of the same key before validation, so a
+//!   bad flag is reported under its key too;
+//! - validated values carry units in their names (`heartbeat_timeout_us`, `interval_us`).
+//!
+//! The file, every key optional:
+//!
+//! ```toml
+//! connect = "udpin:0.0.0.0:14550"   # udpin:/udpout:/tcpin:/tcpout:/serial:PORT:BAUD
+//! mode = "watch"                    # fly | watch
+//! response = "ekf-source,mode:rtl"  # alarm | ekf-source | mode:NAME, comma = escalation
+//! model_dir = "/opt/driftguard/model"  # absent: the shipped model
+//! record = "/var/log/driftguard/flight.tlog"
+//! signing_key = "/etc/driftguard/signing.key"
+//! target_system = 1                 # absent: the first autopilot heard
+//!
+//! [decision_log]
+//! path = "/var/log/driftguard/decisions.jsonl"
+//! level = "event"                   # event | tick
+//!
+//! [mission]
+//! goal_enu_m = [0.0, 180.0, 20.0]   # ENU metres about home; absent: the default scenario's
+//! obstacle_radius_m = 5.0           # protection radius around an ADS-B track
+//!
+//! [link]
+//! heartbeat_timeout_s = 3.0
+//! recv_timeout_ms = 200
+//!
+//! [streams]                         # Hz; 0 = do not request
+//! gps_raw_int_hz = 5.0
+//! global_position_int_hz = 5.0
+//! adsb_vehicle_hz = 5.0
+//! sim_state_hz = 5.0
+//! ekf_status_report_hz = 1.0
+//!
+//! [commands]
+//! ack_timeout_s = 1.0
+//! max_attempts = 3
+//!
+//! [detector]                        # absent: the tick's defaults (the paper's BOCPD)
+//! hazard = 0.004
+//! tau = 10
+//! warmup = 20
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use thiserror::Error;
+
+use crate::link::encode::CopterMode;
+
+/// Default connection: listen for the autopilot on UDP 14550 (MAVProxy's
+/// `--out udp:COMPANION:14550`, ArduPilot's companion port convention).
+pub const DEFAULT_CONNECT: &str = "udpin:0.0.0.0:14550";
+/// Default response policy: the paper's fallback, switch to the non-GNSS EKF source set
+/// (escalation chains such as `ekf-source,mode:rtl` are opt-in).
+pub const DEFAULT_RESPONSE: &str = "ekf-source";
+/// Default heartbeat timeout (s): three missed 1 Hz heartbeats, as a GCS declares link loss.
+pub const DEFAULT_HEARTBEAT_TIMEOUT_S: f64 = 3.0;
+/// Default bound on one receive (ms).
+pub const DEFAULT_RECV_TIMEOUT_MS: u64 = 200;
+/// Default GNSS stream rate (Hz): the tick rate, dt = 0.2 s (DESIGN.md §3).
+pub const DEFAULT_GPS_HZ: f64 = 5.0;
+/// Default EKF_STATUS_REPORT rate (Hz).
+pub const DEFAULT_EKF_STATUS_HZ: f64 = 1.0;
+/// Default protection radius around an ADS-B track (m): ADSB_VEHICLE carries no size;
+/// the default scenario's obstacle radius.
+pub const DEFAULT_OBSTACLE_RADIUS_M: f64 = 5.0;
+/// Default per-attempt ack timeout (s), MAVLink command protocol guidance.
+pub const DEFAULT_ACK_TIMEOUT_S: f64 = 1.0;
+/// Default transmissions per command (the first included).
+pub const DEFAULT_MAX_ATTEMPTS: u8 = 3;
+/// Highest stream rate accepted (Hz).
+pub const MAX_STREAM_HZ: f64 = 50.0;
+
+/// A configuration that cannot be used. Display is one line naming the key.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("config {path}: cannot read: {reason}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        reason: String,
+    },
+    /// The file is not valid TOML for this schema (unknown key, wrong type).
+    #[error("config {path}: {message}")]
+    Parse {
+        /// The file.
+        path: String,
+        /// The parser's message (names the key and line).
+        message: String,
+    },
+    /// A value is out of its range.
+    #[error("{key}: {reason}")]
+    Invalid {
+        /// The key (`streams.gps_raw_int_hz`).
+        key: &'static str,
+        /// What is wrong, with the value found.
+        reason: String,
+    },
+}
+
+fn invalid(key: &'static str, reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        key,
+        reason: reason.into(),
+    }
+}
+
+/// `mode`: who flies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The agent flies the vehicle in GUIDED with a velocity setpoint every tick.
+    Fly,
+    /// The autopilot flies; the critic scores the actor's proposed action.
+    Watch,
+}
+
+impl Mode {
+    /// Parse `fly` / `watch`.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming `mode`.
+    pub fn parse(s: &str) -> Result<Self, ConfigError> {
+        match s {
+            "fly" => Ok(Self::Fly),
+            "watch" => Ok(Self::Watch),
+            _ => Err(invalid(
+                "mode",
+                format!("must be fly or watch, found {s:?}"),
+            )),
+        }
+    }
+
+    /// `fly` / `watch`.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Fly => "fly",
+            Self::Watch => "watch",
+        }
+    }
+}
+
+/// `decision_log.level`: which ticks get a line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogLevel {
+    /// Only ticks with an event (alarm, response, link state change) and the events.
+    Event,
+    /// Every tick (debug).
+    Tick,
+}
+
+impl LogLevel {
+    /// Parse `event` / `tick` (`debug` is accepted for `tick`).
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming `decision_log.level`.
+    pub fn parse(s: &str) -> Result<Self, ConfigError> {
+        match s {
+            "event" => Ok(Self::Event),
+            "tick" | "debug" => Ok(Self::Tick),
+            _ => Err(invalid(
+                "decision_log.level",
+                format!("must be event or tick, found {s:?}"),
+            )),
+        }
+    }
+}
+
+/// One step of the response policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResponseStep {
+    /// Report only (STATUSTEXT, GNSS_INTEGRITY).
+    Alarm,
+    /// SET_EKF_SOURCE_SET 2 (and in fly mode navigate on the estimate).
+    EkfSource,
+    /// DO_SET_MODE to this ArduCopter mode.
+    Mode(CopterMode),
+}
+
+/// Parse a response policy: `alarm`, `ekf-source`, `mode:NAME` or a comma-separated
+/// chain of them (escalation order).
+///
+/// # Errors
+/// [`ConfigError::Invalid`] naming `response` with the offending step.
+pub fn parse_response(s: &str) -> Result<Vec<ResponseStep>, ConfigError> {
+    let mut steps = Vec::new();
+    for part in s.split(',') {
+        let part = part.trim();
+        let step = match part {
+            "alarm" => ResponseStep::Alarm,
+            "ekf-source" => ResponseStep::EkfSource,
+            _ => match part.strip_prefix("mode:") {
+                Some(name) => ResponseStep::Mode(CopterMode::from_name(name).ok_or_else(|| {
+                    invalid(
+                        "response",
+                        format!(
+                            "unknown mode {name:?} (known: {})",
+                            CopterMode::ALL.map(CopterMode::name).join(", ")
+                        ),
+                    )
+                })?),
+                None => {
+                    return Err(invalid(
+                        "response",
+                        format!(
+                            "unknown step {part:?} (want alarm, ekf-source, mode:NAME, comma-separated)"
+                        ),
+                    ));
+                }
+            },
+        };
+        steps.push(step);
+    }
+    Ok(steps)
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawConfig {
+    connect: Option<String>,
+    mode: Option<String>,
+    response: Option<String>,
+    model_dir: Option<PathBuf>,
+    record: Option<PathBuf>,
+    signing_key: Option<PathBuf>,
+    target_system: Option<i64>,
+    #[serde(default)]
+    decision_log: RawDecisionLog,
+    #[serde(default)]
+    mission: RawMission,
+    #[serde(default)]
+    link: RawLink,
+    #[serde(default)]
+    streams: RawStreams,
+    #[serde(default)]
+    commands: RawCommands,
+    #[serde(default)]
+    detector: RawDetector,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDecisionLog {
+    path: Option<PathBuf>,
+    level: Option<String>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMission {
+    goal_enu_m: Option<[f64; 3]>,
+    obstacle_radius_m: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLink {
+    heartbeat_timeout_s: Option<f64>,
+    recv_timeout_ms: Option<i64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStreams {
+    gps_raw_int_hz: Option<f64>,
+    global_position_int_hz: Option<f64>,
+    adsb_vehicle_hz: Option<f64>,
+    sim_state_hz: Option<f64>,
+    ekf_status_report_hz: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCommands {
+    ack_timeout_s: Option<f64>,
+    max_attempts: Option<i64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDetector {
+    hazard: Option<f64>,
+    tau: Option<i64>,
+    warmup: Option<i64>,
+}
+
+/// Command-line values that replace the file's (every `None` keeps the file's value).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Overrides {
+    /// `--connect`.
+    pub connect: Option<String>,
+    /// `--mode`.
+    pub mode: Option<String>,
+    /// `--response`.
+    pub response: Option<String>,
+    /// `--model`.
+    pub model_dir: Option<PathBuf>,
+    /// `--decision-log`.
+    pub decision_log: Option<PathBuf>,
+    /// `--log-level` of the decision log.
+    pub decision_log_level: Option<String>,
+    /// `--record`.
+    pub record: Option<PathBuf>,
+    /// `--signing-key`.
+    pub signing_key: Option<PathBuf>,
+    /// `--target-system`.
+    pub target_system: Option<u8>,
+    /// `--heartbeat-timeout`.
+    pub heartbeat_timeout_s: Option<f64>,
+}
+
+/// Requested stream intervals (µs); `None` = not requested.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StreamIntervals {
+    /// GPS_RAW_INT: the tick's clock.
+    pub gps_raw_int_us: Option<i32>,
+    /// GLOBAL_POSITION_INT: the autopilot's estimate.
+    pub global_position_int_us: Option<i32>,
+    /// ADSB_VEHICLE: traffic (the obstacle).
+    pub adsb_vehicle_us: Option<i32>,
+    /// SIM_STATE: ground truth (simulators; a real autopilot ignores or refuses it).
+    pub sim_state_us: Option<i32>,
+    /// EKF_STATUS_REPORT.
+    pub ekf_status_report_us: Option<i32>,
+}
+
+/// Detector overrides; `None` = the tick's default (the paper's configuration).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DetectorOverrides {
+    /// BOCPD constant hazard H ∈ (0, 1).
+    pub hazard: Option<f64>,
+    /// Alarm when the MAP run length l̂_t ≤ τ.
+    pub tau: Option<u64>,
+    /// Ticks before BOCPD may alarm.
+    pub warmup: Option<u64>,
+}
+
+/// The validated configuration of `driftguard monitor`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MonitorConfig {
+    /// Connection string.
+    pub connect: String,
+    /// Fly or watch.
+    pub mode: Mode,
+    /// The policy text as given (for logs).
+    pub response_text: String,
+    /// The response policy, escalation order.
+    pub response: Vec<ResponseStep>,
+    /// Model directory; `None` = the shipped model.
+    pub model_dir: Option<PathBuf>,
+    /// Decision log file; `None` = no decision log.
+    pub decision_log: Option<PathBuf>,
+    /// Decision log level.
+    pub decision_log_level: LogLevel,
+    /// Tlog recording of everything received and sent.
+    pub record: Option<PathBuf>,
+    /// Signing key file.
+    pub signing_key: Option<PathBuf>,
+    /// The vehicle's system id; `None` = the first autopilot heard.
+    pub target_system: Option<u8>,
+    /// Goal, ENU metres about home; `None` = the default scenario's goal.
+    pub goal_enu_m: Option<[f64; 3]>,
+    /// Protection radius around an ADS-B track (m).
+    pub obstacle_radius_m: f64,
+    /// No autopilot HEARTBEAT for this long = link lost (µs).
+    pub heartbeat_timeout_us: u64,
+    /// Bound on one receive (ms).
+    pub recv_timeout_ms: u64,
+    /// Stream requests.
+    pub streams: StreamIntervals,
+    /// Per-attempt ack timeout (µs).
+    pub ack_timeout_us: u64,
+    /// Transmissions per command.
+    pub max_attempts: u8,
+    /// Detector overrides.
+    pub detector: DetectorOverrides,
+}
+
+impl Default for MonitorConfig {
+    fn default() -> Self {
+        // The defaults are exactly what an empty file validates to.
+        validate(RawConfig::default()).unwrap_or_else(|_| unreachable_defaults())
+    }
+}
+
+/// The documented defaults written out (used only if validating the empty file failed,
+/// which a unit test rules out).
+fn unreachable_defaults() -> MonitorConfig {
+    MonitorConfig {
+        connect: DEFAULT_CONNECT.to_owned(),
+        mode: Mode::Watch,
+        response_text: DEFAULT_RESPONSE.to_owned(),
+        response: vec![ResponseStep::EkfSource],
+        model_dir: None,
+        decision_log: None,
+        decision_log_level: LogLevel::Event,
+        record: None,
+        signing_key: None,
+        target_system: None,
+        goal_enu_m: None,
+        obstacle_radius_m: DEFAULT_OBSTACLE_RADIUS_M,
+        heartbeat_timeout_us: 3_000_000,
+        recv_timeout_ms: DEFAULT_RECV_TIMEOUT_MS,
+        streams: StreamIntervals {
+            gps_raw_int_us: Some(200_000),
+            global_position_int_us: Some(200_000),
+            adsb_vehicle_us: Some(200_000),
+            sim_state_us: Some(200_000),
+            ekf_status_report_us: Some(1_000_000),
+        },
+        ack_timeout_us: 1_000_000,
+        max_attempts: DEFAULT_MAX_ATTEMPTS,
+        detector: DetectorOverrides::default(),
+    }
+}
+
+impl MonitorConfig {
+    /// Parse TOML text (`source` names it in errors) and apply `overrides`.
+    ///
+    /// # Errors
+    /// [`ConfigError::Parse`] for TOML/schema errors, [`ConfigError::Invalid`] for
+    /// out-of-range values.
+    pub fn from_toml(text: &str, source: &str, overrides: &Overrides) -> Result<Self, ConfigError> {
+        let raw: RawConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: source.to_owned(),
+            message: one_line(&e.to_string()),
+        })?;
+        validate(apply(raw, overrides))
+    }
+
+    /// Load `path` (if any) and apply `overrides`; no file = the defaults + overrides.
+    ///
+    /// # Errors
+    /// [`ConfigError::Io`] when the file cannot be read, else as [`Self::from_toml`].
+    pub fn load(path: Option<&Path>, overrides: &Overrides) -> Result<Self, ConfigError> {
+        match path {
+            None => validate(apply(RawConfig::default(), overrides)),
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| ConfigError::Io {
+                    path: p.display().to_string(),
+                    reason: e.to_string(),
+                })?;
+                Self::from_toml(&text, &p.display().to_string(), overrides)
+            }
+        }
+    }
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+fn apply(mut raw: RawConfig, o: &Overrides) -> RawConfig {
+    fn set<T: Clone>(slot: &mut Option<T>, v: &Option<T>) {
+        if let Some(v) = v {
+            *slot = Some(v.clone());
+        }
+    }
+    set(&mut raw.connect, &o.connect);
+    set(&mut raw.mode, &o.mode);
+    set(&mut raw.response, &o.response);
+    set(&mut raw.model_dir, &o.model_dir);
+    set(&mut raw.decision_log.path, &o.decision_log);
+    set(&mut raw.decision_log.level, &o.decision_log_level);
+    set(&mut raw.record, &o.record);
+    set(&mut raw.signing_key, &o.signing_key);
+    if let Some(id) = o.target_system {
+        raw.target_system = Some(i64::from(id));
+    }
+    set(&mut raw.link.heartbeat_timeout_s, &o.heartbeat_timeout_s);
+    raw
+}
+
+fn seconds_to_us(key: &'static str, s: f64, min_s: f64, max_s: f64) -> Result<u64, ConfigError> {
+    if !(min_s..=max_s).contains(&s) {
+        return Err(invalid(
+            key,
+            format!("must be in [{min_s}, {max_s}] s, found {s}"),
+        ));
+    }
+    // In range, so the product is finite, non-negative and below 2^53.
+    Ok((s * 1e6).round() as u64)
+}
+
+fn interval(
+    key: &'static str,
+    hz: Option<f64>,
+    default_hz: f64,
+) -> Result<Option<i32>, ConfigError> {
+    let hz = hz.unwrap_or(default_hz);
+    if !(0.0..=MAX_STREAM_HZ).contains(&hz) {
+        return Err(invalid(
+            key,
+            format!("must be in [0, {MAX_STREAM_HZ}] Hz (0 = not requested), found {hz}"),
+        ));
+    }
+    if hz == 0.0 {
+        return Ok(None);
+    }
+    // hz ≥ 1/2147 s would overflow i32 µs: refuse rates below 0.001 Hz.
+    if hz < 1e-3 {
+        return Err(invalid(key, format!("must be 0 or ≥ 0.001 Hz, found {hz}")));
+    }
+    Ok(Some((1e6 / hz).round() as i32))
+}
+
+fn validate(raw: RawConfig) -> Result<MonitorConfig, ConfigError> {
+    let connect = raw.connect.unwrap_or_else(|| DEFAULT_CONNECT.to_owned());
+    let scheme_ok = ["udpin:", "udpout:", "tcpin:", "tcpout:", "serial:"]
+        .iter()
+        .any(|p| connect.starts_with(p));
+    if !scheme_ok {
+        return Err(invalid(
+            "connect",
+            format!("want udpin:, udpout:, tcpin:, tcpout: or serial:PORT:BAUD, found {connect:?}"),
+        ));
+    }
+    let mode = match raw.mode.as_deref() {
+        None => Mode::Watch,
+        Some(s) => Mode::parse(s)?,
+    };
+    let response_text = raw.response.unwrap_or_else(|| DEFAULT_RESPONSE.to_owned());
+    let response = parse_response(&response_text)?;
+    let decision_log_level = match raw.decision_log.level.as_deref() {
+        None => LogLevel::Event,
+        Some(s) => LogLevel::parse(s)?,
+    };
+    let target_system =
+        match raw.target_system {
+            None => None,
+            Some(id) => Some(u8::try_from(id).ok().filter(|&id| id != 0).ok_or_else(|| {
+                invalid("target_system", format!("must be in [1, 255], found {id}"))
+            })?),
+        };
+    if let Some(g) = raw.mission.goal_enu_m
+        && !g.iter().all(|v| v.is_finite() && v.abs() <= 100_000.0)
+    {
+        return Err(invalid(
+            "mission.goal_enu_m",
+            format!("must be finite and within 100 km of home, found {g:?}"),
+        ));
+    }
+    let obstacle_radius_m = raw
+        .mission
+        .obstacle_radius_m
+        .unwrap_or(DEFAULT_OBSTACLE_RADIUS_M);
+    if !obstacle_radius_m.is_finite() || obstacle_radius_m <= 0.0 || obstacle_radius_m > 10_000.0 {
+        return Err(invalid(
+            "mission.obstacle_radius_m",
+            format!("must be in (0, 10000] m, found {obstacle_radius_m}"),
+        ));
+    }
+    let heartbeat_timeout_us = seconds_to_us(
+        "link.heartbeat_timeout_s",
+        raw.link
+            .heartbeat_timeout_s
+            .unwrap_or(DEFAULT_HEARTBEAT_TIMEOUT_S),
+        0.1,
+        600.0,
+    )?;
+    let recv_timeout_ms = match raw.link.recv_timeout_ms {
+        None => DEFAULT_RECV_TIMEOUT_MS,
+        Some(ms) => u64::try_from(ms)
+            .ok()
+            .filter(|ms| (1..=60_000).contains(ms))
+            .ok_or_else(|| {
+                invalid(
+                    "link.recv_timeout_ms",
+                    format!("must be in [1, 60000] ms, found {ms}"),
+                )
+            })?,
+    };
+    let s = &raw.streams;
+    let streams = StreamIntervals {
+        gps_raw_int_us: interval("streams.gps_raw_int_hz", s.gps_raw_int_hz, DEFAULT_GPS_HZ)?,
+        global_position_int_us: interval(
+            "streams.global_position_int_hz",
+            s.global_position_int_hz,
+            DEFAULT_GPS_HZ,
+        )?,
+        adsb_vehicle_us: interval("streams.adsb_vehicle_hz", s.adsb_vehicle_hz, DEFAULT_GPS_HZ)?,
+        sim_state_us: interval("streams.sim_state_hz", s.sim_state_hz, DEFAULT_GPS_HZ)?,
+        ekf_status_report_us: interval(
+            "streams.ekf_status_report_hz",
+            s.ekf_status_report_hz,
+            DEFAULT_EKF_STATUS_HZ,
+        )?,
+    };
+    if streams.gps_raw_int_us.is_none() {
+        return Err(invalid(
+            "streams.gps_raw_int_hz",
+            "must be > 0: each GNSS fix is a tick",
+        ));
+    }
+    let ack_timeout_us = seconds_to_us(
+        "commands.ack_timeout_s",
+        raw.commands.ack_timeout_s.unwrap_or(DEFAULT_ACK_TIMEOUT_S),
+        0.01,
+        60.0,
+    )?;
+    let max_attempts = match raw.commands.max_attempts {
+        None => DEFAULT_MAX_ATTEMPTS,
+        Some(n) => u8::try_from(n)
+            .ok()
+            .filter(|n| (1..=10).contains(n))
+            .ok_or_else(|| {
+                invalid(
+                    "commands.max_attempts",
+                    format!("must be in [1, 10], found {n}"),
+                )
+            })?,
+    };
+    let d = &raw.detector;
+    if let Some(h) = d.hazard
+        && !(h.is_finite() && h > 0.0 && h < 1.0)
+    {
+        return Err(invalid(
+            "detector.hazard",
+            format!("must be in (0, 1), found {h}"),
+        ));
+    }
+    let count = |key: &'static str, v: Option<i64>| -> Result<Option<u64>, ConfigError> {
+        v.map(|n| {
+            u64::try_from(n)
+                .ok()
+                .filter(|&n| n <= 1_000_000)
+                .ok_or_else(|| invalid(key, format!("must be in [0, 1000000] ticks, found {n}")))
+        })
+        .transpose()
+    };
+    let detector = DetectorOverrides {
+        hazard: d.hazard,
+        tau: count("detector.tau", d.tau)?,
+        warmup: count("detector.warmup", d.warmup)?,
+    };
+    Ok(MonitorConfig {
+        connect,
+        mode,
+        response_text,
+        response,
+        model_dir: raw.model_dir,
+        decision_log: raw.decision_log.path,
+        decision_log_level,
+        record: raw.record,
+        signing_key: raw.signing_key,
+        target_system,
+        goal_enu_m: raw.mission.goal_enu_m,
+        obstacle_radius_m,
+        heartbeat_timeout_us,
+        recv_timeout_ms,
+        streams,
+        ack_timeout_us,
+        max_attempts,
+        detector,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn load(text: &str) -> Result<MonitorConfig, ConfigError> {
+        MonitorConfig::from_toml(text, "test.toml", &Overrides::default())
+    }
+
+    fn key_of(e: &ConfigError) -> &'static str {
+        match e {
+            ConfigError::Invalid { key, .. } => key,
+            other => panic!("not an Invalid error: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn empty_file_gives_the_documented_defaults() {
+        let c = load("").unwrap();
+        assert_eq!(c, unreachable_defaults());
+        assert_eq!(MonitorConfig::default(), c);
+        assert_eq!(c.streams.gps_raw_int_us, Some(200_000));
+        assert_eq!(c.heartbeat_timeout_us, 3_000_000);
+    }
+
+    #[test]
+    fn full_file_parses() {
+        let c = load(
+            r#"
+connect = "udpout:127.0.0.1:14551"
+mode = "fly"
+response = "ekf-source, mode:rtl"
+target_system = 7
+[decision_log]
+path = "d.jsonl"
+level = "tick"
+[mission]
+goal_enu_m = [1.0, 2.0, 3.0]
+obstacle_radius_m = 8.0
+[link]
+heartbeat_timeout_s = 1.5
+[streams]
+sim_state_hz = 0
+[commands]
+max_attempts = 5
+[detector]
+hazard = 0.01
+tau = 4
+"#,
+        )
+        .unwrap();
+        assert_eq!(c.mode, Mode::Fly);
+        assert_eq!(
+            c.response,
+            vec![ResponseStep::EkfSource, ResponseStep::Mode(CopterMode::Rtl)]
+        );
+        assert_eq!(c.target_system, Some(7));
+        assert_eq!(c.decision_log_level, LogLevel::Tick);
+        assert_eq!(c.heartbeat_timeout_us, 1_500_000);
+        assert_eq!(c.streams.sim_state_us, None);
+        assert_eq!(c.max_attempts, 5);
+        assert_eq!(c.detector.tau, Some(4));
+        assert_eq!(c.detector.warmup, None);
+    }
+
+    #[test]
+    fn unknown_keys_refuse_to_start() {
+        let e = load("conect = \"udpin:0.0.0.0:1\"").unwrap_err();
+        assert!(matches!(e, ConfigError::Parse { .. }));
+        let e = load("[streams]\ngps_hz = 5").unwrap_err();
+        assert!(matches!(e, ConfigError::Parse { .. }));
+        assert!(!e.to_string().contains('\n'));
+    }
+
+    #[test]
+    fn invalid_values_name_their_key() {
+        let cases = [
+            ("mode = \"drive\"", "mode"),
+            ("response = \"mode:warp\"", "response"),
+            ("response = \"ekf\"", "response"),
+            ("connect = \"http://x\"", "connect"),
+            ("target_system = 0", "target_system"),
+            ("target_system = 300", "target_system"),
+            ("[streams]\ngps_raw_int_hz = 0", "streams.gps_raw_int_hz"),
+            (
+                "[streams]\nadsb_vehicle_hz = 100",
+                "streams.adsb_vehicle_hz",
+            ),
+            (
+                "[link]\nheartbeat_timeout_s = -1",
+                "link.heartbeat_timeout_s",
+            ),
+            ("[link]\nrecv_timeout_ms = 0", "link.recv_timeout_ms"),
+            (
+                "[mission]\nobstacle_radius_m = 0",
+                "mission.obstacle_radius_m",
+            ),
+            ("[mission]\ngoal_enu_m = [1e9, 0, 0]", "mission.goal_enu_m"),
+            ("[commands]\nmax_attempts = 0", "commands.max_attempts"),
+            ("[detector]\nhazard = 1.0", "detector.hazard"),
+            ("[detector]\ntau = -1", "detector.tau"),
+            ("[decision_log]\nlevel = \"all\"", "decision_log.level"),
+        ];
+        for (text, key) in cases {
+            let e = load(text).unwrap_err();
+            assert_eq!(key_of(&e), key, "{text}");
+            assert!(e.to_string().starts_with(key), "{e}");
+        }
+    }
+
+    #[test]
+    fn flags_override_the_file_and_are_validated_too() {
+        let o = Overrides {
+            mode: Some("fly".to_owned()),
+            response: Some("alarm".to_owned()),
+            target_system: Some(3),
+            ..Overrides::default()
+        };
+        let c = MonitorConfig::from_toml("mode = \"watch\"\nresponse = \"ekf-source\"", "t", &o)
+            .unwrap();
+        assert_eq!(c.mode, Mode::Fly);
+        assert_eq!(c.response, vec![ResponseStep::Alarm]);
+        assert_eq!(c.target_system, Some(3));
+        let bad = Overrides {
+            heartbeat_timeout_s: Some(0.0),
+            ..Overrides::default()
+        };
+        let e = MonitorConfig::load(None, &bad).unwrap_err();
+        assert_eq!(key_of(&e), "link.heartbeat_timeout_s");
+    }
+
+    #[test]
+    fn missing_file_is_one_io_error() {
+        let e = MonitorConfig::load(
+            Some(Path::new("/nonexistent/x.toml")),
+            &Overrides::default(),
+        )
+        .unwrap_err();
+        assert!(matches!(e, ConfigError::Io { .. }));
+    }
+}
