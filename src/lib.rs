@@ -18,6 +18,7 @@ pub mod cli;
 pub mod config;
 pub mod detect;
 pub mod link;
+pub mod monitor;
 pub mod nn;
 pub mod plot;
 pub mod train;

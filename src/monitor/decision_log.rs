@@ -1,0 +1,275 @@
+//! The decision log: JSON lines for machines (eval, tests, analysts), flushed as each
+//! line is written so a crash loses at most the line being written.
+//!
+//! Two kinds of line, both one JSON object with a stable field order:
+//! - the tick's decision (written by the tick as a string, passed through verbatim):
+//!   every tick at [`LogLevel::Tick`], only ticks that carry an event (first alarm,
+//!   response action) at [`LogLevel::Event`] (the default);
+//! - the daemon's own [`Event`]s (`{"event":"link_lost","t_us":…,…}`), always.
+//!
+//! Determinism (STYLE.md habit 8): every field is a function of the records of the
+//! session (their times included), never of the wall clock at write time, so replaying
+//! a `--record` tlog writes the same bytes ([`crate::cli::replay`]).
+
+use std::io::{self, Write};
+
+use serde::Serialize;
+use thiserror::Error;
+
+use crate::config::LogLevel;
+
+/// Writing the decision log failed.
+#[derive(Debug, Error)]
+pub enum DecisionLogError {
+    /// The file cannot be created.
+    #[error("decision log {path}: cannot create: {source}")]
+    Create {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        #[source]
+        source: io::Error,
+    },
+    /// Writing or flushing failed.
+    #[error("decision log: write failed: {0}")]
+    Write(#[from] io::Error),
+    /// An event could not be serialised (not expected: plain data).
+    #[error("decision log: cannot serialise an event: {0}")]
+    Serialize(String),
+}
+
+/// A daemon event (the tick's decisions are the other kind of line).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Event {
+    /// The session's configuration (first line; no time: a replay writes it too).
+    Started {
+        /// `fly` / `watch`.
+        mode: String,
+        /// Response policy as configured.
+        response: String,
+        /// Model description.
+        model: String,
+    },
+    /// The first autopilot heartbeat of the target system.
+    Connected {
+        /// Record time (µs).
+        t_us: u64,
+        /// The vehicle's system id (ours too).
+        system_id: u8,
+    },
+    /// No heartbeat for the timeout: detectors paused (not reset).
+    LinkLost {
+        /// Record time (µs).
+        t_us: u64,
+        /// Time since the last heartbeat (µs).
+        silent_us: u64,
+    },
+    /// A heartbeat after a loss.
+    LinkRecovered {
+        /// Record time (µs).
+        t_us: u64,
+        /// Gap between the heartbeats (µs).
+        outage_us: u64,
+    },
+    /// A COMMAND_LONG transmission (first or resend).
+    CommandSent {
+        /// Record time (µs).
+        t_us: u64,
+        /// `SET_EKF_SOURCE_SET(2)`, …
+        command: String,
+        /// COMMAND_LONG.confirmation (0 first).
+        confirmation: u8,
+    },
+    /// A command could not be submitted (same command already in flight, …).
+    CommandRefused {
+        /// Record time (µs).
+        t_us: u64,
+        /// The command.
+        command: String,
+        /// Why.
+        reason: String,
+    },
+    /// A command finished.
+    CommandOutcome {
+        /// Record time (µs).
+        t_us: u64,
+        /// The command.
+        command: String,
+        /// `accepted`, `denied`, `failed`, `unsupported`, `timed_out`.
+        outcome: String,
+        /// Transmissions made.
+        attempts: u8,
+        /// First transmission (µs).
+        first_sent_us: u64,
+    },
+    /// The session ended (at its last record).
+    Shutdown {
+        /// Time of the last record (µs).
+        t_us: u64,
+        /// Commands still waiting for their ack (abandoned).
+        in_flight: Vec<String>,
+        /// Ticks run.
+        ticks: u64,
+    },
+}
+
+impl Event {
+    /// The event as one JSON line (no newline).
+    ///
+    /// # Errors
+    /// [`DecisionLogError::Serialize`] (not expected for these plain types).
+    pub fn to_line(&self) -> Result<String, DecisionLogError> {
+        serde_json::to_string(self).map_err(|e| DecisionLogError::Serialize(e.to_string()))
+    }
+}
+
+/// The JSON-lines writer.
+pub struct DecisionLog {
+    out: Option<Box<dyn Write + Send>>,
+    level: LogLevel,
+    lines: u64,
+}
+
+impl std::fmt::Debug for DecisionLog {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DecisionLog")
+            .field("enabled", &self.out.is_some())
+            .field("level", &self.level)
+            .field("lines", &self.lines)
+            .finish()
+    }
+}
+
+impl DecisionLog {
+    /// A log that writes nothing (no `--decision-log`).
+    #[must_use]
+    pub fn disabled() -> Self {
+        Self {
+            out: None,
+            level: LogLevel::Event,
+            lines: 0,
+        }
+    }
+
+    /// A log into `out` at `level`.
+    #[must_use]
+    pub fn new(out: Box<dyn Write + Send>, level: LogLevel) -> Self {
+        Self {
+            out: Some(out),
+            level,
+            lines: 0,
+        }
+    }
+
+    /// Create (truncate) `path`.
+    ///
+    /// # Errors
+    /// [`DecisionLogError::Create`] naming the path.
+    pub fn create(path: &std::path::Path, level: LogLevel) -> Result<Self, DecisionLogError> {
+        let file = std::fs::File::create(path).map_err(|source| DecisionLogError::Create {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Ok(Self::new(Box::new(io::BufWriter::new(file)), level))
+    }
+
+    /// The level.
+    #[must_use]
+    pub fn level(&self) -> LogLevel {
+        self.level
+    }
+
+    /// Lines written.
+    #[must_use]
+    pub fn lines(&self) -> u64 {
+        self.lines
+    }
+
+    /// A tick's decision line: written at [`LogLevel::Tick`], or when `is_event`.
+    ///
+    /// # Errors
+    /// [`DecisionLogError::Write`].
+    pub fn decision(&mut self, line: &str, is_event: bool) -> Result<(), DecisionLogError> {
+        if is_event || self.level == LogLevel::Tick {
+            self.write_line(line)?;
+        }
+        Ok(())
+    }
+
+    /// A daemon event (always written).
+    ///
+    /// # Errors
+    /// [`DecisionLogError::Write`] / [`DecisionLogError::Serialize`].
+    pub fn event(&mut self, event: &Event) -> Result<(), DecisionLogError> {
+        let line = event.to_line()?;
+        self.write_line(&line)
+    }
+
+    fn write_line(&mut self, line: &str) -> Result<(), DecisionLogError> {
+        let Some(out) = self.out.as_mut() else {
+            return Ok(());
+        };
+        // One record per line: a newline inside would split it.
+        let line = line.trim_end_matches('\n');
+        if line.contains('\n') {
+            out.write_all(line.replace('\n', " ").as_bytes())?;
+        } else {
+            out.write_all(line.as_bytes())?;
+        }
+        out.write_all(b"\n")?;
+        out.flush()?;
+        self.lines += 1;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::{Arc, Mutex};
+
+    #[derive(Clone, Default)]
+    struct Shared(Arc<Mutex<Vec<u8>>>);
+    impl Write for Shared {
+        fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn event_level_keeps_events_and_event_ticks_only() {
+        let buf = Shared::default();
+        let mut log = DecisionLog::new(Box::new(buf.clone()), LogLevel::Event);
+        log.decision("{\"t\":1}", false).unwrap();
+        log.decision("{\"t\":2}", true).unwrap();
+        log.event(&Event::LinkLost {
+            t_us: 5,
+            silent_us: 3,
+        })
+        .unwrap();
+        let text = String::from_utf8(buf.0.lock().unwrap().clone()).unwrap();
+        assert_eq!(
+            text,
+            "{\"t\":2}\n{\"event\":\"link_lost\",\"t_us\":5,\"silent_us\":3}\n"
+        );
+        assert_eq!(log.lines(), 2);
+    }
+
+    #[test]
+    fn tick_level_keeps_every_tick_and_lines_stay_single() {
+        let buf = Shared::default();
+        let mut log = DecisionLog::new(Box::new(buf.clone()), LogLevel::Tick);
+        log.decision("{\"t\":1}", false).unwrap();
+        log.decision("{\"a\":\n1}\n", false).unwrap();
+        let text = String::from_utf8(buf.0.lock().unwrap().clone()).unwrap();
+        assert_eq!(text, "{\"t\":1}\n{\"a\": 1}\n");
+        let mut off = DecisionLog::disabled();
+        off.decision("x", true).unwrap();
+        assert_eq!(off.lines(), 0);
+    }
+}

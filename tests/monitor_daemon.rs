@@ -1,0 +1,804 @@
+//! The daemon's shell and core against a scripted autopilot over loopback UDP
+//! (`127.0.0.1:0`), with a scripted brain standing in for the tick: identity, stream
+//! requests, the command protocol (ack, resend with confirmation+1, escalation), link
+//! loss and recovery, junk / unknown-enum / other-system / out-of-range / MAVLink 1
+//! frames, signing, and the record → replay byte-identity of the decision log.
+//! Every wait has a deadline; nothing sleeps: the peer acts on what it receives.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::future::Future;
+use std::io::{self, Write};
+use std::net::UdpSocket;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use driftguard::config::{LogLevel, Mode, MonitorConfig};
+use driftguard::link::command::{CommandConfig, Completion, Outcome};
+use driftguard::link::encode::{self, Command, CopterMode, Identity, Severity, SpoofingState};
+use driftguard::link::telemetry::{TargetSystem, Telemetry};
+use driftguard::link::tlog::{TlogReader, TlogWriter};
+use driftguard::link::transport::{Link, LinkOptions, SigningKey};
+use driftguard::link::{MavHeader, MavMessage, dialect};
+use driftguard::monitor::daemon::{
+    self, Brain, BrainOutput, Core, CoreConfig, Recorder, RunSummary, StopReason,
+};
+use driftguard::monitor::decision_log::DecisionLog;
+use driftguard::monitor::watchdog::LinkState;
+
+const DEADLINE: Duration = Duration::from_secs(30);
+
+async fn within<T>(f: impl Future<Output = T>) -> T {
+    tokio::time::timeout(DEADLINE, f)
+        .await
+        .expect("test deadline")
+}
+
+#[derive(Clone, Default)]
+struct Shared(Arc<Mutex<Vec<u8>>>);
+impl Write for Shared {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        Ok(())
+    }
+}
+impl Shared {
+    fn bytes(&self) -> Vec<u8> {
+        self.0.lock().unwrap().clone()
+    }
+    fn text(&self) -> String {
+        String::from_utf8(self.bytes()).unwrap()
+    }
+}
+
+/// Alarms at the `alarm_at`-th fix and runs the response chain; one JSON line per tick.
+#[derive(Debug, Clone)]
+struct Scripted {
+    alarm_at: u64,
+    chain: Vec<Command>,
+    step: usize,
+    ticks: u64,
+    alarmed: bool,
+    link: Vec<LinkState>,
+    outcomes: Vec<Outcome>,
+}
+
+impl Scripted {
+    fn new(alarm_at: u64, chain: Vec<Command>) -> Self {
+        Self {
+            alarm_at,
+            chain,
+            step: 0,
+            ticks: 0,
+            alarmed: false,
+            link: Vec::new(),
+            outcomes: Vec::new(),
+        }
+    }
+}
+
+impl Brain for Scripted {
+    fn describe(&self) -> String {
+        "scripted".to_owned()
+    }
+    fn on_telemetry(&mut self, now_us: u64, t: &Telemetry, out: &mut BrainOutput) {
+        let Telemetry::GpsRaw(fix) = t else { return };
+        self.ticks += 1;
+        let first = self.ticks == self.alarm_at;
+        self.alarmed |= first;
+        out.decision_line = Some(format!(
+            "{{\"t_us\":{now_us},\"tick\":{},\"lat\":{},\"alarm\":{}}}",
+            self.ticks, fix.lat_deg, self.alarmed
+        ));
+        out.is_event = first;
+        out.setpoint_ned_m_s = Some([1.0, 0.0, 0.0]);
+        out.values.push(("q", -1.5));
+        if first {
+            out.texts
+                .push((Severity::Critical, "driftguard: GNSS spoofing alarm".into()));
+            if let Some(c) = self.chain.first() {
+                out.commands.push(*c);
+            }
+        }
+    }
+    fn on_command_outcome(&mut self, _now_us: u64, c: &Completion, out: &mut BrainOutput) {
+        self.outcomes.push(c.outcome);
+        if c.outcome.needs_escalation() {
+            self.step += 1;
+            if let Some(next) = self.chain.get(self.step) {
+                out.commands.push(*next);
+            }
+        }
+    }
+    fn on_link_state(&mut self, _now_us: u64, state: LinkState) {
+        self.link.push(state);
+    }
+    fn spoofing_state(&self) -> SpoofingState {
+        if self.alarmed {
+            SpoofingState::Detected
+        } else {
+            SpoofingState::NotSpoofed
+        }
+    }
+    fn ticks(&self) -> u64 {
+        self.ticks
+    }
+}
+
+fn core_config(ack_timeout_us: u64, heartbeat_timeout_us: u64) -> CoreConfig {
+    let defaults = MonitorConfig::default();
+    CoreConfig {
+        mode: Mode::Fly,
+        target: TargetSystem::FirstAutopilot,
+        heartbeat_timeout_us,
+        streams: defaults.streams,
+        commands: CommandConfig {
+            ack_timeout_us,
+            max_attempts: 3,
+            in_progress_timeout_us: 10_000_000,
+        },
+        response_text: "ekf-source,mode:rtl".to_owned(),
+    }
+}
+
+fn opts(identity: Identity, key: Option<&SigningKey>) -> LinkOptions {
+    LinkOptions {
+        recv_timeout: Duration::from_millis(200),
+        signing: key.cloned(),
+        ..LinkOptions::new(identity)
+    }
+}
+
+/// The monitor's udpin link on an ephemeral port, and the autopilot's udpout link to it.
+async fn links(
+    key_monitor: Option<&SigningKey>,
+    key_peer: Option<&SigningKey>,
+) -> (Link, Link, std::net::SocketAddr) {
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr = socket.local_addr().unwrap();
+    // The monitor's identity is set per send from the vehicle's id; this one is unused.
+    let monitor = Link::from_udp_socket(socket, true, opts(Identity::companion(0), key_monitor))
+        .await
+        .unwrap();
+    let peer = Link::connect(
+        &format!("udpout:{addr}"),
+        LinkOptions {
+            recv_timeout: Duration::from_secs(5),
+            ..opts(Identity::autopilot(1), key_peer)
+        },
+    )
+    .await
+    .unwrap();
+    (monitor, peer, addr)
+}
+
+fn autopilot_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
+        custom_mode: 4,
+        mavtype: dialect::MavType::MAV_TYPE_QUADROTOR,
+        autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+        base_mode: dialect::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+            | dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        system_status: dialect::MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
+fn gps(i: u64, lat_deg: f64) -> MavMessage {
+    MavMessage::GPS_RAW_INT(dialect::GPS_RAW_INT_DATA {
+        time_usec: 1_000_000 + i * 200_000,
+        lat: (lat_deg * 1e7) as i32,
+        lon: (8.5 * 1e7) as i32,
+        alt: 500_000,
+        eph: 80,
+        epv: 120,
+        vel: 500,
+        cog: 9000,
+        fix_type: dialect::GpsFixType::GPS_FIX_TYPE_3D_FIX,
+        satellites_visible: 10,
+        ..Default::default()
+    })
+}
+
+fn ack(command: dialect::MavCmd, result: dialect::MavResult) -> MavMessage {
+    MavMessage::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
+        command,
+        result,
+        progress: 0,
+        result_param2: 0,
+        target_system: 1,
+        target_component: 191,
+    })
+}
+
+fn text_of(m: &MavMessage) -> Option<String> {
+    match m {
+        MavMessage::STATUSTEXT(s) => Some(s.text.to_str().unwrap().to_owned()),
+        _ => None,
+    }
+}
+
+/// What the scripted autopilot saw.
+#[derive(Debug, Default)]
+struct Seen {
+    frames: Vec<(MavHeader, MavMessage)>,
+    /// Frames already matched by an [`until`] (each frame satisfies one wait).
+    used: Vec<bool>,
+}
+
+impl Seen {
+    fn texts(&self) -> Vec<String> {
+        self.frames.iter().filter_map(|(_, m)| text_of(m)).collect()
+    }
+    fn commands(&self) -> Vec<(dialect::MavCmd, u8, f32)> {
+        self.frames
+            .iter()
+            .filter_map(|(_, m)| match m {
+                MavMessage::COMMAND_LONG(c) => Some((c.command, c.confirmation, c.param1)),
+                _ => None,
+            })
+            .collect()
+    }
+}
+
+/// Run the monitor's shell over `monitor` while `peer_script` runs; stop the shell
+/// when the script ends.
+async fn session<B: Brain, F: Future<Output = Seen>>(
+    monitor: Link,
+    core: &mut Core<B>,
+    recorder: Option<Recorder>,
+    peer_script: F,
+) -> (RunSummary, Seen) {
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let shell = daemon::run(Arc::new(monitor), core, recorder, async {
+        let _ = stop_rx.await;
+    });
+    let script = async {
+        let seen = peer_script.await;
+        let _ = stop_tx.send(());
+        seen
+    };
+    let (summary, seen) = within(async { tokio::join!(shell, script) }).await;
+    (summary.unwrap(), seen)
+}
+
+fn scripted_core(
+    brain: Scripted,
+    cfg: CoreConfig,
+    log: &Shared,
+    level: LogLevel,
+) -> Core<Scripted> {
+    Core::new(cfg, brain, DecisionLog::new(Box::new(log.clone()), level)).unwrap()
+}
+
+/// Receive until `pred` holds for a frame (acking every COMMAND_LONG per `answer`).
+async fn until(
+    peer: &Link,
+    seen: &mut Seen,
+    answer: &mut impl FnMut(&dialect::COMMAND_LONG_DATA) -> Option<dialect::MavResult>,
+    mut pred: impl FnMut(&MavMessage) -> bool,
+) {
+    // Frames received while waiting for something else count too.
+    if let Some(j) = (0..seen.frames.len()).find(|&j| !seen.used[j] && pred(&seen.frames[j].1)) {
+        seen.used[j] = true;
+        return;
+    }
+    loop {
+        let rx = peer
+            .recv()
+            .await
+            .expect("monitor frame within the receive timeout");
+        if matches!(rx.message, MavMessage::HEARTBEAT(_)) {
+            // A live autopilot: a heartbeat for each of the companion's (1 Hz).
+            peer.send(&autopilot_heartbeat()).await.unwrap();
+        }
+        if let MavMessage::COMMAND_LONG(c) = &rx.message
+            && let Some(result) = answer(c)
+        {
+            peer.send(&ack(c.command, result)).await.unwrap();
+        }
+        if std::env::var_os("DEBUG_PEER").is_some() {
+            eprintln!("peer got {:?}", rx.message);
+        }
+        let hit = pred(&rx.message);
+        seen.frames.push((rx.header, rx.message));
+        seen.used.push(hit);
+        if hit {
+            return;
+        }
+    }
+}
+
+fn accept_all(_: &dialect::COMMAND_LONG_DATA) -> Option<dialect::MavResult> {
+    Some(dialect::MavResult::MAV_RESULT_ACCEPTED)
+}
+
+/// Heartbeat, then `n` fixes, each sent after the previous tick's NAMED_VALUE_FLOAT.
+async fn fly_fixes(
+    peer: &Link,
+    seen: &mut Seen,
+    answer: &mut impl FnMut(&dialect::COMMAND_LONG_DATA) -> Option<dialect::MavResult>,
+    from: u64,
+    n: u64,
+) {
+    for i in from..from + n {
+        peer.send(&gps(i, 47.0 + i as f64 * 1e-6)).await.unwrap();
+        until(peer, seen, answer, |m| {
+            matches!(m, MavMessage::NAMED_VALUE_FLOAT(_))
+        })
+        .await;
+    }
+}
+
+#[tokio::test]
+async fn identity_streams_alarm_and_acknowledged_response() {
+    let (monitor, peer, _) = links(None, None).await;
+    let log = Shared::default();
+    let mut core = scripted_core(
+        Scripted::new(3, vec![Command::SetEkfSourceSet { set: 2 }]),
+        core_config(1_000_000, 3_000_000),
+        &log,
+        LogLevel::Event,
+    );
+    let script = async {
+        let mut seen = Seen::default();
+        peer.send(&autopilot_heartbeat()).await.unwrap();
+        // The stream requests come one per MAV_CMD in flight, each after the last ack.
+        until(&peer, &mut seen, &mut accept_all, |m| {
+            matches!(m, MavMessage::COMMAND_LONG(c) if c.command == dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE)
+        })
+        .await;
+        fly_fixes(&peer, &mut seen, &mut accept_all, 0, 5).await;
+        until(&peer, &mut seen, &mut accept_all, |m| {
+            text_of(m).is_some_and(|t| t.contains("SET_EKF_SOURCE_SET(2) accepted"))
+        })
+        .await;
+        // GNSS_INTEGRITY at 1 Hz reports the detection.
+        until(&peer, &mut seen, &mut accept_all, |m| {
+            matches!(m, MavMessage::GNSS_INTEGRITY(g) if g.spoofing_state == dialect::GpsSpoofingState::GPS_SPOOFING_STATE_DETECTED)
+        })
+        .await;
+        seen
+    };
+    let (summary, seen) = session(monitor, &mut core, None, script).await;
+    assert_eq!(summary.stop, StopReason::Shutdown);
+
+    // Identity: the vehicle's system id, component 191, an onboard controller.
+    let (h, _) = seen
+        .frames
+        .iter()
+        .find(|(_, m)| matches!(m, MavMessage::HEARTBEAT(_)))
+        .expect("a companion heartbeat");
+    assert_eq!((h.system_id, h.component_id), (1, 191));
+    for (h, m) in &seen.frames {
+        assert_eq!((h.system_id, h.component_id), (1, 191), "{m:?}");
+        if let MavMessage::HEARTBEAT(hb) = m {
+            assert_eq!(hb.mavtype, dialect::MavType::MAV_TYPE_ONBOARD_CONTROLLER);
+            assert_eq!(hb.autopilot, dialect::MavAutopilot::MAV_AUTOPILOT_INVALID);
+            assert_eq!(hb.base_mode.bits(), 0, "never claims ARMED");
+        }
+    }
+    let cmds = seen.commands();
+    let intervals: Vec<(f32, f32)> = seen
+        .frames
+        .iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::COMMAND_LONG(c)
+                if c.command == dialect::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL =>
+            {
+                Some((c.param1, c.param2))
+            }
+            _ => None,
+        })
+        .collect();
+    assert!(
+        intervals.contains(&(24.0, 200_000.0)),
+        "GPS_RAW_INT at 5 Hz: {intervals:?}"
+    );
+    assert!(
+        intervals.contains(&(246.0, 200_000.0)),
+        "ADSB_VEHICLE: {intervals:?}"
+    );
+    assert!(cmds.contains(&(dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE, 0, 242.0)));
+    let ekf: Vec<_> = cmds
+        .iter()
+        .filter(|c| c.0 == dialect::MavCmd::MAV_CMD_SET_EKF_SOURCE_SET)
+        .collect();
+    assert_eq!(
+        ekf,
+        [&(dialect::MavCmd::MAV_CMD_SET_EKF_SOURCE_SET, 0, 2.0)],
+        "sent once"
+    );
+    let texts = seen.texts();
+    assert!(
+        texts.iter().any(|t| t == "driftguard: GNSS spoofing alarm"),
+        "{texts:?}"
+    );
+    // A setpoint every tick (fly mode), addressed to the autopilot.
+    let setpoints = seen
+        .frames
+        .iter()
+        .filter(|(_, m)| matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(s) if s.target_system == 1 && s.target_component == 1))
+        .count();
+    assert_eq!(setpoints, 5);
+
+    assert_eq!(core.brain().ticks, 5);
+    assert_eq!(core.brain().outcomes, [Outcome::Accepted]);
+    let text = log.text();
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(
+        lines[0].starts_with("{\"event\":\"started\",\"mode\":\"fly\""),
+        "{}",
+        lines[0]
+    );
+    assert!(
+        lines[1].starts_with("{\"event\":\"connected\""),
+        "{}",
+        lines[1]
+    );
+    // At the event level only the alarm tick is logged among the decisions.
+    let decisions: Vec<&&str> = lines
+        .iter()
+        .filter(|l| l.starts_with("{\"t_us\""))
+        .collect();
+    assert_eq!(decisions.len(), 1, "{text}");
+    assert!(decisions[0].contains("\"tick\":3"));
+    assert!(
+        text.contains("\"event\":\"command_outcome\"") && text.contains("\"outcome\":\"accepted\"")
+    );
+    assert!(
+        lines.last().unwrap().starts_with("{\"event\":\"shutdown\""),
+        "{text}"
+    );
+}
+
+#[tokio::test]
+async fn silence_is_resent_with_confirmation_then_escalated() {
+    let (monitor, peer, _) = links(None, None).await;
+    let log = Shared::default();
+    let mut core = scripted_core(
+        Scripted::new(
+            1,
+            vec![
+                Command::SetEkfSourceSet { set: 2 },
+                Command::SetMode(CopterMode::Rtl),
+            ],
+        ),
+        core_config(50_000, 60_000_000),
+        &log,
+        LogLevel::Event,
+    );
+    // Stream requests are accepted; the EKF source command is ignored; RTL is accepted.
+    let mut answer = |c: &dialect::COMMAND_LONG_DATA| match c.command {
+        dialect::MavCmd::MAV_CMD_SET_EKF_SOURCE_SET => None,
+        _ => Some(dialect::MavResult::MAV_RESULT_ACCEPTED),
+    };
+    let script = async {
+        let mut seen = Seen::default();
+        peer.send(&autopilot_heartbeat()).await.unwrap();
+        until(&peer, &mut seen, &mut answer, |m| {
+            matches!(m, MavMessage::COMMAND_LONG(c) if c.command == dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE)
+        })
+        .await;
+        peer.send(&gps(0, 47.0)).await.unwrap();
+        // Keep the link busy (each frame advances the monitor's clock-driven protocol)
+        // until the escalation arrives.
+        loop {
+            let rx = peer.recv().await.unwrap();
+            if let MavMessage::COMMAND_LONG(c) = &rx.message
+                && let Some(r) = answer(c)
+            {
+                peer.send(&ack(c.command, r)).await.unwrap();
+            }
+            let done =
+                text_of(&rx.message).is_some_and(|t| t.contains("DO_SET_MODE(RTL) accepted"));
+            seen.frames.push((rx.header, rx.message));
+            seen.used.push(done);
+            if done {
+                break;
+            }
+            peer.send(&autopilot_heartbeat()).await.unwrap();
+        }
+        seen
+    };
+    let (_, seen) = session(monitor, &mut core, None, script).await;
+    let ekf: Vec<u8> = seen
+        .commands()
+        .iter()
+        .filter(|c| c.0 == dialect::MavCmd::MAV_CMD_SET_EKF_SOURCE_SET)
+        .map(|c| c.1)
+        .collect();
+    assert_eq!(
+        ekf,
+        [0, 1, 2],
+        "resent with confirmation incremented, bounded"
+    );
+    let modes: Vec<_> = seen
+        .commands()
+        .into_iter()
+        .filter(|c| c.0 == dialect::MavCmd::MAV_CMD_DO_SET_MODE)
+        .collect();
+    assert_eq!(modes.len(), 1);
+    assert!(
+        seen.texts()
+            .iter()
+            .any(|t| t == "driftguard: SET_EKF_SOURCE_SET(2) timed_out")
+    );
+    assert_eq!(
+        core.brain().outcomes,
+        [Outcome::TimedOut, Outcome::Accepted]
+    );
+    assert!(
+        log.text()
+            .contains("\"outcome\":\"timed_out\",\"attempts\":3")
+    );
+}
+
+#[tokio::test]
+async fn link_lost_pauses_ticks_and_recovers_on_the_next_heartbeat() {
+    let (monitor, peer, _) = links(None, None).await;
+    let log = Shared::default();
+    let mut core = scripted_core(
+        Scripted::new(1_000, vec![]),
+        core_config(1_000_000, 150_000),
+        &log,
+        LogLevel::Tick,
+    );
+    let script = async {
+        let mut seen = Seen::default();
+        peer.send(&autopilot_heartbeat()).await.unwrap();
+        until(&peer, &mut seen, &mut accept_all, |m| {
+            matches!(m, MavMessage::COMMAND_LONG(c) if c.command == dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE)
+        })
+        .await;
+        peer.send(&autopilot_heartbeat()).await.unwrap();
+        fly_fixes(&peer, &mut seen, &mut accept_all, 0, 2).await;
+        // Heartbeats stop; fixes keep coming (a GCS-side heartbeat would not count either).
+        let mut i = 2;
+        let gcs = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        };
+        loop {
+            peer.send(&gps(i, 47.1)).await.unwrap();
+            peer.send_as(gcs, &autopilot_heartbeat()).await.unwrap();
+            i += 1;
+            // Wait for the tick's reply or the loss report, whichever comes.
+            let rx = peer.recv().await.unwrap();
+            let lost = text_of(&rx.message).is_some_and(|t| t.contains("link lost"));
+            seen.frames.push((rx.header, rx.message));
+            seen.used.push(true); // replies to fixes before the loss: not for later waits
+            if lost {
+                break;
+            }
+        }
+        peer.send(&gps(i, 47.2)).await.unwrap();
+        peer.send(&autopilot_heartbeat()).await.unwrap();
+        until(&peer, &mut seen, &mut accept_all, |m| {
+            text_of(m).is_some_and(|t| t.contains("link recovered"))
+        })
+        .await;
+        // Streams are requested again after a recovery.
+        until(&peer, &mut seen, &mut accept_all, |m| {
+            matches!(m, MavMessage::COMMAND_LONG(c) if c.command == dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE)
+        })
+        .await;
+        fly_fixes(&peer, &mut seen, &mut accept_all, i + 1, 1).await;
+        seen
+    };
+    let (_, _seen) = session(monitor, &mut core, None, script).await;
+    let b = core.brain();
+    assert_eq!(
+        b.link,
+        [LinkState::Connected, LinkState::Lost, LinkState::Connected]
+    );
+    assert!(core.stats().fixes_while_lost >= 1, "{:?}", core.stats());
+    let text = log.text();
+    let lost = text.find("\"event\":\"link_lost\"").unwrap();
+    let recovered = text.find("\"event\":\"link_recovered\"").unwrap();
+    assert!(lost < recovered);
+    // Ticks while lost are not run: no decision line between the two events.
+    assert!(!text[lost..recovered].contains("\"tick\""), "{text}");
+    assert!(text[recovered..].contains("\"tick\""));
+}
+
+#[tokio::test]
+async fn junk_unknown_enums_other_systems_bad_values_and_mavlink1_are_survived() {
+    let (monitor, peer, monitor_addr) = links(None, None).await;
+    let raw = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let log = Shared::default();
+    let mut core = scripted_core(
+        Scripted::new(1_000, vec![]),
+        core_config(1_000_000, 3_000_000),
+        &log,
+        LogLevel::Tick,
+    );
+    let script = async {
+        let mut seen = Seen::default();
+        peer.send(&autopilot_heartbeat()).await.unwrap();
+        until(&peer, &mut seen, &mut accept_all, |m| {
+            matches!(m, MavMessage::COMMAND_LONG(c) if c.command == dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE)
+        })
+        .await;
+        // Garbage, then a CRC-valid HEARTBEAT whose MAV_TYPE is an unknown enum value.
+        raw.send_to(&[0x00, 0xFD, 0x13, 0x37, 0xFF, 0xFE, 0x01], monitor_addr)
+            .unwrap();
+        raw.send_to(&unknown_enum_heartbeat(), monitor_addr)
+            .unwrap();
+        // Another vehicle on the same link; an out-of-range fix; a MAVLink 1 fix.
+        let other = MavHeader {
+            system_id: 2,
+            component_id: 1,
+            sequence: 0,
+        };
+        peer.send_as(other, &gps(50, 10.0)).await.unwrap();
+        peer.send(&gps(51, 95.0)).await.unwrap();
+        let me = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        };
+        peer.send_v1_as(me, &gps(52, 47.5)).await.unwrap();
+        until(&peer, &mut seen, &mut accept_all, |m| {
+            matches!(m, MavMessage::NAMED_VALUE_FLOAT(_))
+        })
+        .await;
+        fly_fixes(&peer, &mut seen, &mut accept_all, 53, 1).await;
+        seen
+    };
+    let (summary, _) = session(monitor, &mut core, None, script).await;
+    assert_eq!(
+        core.brain().ticks,
+        2,
+        "only the V1 fix and the last fix are ticks"
+    );
+    assert!(summary.shell.invalid_enum >= 1, "{:?}", summary.shell);
+    let stats = core.stats();
+    assert_eq!(stats.other_system, 1, "{stats:?}");
+    assert_eq!(stats.rejected, 1, "{stats:?}");
+    assert!(
+        log.text().contains("\"lat\":47.5"),
+        "the MAVLink 1 fix ticked"
+    );
+}
+
+fn unknown_enum_heartbeat() -> Vec<u8> {
+    let header = MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 9,
+    };
+    let mut frame = encode::frame_bytes(
+        header,
+        driftguard::link::MavlinkVersion::V2,
+        &autopilot_heartbeat(),
+    )
+    .unwrap();
+    // MAVLink 2 header is 10 bytes; HEARTBEAT payload: custom_mode u32, then MAV_TYPE.
+    frame[10 + 4] = 200; // MAV_TYPE 200: not in the enum
+    let crc_at = frame.len() - 2;
+    let crc = mavlink::calculate_crc(&frame[1..crc_at], 50); // HEARTBEAT CRC_EXTRA
+    frame[crc_at..].copy_from_slice(&crc.to_le_bytes());
+    frame
+}
+
+#[tokio::test]
+async fn signing_accepts_the_right_key_and_drops_the_rest() {
+    let key = SigningKey::from_secret([7; 32]);
+    let wrong = SigningKey::from_secret([8; 32]);
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr = socket.local_addr().unwrap();
+    let monitor = Link::from_udp_socket(socket, true, opts(Identity::companion(0), Some(&key)))
+        .await
+        .unwrap();
+    let connect = |k: Option<SigningKey>| {
+        let addr = addr.to_string();
+        async move {
+            Link::connect(
+                &format!("udpout:{addr}"),
+                LinkOptions {
+                    recv_timeout: Duration::from_secs(5),
+                    ..opts(Identity::autopilot(1), k.as_ref())
+                },
+            )
+            .await
+            .unwrap()
+        }
+    };
+    let unsigned = connect(None).await;
+    let forged = connect(Some(wrong)).await;
+    let good = connect(Some(key.clone())).await;
+    let log = Shared::default();
+    let mut core = scripted_core(
+        Scripted::new(1_000, vec![]),
+        core_config(1_000_000, 3_000_000),
+        &log,
+        LogLevel::Tick,
+    );
+    let script = async {
+        let mut seen = Seen::default();
+        // Unsigned and wrongly signed traffic first: dropped, so nothing connects.
+        unsigned.send(&gps(0, 10.0)).await.unwrap();
+        unsigned.send(&autopilot_heartbeat()).await.unwrap();
+        forged.send(&autopilot_heartbeat()).await.unwrap();
+        forged.send(&gps(1, 11.0)).await.unwrap();
+        good.send(&autopilot_heartbeat()).await.unwrap();
+        until(&good, &mut seen, &mut accept_all, |m| {
+            matches!(m, MavMessage::COMMAND_LONG(c) if c.command == dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE)
+        })
+        .await;
+        fly_fixes(&good, &mut seen, &mut accept_all, 2, 1).await;
+        seen
+    };
+    let (summary, seen) = session(monitor, &mut core, None, script).await;
+    assert!(!seen.frames.is_empty());
+    // Only the good peer's frames (heartbeat, 6 acks, 1 fix) reached the core.
+    assert_eq!(core.stats().frames, summary.shell.received);
+    assert_eq!(core.brain().ticks, 1);
+    assert!(
+        log.text().contains("\"tick\":1,\"lat\":47.0"),
+        "{}",
+        log.text()
+    );
+    assert!(!log.text().contains("\"lat\":1"), "{}", log.text());
+}
+
+#[tokio::test]
+async fn a_recorded_session_replays_to_the_same_decision_log() {
+    let (monitor, peer, _) = links(None, None).await;
+    let log = Shared::default();
+    let tlog = Shared::default();
+    let recorder: Recorder = TlogWriter::new(Box::new(tlog.clone()));
+    let brain = Scripted::new(
+        4,
+        vec![
+            Command::SetEkfSourceSet { set: 2 },
+            Command::SetMode(CopterMode::Land),
+        ],
+    );
+    let mut core = scripted_core(
+        brain.clone(),
+        core_config(1_000_000, 3_000_000),
+        &log,
+        LogLevel::Tick,
+    );
+    let mut answer = |c: &dialect::COMMAND_LONG_DATA| match c.command {
+        dialect::MavCmd::MAV_CMD_SET_EKF_SOURCE_SET => Some(dialect::MavResult::MAV_RESULT_DENIED),
+        _ => Some(dialect::MavResult::MAV_RESULT_ACCEPTED),
+    };
+    let script = async {
+        let mut seen = Seen::default();
+        peer.send(&autopilot_heartbeat()).await.unwrap();
+        until(&peer, &mut seen, &mut answer, |m| {
+            matches!(m, MavMessage::COMMAND_LONG(c) if c.command == dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE)
+        })
+        .await;
+        fly_fixes(&peer, &mut seen, &mut answer, 0, 6).await;
+        until(&peer, &mut seen, &mut answer, |m| {
+            text_of(m).is_some_and(|t| t.contains("DO_SET_MODE(LAND) accepted"))
+        })
+        .await;
+        seen
+    };
+    let _ = session(monitor, &mut core, Some(recorder), script).await;
+    drop(core);
+    let live = log.text();
+    assert!(live.contains("\"outcome\":\"denied\""), "{live}");
+
+    let replayed = Shared::default();
+    let mut again = scripted_core(
+        brain,
+        core_config(1_000_000, 3_000_000),
+        &replayed,
+        LogLevel::Tick,
+    );
+    let bytes = tlog.bytes();
+    let mut reader = TlogReader::new(bytes.as_slice());
+    let counts = daemon::replay_into(&mut reader, &mut again).unwrap();
+    assert!(counts.records > 20, "{counts:?}");
+    assert_eq!(reader.skipped().frames(), 0);
+    assert_eq!(replayed.text(), live, "byte-identical decision log");
+}
