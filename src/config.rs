@@ -44,10 +44,10 @@
 //! ack_timeout_s = 1.0
 //! max_attempts = 3
 //!
-//! [detector]                        # absent: the tick's defaults (the paper's BOCPD)
-//! hazard = 0.004
-//! tau = 10
-//! warmup = 20
+//! [detector]                        # BOCPD on q; absent: the paper's configuration
+//! hazard = 0.01                     # constant hazard H
+//! tau = 10                          # alarm when the MAP run length <= tau
+//! warmup = 50                       # ticks before an alarm is possible
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -55,7 +55,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use thiserror::Error;
 
-use crate::link::encode::CopterMode;
+pub use crate::monitor::{Mode, Policy};
 
 /// Default connection: listen for the autopilot on UDP 14550 (MAVProxy's
 /// `--out udp:COMPANION:14550`, ArduPilot's companion port convention).
@@ -117,39 +117,14 @@ fn invalid(key: &'static str, reason: impl Into<String>) -> ConfigError {
     }
 }
 
-/// `mode`: who flies.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Mode {
-    /// The agent flies the vehicle in GUIDED with a velocity setpoint every tick.
-    Fly,
-    /// The autopilot flies; the critic scores the actor's proposed action.
-    Watch,
-}
-
-impl Mode {
-    /// Parse `fly` / `watch`.
-    ///
-    /// # Errors
-    /// [`ConfigError::Invalid`] naming `mode`.
-    pub fn parse(s: &str) -> Result<Self, ConfigError> {
-        match s {
-            "fly" => Ok(Self::Fly),
-            "watch" => Ok(Self::Watch),
-            _ => Err(invalid(
-                "mode",
-                format!("must be fly or watch, found {s:?}"),
-            )),
-        }
-    }
-
-    /// `fly` / `watch`.
-    #[must_use]
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Fly => "fly",
-            Self::Watch => "watch",
-        }
+fn parse_mode(s: &str) -> Result<Mode, ConfigError> {
+    match s {
+        "fly" => Ok(Mode::Fly),
+        "watch" => Ok(Mode::Watch),
+        _ => Err(invalid(
+            "mode",
+            format!("must be fly or watch, found {s:?}"),
+        )),
     }
 }
 
@@ -180,52 +155,13 @@ impl LogLevel {
     }
 }
 
-/// One step of the response policy.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ResponseStep {
-    /// Report only (STATUSTEXT, GNSS_INTEGRITY).
-    Alarm,
-    /// SET_EKF_SOURCE_SET 2 (and in fly mode navigate on the estimate).
-    EkfSource,
-    /// DO_SET_MODE to this ArduCopter mode.
-    Mode(CopterMode),
-}
-
-/// Parse a response policy: `alarm`, `ekf-source`, `mode:NAME` or a comma-separated
-/// chain of them (escalation order).
+/// Parse a response policy (`alarm`, `ekf-source`, `mode:NAME`, comma = escalation)
+/// with the response machine's own parser.
 ///
 /// # Errors
-/// [`ConfigError::Invalid`] naming `response` with the offending step.
-pub fn parse_response(s: &str) -> Result<Vec<ResponseStep>, ConfigError> {
-    let mut steps = Vec::new();
-    for part in s.split(',') {
-        let part = part.trim();
-        let step = match part {
-            "alarm" => ResponseStep::Alarm,
-            "ekf-source" => ResponseStep::EkfSource,
-            _ => match part.strip_prefix("mode:") {
-                Some(name) => ResponseStep::Mode(CopterMode::from_name(name).ok_or_else(|| {
-                    invalid(
-                        "response",
-                        format!(
-                            "unknown mode {name:?} (known: {})",
-                            CopterMode::ALL.map(CopterMode::name).join(", ")
-                        ),
-                    )
-                })?),
-                None => {
-                    return Err(invalid(
-                        "response",
-                        format!(
-                            "unknown step {part:?} (want alarm, ekf-source, mode:NAME, comma-separated)"
-                        ),
-                    ));
-                }
-            },
-        };
-        steps.push(step);
-    }
-    Ok(steps)
+/// [`ConfigError::Invalid`] naming `response`.
+pub fn parse_response(s: &str) -> Result<Policy, ConfigError> {
+    Policy::parse(s).map_err(|e| invalid("response", e.to_string()))
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -359,7 +295,7 @@ pub struct MonitorConfig {
     /// The policy text as given (for logs).
     pub response_text: String,
     /// The response policy, escalation order.
-    pub response: Vec<ResponseStep>,
+    pub response: Policy,
     /// Model directory; `None` = the shipped model.
     pub model_dir: Option<PathBuf>,
     /// Decision log file; `None` = no decision log.
@@ -404,7 +340,7 @@ fn unreachable_defaults() -> MonitorConfig {
         connect: DEFAULT_CONNECT.to_owned(),
         mode: Mode::Watch,
         response_text: DEFAULT_RESPONSE.to_owned(),
-        response: vec![ResponseStep::EkfSource],
+        response: Policy::parse(DEFAULT_RESPONSE).unwrap_or_else(|_| Policy::alarm_only()),
         model_dir: None,
         decision_log: None,
         decision_log_level: LogLevel::Event,
@@ -531,7 +467,7 @@ fn validate(raw: RawConfig) -> Result<MonitorConfig, ConfigError> {
     }
     let mode = match raw.mode.as_deref() {
         None => Mode::Watch,
-        Some(s) => Mode::parse(s)?,
+        Some(s) => parse_mode(s)?,
     };
     let response_text = raw.response.unwrap_or_else(|| DEFAULT_RESPONSE.to_owned());
     let response = parse_response(&response_text)?;
@@ -720,10 +656,7 @@ tau = 4
         )
         .unwrap();
         assert_eq!(c.mode, Mode::Fly);
-        assert_eq!(
-            c.response,
-            vec![ResponseStep::EkfSource, ResponseStep::Mode(CopterMode::Rtl)]
-        );
+        assert_eq!(c.response.spec(), "ekf-source,mode:RTL");
         assert_eq!(c.target_system, Some(7));
         assert_eq!(c.decision_log_level, LogLevel::Tick);
         assert_eq!(c.heartbeat_timeout_us, 1_500_000);
@@ -789,7 +722,7 @@ tau = 4
         let c = MonitorConfig::from_toml("mode = \"watch\"\nresponse = \"ekf-source\"", "t", &o)
             .unwrap();
         assert_eq!(c.mode, Mode::Fly);
-        assert_eq!(c.response, vec![ResponseStep::Alarm]);
+        assert_eq!(c.response, Policy::alarm_only());
         assert_eq!(c.target_system, Some(3));
         let bad = Overrides {
             heartbeat_timeout_s: Some(0.0),

@@ -1,13 +1,267 @@
-//! `driftguard monitor`: not built yet (issue 6).
+//! `driftguard monitor`: the companion daemon against a MAVLink autopilot.
+//!
+//! Loads the config (file + flags, [`crate::config`]), builds the tick
+//! ([`TickBrain`]), opens the link and runs the tokio shell
+//! ([`crate::monitor::daemon::run`]) on a current-thread runtime until Ctrl-C
+//! (SIGINT) or SIGTERM (systemd's stop), a fatal link error, or the end of the link.
+//! What happens to a command in flight at shutdown is documented in
+//! [`crate::monitor::daemon`]: it is abandoned and listed in the decision log.
 
-/// Arguments of `driftguard monitor`.
-#[derive(Debug, clap::Args)]
-pub struct MonitorArgs {}
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context as _;
+
+use crate::config::{MonitorConfig, Overrides};
+use crate::link::command::CommandConfig;
+use crate::link::encode::Identity;
+use crate::link::telemetry::TargetSystem;
+use crate::link::tlog::TlogWriter;
+use crate::link::transport::{Link, LinkOptions, SigningKey};
+use crate::monitor::daemon::{self, Core, CoreConfig, Recorder, TickBrain};
+use crate::monitor::decision_log::DecisionLog;
+
+/// Arguments of `driftguard monitor` (each flag overrides the config file's key).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct MonitorArgs {
+    /// Connection: udpin:HOST:PORT, udpout:HOST:PORT, tcpin:, tcpout:, serial:PORT:BAUD
+    /// [config `connect`, default udpin:0.0.0.0:14550].
+    #[arg(long, value_name = "ADDR")]
+    pub connect: Option<String>,
+    /// fly (the agent flies in GUIDED) or watch (the autopilot flies) [config `mode`, default watch].
+    #[arg(long, value_name = "fly|watch")]
+    pub mode: Option<String>,
+    /// Response policy: alarm | ekf-source | mode:NAME, comma-separated = escalation
+    /// [config `response`, default ekf-source].
+    #[arg(long, value_name = "POLICY")]
+    pub response: Option<String>,
+    /// Model directory (model.json + safetensors) [config `model_dir`, default: the shipped model].
+    #[arg(long, value_name = "DIR")]
+    pub model: Option<PathBuf>,
+    /// JSON-lines decision log [config `decision_log.path`].
+    #[arg(long, value_name = "FILE")]
+    pub decision_log: Option<PathBuf>,
+    /// Decision log level: event (default) or tick (every tick) [config `decision_log.level`].
+    #[arg(long, value_name = "event|tick")]
+    pub decision_log_level: Option<String>,
+    /// Record everything received and sent to this tlog [config `record`].
+    #[arg(long, value_name = "FILE.tlog")]
+    pub record: Option<PathBuf>,
+    /// MAVLink 2 signing key (64 hex characters or 32 raw bytes) [config `signing_key`].
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
+    /// The vehicle's system id [config `target_system`, default: the first autopilot heard].
+    #[arg(long, value_name = "SYSID")]
+    pub target_system: Option<u8>,
+    /// Seconds without an autopilot heartbeat before "link lost" [config
+    /// `link.heartbeat_timeout_s`, default 3].
+    #[arg(long, value_name = "S")]
+    pub heartbeat_timeout: Option<f64>,
+    /// TOML config file (see `driftguard::config` for every key).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Print the tick latency (decoded message in → decision out) over N synthetic
+    /// fixes, p50/p99, and exit.
+    #[arg(long, value_name = "N")]
+    pub bench: Option<u64>,
+}
+
+impl MonitorArgs {
+    /// The flags as config overrides.
+    #[must_use]
+    pub fn overrides(&self) -> Overrides {
+        Overrides {
+            connect: self.connect.clone(),
+            mode: self.mode.clone(),
+            response: self.response.clone(),
+            model_dir: self.model.clone(),
+            decision_log: self.decision_log.clone(),
+            decision_log_level: self.decision_log_level.clone(),
+            record: self.record.clone(),
+            signing_key: self.signing_key.clone(),
+            target_system: self.target_system,
+            heartbeat_timeout_s: self.heartbeat_timeout,
+        }
+    }
+}
+
+/// The core's configuration from the validated config.
+#[must_use]
+pub fn core_config(cfg: &MonitorConfig) -> CoreConfig {
+    CoreConfig {
+        mode: cfg.mode,
+        target: cfg
+            .target_system
+            .map_or(TargetSystem::FirstAutopilot, TargetSystem::Fixed),
+        heartbeat_timeout_us: cfg.heartbeat_timeout_us,
+        streams: cfg.streams,
+        commands: CommandConfig {
+            ack_timeout_us: cfg.ack_timeout_us,
+            max_attempts: cfg.max_attempts,
+            ..CommandConfig::default()
+        },
+        response_text: cfg.response.spec(),
+    }
+}
+
+/// The decision log the config asks for.
+///
+/// # Errors
+/// When the file cannot be created.
+pub fn decision_log(cfg: &MonitorConfig) -> anyhow::Result<DecisionLog> {
+    Ok(match &cfg.decision_log {
+        Some(p) => DecisionLog::create(p, cfg.decision_log_level)?,
+        None => DecisionLog::disabled(),
+    })
+}
+
+/// Link options for the config (our identity is set per send from the vehicle's id).
+///
+/// # Errors
+/// When the signing key cannot be loaded.
+pub fn link_options(cfg: &MonitorConfig) -> anyhow::Result<LinkOptions> {
+    let signing = match &cfg.signing_key {
+        Some(p) => Some(SigningKey::load(p)?),
+        None => None,
+    };
+    Ok(LinkOptions {
+        recv_timeout: Duration::from_millis(cfg.recv_timeout_ms),
+        signing,
+        ..LinkOptions::new(Identity::companion(cfg.target_system.unwrap_or(1)))
+    })
+}
 
 /// Run `driftguard monitor`.
 ///
 /// # Errors
-/// Always, until issue 6 lands.
-pub fn run(_args: MonitorArgs) -> anyhow::Result<()> {
-    anyhow::bail!("driftguard monitor is not built yet (issue 6)")
+/// A one-line reason: bad config (naming the key), model, link, or log files.
+pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
+    let cfg = MonitorConfig::load(args.config.as_deref(), &args.overrides())?;
+    if let Some(n) = args.bench {
+        return bench(&cfg, n);
+    }
+    let brain = TickBrain::from_config(&cfg)?;
+    let log = decision_log(&cfg)?;
+    let options = link_options(&cfg)?;
+    let recorder: Option<Recorder> = match &cfg.record {
+        Some(p) => {
+            let file = std::fs::File::create(p)
+                .with_context(|| format!("--record {}: cannot create", p.display()))?;
+            Some(TlogWriter::new(Box::new(std::io::BufWriter::new(file))))
+        }
+        None => None,
+    };
+    let mut core = Core::new(core_config(&cfg), brain, log)?;
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    tracing::info!(connect = %cfg.connect, mode = cfg.mode.name(), response = %cfg.response.spec(), "driftguard monitor starting");
+    let summary = runtime.block_on(async {
+        let link = Link::connect(&cfg.connect, options).await?;
+        daemon::run(Arc::new(link), &mut core, recorder, shutdown_signal()).await
+    })?;
+    let s = core.stats();
+    println!(
+        "monitor stopped ({:?}): {} frames, {} ticks, {} rejected, {} from other systems, {} parse errors ({} unknown enums), {} sent, {} send failures, alarm {}",
+        summary.stop,
+        summary.shell.received,
+        daemon::Brain::ticks(core.brain()),
+        s.rejected,
+        s.other_system,
+        summary.shell.parse_errors,
+        summary.shell.invalid_enum,
+        summary.shell.sent,
+        summary.shell.send_failures,
+        core.brain().monitor().latched(),
+    );
+    Ok(())
+}
+
+/// Ctrl-C or SIGTERM (systemd stops a service with SIGTERM).
+async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+    tracing::info!("shutdown requested");
+}
+
+/// `--bench N`: the core on N synthetic GNSS fixes (decode → tick → messages out).
+fn bench(cfg: &MonitorConfig, n: u64) -> anyhow::Result<()> {
+    use crate::link::{MavHeader, MavMessage, dialect};
+    let brain = TickBrain::from_config(cfg)?;
+    let mut core = Core::new(core_config(cfg), brain, DecisionLog::disabled())?;
+    let ap = MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+    let mut out = Vec::new();
+    let hb = MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
+        custom_mode: 4,
+        mavtype: dialect::MavType::MAV_TYPE_QUADROTOR,
+        autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+        base_mode: dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        system_status: dialect::MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    });
+    let home = MavMessage::HOME_POSITION(dialect::HOME_POSITION_DATA {
+        latitude: 473_977_420,
+        longitude: 85_455_940,
+        altitude: 488_000,
+        ..Default::default()
+    });
+    core.on_frame(0, &ap, &hb, &mut out)?;
+    core.on_frame(0, &ap, &home, &mut out)?;
+    let mut lat_ns = Vec::with_capacity(usize::try_from(n).unwrap_or(0));
+    for i in 0..n {
+        let fix = MavMessage::GPS_RAW_INT(dialect::GPS_RAW_INT_DATA {
+            time_usec: 1_000_000 + i * 200_000,
+            lat: 473_977_420 + i32::try_from(i % 1000).unwrap_or(0) * 10,
+            lon: 85_455_940,
+            alt: 508_000,
+            eph: 80,
+            epv: 120,
+            fix_type: dialect::GpsFixType::GPS_FIX_TYPE_3D_FIX,
+            satellites_visible: 10,
+            ..Default::default()
+        });
+        let now_us = 1_000_000 + i * 200_000;
+        if i % 5 == 0 {
+            core.on_frame(now_us, &ap, &hb, &mut out)?;
+        }
+        out.clear();
+        let t0 = std::time::Instant::now();
+        core.on_frame(now_us, &ap, &fix, &mut out)?;
+        lat_ns.push(t0.elapsed().as_nanos());
+    }
+    lat_ns.sort_unstable();
+    let pct = |p: f64| {
+        let i = ((lat_ns.len() as f64 - 1.0) * p).round() as usize;
+        lat_ns.get(i).copied().unwrap_or(0) as f64 / 1_000.0
+    };
+    println!(
+        "tick latency over {n} fixes (decoded GPS_RAW_INT in -> decision + messages out): p50 {:.2} us, p99 {:.2} us, max {:.2} us",
+        pct(0.5),
+        pct(0.99),
+        pct(1.0)
+    );
+    Ok(())
 }

@@ -169,7 +169,10 @@ pub struct Core<B: Brain> {
     log: DecisionLog,
     stats: CoreStats,
     boot_us: Option<u64>,
-    last_us: Option<u64>,
+    /// The vehicle's time (GPS_RAW_INT.time_usec of the latest fix, µs; 0 before):
+    /// the `t_us` of every decision-log event, so that a lockstep rehearsal logs the
+    /// same bytes for the same seed however fast the machine is.
+    vehicle_us: u64,
     status_id: u16,
     scratch: BrainOutput,
     events: Vec<CmdEvent>,
@@ -225,7 +228,7 @@ impl<B: Brain> Core<B> {
             log,
             stats: CoreStats::default(),
             boot_us: None,
-            last_us: None,
+            vehicle_us: 0,
             status_id: 0,
             scratch: BrainOutput::default(),
             events: Vec::new(),
@@ -275,9 +278,15 @@ impl<B: Brain> Core<B> {
         self.log.lines()
     }
 
-    fn boot_ms(&self, now_us: u64) -> u32 {
-        let since = now_us.saturating_sub(self.boot_us.unwrap_or(now_us));
-        u32::try_from(since / 1_000).unwrap_or(u32::MAX)
+    /// `time_boot_ms` for what we send: the vehicle's time of the latest fix, else
+    /// our own time since the first record.
+    fn stamp_ms(&self, now_us: u64) -> u32 {
+        let us = if self.vehicle_us > 0 {
+            self.vehicle_us
+        } else {
+            now_us.saturating_sub(self.boot_us.unwrap_or(now_us))
+        };
+        u32::try_from(us / 1_000).unwrap_or(u32::MAX)
     }
 
     fn target(&self) -> Option<Target> {
@@ -287,10 +296,9 @@ impl<B: Brain> Core<B> {
     /// Advance the watchdog and the command protocol to `now_us`.
     fn advance(&mut self, now_us: u64, out: &mut Vec<MavMessage>) -> Result<(), DaemonError> {
         self.boot_us.get_or_insert(now_us);
-        self.last_us = Some(self.last_us.map_or(now_us, |l| l.max(now_us)));
         if let Some(Transition::Lost { silent_us }) = self.watchdog.poll(now_us) {
             self.log.event(&Event::LinkLost {
-                t_us: now_us,
+                t_us: self.vehicle_us,
                 silent_us,
             })?;
             tracing::warn!(
@@ -313,7 +321,7 @@ impl<B: Brain> Core<B> {
             match *e {
                 CmdEvent::Transmit(tx) => {
                     self.log.event(&Event::CommandSent {
-                        t_us: now_us,
+                        t_us: self.vehicle_us,
                         command: tx.command.describe(),
                         confirmation: tx.confirmation,
                     })?;
@@ -346,11 +354,10 @@ impl<B: Brain> Core<B> {
     ) -> Result<(), DaemonError> {
         let name = c.command.describe();
         self.log.event(&Event::CommandOutcome {
-            t_us: now_us,
+            t_us: self.vehicle_us,
             command: name.clone(),
             outcome: c.outcome.name().to_owned(),
             attempts: c.attempts,
-            first_sent_us: c.first_sent_us,
         })?;
         if c.outcome.needs_escalation() {
             self.stats.not_accepted += 1;
@@ -406,7 +413,7 @@ impl<B: Brain> Core<B> {
                 Ok(tx) => sent.push(tx),
                 Err(e) => {
                     self.log.event(&Event::CommandRefused {
-                        t_us: now_us,
+                        t_us: self.vehicle_us,
                         command: cmd.describe(),
                         reason: e.to_string(),
                     })?;
@@ -415,7 +422,7 @@ impl<B: Brain> Core<B> {
         }
         for tx in sent {
             self.log.event(&Event::CommandSent {
-                t_us: now_us,
+                t_us: self.vehicle_us,
                 command: tx.command.describe(),
                 confirmation: tx.confirmation,
             })?;
@@ -430,8 +437,9 @@ impl<B: Brain> Core<B> {
 
     fn request_streams(&mut self) {
         let s = self.cfg.streams;
+        // GPS_RAW_INT (the tick) last, after home: when the ticks start, the other
+        // inputs of the tick are already streaming.
         let wanted = [
-            (Stream::GpsRawInt, s.gps_raw_int_us),
             (Stream::GlobalPositionInt, s.global_position_int_us),
             (Stream::AdsbVehicle, s.adsb_vehicle_us),
             (Stream::SimState, s.sim_state_us),
@@ -450,9 +458,14 @@ impl<B: Brain> Core<B> {
         }
         // Home is the local origin: ask for it once.
         self.pending.push_back(Stream::HomePosition.request_once());
+        if let Some(us) = s.gps_raw_int_us {
+            self.pending.push_back(Stream::GpsRawInt.at_interval(us));
+        }
     }
 
-    /// Apply what the brain asked for.
+    /// Apply what the brain asked for, in this order: the decision line, the
+    /// commands, the texts, the setpoint, the named values (the last one is the
+    /// lockstep SITL's tick message, so everything else of this tick precedes it).
     fn apply(
         &mut self,
         now_us: u64,
@@ -463,20 +476,6 @@ impl<B: Brain> Core<B> {
             self.log.decision(line, bo.is_event)?;
         }
         let target = self.target();
-        if let (Some(v), Some(target), Mode::Fly) = (bo.setpoint_ned_m_s, target, self.cfg.mode) {
-            match encode::velocity_setpoint_ned(target, self.boot_ms(now_us), v) {
-                Ok(m) => out.push(m),
-                Err(e) => tracing::warn!(%e, "setpoint not sent"),
-            }
-        }
-        for &(name, value) in &bo.values {
-            if let Ok(m) = encode::named_value_float(self.boot_ms(now_us), name, value) {
-                out.push(m);
-            }
-        }
-        for (severity, text) in &bo.texts {
-            self.text(*severity, text, out);
-        }
         if let (Some(target), Some(tracker)) = (target, self.tracker.as_mut()) {
             let mut sent = Vec::new();
             let mut refused = Vec::new();
@@ -489,7 +488,7 @@ impl<B: Brain> Core<B> {
             for tx in sent {
                 tracing::warn!(command = %tx.command.describe(), "response command sent");
                 self.log.event(&Event::CommandSent {
-                    t_us: now_us,
+                    t_us: self.vehicle_us,
                     command: tx.command.describe(),
                     confirmation: tx.confirmation,
                 })?;
@@ -501,10 +500,27 @@ impl<B: Brain> Core<B> {
             }
             for (cmd, e) in refused {
                 self.log.event(&Event::CommandRefused {
-                    t_us: now_us,
+                    t_us: self.vehicle_us,
                     command: cmd.describe(),
                     reason: e.to_string(),
                 })?;
+            }
+        }
+        for (severity, text) in &bo.texts {
+            self.text(*severity, text, out);
+        }
+        // Per-tick messages carry the time of the fix they answer (a lockstep SITL
+        // ignores a tick message stamped earlier than its current tick).
+        let stamp_ms = self.stamp_ms(now_us);
+        if let (Some(v), Some(target), Mode::Fly) = (bo.setpoint_ned_m_s, target, self.cfg.mode) {
+            match encode::velocity_setpoint_ned(target, stamp_ms, v) {
+                Ok(m) => out.push(m),
+                Err(e) => tracing::warn!(%e, "setpoint not sent"),
+            }
+        }
+        for &(name, value) in &bo.values {
+            if let Ok(m) = encode::named_value_float(stamp_ms, name, value) {
+                out.push(m);
             }
         }
         Ok(())
@@ -546,7 +562,7 @@ impl<B: Brain> Core<B> {
                     Some(Transition::Connected) => {
                         let system_id = self.system_id.unwrap_or(hb.system_id);
                         self.log.event(&Event::Connected {
-                            t_us: now_us,
+                            t_us: self.vehicle_us,
                             system_id,
                         })?;
                         tracing::info!(system_id, "autopilot connected");
@@ -560,7 +576,7 @@ impl<B: Brain> Core<B> {
                     }
                     Some(Transition::Recovered { outage_us }) => {
                         self.log.event(&Event::LinkRecovered {
-                            t_us: now_us,
+                            t_us: self.vehicle_us,
                             outage_us,
                         })?;
                         tracing::info!(outage_s = outage_us as f64 * 1e-6, "link recovered");
@@ -585,6 +601,11 @@ impl<B: Brain> Core<B> {
                 // Paused: not a tick until the autopilot's heartbeat is back.
                 self.stats.fixes_while_lost += 1;
                 return Ok(());
+            }
+            Telemetry::GpsRaw(fix) => {
+                // The decoder guarantees it does not go backwards (except after a
+                // reported jump, which restarts the reference: keep the maximum).
+                self.vehicle_us = self.vehicle_us.max(fix.time_us);
             }
             _ => {}
         }
@@ -638,8 +659,8 @@ impl<B: Brain> Core<B> {
         Ok(())
     }
 
-    /// End of the session: the `shutdown` line (at the last record's time) with the
-    /// commands abandoned in flight. Idempotent.
+    /// End of the session: the `shutdown` line with the commands abandoned in
+    /// flight. Idempotent.
     ///
     /// # Errors
     /// [`DaemonError::DecisionLog`].
@@ -660,7 +681,7 @@ impl<B: Brain> Core<B> {
             tracing::warn!(?in_flight, "commands abandoned in flight at shutdown");
         }
         self.log.event(&Event::Shutdown {
-            t_us: self.last_us.unwrap_or(0),
+            t_us: self.vehicle_us,
             in_flight,
             ticks: self.brain.ticks(),
         })?;
@@ -930,4 +951,252 @@ pub fn replay_into<R: std::io::Read, B: Brain>(
     counts.records = reader.records();
     core.finish()?;
     Ok(counts)
+}
+
+/// Why the monitor's brain could not be built (one line each).
+#[derive(Debug, Error)]
+pub enum BrainError {
+    /// The model cannot be loaded.
+    #[error("model: {0}")]
+    Model(#[from] crate::agent::model::ModelError),
+    /// The model carries no nominal calibration (μ0, σ0 of q).
+    #[error("model {0}: no calibration (μ0, σ0) in model.json: run `driftguard train` to the end")]
+    NoCalibration(String),
+    /// A detector parameter is invalid.
+    #[error("detector: {0}")]
+    Detector(#[from] crate::detect::DetectError),
+    /// The tick refused its configuration.
+    #[error("tick: {0}")]
+    Tick(#[from] super::tick::TickError),
+    /// The default scenario (goal, cruise speed, limits) cannot be loaded.
+    #[error("scenario: {0}")]
+    Scenario(String),
+}
+
+/// The real brain: the pure tick ([`super::tick::Monitor`]) fed through the one
+/// telemetry conversion ([`super::tick::InputConverter`]).
+///
+/// - Home (the local origin) is the first HOME_POSITION; fixes before it are counted
+///   and not ticked ([`TickBrain::fixes_before_home`]).
+/// - The latest GLOBAL_POSITION_INT and ADSB_VEHICLE are the estimator and obstacle
+///   inputs (one obstacle: the latest track heard; no ADS-B at all → the tick's
+///   virtual obstacle, see `monitor::tick`).
+/// - The tick's time is GPS_RAW_INT.time_usec (the vehicle's clock), or the record
+///   time when the autopilot leaves it 0.
+/// - Receiver diagnostics (χ², satellites) are not read from the link: a real
+///   autopilot does not publish them, so the `threshold` detector runs its
+///   innovation gate only.
+/// - Each tick sends NAMED_VALUE_FLOAT `q`, `map_rl` (BOCPD's MAP run length) and
+///   `tick` (the tick number; the lockstep SITL's tick message in `rehearse`).
+pub struct TickBrain {
+    monitor: super::tick::Monitor,
+    protection_radius_m: f64,
+    converter: Option<super::tick::InputConverter>,
+    last_global: Option<crate::link::telemetry::GlobalPosition>,
+    last_adsb: Option<crate::link::telemetry::AdsbVehicle>,
+    line: Vec<u8>,
+    ticks: u64,
+    fixes_before_home: u64,
+    description: String,
+}
+
+impl std::fmt::Debug for TickBrain {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TickBrain")
+            .field("description", &self.description)
+            .field("ticks", &self.ticks)
+            .finish_non_exhaustive()
+    }
+}
+
+impl TickBrain {
+    /// The brain for a validated monitor configuration: the model (shipped or
+    /// `model_dir`), the default scenario's goal, cruise speed and limits (goal
+    /// overridden by `mission.goal_enu_m`), the standard detectors with the paper's
+    /// BOCPD (overridden by `[detector]`), the response policy.
+    ///
+    /// # Errors
+    /// [`BrainError`] naming what could not be built.
+    pub fn from_config(cfg: &crate::config::MonitorConfig) -> Result<Self, BrainError> {
+        use super::tick::{DetectorSlot, Signal, TickConfig, standard_detectors};
+        let (model, model_name) = match &cfg.model_dir {
+            Some(dir) => (
+                crate::agent::model::Model::load(dir)?,
+                dir.display().to_string(),
+            ),
+            None => (crate::agent::model::Model::shipped()?, "shipped".to_owned()),
+        };
+        let cal = model
+            .meta
+            .calibration
+            .ok_or_else(|| BrainError::NoCalibration(model_name.clone()))?;
+        let scenario = driftguard_sitl::scenario::Scenario::paper()
+            .map_err(|e| BrainError::Scenario(e.to_string()))?;
+        let mut tick_cfg = TickConfig::from_scenario(&scenario, model.meta.state_scale, cfg.mode);
+        if let Some(g) = cfg.goal_enu_m {
+            tick_cfg.goal_enu_m = nalgebra::Vector3::new(g[0], g[1], g[2]);
+        }
+        let mut detectors = standard_detectors(&cal, None)?;
+        let d = cfg.detector;
+        if d.hazard.is_some() || d.tau.is_some() || d.warmup.is_some() {
+            let var = cal.sigma0 * cal.sigma0;
+            let mut bc = crate::detect::bocpd::BocpdConfig {
+                hazard: super::tick::PAPER_HAZARD,
+                tau: super::tick::PAPER_TAU,
+                warmup: super::tick::PAPER_WARMUP,
+                ..crate::detect::bocpd::BocpdConfig::default()
+            };
+            if let Some(h) = d.hazard {
+                bc.hazard = h;
+            }
+            if let Some(t) = d.tau {
+                bc.tau = t;
+            }
+            if let Some(w) = d.warmup {
+                bc.warmup = w;
+            }
+            let bocpd = crate::detect::Bocpd::new(
+                crate::detect::GaussianKnownVariance::new(cal.mu0, var, var)?,
+                bc,
+            )?;
+            detectors[0] = DetectorSlot::new("bocpd", Signal::Q, Box::new(bocpd));
+        }
+        let labels: Vec<&str> = detectors.iter().map(|s| s.label).collect();
+        let description = format!(
+            "model {model_name} (hidden {}, mu0 {:.4}, sigma0 {:.4}); detectors {}",
+            model.meta.hidden,
+            cal.mu0,
+            cal.sigma0,
+            labels.join(",")
+        );
+        let monitor =
+            super::tick::Monitor::new(tick_cfg, model.policy(), detectors, cfg.response.clone())?;
+        Ok(Self {
+            monitor,
+            protection_radius_m: cfg.obstacle_radius_m,
+            converter: None,
+            last_global: None,
+            last_adsb: None,
+            line: Vec::with_capacity(1024),
+            ticks: 0,
+            fixes_before_home: 0,
+            description,
+        })
+    }
+
+    /// The tick.
+    #[must_use]
+    pub fn monitor(&self) -> &super::tick::Monitor {
+        &self.monitor
+    }
+
+    /// GNSS fixes received before HOME_POSITION (not ticked).
+    #[must_use]
+    pub fn fixes_before_home(&self) -> u64 {
+        self.fixes_before_home
+    }
+
+    fn actions(actions: &[super::ResponseAction], out: &mut BrainOutput) {
+        for a in actions {
+            match a {
+                super::ResponseAction::Submit(c) => out.commands.push(*c),
+                super::ResponseAction::StatusText { severity, text } => {
+                    out.texts.push((*severity, text.clone()));
+                }
+                super::ResponseAction::NavigateOnEstimator => {}
+            }
+        }
+    }
+}
+
+impl Brain for TickBrain {
+    fn describe(&self) -> String {
+        self.description.clone()
+    }
+
+    fn on_telemetry(&mut self, now_us: u64, telemetry: &Telemetry, out: &mut BrainOutput) {
+        let fix = match telemetry {
+            Telemetry::HomePosition(h) => {
+                if self.converter.is_none() {
+                    tracing::info!(
+                        lat = h.lat_deg,
+                        lon = h.lon_deg,
+                        alt_m = h.alt_msl_m,
+                        "home (local origin)"
+                    );
+                    self.converter = Some(super::tick::InputConverter::from_home(
+                        h,
+                        self.protection_radius_m,
+                    ));
+                }
+                return;
+            }
+            Telemetry::GlobalPosition(g) => {
+                self.last_global = Some(*g);
+                return;
+            }
+            Telemetry::AdsbVehicle(a) => {
+                self.last_adsb = Some(a.clone());
+                return;
+            }
+            Telemetry::GpsRaw(fix) => fix,
+            _ => return,
+        };
+        let Some(conv) = &self.converter else {
+            self.fixes_before_home += 1;
+            return;
+        };
+        let inputs = conv.convert(
+            fix,
+            self.last_global.as_ref(),
+            self.last_adsb.as_ref(),
+            None,
+        );
+        let t_us = if fix.time_us > 0 { fix.time_us } else { now_us };
+        let d = self.monitor.tick(t_us, &inputs);
+        self.ticks += 1;
+        self.line.clear();
+        if d.write_json(&mut self.line).is_ok() {
+            out.decision_line = Some(String::from_utf8_lossy(&self.line).into_owned());
+        }
+        out.is_event = d.first_alarm || !d.actions.is_empty();
+        if d.first_alarm {
+            tracing::warn!(q = ?d.q, "GNSS spoofing alarm");
+        }
+        // ENU → NED for SET_POSITION_TARGET_LOCAL_NED.
+        out.setpoint_ned_m_s = d.setpoint_enu_m_s.map(|v| [v[1], v[0], -v[2]]);
+        Self::actions(&d.actions, out);
+        if let Some(q) = d.q {
+            out.values.push(("q", q as f32));
+        }
+        if let Some(crate::detect::Diagnostics::Bocpd { map_run_length, .. }) =
+            d.detector("bocpd").map(|r| r.verdict.diagnostics)
+        {
+            out.values.push(("map_rl", map_run_length as f32));
+        }
+        out.values.push(("tick", d.tick as f32));
+    }
+
+    fn on_command_outcome(&mut self, _now_us: u64, completion: &Completion, out: &mut BrainOutput) {
+        let next = self
+            .monitor
+            .on_command_outcome(&completion.command, completion.outcome);
+        Self::actions(next, out);
+    }
+
+    fn on_link_state(&mut self, _now_us: u64, _state: LinkState) {
+        // Paused by the core (no tick while lost); the detectors keep their state.
+    }
+
+    fn spoofing_state(&self) -> SpoofingState {
+        if self.monitor.latched() {
+            SpoofingState::Detected
+        } else {
+            SpoofingState::NotSpoofed
+        }
+    }
+
+    fn ticks(&self) -> u64 {
+        self.ticks
+    }
 }

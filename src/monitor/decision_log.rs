@@ -7,9 +7,13 @@
 //!   response action) at [`LogLevel::Event`] (the default);
 //! - the daemon's own [`Event`]s (`{"event":"link_lost","t_us":…,…}`), always.
 //!
+//! Time: `t_us` is the vehicle's time (GPS_RAW_INT.time_usec of the latest fix) in
+//! every line; wall-clock times live in the `--record` tlog.
+//!
 //! Determinism (STYLE.md habit 8): every field is a function of the records of the
 //! session (their times included), never of the wall clock at write time, so replaying
-//! a `--record` tlog writes the same bytes ([`crate::cli::replay`]).
+//! a `--record` tlog writes the same bytes ([`crate::cli::replay`]), and a lockstep
+//! rehearsal writes the same bytes for the same seed.
 
 use std::io::{self, Write};
 
@@ -53,28 +57,28 @@ pub enum Event {
     },
     /// The first autopilot heartbeat of the target system.
     Connected {
-        /// Record time (µs).
+        /// Vehicle time (µs).
         t_us: u64,
         /// The vehicle's system id (ours too).
         system_id: u8,
     },
     /// No heartbeat for the timeout: detectors paused (not reset).
     LinkLost {
-        /// Record time (µs).
+        /// Vehicle time (µs).
         t_us: u64,
         /// Time since the last heartbeat (µs).
         silent_us: u64,
     },
     /// A heartbeat after a loss.
     LinkRecovered {
-        /// Record time (µs).
+        /// Vehicle time (µs).
         t_us: u64,
         /// Gap between the heartbeats (µs).
         outage_us: u64,
     },
     /// A COMMAND_LONG transmission (first or resend).
     CommandSent {
-        /// Record time (µs).
+        /// Vehicle time (µs).
         t_us: u64,
         /// `SET_EKF_SOURCE_SET(2)`, …
         command: String,
@@ -83,7 +87,7 @@ pub enum Event {
     },
     /// A command could not be submitted (same command already in flight, …).
     CommandRefused {
-        /// Record time (µs).
+        /// Vehicle time (µs).
         t_us: u64,
         /// The command.
         command: String,
@@ -92,7 +96,7 @@ pub enum Event {
     },
     /// A command finished.
     CommandOutcome {
-        /// Record time (µs).
+        /// Vehicle time (µs).
         t_us: u64,
         /// The command.
         command: String,
@@ -100,12 +104,10 @@ pub enum Event {
         outcome: String,
         /// Transmissions made.
         attempts: u8,
-        /// First transmission (µs).
-        first_sent_us: u64,
     },
     /// The session ended (at its last record).
     Shutdown {
-        /// Time of the last record (µs).
+        /// Vehicle time of the last fix (µs).
         t_us: u64,
         /// Commands still waiting for their ack (abandoned).
         in_flight: Vec<String>,
