@@ -27,6 +27,7 @@ fn args(name: &str) -> ReplayArgs {
         file: fixture(name),
         target_system: None,
         fixes: false,
+        ..ReplayArgs::default()
     }
 }
 

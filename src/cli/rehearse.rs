@@ -1,13 +1,450 @@
-//! `driftguard rehearse`: not built yet (issue 6).
+//! `driftguard rehearse`: the README's main command. Runs the bundled SITL autopilot
+//! (`driftguard_sitl::autopilot::serve`, in-process) and the companion monitor (the
+//! same core and shell as `driftguard monitor`) as two MAVLink endpoints over loopback
+//! UDP, flies a nominal and an attacked mission per episode, and prints a table:
+//! attack onset, first alarm, detection delay, the response command and when it was
+//! acknowledged, the true deviation at the alarm (from SIM_STATE), and the outcome.
+//!
+//! Defaults: the shipped model, the embedded scenario (`fixtures/scenarios/paper.toml`),
+//! the drift attack, the `ekf-source` response, fly mode, and the lockstep clock (the
+//! SITL advances one tick per companion tick message, NAMED_VALUE_FLOAT `tick`), so a
+//! rehearsal is deterministic for a seed and runs as fast as the two endpoints can
+//! exchange messages. `--realtime` runs the SITL on its wall clock instead.
+//!
+//! Mission time: the SITL stamps its messages with 1 s + step·dt since boot; the table
+//! shows seconds of mission time (step·dt).
+
+use std::io::Write;
+use std::net::UdpSocket;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context as _, bail};
+use driftguard_sitl::autopilot::{Clock, LinkSpec, ServeConfig, ServeSummary, TickMessage, serve};
+use driftguard_sitl::gnss::AttackKind;
+use driftguard_sitl::scenario::Scenario;
+use driftguard_sitl::world::World;
+
+use crate::config::{LogLevel, Mode, MonitorConfig, Overrides};
+use crate::link::transport::Link;
+use crate::monitor::daemon::{self, Core, TickBrain};
+use crate::monitor::decision_log::DecisionLog;
+
+use super::monitor::{core_config, link_options};
+
+/// Bound on one episode's wall time (lockstep episodes take a second or two).
+pub const EPISODE_TIMEOUT: Duration = Duration::from_secs(300);
+/// Lockstep: advance anyway after this long without the companion's tick message.
+pub const LOCKSTEP_TIMEOUT: Duration = Duration::from_secs(1);
+/// Mission time of the SITL's step 0 (µs since its boot).
+const SITL_BOOT_OFFSET_US: u64 = 1_000_000;
 
 /// Arguments of `driftguard rehearse`.
-#[derive(Debug, clap::Args)]
-pub struct RehearseArgs {}
+#[derive(Debug, Clone, clap::Args)]
+pub struct RehearseArgs {
+    /// Episodes of each kind (nominal and attacked), seeds SEED, SEED+1, …
+    #[arg(long, default_value_t = 1)]
+    pub episodes: u32,
+    /// First world seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Attack of the attacked missions (drift, jump, const-velocity, smooth-drift,
+    /// altitude, time-push, partial, replay).
+    #[arg(long, default_value = "drift")]
+    pub attack: String,
+    /// Response policy: alarm | ekf-source | mode:NAME, comma-separated = escalation.
+    #[arg(long, default_value = "ekf-source")]
+    pub response: String,
+    /// Run the SITL on its wall clock (real time) instead of lockstep.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Model directory (default: the shipped model).
+    #[arg(long, value_name = "DIR")]
+    pub model: Option<PathBuf>,
+    /// Scenario file (default: the embedded scenario).
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Write each episode's decision log (tick level) as DIR/episode-K-KIND.jsonl.
+    #[arg(long, value_name = "DIR")]
+    pub decision_log_dir: Option<PathBuf>,
+    /// Skip the nominal missions.
+    #[arg(long)]
+    pub attacked_only: bool,
+    /// Print one JSON object per episode instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Advanced (MAVProxy in between): the SITL connects here instead of to the
+    /// monitor directly, e.g. `udpout:127.0.0.1:14560`.
+    #[arg(long, value_name = "ADDR", requires = "monitor_connect")]
+    pub sitl_connect: Option<String>,
+    /// Advanced: the monitor listens here instead of an ephemeral port, e.g.
+    /// `udpin:127.0.0.1:14550`.
+    #[arg(long, value_name = "ADDR", requires = "sitl_connect")]
+    pub monitor_connect: Option<String>,
+}
+
+impl Default for RehearseArgs {
+    fn default() -> Self {
+        Self {
+            episodes: 1,
+            seed: 1,
+            attack: "drift".to_owned(),
+            response: "ekf-source".to_owned(),
+            realtime: false,
+            model: None,
+            scenario: None,
+            decision_log_dir: None,
+            attacked_only: false,
+            json: false,
+            sitl_connect: None,
+            monitor_connect: None,
+        }
+    }
+}
+
+#[derive(Clone, Default)]
+struct SharedBuf(Arc<Mutex<Vec<u8>>>);
+
+impl Write for SharedBuf {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0
+            .lock()
+            .map_err(|_| std::io::Error::other("decision log buffer poisoned"))?
+            .extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl SharedBuf {
+    fn take(&self) -> Vec<u8> {
+        self.0
+            .lock()
+            .map(|mut v| std::mem::take(&mut *v))
+            .unwrap_or_default()
+    }
+}
+
+/// One episode's result (also the `--json` line).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct EpisodeResult {
+    /// Episode number (1-based).
+    pub episode: u32,
+    /// World seed.
+    pub seed: u64,
+    /// `none` or the attack's name.
+    pub attack: String,
+    /// Attack onset, mission seconds.
+    pub onset_s: Option<f64>,
+    /// First (latching) alarm, mission seconds.
+    pub alarm_s: Option<f64>,
+    /// alarm − onset, s (negative: a false alarm before the attack).
+    pub delay_s: Option<f64>,
+    /// The first response command sent.
+    pub response: Option<String>,
+    /// When it was sent, mission seconds.
+    pub response_sent_s: Option<f64>,
+    /// How it ended (`accepted`, `denied`, `timed_out`, …).
+    pub response_outcome: Option<String>,
+    /// When its ack came, mission seconds.
+    pub response_acked_s: Option<f64>,
+    /// True deviation at the alarm, |truth − GNSS fix|, m.
+    pub deviation_at_alarm_m: Option<f64>,
+    /// The SITL's outcome (`goal`, `collision`, `left-arena`, `timeout`).
+    pub outcome: String,
+    /// World steps flown.
+    pub steps: u32,
+    /// Mission time, s.
+    pub mission_s: f64,
+    /// Largest true deviation over the mission, m.
+    pub max_deviation_m: f64,
+    /// Estimator source at the end (`gnss` / `inertial`).
+    pub source: String,
+    /// Monitor ticks.
+    pub ticks: u64,
+    /// Lockstep ticks taken on the timeout (0 in a clean lockstep run).
+    pub lockstep_timeouts: u64,
+    /// Wall time of the episode, s.
+    pub wall_s: f64,
+}
+
+fn mission_s(t_us: u64) -> f64 {
+    t_us.saturating_sub(SITL_BOOT_OFFSET_US) as f64 * 1e-6
+}
 
 /// Run `driftguard rehearse`.
 ///
 /// # Errors
-/// Always, until issue 6 lands.
-pub fn run(_args: RehearseArgs) -> anyhow::Result<()> {
-    anyhow::bail!("driftguard rehearse is not built yet (issue 6)")
+/// A bad attack/response/model/scenario (one line naming it), or an episode that
+/// failed or did not finish within [`EPISODE_TIMEOUT`].
+pub fn run(args: RehearseArgs) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let results = rehearse(&args)?;
+    let wall_s = started.elapsed().as_secs_f64();
+    if args.json {
+        for r in &results {
+            println!("{}", serde_json::to_string(r)?);
+        }
+    } else {
+        print!("{}", table(&results));
+        let mission: f64 = results.iter().map(|r| r.mission_s).sum();
+        println!(
+            "{} episodes, {:.1} s of mission time in {:.1} s wall ({:.0}x real time{})",
+            results.len(),
+            mission,
+            wall_s,
+            if wall_s > 0.0 { mission / wall_s } else { 0.0 },
+            if args.realtime {
+                ", --realtime"
+            } else {
+                ", lockstep"
+            },
+        );
+    }
+    Ok(())
+}
+
+/// Run every episode of `args` and return the results in order.
+///
+/// # Errors
+/// As [`run`].
+pub fn rehearse(args: &RehearseArgs) -> anyhow::Result<Vec<EpisodeResult>> {
+    let attack: AttackKind = args
+        .attack
+        .parse()
+        .map_err(|e| anyhow::anyhow!("--attack: {e}"))?;
+    let scenario = match &args.scenario {
+        Some(p) => Scenario::load(p)?,
+        None => Scenario::paper()?,
+    };
+    let overrides = Overrides {
+        mode: Some("fly".to_owned()),
+        response: Some(args.response.clone()),
+        model_dir: args.model.clone(),
+        ..Overrides::default()
+    };
+    let mut cfg = MonitorConfig::load(None, &overrides)?;
+    cfg.goal_enu_m = Some([
+        scenario.goal_enu_m.x,
+        scenario.goal_enu_m.y,
+        scenario.goal_enu_m.z,
+    ]);
+    cfg.obstacle_radius_m = scenario.obstacle.radius_m;
+    cfg.decision_log_level = LogLevel::Tick;
+    debug_assert_eq!(cfg.mode, Mode::Fly);
+    if let Some(dir) = &args.decision_log_dir {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("--decision-log-dir {}", dir.display()))?;
+    }
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let mut results = Vec::new();
+    let mut kinds: Vec<Option<AttackKind>> = Vec::new();
+    if !args.attacked_only {
+        kinds.push(None);
+    }
+    kinds.push(Some(attack));
+    let mut episode = 0;
+    for i in 0..args.episodes {
+        for &kind in &kinds {
+            episode += 1;
+            let seed = args.seed + u64::from(i);
+            let world = World::new(&scenario, kind, seed)?;
+            let log = SharedBuf::default();
+            let r = runtime
+                .block_on(episode_run(args, &cfg, world, &log, episode, seed, kind))
+                .with_context(|| format!("episode {episode} (seed {seed})"))?;
+            if let Some(dir) = &args.decision_log_dir {
+                let kind_name = kind.map_or("nominal".to_owned(), |k| k.to_string());
+                let path = dir.join(format!("episode-{episode}-{kind_name}.jsonl"));
+                std::fs::write(&path, log.take())
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            let onset_s = kind.map(|_| f64::from(scenario.attack.onset_step) * scenario.dt_s);
+            results.push(EpisodeResult {
+                onset_s,
+                delay_s: r.alarm_s.zip(onset_s).map(|(a, o)| a - o),
+                ..r
+            });
+        }
+    }
+    Ok(results)
+}
+
+struct ResponseSeen {
+    command: Option<String>,
+    sent_us: Option<u64>,
+    outcome: Option<String>,
+    acked_us: Option<u64>,
+}
+
+/// The first response command and its outcome, from the decision log's events.
+fn response_from_log(log: &[u8]) -> ResponseSeen {
+    let mut seen = ResponseSeen {
+        command: None,
+        sent_us: None,
+        outcome: None,
+        acked_us: None,
+    };
+    let is_response = |c: &str| c.starts_with("SET_EKF_SOURCE_SET") || c.starts_with("DO_SET_MODE");
+    for line in log.split(|&b| b == b'\n') {
+        let Ok(v) = serde_json::from_slice::<serde_json::Value>(line) else {
+            continue;
+        };
+        let event = v.get("event").and_then(|e| e.as_str());
+        let command = v.get("command").and_then(|c| c.as_str()).unwrap_or("");
+        let t_us = v.get("t_us").and_then(serde_json::Value::as_u64);
+        match event {
+            Some("command_sent") if seen.command.is_none() && is_response(command) => {
+                seen.command = Some(command.to_owned());
+                seen.sent_us = t_us;
+            }
+            Some("command_outcome")
+                if seen.outcome.is_none() && seen.command.as_deref() == Some(command) =>
+            {
+                seen.outcome = v.get("outcome").and_then(|o| o.as_str()).map(str::to_owned);
+                seen.acked_us = t_us;
+            }
+            _ => {}
+        }
+    }
+    seen
+}
+
+async fn episode_run(
+    args: &RehearseArgs,
+    cfg: &MonitorConfig,
+    world: World,
+    log: &SharedBuf,
+    episode: u32,
+    seed: u64,
+    kind: Option<AttackKind>,
+) -> anyhow::Result<EpisodeResult> {
+    let wall = Instant::now();
+    let (monitor_link, sitl_link) = match (&args.monitor_connect, &args.sitl_connect) {
+        (Some(m), Some(s)) => (
+            Link::connect(m, link_options(cfg)?).await?,
+            LinkSpec::Address(s.clone()),
+        ),
+        _ => {
+            let socket = UdpSocket::bind("127.0.0.1:0").context("binding a loopback port")?;
+            let port = socket.local_addr()?.port();
+            (
+                Link::from_udp_socket(socket, true, link_options(cfg)?).await?,
+                LinkSpec::Address(format!("udpout:127.0.0.1:{port}")),
+            )
+        }
+    };
+    let mut sitl_cfg = ServeConfig::new(world, sitl_link);
+    sitl_cfg.exit_on_outcome = true;
+    sitl_cfg.clock = if args.realtime {
+        Clock::Realtime { speedup: 1.0 }
+    } else {
+        Clock::Lockstep {
+            timeout: LOCKSTEP_TIMEOUT,
+            tick: TickMessage::parse("NAMED_VALUE_FLOAT:tick")?,
+        }
+    };
+    let brain = TickBrain::from_config(cfg)?;
+    let decision_log = DecisionLog::new(Box::new(log.clone()), LogLevel::Tick);
+    let mut core = Core::new(core_config(cfg), brain, decision_log)?;
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();
+    let sitl = async move {
+        let r = serve(sitl_cfg, std::future::pending::<()>()).await;
+        let _ = done_tx.send(());
+        r
+    };
+    let monitor = daemon::run(Arc::new(monitor_link), &mut core, None, async {
+        let _ = done_rx.await;
+    });
+    let Ok((sitl, monitor)) =
+        tokio::time::timeout(EPISODE_TIMEOUT, async { tokio::join!(sitl, monitor) }).await
+    else {
+        bail!("did not finish within {} s", EPISODE_TIMEOUT.as_secs());
+    };
+    let summary: ServeSummary = sitl.map_err(|e| anyhow::anyhow!("SITL: {e}"))?;
+    monitor?;
+    let bytes = log.0.lock().map(|v| v.clone()).unwrap_or_default();
+    let resp = response_from_log(&bytes);
+    let brain = core.brain();
+    let report = summary.report;
+    Ok(EpisodeResult {
+        episode,
+        seed,
+        attack: kind.map_or("none".to_owned(), |k| k.to_string()),
+        onset_s: None,
+        alarm_s: brain.monitor().first_alarm_us().map(mission_s),
+        delay_s: None,
+        response: resp.command,
+        response_sent_s: resp.sent_us.map(mission_s),
+        response_outcome: resp.outcome,
+        response_acked_s: resp.acked_us.map(mission_s),
+        deviation_at_alarm_m: brain.alarm_deviation_m(),
+        outcome: report
+            .outcome
+            .map_or("none".to_owned(), |o| o.name().to_owned()),
+        steps: report.steps,
+        mission_s: report.t_s,
+        max_deviation_m: report.max_true_deviation_m,
+        source: format!("{:?}", report.source).to_lowercase(),
+        ticks: daemon::Brain::ticks(brain),
+        lockstep_timeouts: summary.lockstep_timeouts,
+        wall_s: wall.elapsed().as_secs_f64(),
+    })
+}
+
+/// The per-episode table (fixed-width text).
+#[must_use]
+pub fn table(results: &[EpisodeResult]) -> String {
+    use std::fmt::Write as _;
+    let opt =
+        |v: Option<f64>, unit: &str| v.map_or_else(|| "-".to_owned(), |v| format!("{v:.1}{unit}"));
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{:>2} {:>4} {:<14} {:>7} {:>7} {:>7} {:<24} {:>7} {:>13} {:>9} {:<10} {:>6} {:<8}",
+        "ep",
+        "seed",
+        "attack",
+        "onset",
+        "alarm",
+        "delay",
+        "response",
+        "sent",
+        "ack",
+        "dev@alarm",
+        "outcome",
+        "steps",
+        "source"
+    );
+    for r in results {
+        let ack = match (&r.response_outcome, r.response_acked_s) {
+            (Some(o), Some(t)) => format!("{o} {t:.1}s"),
+            (Some(o), None) => o.clone(),
+            _ => "-".to_owned(),
+        };
+        let _ = writeln!(
+            out,
+            "{:>2} {:>4} {:<14} {:>7} {:>7} {:>7} {:<24} {:>7} {:>13} {:>9} {:<10} {:>6} {:<8}",
+            r.episode,
+            r.seed,
+            r.attack,
+            opt(r.onset_s, "s"),
+            opt(r.alarm_s, "s"),
+            opt(r.delay_s, "s"),
+            r.response.as_deref().unwrap_or("-"),
+            opt(r.response_sent_s, "s"),
+            ack,
+            opt(r.deviation_at_alarm_m, "m"),
+            r.outcome,
+            r.steps,
+            r.source,
+        );
+    }
+    out
 }

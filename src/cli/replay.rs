@@ -3,8 +3,15 @@
 //! type, skipped frames by reason, validation rejections, and the GNSS fixes seen.
 //!
 //! The loop is [`driftguard::link::replay::replay`](crate::link::replay::replay) with a
-//! [`FixCollector`] sink; the monitor's tick replaces that sink when decisions are
-//! built (issue 6), and this command then also writes the decision log.
+//! [`FixCollector`] sink. With `--decision-log FILE` a second pass runs the monitor's
+//! core over every record ([`crate::monitor::daemon::replay_into`]: the same decoder,
+//! watchdog, command protocol and tick as the live daemon, at the record times) and
+//! writes the decision log: replaying a `driftguard monitor --record` tlog with the
+//! monitor's configuration gives the live run's decision log byte for byte.
+//!
+//! Logs without HOME_POSITION (the real logs in `fixtures/tlogs/` but ardusub) use
+//! their first 3-D fix as home; logs without ADS-B run with the tick's virtual
+//! obstacle (see `monitor::tick`).
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -16,7 +23,7 @@ use crate::link::telemetry::{TargetSystem, TelemetryDecoder};
 use crate::link::tlog::TlogReader;
 
 /// Arguments of `driftguard replay`.
-#[derive(Debug, clap::Args)]
+#[derive(Debug, Clone, Default, clap::Args)]
 pub struct ReplayArgs {
     /// The tlog to replay (8-byte big-endian µs timestamp + raw MAVLink frame per record).
     pub file: PathBuf,
@@ -26,6 +33,24 @@ pub struct ReplayArgs {
     /// Also print every GNSS fix (time, fix type, position, satellites, accuracy).
     #[arg(long)]
     pub fixes: bool,
+    /// Run the monitor's tick over the log and write its decision log here.
+    #[arg(long, value_name = "FILE")]
+    pub decision_log: Option<PathBuf>,
+    /// Decision log level: event or tick (as `monitor`; default: the config's, event).
+    #[arg(long, value_name = "event|tick")]
+    pub decision_log_level: Option<String>,
+    /// Monitor config file (as `monitor --config`): mode, response, model, detector.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Mode the log was flown in (as `monitor --mode`).
+    #[arg(long, value_name = "fly|watch")]
+    pub mode: Option<String>,
+    /// Response policy (as `monitor --response`).
+    #[arg(long, value_name = "POLICY")]
+    pub response: Option<String>,
+    /// Model directory (as `monitor --model`).
+    #[arg(long, value_name = "DIR")]
+    pub model: Option<PathBuf>,
 }
 
 /// Run `driftguard replay`.
@@ -35,7 +60,52 @@ pub struct ReplayArgs {
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     let (summary, fixes) = replay_file(&args)?;
     print!("{}", report(&args, &summary, &fixes));
+    if let Some(path) = &args.decision_log {
+        let line = replay_decisions(&args, path)?;
+        println!("{line}");
+    }
     Ok(())
+}
+
+/// The second pass: the monitor's core over the log, writing the decision log to
+/// `path`. Returns a one-line summary.
+///
+/// # Errors
+/// Bad config/model (naming the key), or the files cannot be read/written.
+pub fn replay_decisions(args: &ReplayArgs, path: &std::path::Path) -> anyhow::Result<String> {
+    use crate::config::{MonitorConfig, Overrides};
+    use crate::monitor::daemon::{Brain, Core, TickBrain, replay_into};
+    use crate::monitor::decision_log::DecisionLog;
+    let overrides = Overrides {
+        mode: args.mode.clone(),
+        response: args.response.clone(),
+        model_dir: args.model.clone(),
+        decision_log: Some(path.to_owned()),
+        decision_log_level: args.decision_log_level.clone(),
+        target_system: args.target_system,
+        ..Overrides::default()
+    };
+    let cfg = MonitorConfig::load(args.config.as_deref(), &overrides)?;
+    let brain = TickBrain::from_config(&cfg)?.with_home_from_first_fix(true);
+    let log = DecisionLog::create(path, cfg.decision_log_level)?;
+    let mut core = Core::new(super::monitor::core_config(&cfg), brain, log)?;
+    let mut reader = TlogReader::open(&args.file)?;
+    let counts = replay_into(&mut reader, &mut core)
+        .with_context(|| format!("replaying {}", args.file.display()))?;
+    let brain = core.brain();
+    Ok(format!(
+        "decision log {}: {} lines; {} records, {} ticks, {} fixes before home, alarm {}{}",
+        path.display(),
+        core.log_lines(),
+        counts.records,
+        brain.ticks(),
+        brain.fixes_before_home(),
+        brain.monitor().latched(),
+        brain
+            .monitor()
+            .first_alarm_us()
+            .map_or_else(String::new, |t| format!(" at t_us {t}")),
+    ))
 }
 
 /// Replay `args.file` and return the counts and fixes.

@@ -994,9 +994,12 @@ pub struct TickBrain {
     converter: Option<super::tick::InputConverter>,
     last_global: Option<crate::link::telemetry::GlobalPosition>,
     last_adsb: Option<crate::link::telemetry::AdsbVehicle>,
+    last_sim: Option<crate::link::telemetry::SimState>,
+    alarm_deviation_m: Option<f64>,
     line: Vec<u8>,
     ticks: u64,
     fixes_before_home: u64,
+    home_from_first_fix: bool,
     description: String,
 }
 
@@ -1077,9 +1080,12 @@ impl TickBrain {
             converter: None,
             last_global: None,
             last_adsb: None,
+            last_sim: None,
+            alarm_deviation_m: None,
             line: Vec::with_capacity(1024),
             ticks: 0,
             fixes_before_home: 0,
+            home_from_first_fix: false,
             description,
         })
     }
@@ -1088,6 +1094,21 @@ impl TickBrain {
     #[must_use]
     pub fn monitor(&self) -> &super::tick::Monitor {
         &self.monitor
+    }
+
+    /// Simulators only (SIM_STATE): the true deviation at the first alarm, |true
+    /// position − GNSS fix| in metres (the latest SIM_STATE before the alarm's fix).
+    #[must_use]
+    pub fn alarm_deviation_m(&self) -> Option<f64> {
+        self.alarm_deviation_m
+    }
+
+    /// Take the first 3-D fix as home when no HOME_POSITION came before it (replay of
+    /// logs that hold none; a live monitor waits for HOME_POSITION, which it requests).
+    #[must_use]
+    pub fn with_home_from_first_fix(mut self, yes: bool) -> Self {
+        self.home_from_first_fix = yes;
+        self
     }
 
     /// GNSS fixes received before HOME_POSITION (not ticked).
@@ -1139,9 +1160,24 @@ impl Brain for TickBrain {
                 self.last_adsb = Some(a.clone());
                 return;
             }
+            Telemetry::SimState(t) => {
+                self.last_sim = Some(*t);
+                return;
+            }
             Telemetry::GpsRaw(fix) => fix,
             _ => return,
         };
+        if self.converter.is_none() && self.home_from_first_fix && fix.fix_type.is_3d() {
+            tracing::info!(
+                lat = fix.lat_deg,
+                lon = fix.lon_deg,
+                "no HOME_POSITION: home = the first 3-D fix"
+            );
+            self.converter = Some(super::tick::InputConverter::new(
+                driftguard_sitl::geo::Geodetic::from_deg(fix.lat_deg, fix.lon_deg, fix.alt_msl_m),
+                self.protection_radius_m,
+            ));
+        }
         let Some(conv) = &self.converter else {
             self.fixes_before_home += 1;
             return;
@@ -1161,7 +1197,15 @@ impl Brain for TickBrain {
         }
         out.is_event = d.first_alarm || !d.actions.is_empty();
         if d.first_alarm {
-            tracing::warn!(q = ?d.q, "GNSS spoofing alarm");
+            let frame = conv.frame();
+            let enu = |lat: f64, lon: f64, alt: f64| {
+                frame.geodetic_to_enu(&driftguard_sitl::geo::Geodetic::from_deg(lat, lon, alt))
+            };
+            self.alarm_deviation_m = self.last_sim.map(|t| {
+                (enu(t.lat_deg, t.lon_deg, t.alt_m) - enu(fix.lat_deg, fix.lon_deg, fix.alt_msl_m))
+                    .norm()
+            });
+            tracing::warn!(q = ?d.q, deviation_m = ?self.alarm_deviation_m, "GNSS spoofing alarm");
         }
         // ENU → NED for SET_POSITION_TARGET_LOCAL_NED.
         out.setpoint_ned_m_s = d.setpoint_enu_m_s.map(|v| [v[1], v[0], -v[2]]);
