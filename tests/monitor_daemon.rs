@@ -542,7 +542,8 @@ async fn link_lost_pauses_ticks_and_recovers_on_the_next_heartbeat() {
     let log = Shared::default();
     let mut core = scripted_core(
         Scripted::new(1_000, vec![]),
-        core_config(1_000_000, 150_000),
+        // Longer than the 1 s between the live peer's heartbeats (it answers ours).
+        core_config(1_000_000, 2_000_000),
         &log,
         LogLevel::Tick,
     );
@@ -555,24 +556,31 @@ async fn link_lost_pauses_ticks_and_recovers_on_the_next_heartbeat() {
         .await;
         peer.send(&autopilot_heartbeat()).await.unwrap();
         fly_fixes(&peer, &mut seen, &mut accept_all, 0, 2).await;
-        // Heartbeats stop; fixes keep coming (a GCS-side heartbeat would not count either).
+        // Heartbeats stop; fixes keep coming (a GCS heartbeat does not count either),
+        // until the monitor reports the loss.
         let mut i = 2;
         let gcs = MavHeader {
             system_id: 255,
             component_id: 190,
             sequence: 0,
         };
-        loop {
-            peer.send(&gps(i, 47.1)).await.unwrap();
+        let is_lost = |m: &MavMessage| text_of(m).is_some_and(|t| t.contains("link lost"));
+        let mut lost = false;
+        while !lost {
             peer.send_as(gcs, &autopilot_heartbeat()).await.unwrap();
+            peer.send(&gps(i, 47.1)).await.unwrap();
             i += 1;
-            // Wait for the tick's reply or the loss report, whichever comes.
-            let rx = peer.recv().await.unwrap();
-            let lost = text_of(&rx.message).is_some_and(|t| t.contains("link lost"));
-            seen.frames.push((rx.header, rx.message));
-            seen.used.push(true); // replies to fixes before the loss: not for later waits
-            if lost {
-                break;
+            // Each fix is answered by its tick (ending with the NAMED_VALUE_FLOAT) until
+            // the first frame after the timeout, which is answered by the loss report.
+            loop {
+                let rx = peer.recv().await.unwrap();
+                let tick = matches!(rx.message, MavMessage::NAMED_VALUE_FLOAT(_));
+                lost = is_lost(&rx.message);
+                seen.frames.push((rx.header, rx.message));
+                seen.used.push(true);
+                if tick || lost {
+                    break;
+                }
             }
         }
         peer.send(&gps(i, 47.2)).await.unwrap();
