@@ -10,6 +10,7 @@
 //! - [`detect`]: BOCPD (Algorithm 1), Page-Hinkley, signal thresholds, LSTM-AE.
 //! - [`link`]: the only code that touches MAVLink types.
 //! - [`monitor`]: the pure tick (telemetry → decision) and the response policy.
+//! - [`eval`]: the in-process evaluation (episodes, metrics, figures).
 //! - [`plot`]: PNG figures (training curve, q distributions) with an embedded font.
 //! - [`config`]: the monitor's TOML config + flag overrides, validated (fails closed).
 //! - [`cli`]: the command line (the edge; `anyhow` lives only there).
@@ -18,6 +19,7 @@ pub mod agent;
 pub mod cli;
 pub mod config;
 pub mod detect;
+pub mod eval;
 pub mod link;
 pub mod monitor;
 pub mod nn;
