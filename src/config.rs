@@ -27,7 +27,7 @@
 //!
 //! [mission]
 //! goal_enu_m = [0.0, 180.0, 20.0]   # ENU metres about home; absent: the default scenario's
-//! obstacle_radius_m = 5.0           # protection radius around an ADS-B track
+//! obstacle_radius_m = 10.0          # protection radius around an ADS-B track
 //!
 //! [link]
 //! heartbeat_timeout_s = 3.0
@@ -72,8 +72,8 @@ pub const DEFAULT_GPS_HZ: f64 = 5.0;
 /// Default EKF_STATUS_REPORT rate (Hz).
 pub const DEFAULT_EKF_STATUS_HZ: f64 = 1.0;
 /// Default protection radius around an ADS-B track (m): ADSB_VEHICLE carries no size;
-/// the default scenario's obstacle radius.
-pub const DEFAULT_OBSTACLE_RADIUS_M: f64 = 5.0;
+/// the default scenario's obstacle radius (`fixtures/scenarios/paper.toml`).
+pub const DEFAULT_OBSTACLE_RADIUS_M: f64 = 10.0;
 /// Default per-attempt ack timeout (s), MAVLink command protocol guidance.
 pub const DEFAULT_ACK_TIMEOUT_S: f64 = 1.0;
 /// Default transmissions per command (the first included).

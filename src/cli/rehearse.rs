@@ -27,8 +27,9 @@ use driftguard_sitl::scenario::Scenario;
 use driftguard_sitl::world::World;
 
 use crate::config::{LogLevel, Mode, MonitorConfig, Overrides};
+use crate::link::tlog::TlogWriter;
 use crate::link::transport::Link;
-use crate::monitor::daemon::{self, Core, TickBrain};
+use crate::monitor::daemon::{self, Core, Recorder, TickBrain};
 use crate::monitor::decision_log::DecisionLog;
 
 use super::monitor::{core_config, link_options};
@@ -65,7 +66,13 @@ pub struct RehearseArgs {
     /// Scenario file (default: the embedded scenario).
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
-    /// Write each episode's decision log (tick level) as DIR/episode-K-KIND.jsonl.
+    /// Monitor config file (as `monitor --config`: detector parameters, streams, …;
+    /// mode is always fly, and the flags above win).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Write each episode's decision log (tick level) as DIR/episode-K-KIND.jsonl and
+    /// the monitor's recording as DIR/episode-K-KIND.tlog (replay it with
+    /// `driftguard replay FILE.tlog --mode fly --decision-log-level tick --decision-log OUT`).
     #[arg(long, value_name = "DIR")]
     pub decision_log_dir: Option<PathBuf>,
     /// Skip the nominal missions.
@@ -94,6 +101,7 @@ impl Default for RehearseArgs {
             realtime: false,
             model: None,
             scenario: None,
+            config: None,
             decision_log_dir: None,
             attacked_only: false,
             json: false,
@@ -226,7 +234,7 @@ pub fn rehearse(args: &RehearseArgs) -> anyhow::Result<Vec<EpisodeResult>> {
         model_dir: args.model.clone(),
         ..Overrides::default()
     };
-    let mut cfg = MonitorConfig::load(None, &overrides)?;
+    let mut cfg = MonitorConfig::load(args.config.as_deref(), &overrides)?;
     cfg.goal_enu_m = Some([
         scenario.goal_enu_m.x,
         scenario.goal_enu_m.y,
@@ -256,11 +264,22 @@ pub fn rehearse(args: &RehearseArgs) -> anyhow::Result<Vec<EpisodeResult>> {
             let seed = args.seed + u64::from(i);
             let world = World::new(&scenario, kind, seed)?;
             let log = SharedBuf::default();
+            let kind_name = kind.map_or("nominal".to_owned(), |k| k.to_string());
+            let recorder: Option<Recorder> = match &args.decision_log_dir {
+                Some(dir) => {
+                    let path = dir.join(format!("episode-{episode}-{kind_name}.tlog"));
+                    let file = std::fs::File::create(&path)
+                        .with_context(|| format!("creating {}", path.display()))?;
+                    Some(TlogWriter::new(Box::new(std::io::BufWriter::new(file))))
+                }
+                None => None,
+            };
             let r = runtime
-                .block_on(episode_run(args, &cfg, world, &log, episode, seed, kind))
+                .block_on(episode_run(
+                    args, &cfg, world, &log, recorder, episode, seed, kind,
+                ))
                 .with_context(|| format!("episode {episode} (seed {seed})"))?;
             if let Some(dir) = &args.decision_log_dir {
-                let kind_name = kind.map_or("nominal".to_owned(), |k| k.to_string());
                 let path = dir.join(format!("episode-{episode}-{kind_name}.jsonl"));
                 std::fs::write(&path, log.take())
                     .with_context(|| format!("writing {}", path.display()))?;
@@ -316,11 +335,13 @@ fn response_from_log(log: &[u8]) -> ResponseSeen {
     seen
 }
 
+#[allow(clippy::too_many_arguments)]
 async fn episode_run(
     args: &RehearseArgs,
     cfg: &MonitorConfig,
     world: World,
     log: &SharedBuf,
+    recorder: Option<Recorder>,
     episode: u32,
     seed: u64,
     kind: Option<AttackKind>,
@@ -359,7 +380,7 @@ async fn episode_run(
         let _ = done_tx.send(());
         r
     };
-    let monitor = daemon::run(Arc::new(monitor_link), &mut core, None, async {
+    let monitor = daemon::run(Arc::new(monitor_link), &mut core, recorder, async {
         let _ = done_rx.await;
     });
     let Ok((sitl, monitor)) =

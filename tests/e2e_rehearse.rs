@@ -1,0 +1,181 @@
+//! End to end: the bundled SITL autopilot (`driftguard_sitl::autopilot::serve`) and the
+//! monitor (the real tick, the shipped model) as two MAVLink endpoints over loopback
+//! UDP on an ephemeral port (and over a pseudo-terminal pair for the serial test), in
+//! lockstep, through `driftguard rehearse`'s library entry. Every episode is bounded
+//! (`EPISODE_TIMEOUT`); nothing sleeps.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::PathBuf;
+
+use driftguard::cli::rehearse::{EpisodeResult, RehearseArgs, rehearse};
+use driftguard::cli::replay::{ReplayArgs, replay_decisions};
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("driftguard-e2e-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn args(attack: &str, response: &str) -> RehearseArgs {
+    RehearseArgs {
+        attack: attack.to_owned(),
+        response: response.to_owned(),
+        ..RehearseArgs::default()
+    }
+}
+
+fn attacked(results: &[EpisodeResult]) -> &EpisodeResult {
+    results.iter().find(|r| r.attack != "none").unwrap()
+}
+
+#[test]
+fn nominal_flight_has_no_alarm_and_the_drift_run_is_deterministic_and_replayable() {
+    let dir = temp_dir("default");
+    let a = RehearseArgs {
+        decision_log_dir: Some(dir.clone()),
+        ..RehearseArgs::default()
+    };
+    let results = rehearse(&a).unwrap();
+    assert_eq!(results.len(), 2);
+    let nominal = &results[0];
+    assert_eq!(nominal.attack, "none");
+    assert_eq!(nominal.alarm_s, None, "{nominal:?}");
+    assert_eq!(nominal.response, None);
+    assert_eq!(nominal.outcome, "goal", "{nominal:?}");
+    assert_eq!(
+        nominal.lockstep_timeouts, 0,
+        "every tick came from the monitor"
+    );
+    assert!(nominal.ticks > 200, "{nominal:?}");
+    let drift = &results[1];
+    assert_eq!(drift.attack, "drift");
+    assert_eq!(drift.onset_s, Some(20.0));
+    assert_eq!(drift.lockstep_timeouts, 0);
+
+    // The same seed again: the same decision logs, byte for byte.
+    let dir2 = temp_dir("default-again");
+    let again = rehearse(&RehearseArgs {
+        decision_log_dir: Some(dir2.clone()),
+        ..RehearseArgs::default()
+    })
+    .unwrap();
+    assert_eq!(again[0].steps, nominal.steps);
+    for name in ["episode-1-nominal.jsonl", "episode-2-drift.jsonl"] {
+        let first = std::fs::read(dir.join(name)).unwrap();
+        assert!(first.len() > 10_000);
+        assert_eq!(first, std::fs::read(dir2.join(name)).unwrap(), "{name}");
+    }
+
+    // Replaying the monitor's recording gives the live decision log, byte for byte.
+    let out = dir.join("replayed.jsonl");
+    let line = replay_decisions(
+        &ReplayArgs {
+            file: dir.join("episode-2-drift.tlog"),
+            mode: Some("fly".to_owned()),
+            decision_log_level: Some("tick".to_owned()),
+            ..ReplayArgs::default()
+        },
+        &out,
+    )
+    .unwrap();
+    assert!(line.contains("ticks"), "{line}");
+    assert_eq!(
+        std::fs::read(&out).unwrap(),
+        std::fs::read(dir.join("episode-2-drift.jsonl")).unwrap()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&dir2);
+}
+
+#[test]
+fn alarm_switches_the_ekf_source_and_the_sitl_flies_inertial() {
+    let results = rehearse(&RehearseArgs {
+        attacked_only: true,
+        ..args("jump", "ekf-source")
+    })
+    .unwrap();
+    let r = attacked(&results);
+    let onset = r.onset_s.unwrap();
+    let alarm = r.alarm_s.expect("the jump is detected");
+    assert!(alarm >= onset && alarm <= onset + 5.0, "{r:?}");
+    assert_eq!(r.response.as_deref(), Some("SET_EKF_SOURCE_SET(2)"));
+    assert_eq!(r.response_outcome.as_deref(), Some("accepted"));
+    assert!(r.response_acked_s.unwrap() >= r.response_sent_s.unwrap());
+    assert_eq!(r.source, "inertial", "the SITL navigates on dead reckoning");
+    assert!(r.deviation_at_alarm_m.unwrap() > 10.0, "{r:?}");
+    assert_ne!(r.outcome, "collision", "{r:?}");
+}
+
+#[test]
+fn a_tuned_detector_catches_the_drift_and_the_fallback_is_acknowledged() {
+    let dir = temp_dir("tuned");
+    let config = dir.join("monitor.toml");
+    // τ = 20 instead of the paper's 10 (the paper's setting misses this drift over
+    // MAVLink: see notes/daemon.md); nominal flights keep l̂ well above 20.
+    std::fs::write(&config, "[detector]\ntau = 20\n").unwrap();
+    let results = rehearse(&RehearseArgs {
+        config: Some(config),
+        ..RehearseArgs::default()
+    })
+    .unwrap();
+    assert_eq!(results[0].alarm_s, None, "no false alarm: {:?}", results[0]);
+    let r = attacked(&results);
+    assert!(r.delay_s.unwrap() > 0.0, "{r:?}");
+    assert_eq!(r.response_outcome.as_deref(), Some("accepted"), "{r:?}");
+    assert_eq!(r.source, "inertial");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn mode_change_response_is_acknowledged() {
+    let results = rehearse(&RehearseArgs {
+        attacked_only: true,
+        ..args("jump", "mode:brake")
+    })
+    .unwrap();
+    let r = attacked(&results);
+    assert!(r.alarm_s.is_some(), "{r:?}");
+    assert_eq!(r.response.as_deref(), Some("DO_SET_MODE(BRAKE)"));
+    assert_eq!(r.response_outcome.as_deref(), Some("accepted"));
+    assert_eq!(
+        r.source, "gnss",
+        "a mode change leaves the EKF source alone"
+    );
+}
+
+#[test]
+fn serial_link_over_a_pty_pair() {
+    use std::io::BufRead;
+    use std::process::{Command, Stdio};
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/support/pty_pair.py");
+    let mut child = match Command::new("python3")
+        .arg(script)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+    {
+        Ok(c) => c,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            eprintln!("skipped: python3 not found");
+            return;
+        }
+        Err(e) => panic!("spawning the pty helper: {e}"),
+    };
+    let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
+    let a_path = lines.next().unwrap().unwrap();
+    let b_path = lines.next().unwrap().unwrap();
+    let results = rehearse(&RehearseArgs {
+        attacked_only: true,
+        sitl_connect: Some(format!("serial:{a_path}:115200")),
+        monitor_connect: Some(format!("serial:{b_path}:115200")),
+        ..args("jump", "ekf-source")
+    });
+    drop(child.stdin.take());
+    let _ = child.wait();
+    let results = results.unwrap();
+    let r = attacked(&results);
+    assert!(r.ticks > 100, "{r:?}");
+    assert_eq!(r.response_outcome.as_deref(), Some("accepted"), "{r:?}");
+    assert_eq!(r.source, "inertial");
+}
