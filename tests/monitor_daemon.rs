@@ -654,6 +654,8 @@ async fn junk_unknown_enums_other_systems_bad_values_and_mavlink1_are_survived()
             matches!(m, MavMessage::NAMED_VALUE_FLOAT(_))
         })
         .await;
+        // Time going backwards (a fix older than the last): rejected before the tick.
+        peer.send(&gps(10, 47.3)).await.unwrap();
         fly_fixes(&peer, &mut seen, &mut accept_all, 53, 1).await;
         seen
     };
@@ -666,7 +668,16 @@ async fn junk_unknown_enums_other_systems_bad_values_and_mavlink1_are_survived()
     assert!(summary.shell.invalid_enum >= 1, "{:?}", summary.shell);
     let stats = core.stats();
     assert_eq!(stats.other_system, 1, "{stats:?}");
-    assert_eq!(stats.rejected, 1, "{stats:?}");
+    assert_eq!(
+        stats.rejected, 2,
+        "out of range + time backwards: {stats:?}"
+    );
+    assert_eq!(
+        core.decode_stats().rejected.len(),
+        2,
+        "{:?}",
+        core.decode_stats()
+    );
     assert!(
         log.text().contains("\"lat\":47.5"),
         "the MAVLink 1 fix ticked"
