@@ -203,11 +203,24 @@ async fn shutdown_signal() {
     tracing::info!("shutdown requested");
 }
 
-/// `--bench N`: the core on N synthetic GNSS fixes (decode → tick → messages out).
+/// `--bench N`: the core on N synthetic GNSS fixes (decode → tick → messages out),
+/// with the decision log at the default event level and at tick level (every line
+/// serialised), written to a sink.
 fn bench(cfg: &MonitorConfig, n: u64) -> anyhow::Result<()> {
+    for level in [
+        crate::config::LogLevel::Event,
+        crate::config::LogLevel::Tick,
+    ] {
+        bench_level(cfg, n, level)?;
+    }
+    Ok(())
+}
+
+fn bench_level(cfg: &MonitorConfig, n: u64, level: crate::config::LogLevel) -> anyhow::Result<()> {
     use crate::link::{MavHeader, MavMessage, dialect};
     let brain = TickBrain::from_config(cfg)?;
-    let mut core = Core::new(core_config(cfg), brain, DecisionLog::disabled())?;
+    let log = DecisionLog::new(Box::new(std::io::sink()), level);
+    let mut core = Core::new(core_config(cfg), brain, log)?;
     let ap = MavHeader {
         system_id: 1,
         component_id: 1,
@@ -234,7 +247,7 @@ fn bench(cfg: &MonitorConfig, n: u64) -> anyhow::Result<()> {
     for i in 0..n {
         let fix = MavMessage::GPS_RAW_INT(dialect::GPS_RAW_INT_DATA {
             time_usec: 1_000_000 + i * 200_000,
-            lat: 473_977_420 + i32::try_from(i % 1000).unwrap_or(0) * 10,
+            lat: 473_977_420 + i32::try_from(i).unwrap_or(0) * 10,
             lon: 85_455_940,
             alt: 508_000,
             eph: 80,
@@ -247,6 +260,17 @@ fn bench(cfg: &MonitorConfig, n: u64) -> anyhow::Result<()> {
         if i % 5 == 0 {
             core.on_frame(now_us, &ap, &hb, &mut out)?;
         }
+        // The estimator too (the tick navigates on it after an ekf-source response).
+        let est = MavMessage::GLOBAL_POSITION_INT(dialect::GLOBAL_POSITION_INT_DATA {
+            time_boot_ms: u32::try_from(now_us / 1000).unwrap_or(u32::MAX),
+            lat: 473_977_420 + i32::try_from(i).unwrap_or(0) * 10,
+            lon: 85_455_940,
+            alt: 508_000,
+            relative_alt: 20_000,
+            vx: 55,
+            ..Default::default()
+        });
+        core.on_frame(now_us, &ap, &est, &mut out)?;
         out.clear();
         let t0 = std::time::Instant::now();
         core.on_frame(now_us, &ap, &fix, &mut out)?;
@@ -257,8 +281,18 @@ fn bench(cfg: &MonitorConfig, n: u64) -> anyhow::Result<()> {
         let i = ((lat_ns.len() as f64 - 1.0) * p).round() as usize;
         lat_ns.get(i).copied().unwrap_or(0) as f64 / 1_000.0
     };
+    let support = match core
+        .brain()
+        .monitor()
+        .decision()
+        .detector("bocpd")
+        .map(|r| r.verdict.diagnostics)
+    {
+        Some(crate::detect::Diagnostics::Bocpd { support, .. }) => support.to_string(),
+        _ => "-".to_owned(),
+    };
     println!(
-        "tick latency over {n} fixes (decoded GPS_RAW_INT in -> decision + messages out): p50 {:.2} us, p99 {:.2} us, max {:.2} us",
+        "tick latency over {n} fixes, decision log level {level:?} (decoded GPS_RAW_INT in -> decision + messages out): p50 {:.2} us, p99 {:.2} us, max {:.2} us; BOCPD support at the end {support}",
         pct(0.5),
         pct(0.99),
         pct(1.0)

@@ -89,6 +89,9 @@ pub trait Brain {
 /// What the brain asks for after one call. Cleared by the core before each call.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct BrainOutput {
+    /// Set by the core before the call: which decision lines the log will keep
+    /// (a brain may skip serialising the others).
+    pub wanted: LineWanted,
     /// The tick's decision as one JSON line.
     pub decision_line: Option<String>,
     /// The decision carries an event (first alarm, response action): logged at the
@@ -102,6 +105,18 @@ pub struct BrainOutput {
     pub texts: Vec<(Severity, String)>,
     /// NAMED_VALUE_FLOATs to send (q, MAP run length).
     pub values: Vec<(&'static str, f32)>,
+}
+
+/// Which decision lines the decision log keeps.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum LineWanted {
+    /// None (no decision log).
+    #[default]
+    None,
+    /// Only ticks that carry an event.
+    Events,
+    /// Every tick.
+    Every,
 }
 
 impl BrainOutput {
@@ -611,6 +626,7 @@ impl<B: Brain> Core<B> {
         }
         let mut bo = std::mem::take(&mut self.scratch);
         bo.clear();
+        bo.wanted = self.log.wanted();
         self.brain.on_telemetry(now_us, &telemetry, &mut bo);
         let r = self.apply(now_us, &bo, out);
         self.scratch = bo;
@@ -1191,11 +1207,16 @@ impl Brain for TickBrain {
         let t_us = if fix.time_us > 0 { fix.time_us } else { now_us };
         let d = self.monitor.tick(t_us, &inputs);
         self.ticks += 1;
+        out.is_event = d.first_alarm || !d.actions.is_empty();
+        let want = match out.wanted {
+            LineWanted::None => false,
+            LineWanted::Events => out.is_event,
+            LineWanted::Every => true,
+        };
         self.line.clear();
-        if d.write_json(&mut self.line).is_ok() {
+        if want && d.write_json(&mut self.line).is_ok() {
             out.decision_line = Some(String::from_utf8_lossy(&self.line).into_owned());
         }
-        out.is_event = d.first_alarm || !d.actions.is_empty();
         if d.first_alarm {
             let frame = conv.frame();
             let enu = |lat: f64, lon: f64, alt: f64| {

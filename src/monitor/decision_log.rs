@@ -182,6 +182,17 @@ impl DecisionLog {
         self.level
     }
 
+    /// Which decision lines this log keeps.
+    #[must_use]
+    pub fn wanted(&self) -> super::daemon::LineWanted {
+        use super::daemon::LineWanted;
+        match (&self.out, self.level) {
+            (None, _) => LineWanted::None,
+            (Some(_), LogLevel::Event) => LineWanted::Events,
+            (Some(_), LogLevel::Tick) => LineWanted::Every,
+        }
+    }
+
     /// Lines written.
     #[must_use]
     pub fn lines(&self) -> u64 {
