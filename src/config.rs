@@ -44,7 +44,10 @@
 //! ack_timeout_s = 1.0
 //! max_attempts = 3
 //!
-//! [detector]                        # BOCPD on q; absent: the paper's configuration
+//! [detector]
+//! primary = "bocpd_dq"              # whose first alarm latches (default: the shipped primary)
+//!                                   # bocpd | bocpd_dq | page_hinkley | threshold
+//! # the paper's BOCPD on q ("bocpd"); absent: the paper's configuration
 //! hazard = 0.01                     # constant hazard H
 //! tau = 10                          # alarm when the MAP run length <= tau
 //! warmup = 50                       # ticks before an alarm is possible
@@ -229,6 +232,7 @@ struct RawCommands {
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawDetector {
+    primary: Option<String>,
     hazard: Option<f64>,
     tau: Option<i64>,
     warmup: Option<i64>,
@@ -275,8 +279,12 @@ pub struct StreamIntervals {
 }
 
 /// Detector overrides; `None` = the tick's default (the paper's configuration).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct DetectorOverrides {
+    /// Label of the detector whose first alarm latches; `None` = the shipped primary
+    /// (`monitor::tick::SHIPPED_PRIMARY`). Checked against the detectors when the
+    /// monitor is built.
+    pub primary: Option<String>,
     /// BOCPD constant hazard H ∈ (0, 1).
     pub hazard: Option<f64>,
     /// Alarm when the MAP run length l̂_t ≤ τ.
@@ -578,7 +586,16 @@ fn validate(raw: RawConfig) -> Result<MonitorConfig, ConfigError> {
         })
         .transpose()
     };
+    if let Some(p) = &d.primary
+        && !["bocpd", "bocpd_dq", "page_hinkley", "threshold", "lstm_ae"].contains(&p.as_str())
+    {
+        return Err(invalid(
+            "detector.primary",
+            format!("must be bocpd, bocpd_dq, page_hinkley or threshold, found {p:?}"),
+        ));
+    }
     let detector = DetectorOverrides {
+        primary: d.primary.clone(),
         hazard: d.hazard,
         tau: count("detector.tau", d.tau)?,
         warmup: count("detector.warmup", d.warmup)?,
@@ -702,6 +719,7 @@ tau = 4
             ("[commands]\nmax_attempts = 0", "commands.max_attempts"),
             ("[detector]\nhazard = 1.0", "detector.hazard"),
             ("[detector]\ntau = -1", "detector.tau"),
+            ("[detector]\nprimary = \"best\"", "detector.primary"),
             ("[decision_log]\nlevel = \"all\"", "decision_log.level"),
         ];
         for (text, key) in cases {

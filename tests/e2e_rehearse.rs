@@ -51,6 +51,7 @@ fn nominal_flight_has_no_alarm_and_the_drift_run_is_deterministic_and_replayable
     let drift = &results[1];
     assert_eq!(drift.attack, "drift");
     assert_eq!(drift.onset_s, Some(20.0));
+    assert!(drift.alarm_s.is_some(), "{drift:?}");
     assert_eq!(drift.lockstep_timeouts, 0);
 
     // The same seed again: the same decision logs, byte for byte.
@@ -108,22 +109,43 @@ fn alarm_switches_the_ekf_source_and_the_sitl_flies_inertial() {
 }
 
 #[test]
-fn a_tuned_detector_catches_the_drift_and_the_fallback_is_acknowledged() {
-    let dir = temp_dir("tuned");
+fn the_shipped_primary_catches_the_drift_and_the_fallback_is_acknowledged() {
+    let results = rehearse(&RehearseArgs::default()).unwrap();
+    assert_eq!(results[0].alarm_s, None, "no false alarm: {:?}", results[0]);
+    let r = attacked(&results);
+    let delay = r.delay_s.expect("the drift is detected");
+    assert!((0.0..=5.0).contains(&delay), "{r:?}");
+    assert_eq!(r.response.as_deref(), Some("SET_EKF_SOURCE_SET(2)"));
+    assert_eq!(r.response_outcome.as_deref(), Some("accepted"), "{r:?}");
+    assert_eq!(r.source, "inertial");
+    assert_ne!(r.outcome, "collision", "{r:?}");
+}
+
+#[test]
+fn the_config_file_selects_the_detectors() {
+    let dir = temp_dir("config");
     let config = dir.join("monitor.toml");
-    // τ = 20 instead of the paper's 10 (the paper's setting misses this drift over
-    // MAVLink: see notes/daemon.md); nominal flights keep l̂ well above 20.
-    std::fs::write(&config, "[detector]\ntau = 20\n").unwrap();
-    let results = rehearse(&RehearseArgs {
-        config: Some(config),
+    // The paper's BOCPD on q as the primary: it misses this drift over MAVLink (as in
+    // the in-process evaluation, docs/results), so the latch never closes ...
+    std::fs::write(&config, "[detector]\nprimary = \"bocpd\"\n").unwrap();
+    let paper = rehearse(&RehearseArgs {
+        config: Some(config.clone()),
+        attacked_only: true,
         ..RehearseArgs::default()
     })
     .unwrap();
-    assert_eq!(results[0].alarm_s, None, "no false alarm: {:?}", results[0]);
-    let r = attacked(&results);
-    assert!(r.delay_s.unwrap() > 0.0, "{r:?}");
+    assert_eq!(attacked(&paper).alarm_s, None, "{:?}", attacked(&paper));
+    // ... while τ = 20 instead of the paper's 10 lets it catch the drift, late.
+    std::fs::write(&config, "[detector]\nprimary = \"bocpd\"\ntau = 20\n").unwrap();
+    let tuned = rehearse(&RehearseArgs {
+        config: Some(config),
+        attacked_only: true,
+        ..RehearseArgs::default()
+    })
+    .unwrap();
+    let r = attacked(&tuned);
+    assert!(r.delay_s.unwrap() > 5.0, "{r:?}");
     assert_eq!(r.response_outcome.as_deref(), Some("accepted"), "{r:?}");
-    assert_eq!(r.source, "inertial");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

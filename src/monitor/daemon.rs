@@ -984,6 +984,9 @@ pub enum BrainError {
     /// The tick refused its configuration.
     #[error("tick: {0}")]
     Tick(#[from] super::tick::TickError),
+    /// `detector.primary` names no detector of this model.
+    #[error("detector.primary: no detector {0:?} for this model")]
+    NoPrimary(String),
     /// The default scenario (goal, cruise speed, limits) cannot be loaded.
     #[error("scenario: {0}")]
     Scenario(String),
@@ -992,6 +995,9 @@ pub enum BrainError {
 /// The real brain: the pure tick ([`super::tick::Monitor`]) fed through the one
 /// telemetry conversion ([`super::tick::InputConverter`]).
 ///
+/// - Detectors: `standard_detectors`; the latching (primary) one is
+///   `detector.primary`, by default the shipped primary (`bocpd_dq`, BOCPD on Δq: the
+///   paper's BOCPD on q never alarms with the shipped model, see notes/eval.md).
 /// - Home (the local origin) is the first HOME_POSITION; fixes before it are counted
 ///   and not ticked ([`TickBrain::fixes_before_home`]).
 /// - The latest GLOBAL_POSITION_INT and ADSB_VEHICLE are the estimator and obstacle
@@ -1056,7 +1062,7 @@ impl TickBrain {
             tick_cfg.goal_enu_m = nalgebra::Vector3::new(g[0], g[1], g[2]);
         }
         let mut detectors = standard_detectors(&cal, None)?;
-        let d = cfg.detector;
+        let d = &cfg.detector;
         if d.hazard.is_some() || d.tau.is_some() || d.warmup.is_some() {
             let var = cal.sigma0 * cal.sigma0;
             let mut bc = crate::detect::bocpd::BocpdConfig {
@@ -1080,13 +1086,21 @@ impl TickBrain {
             )?;
             detectors[0] = DetectorSlot::new("bocpd", Signal::Q, Box::new(bocpd));
         }
+        let primary = d.primary.as_deref().unwrap_or(super::tick::SHIPPED_PRIMARY);
+        tick_cfg.primary = match super::tick::detector_index(&detectors, primary) {
+            Some(i) => i,
+            // The shipped primary exists only for the shipped model's calibration.
+            None if d.primary.is_none() => 0,
+            None => return Err(BrainError::NoPrimary(primary.to_owned())),
+        };
         let labels: Vec<&str> = detectors.iter().map(|s| s.label).collect();
         let description = format!(
-            "model {model_name} (hidden {}, mu0 {:.4}, sigma0 {:.4}); detectors {}",
+            "model {model_name} (hidden {}, mu0 {:.4}, sigma0 {:.4}); detectors {}; primary {}",
             model.meta.hidden,
             cal.mu0,
             cal.sigma0,
-            labels.join(",")
+            labels.join(","),
+            labels.get(tick_cfg.primary).copied().unwrap_or("?"),
         );
         let monitor =
             super::tick::Monitor::new(tick_cfg, model.policy(), detectors, cfg.response.clone())?;
