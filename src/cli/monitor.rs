@@ -122,7 +122,8 @@ pub fn decision_log(cfg: &MonitorConfig) -> anyhow::Result<DecisionLog> {
 /// When the signing key cannot be loaded.
 pub fn link_options(cfg: &MonitorConfig) -> anyhow::Result<LinkOptions> {
     let signing = match &cfg.signing_key {
-        Some(p) => Some(SigningKey::load(p)?),
+        // The error's Display already holds its source: no chain (one line).
+        Some(p) => Some(SigningKey::load(p).map_err(|e| anyhow::anyhow!("{e}"))?),
         None => None,
     };
     Ok(LinkOptions {
@@ -159,8 +160,12 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
         .context("cannot start the async runtime")?;
     tracing::info!(connect = %cfg.connect, mode = cfg.mode.name(), response = %cfg.response.spec(), "driftguard monitor starting");
     let summary = runtime.block_on(async {
-        let link = Link::connect(&cfg.connect, options).await?;
-        daemon::run(Arc::new(link), &mut core, recorder, shutdown_signal()).await
+        let link = Link::connect(&cfg.connect, options)
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        daemon::run(Arc::new(link), &mut core, recorder, shutdown_signal())
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))
     })?;
     let s = core.stats();
     println!(
