@@ -12,10 +12,12 @@
 //! - [`monitor`]: the pure tick (telemetry → decision) and the response policy.
 //! - [`eval`]: the in-process evaluation (episodes, metrics, figures).
 //! - [`plot`]: PNG figures (training curve, q distributions) with an embedded font.
+//! - [`config`]: the monitor's TOML config + flag overrides, validated (fails closed).
 //! - [`cli`]: the command line (the edge; `anyhow` lives only there).
 
 pub mod agent;
 pub mod cli;
+pub mod config;
 pub mod detect;
 pub mod eval;
 pub mod link;

@@ -3,9 +3,18 @@
 //! detectors → latch → response), [`response`] is the response policy's
 //! state machine. No I/O, no clock reads: the daemon, `replay` and `eval`
 //! are the shells around it.
+//!
+//! The shell around it for a live link and for replay:
+//! - [`daemon`]: the synchronous core (decoder, watchdog, command protocol, decision
+//!   log, the tick behind the [`daemon::Brain`] seam) and its tokio shell.
+//! - [`watchdog`]: heartbeat timeout → link lost / recovered.
+//! - [`decision_log`]: the JSON-lines decision log.
 
+pub mod daemon;
+pub mod decision_log;
 pub mod response;
 pub mod tick;
+pub mod watchdog;
 
 pub use response::{Policy, PolicyError, Response, ResponseAction, ResponseState, Step};
 pub use tick::{
