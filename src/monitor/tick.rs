@@ -1122,12 +1122,12 @@ pub fn paper_bocpd(
 
 /// The shipped model's q calibration (model.json) that the `bocpd_dq`
 /// constants below were measured against.
-pub const SHIPPED_Q_MU0: f64 = -20.083081572694123;
+pub const SHIPPED_Q_MU0: f64 = -20.503331496370592;
 /// Nominal Δq mean of the shipped model: `driftguard eval` on 200 nominal
 /// calibration flights (docs/results/config.json, `tuning.mu0`).
-pub const SHIPPED_DQ_MU0: f64 = 0.2654321680131348;
+pub const SHIPPED_DQ_MU0: f64 = 0.2702034032253802;
 /// Nominal Δq standard deviation (same run, `tuning.sigma0`).
-pub const SHIPPED_DQ_SIGMA0: f64 = 0.20404288331351259;
+pub const SHIPPED_DQ_SIGMA0: f64 = 0.20738191541362924;
 /// Hazard chosen for `bocpd_dq` on calibration seeds (same run).
 pub const SHIPPED_DQ_HAZARD: f64 = 1e-3;
 /// Label of the detector that should drive the response with the shipped
