@@ -334,18 +334,7 @@ impl<B: Brain> Core<B> {
         }
         for e in &events {
             match *e {
-                CmdEvent::Transmit(tx) => {
-                    self.log.event(&Event::CommandSent {
-                        t_us: self.vehicle_us,
-                        command: tx.command.describe(),
-                        confirmation: tx.confirmation,
-                    })?;
-                    out.push(encode::command_long(
-                        tx.target,
-                        &tx.command,
-                        tx.confirmation,
-                    ));
-                }
+                CmdEvent::Transmit(tx) => self.transmit(&tx, out)?,
                 CmdEvent::Completed(c) => self.completed(now_us, &c, out)?,
             }
         }
@@ -436,17 +425,28 @@ impl<B: Brain> Core<B> {
             }
         }
         for tx in sent {
-            self.log.event(&Event::CommandSent {
-                t_us: self.vehicle_us,
-                command: tx.command.describe(),
-                confirmation: tx.confirmation,
-            })?;
-            out.push(encode::command_long(
-                tx.target,
-                &tx.command,
-                tx.confirmation,
-            ));
+            self.transmit(&tx, out)?;
         }
+        Ok(())
+    }
+
+    /// Log one (re)transmission of a command and queue its COMMAND_LONG:
+    /// the first send and every resend go through here.
+    fn transmit(
+        &mut self,
+        tx: &crate::link::command::Transmit,
+        out: &mut Vec<MavMessage>,
+    ) -> Result<(), DaemonError> {
+        self.log.event(&Event::CommandSent {
+            t_us: self.vehicle_us,
+            command: tx.command.describe(),
+            confirmation: tx.confirmation,
+        })?;
+        out.push(encode::command_long(
+            tx.target,
+            &tx.command,
+            tx.confirmation,
+        ));
         Ok(())
     }
 
