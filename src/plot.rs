@@ -124,17 +124,7 @@ pub fn training_curve(
         .light_line_style(BLACK.mix(0.03))
         .draw()
         .map_err(|e| draw_err(path, e))?;
-    let band: Vec<(f64, f64)> = roll
-        .iter()
-        .enumerate()
-        .map(|(i, (m, s))| (i as f64, m + s))
-        .chain(
-            roll.iter()
-                .enumerate()
-                .rev()
-                .map(|(i, (m, s))| (i as f64, m - s)),
-        )
-        .collect();
+    let band = std_band(&roll);
     chart
         .draw_series(std::iter::once(Polygon::new(band, BLUE.mix(0.2).filled())))
         .map_err(|e| draw_err(path, e))?
@@ -310,17 +300,7 @@ pub fn q_over_time(
     let colours = [BLUE, RED, GREEN, MAGENTA];
     for (k, ((name, series), st)) in sets.iter().zip(&stats).enumerate() {
         let c = colours[k % colours.len()];
-        let band: Vec<(f64, f64)> = st
-            .iter()
-            .enumerate()
-            .map(|(i, (m, s))| (i as f64, m + s))
-            .chain(
-                st.iter()
-                    .enumerate()
-                    .rev()
-                    .map(|(i, (m, s))| (i as f64, m - s)),
-            )
-            .collect();
+        let band = std_band(st);
         chart
             .draw_series(std::iter::once(Polygon::new(band, c.mix(0.15).filled())))
             .map_err(|e| draw_err(path, e))?;
@@ -350,6 +330,21 @@ pub fn q_over_time(
         .draw()
         .map_err(|e| draw_err(path, e))?;
     root.present().map_err(|e| draw_err(path, e))
+}
+
+/// The closed outline of a mean ± 1 std band over index i: the upper edge
+/// left to right, then the lower edge back (Fig 2 and Fig 4 share it).
+fn std_band(stats: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let upper = stats
+        .iter()
+        .enumerate()
+        .map(|(i, (m, s))| (i as f64, m + s));
+    let lower = stats
+        .iter()
+        .enumerate()
+        .rev()
+        .map(|(i, (m, s))| (i as f64, m - s));
+    upper.chain(lower).collect()
 }
 
 #[cfg(test)]
