@@ -63,6 +63,10 @@ use std::f64::consts::PI;
 
 /// A conjugate observation model: per-run sufficient statistics, the
 /// predictive log-density of the next value, and the update by one value.
+///
+/// Every method is also given `n`, the number of values the run holds (its
+/// run length), so a model whose predictive depends on n only through
+/// constants (model A) need not store it per run.
 pub trait ConjugateModel: Clone {
     /// Sufficient statistics of one run (plus cached predictive constants).
     type Stats: Copy + std::fmt::Debug + PartialEq;
@@ -71,99 +75,71 @@ pub trait ConjugateModel: Clone {
     /// Called once per step, before any predictive, with the longest run
     /// length alive: lets a model extend constants it caches per run length.
     fn prepare(&mut self, _longest_run: u64) {}
-    /// ln p(x | the run's statistics).
-    fn log_predictive(&self, stats: &Self::Stats, x: f64) -> f64;
-    /// Add x to the run.
-    fn update(&self, stats: &mut Self::Stats, x: f64);
-    /// `out[i] = lp[i] + log_predictive(&stats[i], x)` for all i (the three
-    /// slices have the same length; `stats` ordered longest run first, run
-    /// lengths strictly decreasing); returns the max of `out`. Models
-    /// override it to vectorise; the result must equal the default's.
-    fn joint_batch(&self, stats: &[Self::Stats], lp: &[f64], x: f64, out: &mut [f64]) -> f64 {
-        for ((a, l), s) in out.iter_mut().zip(lp).zip(stats) {
-            *a = l + self.log_predictive(s, x);
-        }
-        max4(out)
-    }
-    /// `update(s, x)` for every s (same ordering as [`Self::joint_batch`]).
-    fn update_batch(&self, stats: &mut [Self::Stats], x: f64) {
-        for s in stats {
-            self.update(s, x);
-        }
-    }
-    /// [`Self::joint_batch`] and, into `next` (same length), every run's
-    /// statistics after absorbing x, leaving `stats` as it was (so a step
-    /// that is refused changes nothing). Returns the max of `out`. Models
-    /// override it to do both in one pass; the results must equal the
-    /// default's.
+    /// ln p(x | the run's statistics), the run holding `n` values.
+    fn log_predictive(&self, stats: &Self::Stats, n: u64, x: f64) -> f64;
+    /// Add x to a run holding `n` values.
+    fn update(&self, stats: &mut Self::Stats, n: u64, x: f64);
+    /// For every run i (newest first; run i holds `t − begin[i]` values,
+    /// strictly increasing along the slice): `out[i] = lp[i] +
+    /// log_predictive(stats[i], n_i, x)` and `next[i]` = `stats[i]` after
+    /// absorbing x, leaving `stats` as it was (so a step that is refused
+    /// changes nothing). Returns the max of `out` (−∞ when empty; NaNs
+    /// ignored). All slices have the same length. Models override it to do
+    /// it in one vectorised pass; the results must equal this default's.
+    #[allow(clippy::too_many_arguments)]
     fn joint_update_batch(
         &self,
         stats: &[Self::Stats],
+        t: u64,
+        begin: &[u64],
         lp: &[f64],
         x: f64,
         out: &mut [f64],
         next: &mut [Self::Stats],
     ) -> f64 {
-        let max = self.joint_batch(stats, lp, x, out);
-        next.copy_from_slice(stats);
-        self.update_batch(next, x);
-        max
+        scalar_joint_update(self, stats, t, begin, lp, x, out, next)
     }
 }
 
-/// The max of `v` (−∞ when empty; NaNs ignored), in four independent lanes
-/// so no single compare chain runs through the whole slice.
-pub fn max4(v: &[f64]) -> f64 {
-    let mut m = [f64::NEG_INFINITY; 4];
-    let mut chunks = v.chunks_exact(4);
-    for c in &mut chunks {
-        for (mj, &x) in m.iter_mut().zip(c) {
-            if x > *mj {
-                *mj = x;
-            }
-        }
-    }
-    let mut best = f64::NEG_INFINITY;
-    for &x in m.iter().chain(chunks.remainder()) {
-        if x > best {
-            best = x;
-        }
-    }
-    best
-}
-
-/// `lp[i] = a[i] − shift` for all i (equal lengths); returns how many of the
-/// results are below `log_prune`. Four lanes, no branches, so it vectorises.
-fn grow_and_count(lp: &mut [f64], a: &[f64], shift: f64, log_prune: f64) -> usize {
-    let mut count = [0usize; 4];
+/// One pass after the normaliser is known: `lp[i] = a[i] − shift` for all i
+/// (equal lengths). Returns how many of the results are below `log_prune`
+/// and the first index i with `a[i] == target` (0 when there is none). Four
+/// lanes and no branch per element, so it vectorises.
+fn grow_count_find(
+    lp: &mut [f64],
+    a: &[f64],
+    shift: f64,
+    log_prune: f64,
+    target: f64,
+) -> (usize, usize) {
+    let mut count = [0u64; 4];
+    let mut first = None;
     let (lp4, lp_rest) = lp.as_chunks_mut::<4>();
     let (a4, a_rest) = a.as_chunks::<4>();
-    for (l, v) in lp4.iter_mut().zip(a4) {
+    for (k, (l, v)) in lp4.iter_mut().zip(a4).enumerate() {
+        let mut hit = false;
         for ((lj, vj), cj) in l.iter_mut().zip(v).zip(count.iter_mut()) {
             *lj = vj - shift;
-            *cj += usize::from(*lj < log_prune);
+            *cj += u64::from(*lj < log_prune);
+            hit |= *vj == target;
+        }
+        if hit && first.is_none() {
+            first = Some(4 * k);
         }
     }
-    let mut total = count.iter().sum::<usize>();
-    for (l, v) in lp_rest.iter_mut().zip(a_rest) {
+    let mut total = count.iter().sum::<u64>();
+    let base = 4 * a4.len();
+    for (i, (l, v)) in lp_rest.iter_mut().zip(a_rest).enumerate() {
         *l = v - shift;
-        total += usize::from(*l < log_prune);
-    }
-    total
-}
-
-/// The last index i with `v[i] == target` (0 when there is none): scans
-/// eight-wide blocks from the end with a branch-free test per block, then
-/// locates the hit inside the block.
-pub fn last_index_of(v: &[f64], target: f64) -> usize {
-    let (head, blocks) = v.as_rchunks::<8>();
-    for (k, b) in blocks.iter().enumerate().rev() {
-        if b.iter().fold(false, |hit, &a| hit | (a == target)) {
-            let j = b.iter().rposition(|&a| a == target).unwrap_or(0);
-            return head.len() + 8 * k + j;
+        total += u64::from(*l < log_prune);
+        if *v == target && first.is_none() {
+            first = Some(base + i);
         }
     }
-    head.iter().rposition(|&a| a == target).unwrap_or(0)
+    let first = first.map_or(0, |f| {
+        f + a[f..].iter().position(|&v| v == target).unwrap_or(0)
+    });
+    (usize::try_from(total).unwrap_or(usize::MAX), first)
 }
 
 /// Model A: known observation variance σ², Gaussian prior N(μ0, σ0²) on the
@@ -172,25 +148,25 @@ pub fn last_index_of(v: &[f64], target: f64) -> usize {
 /// The predictive variance depends on the run's count n only, not on its
 /// data, so its constants (−½ ln(2π(σ² + σ_n²)), 1/(2(σ² + σ_n²)) and the
 /// update gain) are cached per n in a table that grows with the longest run
-/// alive (bounded by pruning): no logarithm per hypothesis per step.
+/// alive (bounded by pruning): no logarithm per hypothesis per step, and
+/// the per-run state is the one number μ_n.
 #[derive(Debug, Clone)]
 pub struct GaussianKnownVariance {
     mu0: f64,
     var0: f64,
     obs_var: f64,
     /// Per count n, the three [`GaussianKnownVariance::constants`] in
-    /// separate columns (log_norm, inv_two_var, gain), so that a run of
-    /// consecutive counts reads them as contiguous slices.
+    /// separate columns (log_norm, inv_two_var, gain), so that runs with
+    /// consecutive counts read them as contiguous slices.
     table: [Vec<f64>; 3],
 }
 
-/// Per-run statistics of [`GaussianKnownVariance`].
+/// Per-run statistics of [`GaussianKnownVariance`] (the count n is the
+/// run length, passed alongside).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GaussianStats {
     /// Posterior mean of the segment mean, μ_n.
     pub mean: f64,
-    /// Values in the run, n.
-    pub n: usize,
 }
 
 impl GaussianKnownVariance {
@@ -238,7 +214,7 @@ impl GaussianKnownVariance {
     /// The constants of a run holding n values: with 1/σ_n² = 1/σ0² + n/σ²,
     /// [−½ ln(2π(σ² + σ_n²)), 1/(2(σ² + σ_n²)), (1/σ²)/(1/σ0² + (n+1)/σ²)];
     /// the last is the gain of the update μ_{n+1} = μ_n + gain·(x − μ_n).
-    pub fn constants(&self, n: usize) -> [f64; 3] {
+    pub fn constants(&self, n: u64) -> [f64; 3] {
         let obs_prec = 1.0 / self.obs_var;
         let prec = 1.0 / self.var0 + n as f64 * obs_prec;
         let var = self.obs_var + 1.0 / prec;
@@ -250,31 +226,32 @@ impl GaussianKnownVariance {
     }
 
     #[inline]
-    fn lookup(&self, n: usize) -> [f64; 3] {
+    fn lookup(&self, n: u64) -> [f64; 3] {
+        let i = usize::try_from(n).unwrap_or(usize::MAX);
         match (
-            self.table[0].get(n),
-            self.table[1].get(n),
-            self.table[2].get(n),
+            self.table[0].get(i),
+            self.table[1].get(i),
+            self.table[2].get(i),
         ) {
             (Some(&a), Some(&b), Some(&c)) => [a, b, c],
             _ => self.constants(n),
         }
     }
 
-    /// When the runs' counts are consecutive (n0, n0 − 1, …) and cached,
-    /// the table rows for them, as slices in increasing n (iterate them in
-    /// reverse alongside the runs).
-    fn rows(&self, stats: &[GaussianStats]) -> Option<(&[f64], &[f64], &[f64])> {
-        let first = stats.first()?.n;
-        let last = stats.last()?.n;
-        // Counts strictly decrease along `stats`, so this span means consecutive.
-        if first - last + 1 != stats.len() || first >= self.table[0].len() {
+    /// When the runs' counts are consecutive (n0, n0 + 1, …: begin steps
+    /// t − n0, t − n0 − 1, …) and cached, the table rows for them as slices.
+    fn rows(&self, t: u64, begin: &[u64]) -> Option<(&[f64], &[f64], &[f64])> {
+        let (&newest, &oldest) = (begin.first()?, begin.last()?);
+        // Begin steps strictly decrease along the slice, so this span means consecutive.
+        if newest - oldest + 1 != begin.len() as u64 {
             return None;
         }
+        let n0 = usize::try_from(t - newest).ok()?;
+        let end = n0.checked_add(begin.len())?;
         Some((
-            &self.table[0][last..=first],
-            &self.table[1][last..=first],
-            &self.table[2][last..=first],
+            self.table[0].get(n0..end)?,
+            self.table[1].get(n0..end)?,
+            self.table[2].get(n0..end)?,
         ))
     }
 }
@@ -283,10 +260,7 @@ impl ConjugateModel for GaussianKnownVariance {
     type Stats = GaussianStats;
 
     fn prior(&self) -> GaussianStats {
-        GaussianStats {
-            mean: self.mu0,
-            n: 0,
-        }
+        GaussianStats { mean: self.mu0 }
     }
 
     fn prepare(&mut self, longest_run: u64) {
@@ -294,7 +268,7 @@ impl ConjugateModel for GaussianKnownVariance {
             .unwrap_or(usize::MAX)
             .saturating_add(2);
         while self.table[0].len() < need {
-            let c = self.constants(self.table[0].len());
+            let c = self.constants(self.table[0].len() as u64);
             for (col, v) in self.table.iter_mut().zip(c) {
                 col.push(v);
             }
@@ -302,86 +276,101 @@ impl ConjugateModel for GaussianKnownVariance {
     }
 
     #[inline]
-    fn log_predictive(&self, s: &GaussianStats, x: f64) -> f64 {
-        let [log_norm, inv_two_var, _] = self.lookup(s.n);
+    fn log_predictive(&self, s: &GaussianStats, n: u64, x: f64) -> f64 {
+        let [log_norm, inv_two_var, _] = self.lookup(n);
         let d = x - s.mean;
         log_norm - d * d * inv_two_var
     }
 
     #[inline]
-    fn update(&self, s: &mut GaussianStats, x: f64) {
-        let [_, _, gain] = self.lookup(s.n);
+    fn update(&self, s: &mut GaussianStats, n: u64, x: f64) {
+        let [_, _, gain] = self.lookup(n);
         s.mean += gain * (x - s.mean);
-        s.n += 1;
-    }
-
-    fn joint_batch(&self, stats: &[GaussianStats], lp: &[f64], x: f64, out: &mut [f64]) -> f64 {
-        match self.rows(stats) {
-            Some((log_norm, inv_two_var, _)) => {
-                let rows = log_norm.iter().rev().zip(inv_two_var.iter().rev());
-                for (((a, l), s), (ln, iv)) in out.iter_mut().zip(lp).zip(stats).zip(rows) {
-                    let d = x - s.mean;
-                    *a = l + (ln - d * d * iv);
-                }
-            }
-            None => {
-                for ((a, l), s) in out.iter_mut().zip(lp).zip(stats) {
-                    *a = l + self.log_predictive(s, x);
-                }
-            }
-        }
-        max4(out)
     }
 
     fn joint_update_batch(
         &self,
         stats: &[GaussianStats],
+        t: u64,
+        begin: &[u64],
         lp: &[f64],
         x: f64,
         out: &mut [f64],
         next: &mut [GaussianStats],
     ) -> f64 {
-        let Some((log_norm, inv_two_var, gain)) = self.rows(stats) else {
-            let max = self.joint_batch(stats, lp, x, out);
-            next.copy_from_slice(stats);
-            self.update_batch(next, x);
-            return max;
+        let Some((log_norm, inv_two_var, gain)) = self.rows(t, begin) else {
+            return scalar_joint_update(self, stats, t, begin, lp, x, out, next);
         };
-        // The predictive and the update share d = x − μ_n.
-        let rows = log_norm
+        // The common case: four lanes over contiguous columns, the predictive
+        // and the update sharing d = x − μ_n, the max kept per lane.
+        let mut m = [f64::NEG_INFINITY; 4];
+        let (s4, s_rest) = stats.as_chunks::<4>();
+        let (l4, l_rest) = lp.as_chunks::<4>();
+        let (c4, c_rest) = log_norm.as_chunks::<4>();
+        let (v4, v_rest) = inv_two_var.as_chunks::<4>();
+        let (g4, g_rest) = gain.as_chunks::<4>();
+        let (o4, o_rest) = out.as_chunks_mut::<4>();
+        let (n4, n_rest) = next.as_chunks_mut::<4>();
+        let inputs = s4.iter().zip(l4).zip(c4.iter().zip(v4).zip(g4));
+        for (((s, l), ((c, v), g)), (o, nx)) in inputs.zip(o4.iter_mut().zip(n4.iter_mut())) {
+            for k in 0..4 {
+                let d = x - s[k].mean;
+                let a = l[k] + (c[k] - d * d * v[k]);
+                o[k] = a;
+                nx[k] = GaussianStats {
+                    mean: s[k].mean + g[k] * d,
+                };
+                m[k] = if a > m[k] { a } else { m[k] };
+            }
+        }
+        let mut max = [m[0], m[1], m[2], m[3]]
+            .into_iter()
+            .fold(f64::NEG_INFINITY, |b, v| if v > b { v } else { b });
+        let inputs = s_rest
             .iter()
-            .rev()
-            .zip(inv_two_var.iter().rev())
-            .zip(gain.iter().rev());
-        let runs = out.iter_mut().zip(lp).zip(stats).zip(next.iter_mut());
-        for ((((a, l), s), nx), ((ln, iv), g)) in runs.zip(rows) {
+            .zip(l_rest)
+            .zip(c_rest.iter().zip(v_rest).zip(g_rest));
+        for (((s, l), ((c, v), g)), (o, nx)) in inputs.zip(o_rest.iter_mut().zip(n_rest)) {
             let d = x - s.mean;
-            *a = l + (ln - d * d * iv);
+            let a = l + (c - d * d * v);
+            *o = a;
             *nx = GaussianStats {
                 mean: s.mean + g * d,
-                n: s.n + 1,
             };
+            max = if a > max { a } else { max };
         }
-        max4(out)
-    }
-
-    fn update_batch(&self, stats: &mut [GaussianStats], x: f64) {
-        let gains = match self.rows(stats) {
-            Some((_, _, g)) => g,
-            None => {
-                for s in stats {
-                    self.update(s, x);
-                }
-                return;
-            }
-        };
-        for (s, g) in stats.iter_mut().zip(gains.iter().rev()) {
-            s.mean += g * (x - s.mean);
-            s.n += 1;
-        }
+        max
     }
 }
 
+/// The default [`ConjugateModel::joint_update_batch`], callable by models
+/// that override it for their fast path.
+#[allow(clippy::too_many_arguments)]
+fn scalar_joint_update<M: ConjugateModel>(
+    model: &M,
+    stats: &[M::Stats],
+    t: u64,
+    begin: &[u64],
+    lp: &[f64],
+    x: f64,
+    out: &mut [f64],
+    next: &mut [M::Stats],
+) -> f64 {
+    let mut max = f64::NEG_INFINITY;
+    for i in 0..stats.len().min(out.len()).min(next.len()) {
+        let (Some(s), Some(b), Some(l)) = (stats.get(i), begin.get(i), lp.get(i)) else {
+            break;
+        };
+        let n = t - b;
+        let a = l + model.log_predictive(s, n, x);
+        out[i] = a;
+        let mut nx = *s;
+        model.update(&mut nx, n, x);
+        next[i] = nx;
+        max = if a > max { a } else { max };
+    }
+    max
+}
 /// Model B: Normal-Gamma prior on mean and precision; Student-t predictive.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NormalGamma {
@@ -453,14 +442,14 @@ impl ConjugateModel for NormalGamma {
     }
 
     #[inline]
-    fn log_predictive(&self, s: &NormalGammaStats, x: f64) -> f64 {
+    fn log_predictive(&self, s: &NormalGammaStats, _n: u64, x: f64) -> f64 {
         // Student-t: Γ((ν+1)/2)/(Γ(ν/2) √(νπ) s) · (1 + (x−μ)²/(ν s²))^{−(ν+1)/2}, ν = 2α.
         let d = x - s.mu;
         s.log_norm - (s.alpha + 0.5) * (d * d * s.inv_nu_scale2).ln_1p()
     }
 
     #[inline]
-    fn update(&self, s: &mut NormalGammaStats, x: f64) {
+    fn update(&self, s: &mut NormalGammaStats, _n: u64, x: f64) {
         let d = x - s.mu;
         let kappa = s.kappa + 1.0;
         let mu = (s.kappa * s.mu + x) / kappa;
@@ -500,9 +489,14 @@ impl Default for BocpdConfig {
 
 /// The BOCPD detector over a conjugate model `M`.
 ///
-/// Hypotheses are stored oldest first (longest run first); each remembers
-/// the step at which its run began, so growing every run by one costs
-/// nothing and the new run is a push at the end.
+/// Hypotheses are stored newest first (shortest run first) in the window
+/// `head..tail` of equally long buffers with free room before `head`: the
+/// new run of each step is written at `head − 1`, old runs dying after a
+/// change are dropped by moving `tail`, and each hypothesis remembers the
+/// step at which its run began, so growing every run by one costs nothing.
+/// When `head` reaches 0 the window is moved to the end of the buffers
+/// (grown first if it would fill more than half of them): an O(support)
+/// copy at most once per support-many steps.
 #[derive(Debug, Clone)]
 pub struct Bocpd<M: ConjugateModel> {
     model: M,
@@ -522,13 +516,15 @@ pub struct Bocpd<M: ConjugateModel> {
     stats_next: Vec<M::Stats>,
     /// Scratch: the joint a_l of the step being computed.
     scratch: Vec<f64>,
-    /// Entries before `head` are dead (pruned as a prefix, the common case:
-    /// old runs dying after a change); they are dropped in bulk once they
-    /// outnumber the live ones, so a prefix prune costs no memmove per step.
+    /// The live window is `head..tail` in every buffer.
     head: usize,
-    /// Index (into the vectors) of the MAP hypothesis.
+    tail: usize,
+    /// Index (into the buffers) of the MAP hypothesis.
     map_index: usize,
 }
+
+/// Buffer length of a fresh detector.
+const INITIAL_ROOM: usize = 64;
 
 impl<M: ConjugateModel> Bocpd<M> {
     /// A detector in its initial state P(l_0 = 0) = 1.
@@ -568,6 +564,7 @@ impl<M: ConjugateModel> Bocpd<M> {
             stats_next: Vec::new(),
             scratch: Vec::new(),
             head: 0,
+            tail: 0,
             map_index: 0,
         };
         d.reset();
@@ -591,7 +588,7 @@ impl<M: ConjugateModel> Bocpd<M> {
 
     /// Number of run-length hypotheses currently kept.
     pub fn support(&self) -> usize {
-        self.begin.len() - self.head
+        self.tail - self.head
     }
 
     /// The most probable run length l̂_t (ties to the shortest).
@@ -606,11 +603,10 @@ impl<M: ConjugateModel> Bocpd<M> {
 
     /// The kept posterior as (run length, ln probability), shortest run first.
     pub fn posterior(&self) -> impl Iterator<Item = (u64, f64)> + '_ {
-        let h = self.head;
-        self.begin[h..]
+        let (h, e) = (self.head, self.tail);
+        self.begin[h..e]
             .iter()
-            .zip(self.log_prob[h..].iter())
-            .rev()
+            .zip(self.log_prob[h..e].iter())
             .map(|(b, lp)| (self.t - b, *lp))
     }
 
@@ -621,24 +617,26 @@ impl<M: ConjugateModel> Bocpd<M> {
         if !x.is_finite() {
             return None;
         }
-        let h = self.head;
-        let longest = self.begin.get(h).map_or(0, |b| self.t - b);
+        let (h, e) = (self.head, self.tail);
+        let n = e - h;
+        let longest = self.begin.get(e.wrapping_sub(1)).map_or(0, |b| self.t - b);
         self.model.prepare(longest);
-        let n = self.begin.len() - h;
-        if self.scratch.len() < n {
-            self.scratch.resize(n, 0.0);
-        }
         let model = &self.model;
-        let log_prob = &mut self.log_prob[h..];
-        let prior = self.model.prior();
-        self.stats_next.resize(self.stats.len(), prior);
-        let stats = &self.stats[h..];
-        let next = &mut self.stats_next[h..];
-        let scratch = &mut self.scratch[..n];
+        let log_prob = &mut self.log_prob[h..e];
+        let scratch = &mut self.scratch[h..e];
+        let begin = &self.begin[h..e];
 
         // Pass 1: the joint a_l = ln P(l_{t−1} = l) + ln p(x | run l), and its max.
-        // The runs' updated statistics (eq 17) go to `next` in the same pass.
-        let max = model.joint_update_batch(stats, log_prob, x, scratch, next);
+        // The runs' updated statistics (eq 17) go to `stats_next` in the same pass.
+        let max = model.joint_update_batch(
+            &self.stats[h..e],
+            self.t,
+            begin,
+            log_prob,
+            x,
+            scratch,
+            &mut self.stats_next[h..e],
+        );
         // Pass 2: ln S = logsumexp a_l (the max term is e^0 = 1, so sum ≥ 1).
         let sum = sum_exp_below(scratch, max);
         if !(max.is_finite() && sum.is_finite() && sum >= 1.0) {
@@ -650,35 +648,31 @@ impl<M: ConjugateModel> Bocpd<M> {
         std::mem::swap(&mut self.stats, &mut self.stats_next);
         let shift = max + sum.ln() - self.log_1mh;
 
-        // Pass 3: growth probabilities (eq 19), the MAP (newest wins ties)
-        // and what pruning would drop.
+        // Pass 3: growth probabilities ln P(l_t = l + 1) = a_l − shift
+        // (eq 19), what pruning would drop, and the MAP: where a_l = max
+        // (the newest such run on ties).
         let log_prune = self.log_prune;
-        // One pass: ln P(l_t = l + 1) = a_l − shift, counting the prunable.
-        let mut prunable = grow_and_count(log_prob, scratch, shift, log_prune);
-        // The MAP is where a_l = max (the newest such run on ties).
-        let best_i = last_index_of(scratch, max);
+        let (mut prunable, best_i) = grow_count_find(log_prob, scratch, shift, log_prune, max);
         let best = log_prob.get(best_i).copied().unwrap_or(f64::NEG_INFINITY);
-        let mut lead = log_prob
-            .iter()
-            .position(|&v| v >= log_prune)
-            .unwrap_or(log_prob.len());
         // The MAP hypothesis is never pruned.
         if best < log_prune {
             prunable -= 1;
-            lead = lead.min(best_i);
         }
-        let mut map = h + best_i;
-        if prunable == lead {
-            // Only a prefix dies: move the head.
-            self.head += lead;
+        // The common case: only the oldest runs die (a suffix).
+        let mut keep = n;
+        while keep > best_i + 1 && log_prob[keep - 1] < log_prune {
+            keep -= 1;
+        }
+        let mut map = best_i; // relative to h
+        if n - keep == prunable {
+            self.tail = h + keep;
         } else {
-            // General case: compact the live entries to the front.
-            let mut w = 0;
-            for i in h..self.begin.len() {
-                let keep = self.log_prob[i] >= log_prune || i == h + best_i;
-                if keep {
+            // General case: compact the live entries towards h, in order.
+            let mut w = h;
+            for i in h..e {
+                if self.log_prob[i] >= log_prune || i == h + best_i {
                     if i == h + best_i {
-                        map = w;
+                        map = w - h;
                     }
                     self.begin[w] = self.begin[i];
                     self.log_prob[w] = self.log_prob[i];
@@ -686,34 +680,46 @@ impl<M: ConjugateModel> Bocpd<M> {
                     w += 1;
                 }
             }
-            self.begin.truncate(w);
-            self.log_prob.truncate(w);
-            self.stats.truncate(w);
-            self.head = 0;
-        }
-        // Drop a dead prefix in bulk once it outnumbers the live entries.
-        let live = self.begin.len() - self.head;
-        if self.head >= 64 && self.head >= live {
-            let k = self.head;
-            self.begin.drain(..k);
-            self.log_prob.drain(..k);
-            self.stats.drain(..k);
-            self.head = 0;
-            map -= k;
+            self.tail = w;
         }
         self.t += 1;
-        // The new run: probability H, the prior's statistics.
-        self.begin.push(self.t);
-        self.log_prob.push(self.log_h);
-        self.stats.push(self.model.prior());
-        if self.log_h >= best {
-            map = self.begin.len() - 1;
+        // The new run: probability H, the prior's statistics, at head − 1.
+        if self.head == 0 {
+            self.make_room();
         }
-        self.map_index = map;
+        self.head -= 1;
+        let h = self.head;
+        self.begin[h] = self.t;
+        self.log_prob[h] = self.log_h;
+        self.stats[h] = self.model.prior();
+        self.map_index = if self.log_h >= best { h } else { h + 1 + map };
         if let Some(cap) = self.cfg.max_support {
             self.merge_tail(cap);
         }
         Some(self.map_run_length())
+    }
+
+    /// Move the live window to the end of the buffers, growing them first
+    /// so that at least as much room as the window is left in front of it.
+    fn make_room(&mut self) {
+        let len = self.tail - self.head;
+        let want = 2 * len + INITIAL_ROOM;
+        if self.begin.len() < want {
+            let prior = self.model.prior();
+            self.begin.resize(want, 0);
+            self.log_prob.resize(want, f64::NEG_INFINITY);
+            self.stats.resize(want, prior);
+            self.stats_next.resize(want, prior);
+            self.scratch.resize(want, 0.0);
+        }
+        let to = self.begin.len() - len;
+        let from = self.head..self.tail;
+        self.begin.copy_within(from.clone(), to);
+        self.log_prob.copy_within(from.clone(), to);
+        self.stats.copy_within(from, to);
+        self.map_index = self.map_index + to - self.head;
+        self.head = to;
+        self.tail = to + len;
     }
 
     /// The last-resort guard: fold the longest runs into the longest kept one.
@@ -721,27 +727,18 @@ impl<M: ConjugateModel> Bocpd<M> {
         if self.support() <= cap {
             return;
         }
-        // Drop the dead prefix first so the live entries start at 0.
-        let h = self.head;
-        self.begin.drain(..h);
-        self.log_prob.drain(..h);
-        self.stats.drain(..h);
-        self.head = 0;
-        let n = self.begin.len();
-        let k = n - cap; // entries 0..k are merged into entry k
-        let max = self.log_prob[..=k]
-            .iter()
-            .fold(f64::NEG_INFINITY, |m, &v| m.max(v));
-        let sum: f64 = self.log_prob[..=k].iter().map(|v| (v - max).exp()).sum();
+        // Entries head+cap−1 .. tail (the oldest) are merged into head+cap−1.
+        let k = self.head + cap - 1;
+        let merged = &self.log_prob[k..self.tail];
+        let max = merged.iter().fold(f64::NEG_INFINITY, |m, &v| m.max(v));
+        let sum: f64 = merged.iter().map(|v| (v - max).exp()).sum();
         self.log_prob[k] = max + sum.ln();
-        self.begin.drain(..k);
-        self.log_prob.drain(..k);
-        self.stats.drain(..k);
-        // Recompute the MAP (merging may have changed it).
+        self.tail = k + 1;
+        // Recompute the MAP (merging may have changed it); ties to the shortest.
         let mut best = f64::NEG_INFINITY;
-        for (i, &lp) in self.log_prob.iter().enumerate() {
-            if lp >= best {
-                best = lp;
+        for i in self.head..self.tail {
+            if self.log_prob[i] > best {
+                best = self.log_prob[i];
                 self.map_index = i;
             }
         }
@@ -771,16 +768,23 @@ impl<M: ConjugateModel> Detector for Bocpd<M> {
     }
 
     fn reset(&mut self) {
+        let prior = self.model.prior();
         self.t = 0;
-        self.head = 0;
         self.begin.clear();
         self.log_prob.clear();
         self.stats.clear();
         self.stats_next.clear();
-        self.begin.push(0);
-        self.log_prob.push(0.0);
-        self.stats.push(self.model.prior());
-        self.map_index = 0;
+        self.scratch.clear();
+        self.begin.resize(INITIAL_ROOM, 0);
+        self.log_prob.resize(INITIAL_ROOM, f64::NEG_INFINITY);
+        self.stats.resize(INITIAL_ROOM, prior);
+        self.stats_next.resize(INITIAL_ROOM, prior);
+        self.scratch.resize(INITIAL_ROOM, 0.0);
+        self.tail = INITIAL_ROOM;
+        self.head = INITIAL_ROOM - 1;
+        self.begin[self.head] = 0;
+        self.log_prob[self.head] = 0.0;
+        self.map_index = self.head;
     }
 
     fn name(&self) -> &'static str {
@@ -942,7 +946,7 @@ mod tests {
         assert_eq!(d.map_run_length(), 1);
         // The new run holds the prior: the next predictive of run 0 is the prior's.
         let prior = d.model().prior();
-        assert_eq!(*d.stats.last().unwrap(), prior);
+        assert_eq!(d.stats[d.head], prior);
     }
 
     #[test]
@@ -1050,6 +1054,7 @@ mod tests {
         // (run length, ln p, stats), shortest first.
         let mut plain = vec![(0u64, 0.0_f64, model.prior())];
         let mut r = rng::seeded(11);
+        let mut most = 0;
         for i in 0..6000usize {
             // Switches every 500 steps, and a burst of outliers now and then
             // so that runs die in the middle too (not only as a prefix).
@@ -1058,9 +1063,10 @@ mod tests {
                 x += 8.0;
             }
             d.observe(x).unwrap();
+            most = most.max(d.support());
             let a: Vec<f64> = plain
                 .iter()
-                .map(|(_, lp, s)| lp + model.log_predictive(s, x))
+                .map(|(l, lp, s)| lp + model.log_predictive(s, *l, x))
                 .collect();
             let m = a.iter().fold(f64::NEG_INFINITY, |m, &v| m.max(v));
             let ln_s = m + a.iter().map(|v| (v - m).exp()).sum::<f64>().ln();
@@ -1070,7 +1076,7 @@ mod tests {
                 let v = ai - ln_s + log_1mh;
                 if v >= log_prune || v == best {
                     let mut s = *s;
-                    model.update(&mut s, x);
+                    model.update(&mut s, *l, x);
                     next.push((l + 1, v, s));
                 }
             }
@@ -1083,75 +1089,80 @@ mod tests {
             }
         }
         assert!(d.support() < 600);
-        assert!(d.begin.len() < 2 * d.support() + 64 + 1);
+        // Memory: the buffers stay within twice the largest support plus the initial room.
+        assert!(
+            d.begin.len() <= 2 * most + INITIAL_ROOM,
+            "{} vs {most}",
+            d.begin.len()
+        );
     }
 
     #[test]
     fn model_a_batch_paths_equal_the_scalar_ones() {
         let mut m = GaussianKnownVariance::new(0.5, 2.0, 0.7).unwrap();
-        m.prepare(40);
+        m.prepare(45);
         let mut r = rng::seeded(21);
-        // Consecutive counts (the fast path) and counts with holes (the fallback).
-        for counts in [
-            (0..30).rev().collect::<Vec<usize>>(),
-            vec![39, 30, 12, 11, 3, 0],
-        ] {
-            let stats: Vec<GaussianStats> = counts
+        let t = 45u64;
+        // Consecutive counts (the fast path, several lengths for the 4-lane
+        // tail) and counts with holes (the fallback).
+        let mut cases: Vec<Vec<u64>> = [1u64, 3, 4, 9, 30]
+            .iter()
+            .map(|&len| (0..len).map(|n| t - n).collect())
+            .collect();
+        cases.push(vec![t, t - 3, t - 11, t - 12, t - 30, t - 39]);
+        for begin in cases {
+            let stats: Vec<GaussianStats> = begin
                 .iter()
-                .map(|&n| GaussianStats {
+                .map(|_| GaussianStats {
                     mean: rng::gaussian(&mut r),
-                    n,
                 })
                 .collect();
             let lp: Vec<f64> = stats.iter().map(|_| -rng::uniform(&mut r) * 20.0).collect();
             let x = rng::gaussian(&mut r);
-            let mut out = vec![0.0; stats.len()];
-            let max = m.joint_batch(&stats, &lp, x, &mut out);
             let want: Vec<f64> = stats
                 .iter()
                 .zip(&lp)
-                .map(|(s, l)| l + m.log_predictive(s, x))
+                .zip(&begin)
+                .map(|((s, l), b)| l + m.log_predictive(s, t - b, x))
                 .collect();
-            assert_eq!(out, want);
-            assert_eq!(max, want.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b)));
-            let mut batch = stats.clone();
-            m.update_batch(&mut batch, x);
             let mut one = stats.clone();
-            for s in &mut one {
-                m.update(s, x);
+            for (s, b) in one.iter_mut().zip(&begin) {
+                m.update(s, t - b, x);
             }
-            assert_eq!(batch, one);
             // The fused pass: same joint, same max, `next` = updated, input untouched.
             let before = stats.clone();
-            let mut fused_out = vec![0.0; stats.len()];
+            let mut out = vec![0.0; stats.len()];
             let mut next = vec![m.prior(); stats.len()];
-            let fused_max = m.joint_update_batch(&stats, &lp, x, &mut fused_out, &mut next);
-            assert_eq!(fused_out, want);
-            assert_eq!(fused_max, max);
+            let max = m.joint_update_batch(&stats, t, &begin, &lp, x, &mut out, &mut next);
+            assert_eq!(out, want);
+            assert_eq!(max, want.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b)));
             assert_eq!(next, one);
             assert_eq!(stats, before);
+            // And the generic default gives the same.
+            let mut out2 = vec![0.0; stats.len()];
+            let mut next2 = vec![m.prior(); stats.len()];
+            let max2 = scalar_joint_update(&m, &stats, t, &begin, &lp, x, &mut out2, &mut next2);
+            assert_eq!((out2, next2, max2), (out, next, max));
         }
-        assert_eq!(max4(&[]), f64::NEG_INFINITY);
-        assert_eq!(max4(&[1.0, f64::NAN, 3.0, -1.0, 2.0, 5.0]), 5.0);
     }
 
     #[test]
-    fn blocked_scans_equal_the_plain_ones() {
+    fn fused_scan_equals_the_plain_one() {
         let mut r = rng::seeded(5);
-        for n in [0usize, 1, 3, 7, 8, 9, 16, 17, 31, 260] {
+        for n in [0usize, 1, 3, 4, 5, 7, 8, 9, 16, 17, 31, 260] {
             // Few distinct values, so ties are common.
             let a: Vec<f64> = (0..n)
                 .map(|_| (rng::uniform(&mut r) * 4.0).floor())
                 .collect();
             for target in [0.0, 1.0, 3.0, 9.0] {
-                let want = a.iter().rposition(|&v| v == target).unwrap_or(0);
-                assert_eq!(last_index_of(&a, target), want, "n {n} target {target}");
+                let mut lp = vec![0.0; n];
+                let (count, first) = grow_count_find(&mut lp, &a, 1.5, 0.0, target);
+                let want: Vec<f64> = a.iter().map(|v| v - 1.5).collect();
+                assert_eq!(lp, want);
+                assert_eq!(count, want.iter().filter(|&&v| v < 0.0).count());
+                let want_first = a.iter().position(|&v| v == target).unwrap_or(0);
+                assert_eq!(first, want_first, "n {n} target {target}");
             }
-            let mut lp = vec![0.0; n];
-            let count = grow_and_count(&mut lp, &a, 1.5, 0.0);
-            let want: Vec<f64> = a.iter().map(|v| v - 1.5).collect();
-            assert_eq!(lp, want);
-            assert_eq!(count, want.iter().filter(|&&v| v < 0.0).count());
         }
     }
 

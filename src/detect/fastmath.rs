@@ -51,7 +51,12 @@ const Q: [f64; 4] = [
 ];
 
 /// 2^{j/256}, j = 0..256, each correctly rounded.
-#[allow(clippy::excessive_precision, clippy::unreadable_literal)]
+#[allow(
+    clippy::excessive_precision,
+    clippy::unreadable_literal,
+    clippy::approx_constant // entry 128 is √2, correctly rounded like the rest
+)]
+#[rustfmt::skip]
 const TABLE: [f64; 256] = [
     1.0, 1.0027112750502025, 1.0054299011128027, 1.0081558981184175,
     1.0108892860517005, 1.0136300849514894, 1.016378314910953, 1.019133996077738,
@@ -171,7 +176,14 @@ mod tests {
             let x = -(j as f64) * std::f64::consts::LN_2 / 256.0;
             xs.extend([x, x + 1.0 / 512.0 * std::f64::consts::LN_2, x - 1e-12]);
         }
-        xs.extend([0.0, -0.0, -1e-300, -0.5 * std::f64::consts::LN_2, -706.9, -707.0]);
+        xs.extend([
+            0.0,
+            -0.0,
+            -1e-300,
+            -0.5 * std::f64::consts::LN_2,
+            -706.9,
+            -707.0,
+        ]);
         let mut worst = 0.0_f64;
         for x in xs.into_iter().filter(|x| *x <= 0.0) {
             let want = x.exp();
