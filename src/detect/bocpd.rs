@@ -1044,7 +1044,7 @@ mod tests {
     }
 
     /// A plain pruned BOCPD (one Vec of hypotheses, `retain`), to check the
-    /// detector's bookkeeping (dead prefix, bulk drops, compaction) on a long
+    /// detector's bookkeeping (dying tail, the window moved and grown, compaction) on a long
     /// stream where all of it happens.
     #[test]
     fn pruned_bookkeeping_matches_a_plain_implementation() {
@@ -1057,7 +1057,7 @@ mod tests {
         let mut most = 0;
         for i in 0..6000usize {
             // Switches every 500 steps, and a burst of outliers now and then
-            // so that runs die in the middle too (not only as a prefix).
+            // so that runs die in the middle too (not only the oldest).
             let mut x = if (i / 500) % 2 == 0 { 0.0 } else { 3.0 } + rng::gaussian(&mut r);
             if i % 777 == 5 {
                 x += 8.0;
