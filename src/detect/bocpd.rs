@@ -357,20 +357,17 @@ fn scalar_joint_update<M: ConjugateModel>(
     next: &mut [M::Stats],
 ) -> f64 {
     let mut max = f64::NEG_INFINITY;
-    for i in 0..stats.len().min(out.len()).min(next.len()) {
-        let (Some(s), Some(b), Some(l)) = (stats.get(i), begin.get(i), lp.get(i)) else {
-            break;
-        };
+    let runs = stats.iter().zip(begin).zip(lp);
+    for (((s, b), l), (a, nx)) in runs.zip(out.iter_mut().zip(next.iter_mut())) {
         let n = t - b;
-        let a = l + model.log_predictive(s, n, x);
-        out[i] = a;
-        let mut nx = *s;
-        model.update(&mut nx, n, x);
-        next[i] = nx;
-        max = if a > max { a } else { max };
+        *a = l + model.log_predictive(s, n, x);
+        *nx = *s;
+        model.update(nx, n, x);
+        max = if *a > max { *a } else { max };
     }
     max
 }
+
 /// Model B: Normal-Gamma prior on mean and precision; Student-t predictive.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NormalGamma {
@@ -701,6 +698,8 @@ impl<M: ConjugateModel> Bocpd<M> {
 
     /// Move the live window to the end of the buffers, growing them first
     /// so that at least as much room as the window is left in front of it.
+    /// The caller sets `map_index` afterwards (its only caller, `observe`,
+    /// recomputes it right after).
     fn make_room(&mut self) {
         let len = self.tail - self.head;
         let want = 2 * len + INITIAL_ROOM;
@@ -717,7 +716,6 @@ impl<M: ConjugateModel> Bocpd<M> {
         self.begin.copy_within(from.clone(), to);
         self.log_prob.copy_within(from.clone(), to);
         self.stats.copy_within(from, to);
-        self.map_index = self.map_index + to - self.head;
         self.head = to;
         self.tail = to + len;
     }
