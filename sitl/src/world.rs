@@ -172,7 +172,51 @@ pub struct EstimatorOutput {
     /// ENU m/s.
     pub vel_enu_m_s: Vector3<f64>,
     pub source: Source,
+    /// What the estimate rests on this tick (GNSS, the companion's external
+    /// navigation, or dead reckoning alone).
+    pub aiding: Aiding,
 }
+
+/// What the estimator's output rests on this tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Aiding {
+    /// Source set 1: GNSS-aided.
+    Gnss,
+    /// Source set 2 with a fresh external navigation estimate (the companion's
+    /// ODOMETRY, at most [`EXTNAV_FRESH_S`] old): the estimator navigates on it.
+    ExternalNav,
+    /// Source set 2 without a fresh external estimate: dead reckoning from the
+    /// last estimate.
+    DeadReckoning,
+}
+
+impl Aiding {
+    /// Lower-case name (`gnss`, `extnav`, `dead_reckoning`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Aiding::Gnss => "gnss",
+            Aiding::ExternalNav => "extnav",
+            Aiding::DeadReckoning => "dead_reckoning",
+        }
+    }
+}
+
+/// An external navigation estimate (what a companion streams as ODOMETRY to an
+/// autopilot whose EKF source set 2 is ExternalNav: ArduPilot EK3_SRC2_POSXY = 6).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExternalNav {
+    /// Simulation time the estimate is valid at, s.
+    pub t_s: f64,
+    /// Position, ENU metres about home.
+    pub pos_enu_m: Vector3<f64>,
+    /// Velocity, ENU m/s.
+    pub vel_enu_m_s: Vector3<f64>,
+}
+
+/// How old an external navigation estimate may be and still be navigated on, s
+/// (issue 14: "fresh, say ≤ 0.5 s"; ArduPilot's EKF3 treats external nav as
+/// timed out after a comparable few hundred ms without data).
+pub const EXTNAV_FRESH_S: f64 = 0.5;
 
 /// Everything the sensors report at one tick, with the truth.
 #[derive(Debug, Clone, PartialEq)]
@@ -236,6 +280,8 @@ pub struct World {
     /// This tick's IMU / attitude / baro samples (reused buffer).
     imu: Vec<ImuSample>,
     source: Source,
+    /// The last external navigation estimate received (source set 2 uses it while fresh).
+    extnav: Option<ExternalNav>,
     rng_clock: Rng,
     rng_noise: Rng,
     rng_spoof: Rng,
@@ -331,6 +377,7 @@ impl World {
                 pos_enu_m: start_enu_m,
                 vel_enu_m_s: Vector3::zeros(),
                 source: Source::Gnss,
+                aiding: Aiding::Gnss,
             },
             obstacle: obstacle.track_at(0.0),
             attack_active: false,
@@ -351,6 +398,7 @@ impl World {
             sensors,
             imu,
             source: Source::Gnss,
+            extnav: None,
             rng_clock,
             rng_noise: rng::derived(seed, streams::GNSS_NOISE),
             rng_spoof: rng::derived(seed, streams::SPOOFER),
@@ -454,6 +502,21 @@ impl World {
         self.obs.estimator.source = source;
     }
 
+    /// An external navigation estimate (the companion's ODOMETRY). In source
+    /// set 2 ([`Source::Inertial`]) the estimator navigates on the latest one
+    /// while it is at most [`EXTNAV_FRESH_S`] old at a tick (its position carried
+    /// forward by its velocity over the age), and dead-reckons from the last
+    /// estimate otherwise. In source set 1 it is kept but not used. An estimate
+    /// from the future (t_s beyond the tick) or with a non-finite field is ignored.
+    pub fn set_external_nav(&mut self, est: ExternalNav) {
+        let finite = est.t_s.is_finite()
+            && est.pos_enu_m.iter().all(|x| x.is_finite())
+            && est.vel_enu_m_s.iter().all(|x| x.is_finite());
+        if finite {
+            self.extnav = Some(est);
+        }
+    }
+
     /// The estimator's current source.
     pub fn source(&self) -> Source {
         self.source
@@ -549,6 +612,20 @@ impl World {
             pos_enu_m: truth,
             vel_enu_m_s: self.vehicle.vel_enu_m_s,
         };
+        let mut aiding = match self.source {
+            Source::Gnss => Aiding::Gnss,
+            Source::Inertial => Aiding::DeadReckoning,
+        };
+        if self.source == Source::Inertial
+            && let Some(e) = self.extnav
+        {
+            let age_s = t_s - e.t_s;
+            if (-1e-9..=EXTNAV_FRESH_S).contains(&age_s) {
+                self.ins.pos_enu_m = e.pos_enu_m + e.vel_enu_m_s * age_s.max(0.0);
+                self.ins.vel_enu_m_s = e.vel_enu_m_s;
+                aiding = Aiding::ExternalNav;
+            }
+        }
         self.obs.inertial = InertialEstimate {
             pos_enu_m: self.ins.pos_enu_m,
             vel_enu_m_s: self.ins.vel_enu_m_s,
@@ -558,6 +635,7 @@ impl World {
             pos_enu_m: self.ins.pos_enu_m,
             vel_enu_m_s: self.ins.vel_enu_m_s,
             source: self.source,
+            aiding,
         };
         self.obs.obstacle = self.obstacle.track_at(t_s);
         self.obs.attack_active = attack_active;

@@ -4,7 +4,9 @@
 
 use driftguard_sitl::flow::FlowParams;
 use driftguard_sitl::scenario::{PAPER_TOML, Scenario};
-use driftguard_sitl::world::{Command, Observation, Outcome, Source, World};
+use driftguard_sitl::world::{
+    Aiding, Command, EXTNAV_FRESH_S, ExternalNav, Observation, Outcome, Source, World,
+};
 use nalgebra::Vector3;
 
 fn paper() -> Scenario {
@@ -242,4 +244,57 @@ fn every_attack_is_deterministic_and_flags_its_onset() {
         }
         assert_eq!(a.attack(), Some(kind));
     }
+}
+
+#[test]
+fn source_set_two_navigates_on_fresh_external_nav_and_dead_reckons_when_it_stops() {
+    let s = paper();
+    let mut w = World::new(&s, None, 11).unwrap();
+    for _ in 0..50 {
+        w.step(&Command::Flow(FlowParams::nominal()));
+    }
+    // Kept but unused in source set 1.
+    let t = w.observation().t_s;
+    let far = Vector3::new(123.0, -45.0, 67.0);
+    let v = Vector3::new(1.0, 2.0, 0.0);
+    w.set_external_nav(ExternalNav {
+        t_s: t,
+        pos_enu_m: far,
+        vel_enu_m_s: v,
+    });
+    let o = w.step(&Command::Flow(FlowParams::nominal())).clone();
+    assert_eq!(o.estimator.aiding, Aiding::Gnss);
+    assert!((o.estimator.pos_enu_m - far).norm() > 10.0);
+
+    w.set_source(Source::Inertial);
+    let dt = s.dt_s;
+    let t = w.observation().t_s;
+    w.set_external_nav(ExternalNav {
+        t_s: t,
+        pos_enu_m: far,
+        vel_enu_m_s: v,
+    });
+    // One tick later the estimate is dt old: navigated on, carried by its velocity.
+    let o = w.step(&Command::Velocity(Vector3::zeros())).clone();
+    assert_eq!(o.estimator.aiding, Aiding::ExternalNav);
+    assert!((o.estimator.pos_enu_m - (far + v * dt)).norm() < 1e-9);
+    assert_eq!(o.estimator.vel_enu_m_s, v);
+    // Not refreshed: stale after EXTNAV_FRESH_S, then dead reckoning from it.
+    let fresh_ticks = (EXTNAV_FRESH_S / dt).floor() as usize;
+    for _ in 1..fresh_ticks {
+        let o = w.step(&Command::Velocity(Vector3::zeros())).clone();
+        assert_eq!(o.estimator.aiding, Aiding::ExternalNav, "t {}", o.t_s);
+    }
+    let o = w.step(&Command::Velocity(Vector3::zeros())).clone();
+    assert_eq!(o.estimator.aiding, Aiding::DeadReckoning);
+    let carried = far + v * (dt * fresh_ticks as f64);
+    assert!((o.estimator.pos_enu_m - carried).norm() < 5.0);
+    // A non-finite estimate is ignored.
+    w.set_external_nav(ExternalNav {
+        t_s: f64::NAN,
+        pos_enu_m: far,
+        vel_enu_m_s: v,
+    });
+    let o = w.step(&Command::Velocity(Vector3::zeros())).clone();
+    assert_eq!(o.estimator.aiding, Aiding::DeadReckoning);
 }

@@ -64,6 +64,22 @@ pub struct DetectorReport {
     pub first_alarm_us: Option<u64>,
 }
 
+/// The companion's navigation estimate handed to the autopilot (issue 14's
+/// ExternalNav route): local ENU about home, at the tick's time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExtNavEstimate {
+    /// Time of the estimate, µs (the monitor's clock, as the tick's `t_us`).
+    pub t_us: u64,
+    /// Position, ENU metres about home.
+    pub pos_enu_m: [f64; 3],
+    /// Velocity, ENU m/s.
+    pub vel_enu_m_s: [f64; 3],
+    /// 1-σ position uncertainty per ENU axis, metres (the filter's own).
+    pub pos_sigma_m: [f64; 3],
+    /// 1-σ velocity uncertainty per ENU axis, m/s.
+    pub vel_sigma_m_s: [f64; 3],
+}
+
 /// Everything one tick decided (the decision log's line).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Decision {
@@ -92,6 +108,10 @@ pub struct Decision {
     /// The `ins` statistic s_t (None while the check is unavailable). Not in the
     /// JSON line: the `ins` detector's report carries its verdict.
     pub ins_statistic: Option<f64>,
+    /// The companion's estimate for the autopilot while an `extnav` response step
+    /// runs (issue 14): the daemon streams it as ODOMETRY. None otherwise. Not in the
+    /// JSON line (the rollback and the response state are logged as events).
+    pub extnav: Option<ExtNavEstimate>,
     /// Per detector, in configuration order.
     pub detectors: Vec<DetectorReport>,
     /// The monitor's latched alarm.
@@ -118,6 +138,7 @@ impl Decision {
             setpoint_enu_m_s: None,
             q: None,
             innovation_m: None,
+            extnav: None,
             ins_statistic: None,
             detectors: Vec::new(),
             alarm: false,

@@ -454,6 +454,7 @@ impl Monitor {
         d.q = None;
         d.innovation_m = None;
         d.ins_statistic = None;
+        d.extnav = None;
         d.detectors.clear();
         d.first_alarm = false;
         d.actions.clear();
