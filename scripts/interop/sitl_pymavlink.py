@@ -14,48 +14,59 @@ Every wait is bounded; exit status 0 only if every check passed.
 Usage: sitl_pymavlink.py --sitl PATH/TO/driftguard-sitl
 """
 import argparse
-import subprocess
 import sys
-import time
 
 from pymavlink import mavutil
 from pymavlink.dialects.v10 import ardupilotmega as v10
 
-WAIT_S = 10.0
+from sitl_peer import Failure, check, command, recv, serving
+
 M = mavutil.mavlink
 
 
-class Failure(Exception):
-    pass
+def checks(conn):
+    hb = recv(conn, "HEARTBEAT")
+    check(hb.type == M.MAV_TYPE_QUADROTOR, "HEARTBEAT: MAV_TYPE_QUADROTOR")
+    check(hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA, "HEARTBEAT: MAV_AUTOPILOT_ARDUPILOTMEGA")
+    check(hb.custom_mode == 4, "HEARTBEAT: starts in GUIDED (4)")
+    check(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, "HEARTBEAT: armed")
 
+    for msg_id in (24, 246, 108):
+        r = command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 200000)
+        check(r == M.MAV_RESULT_ACCEPTED, f"SET_MESSAGE_INTERVAL({msg_id}) accepted")
 
-def check(cond, what):
-    if not cond:
-        raise Failure(what)
-    print(f"ok   {what}")
+    gps = recv(conn, "GPS_RAW_INT")
+    check(gps.fix_type == 3, "GPS_RAW_INT: 3D fix")
+    check(abs(gps.lat * 1e-7 - 52.07) < 0.01 and abs(gps.lon * 1e-7 + 0.63) < 0.01,
+          f"GPS_RAW_INT: position near home ({gps.lat * 1e-7:.5f}, {gps.lon * 1e-7:.5f})")
+    check(getattr(gps, "h_acc", 0) > 0, f"GPS_RAW_INT: extension h_acc = {getattr(gps, 'h_acc', None)} mm")
+    nvf = recv(conn, "NAMED_VALUE_FLOAT", cond=lambda n: n.name.rstrip("\0") == "GPS_NSAT")
+    check(nvf.value >= 4, f"NAMED_VALUE_FLOAT GPS_NSAT = {nvf.value:.0f}")
+    adsb = recv(conn, "ADSB_VEHICLE")
+    check(adsb.ICAO_address == 0xABC123, f"ADSB_VEHICLE: ICAO {adsb.ICAO_address:06X}")
+    sim = recv(conn, "SIM_STATE")
+    check(abs(sim.lat - 52.07) < 0.01, f"SIM_STATE: truth lat {sim.lat:.5f}")
 
+    # DO_SET_MODE LOITER (5) in a MAVLink 1 frame.
+    mav1 = v10.MAVLink(None, srcSystem=255, srcComponent=190)
+    frame = mav1.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 5, 0, 0, 0, 0, 0).pack(mav1)
+    check(frame[0] == 0xFE, "sending DO_SET_MODE as MAVLink 1")
+    conn.write(frame)
+    ack = recv(conn, "COMMAND_ACK", cond=lambda a: a.command == M.MAV_CMD_DO_SET_MODE)
+    check(ack.result == M.MAV_RESULT_ACCEPTED, "DO_SET_MODE(LOITER) accepted")
+    check(recv(conn, "HEARTBEAT").custom_mode == 5, "next HEARTBEAT: LOITER (5)")
 
-def recv(conn, types, timeout=WAIT_S, cond=None):
-    """The next message of `types` (satisfying `cond`) within `timeout`."""
-    deadline = time.monotonic() + timeout
-    while True:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            raise Failure(f"no {types} within {timeout} s")
-        msg = conn.recv_match(type=types, blocking=True, timeout=left)
-        if msg is None:
-            continue
-        if msg.get_srcSystem() != 1 or msg.get_srcComponent() != 1:
-            continue
-        if cond is None or cond(msg):
-            return msg
+    r = command(conn, M.MAV_CMD_DO_SET_MODE, 1, 6)
+    check(r == M.MAV_RESULT_ACCEPTED, "DO_SET_MODE(RTL) accepted (MAVLink 2)")
+    check(recv(conn, "HEARTBEAT").custom_mode == 6, "next HEARTBEAT: RTL (6)")
 
+    r = command(conn, 42007, 2)
+    check(r == M.MAV_RESULT_ACCEPTED, "SET_EKF_SOURCE_SET(2) accepted")
+    text = recv(conn, "STATUSTEXT")
+    check("inertial" in text.text, f"STATUSTEXT: {text.text!r}")
 
-def command(conn, cmd, *params):
-    p = list(params) + [0.0] * (7 - len(params))
-    conn.mav.command_long_send(1, 1, cmd, 0, *p)
-    ack = recv(conn, "COMMAND_ACK", cond=lambda a: a.command == cmd)
-    return ack.result
+    r = command(conn, M.MAV_CMD_DO_PARACHUTE, 0)
+    check(r == M.MAV_RESULT_UNSUPPORTED, "unknown command: MAV_RESULT_UNSUPPORTED")
 
 
 def main():
@@ -63,70 +74,12 @@ def main():
     ap.add_argument("--sitl", required=True, help="path to driftguard-sitl")
     args = ap.parse_args()
 
-    conn = mavutil.mavlink_connection(
-        "udpin:127.0.0.1:0", source_system=255, source_component=190, dialect="ardupilotmega"
-    )
-    port = conn.port.getsockname()[1]
-    sitl = subprocess.Popen(
-        [args.sitl, "serve", "--connect", f"udpout:127.0.0.1:{port}", "--speedup", "5", "--seed", "4"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-    )
     try:
-        hb = recv(conn, "HEARTBEAT")
-        check(hb.type == M.MAV_TYPE_QUADROTOR, "HEARTBEAT: MAV_TYPE_QUADROTOR")
-        check(hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA, "HEARTBEAT: MAV_AUTOPILOT_ARDUPILOTMEGA")
-        check(hb.custom_mode == 4, "HEARTBEAT: starts in GUIDED (4)")
-        check(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, "HEARTBEAT: armed")
-
-        for msg_id in (24, 246, 108):
-            r = command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 200000)
-            check(r == M.MAV_RESULT_ACCEPTED, f"SET_MESSAGE_INTERVAL({msg_id}) accepted")
-
-        gps = recv(conn, "GPS_RAW_INT")
-        check(gps.fix_type == 3, "GPS_RAW_INT: 3D fix")
-        check(abs(gps.lat * 1e-7 - 52.07) < 0.01 and abs(gps.lon * 1e-7 + 0.63) < 0.01,
-              f"GPS_RAW_INT: position near home ({gps.lat * 1e-7:.5f}, {gps.lon * 1e-7:.5f})")
-        check(getattr(gps, "h_acc", 0) > 0, f"GPS_RAW_INT: extension h_acc = {getattr(gps, 'h_acc', None)} mm")
-        nvf = recv(conn, "NAMED_VALUE_FLOAT", cond=lambda n: n.name.rstrip("\0") == "GPS_NSAT")
-        check(nvf.value >= 4, f"NAMED_VALUE_FLOAT GPS_NSAT = {nvf.value:.0f}")
-        adsb = recv(conn, "ADSB_VEHICLE")
-        check(adsb.ICAO_address == 0xABC123, f"ADSB_VEHICLE: ICAO {adsb.ICAO_address:06X}")
-        sim = recv(conn, "SIM_STATE")
-        check(abs(sim.lat - 52.07) < 0.01, f"SIM_STATE: truth lat {sim.lat:.5f}")
-
-        # DO_SET_MODE LOITER (5) in a MAVLink 1 frame.
-        mav1 = v10.MAVLink(None, srcSystem=255, srcComponent=190)
-        frame = mav1.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 5, 0, 0, 0, 0, 0).pack(mav1)
-        check(frame[0] == 0xFE, "sending DO_SET_MODE as MAVLink 1")
-        conn.write(frame)
-        ack = recv(conn, "COMMAND_ACK", cond=lambda a: a.command == M.MAV_CMD_DO_SET_MODE)
-        check(ack.result == M.MAV_RESULT_ACCEPTED, "DO_SET_MODE(LOITER) accepted")
-        check(recv(conn, "HEARTBEAT").custom_mode == 5, "next HEARTBEAT: LOITER (5)")
-
-        r = command(conn, M.MAV_CMD_DO_SET_MODE, 1, 6)
-        check(r == M.MAV_RESULT_ACCEPTED, "DO_SET_MODE(RTL) accepted (MAVLink 2)")
-        check(recv(conn, "HEARTBEAT").custom_mode == 6, "next HEARTBEAT: RTL (6)")
-
-        r = command(conn, 42007, 2)
-        check(r == M.MAV_RESULT_ACCEPTED, "SET_EKF_SOURCE_SET(2) accepted")
-        text = recv(conn, "STATUSTEXT")
-        check("inertial" in text.text, f"STATUSTEXT: {text.text!r}")
-
-        r = command(conn, M.MAV_CMD_DO_PARACHUTE, 0)
-        check(r == M.MAV_RESULT_UNSUPPORTED, "unknown command: MAV_RESULT_UNSUPPORTED")
+        with serving(args.sitl) as conn:
+            checks(conn)
     except Failure as e:
         print(f"FAIL {e}")
         return 1
-    finally:
-        sitl.terminate()
-        try:
-            _, err = sitl.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            sitl.kill()
-            _, err = sitl.communicate(timeout=10)
-        if err:
-            sys.stderr.write(err.decode(errors="replace"))
     print("sitl_pymavlink: all checks passed")
     return 0
 

@@ -30,7 +30,6 @@ Usage: sitl_sensors_pymavlink.py --sitl PATH/TO/driftguard-sitl [--scenario TOML
 import argparse
 import math
 import os
-import subprocess
 import sys
 import time
 import tomllib
@@ -38,7 +37,8 @@ import tomllib
 os.environ["MAVLINK20"] = "1"  # before pymavlink is imported: the v2 dialect
 from pymavlink import mavutil  # noqa: E402
 
-WAIT_S = 10.0
+from sitl_peer import WAIT_S, Failure, check, command, recv, serving  # noqa: E402
+
 INTERVALS = 20  # GPS intervals checked (4 s of world time)
 M = mavutil.mavlink
 SENSORS = {
@@ -52,46 +52,115 @@ G0 = 9.80665
 SAMPLES_PER_GPS = 10  # imu_rate_hz 50 x dt 0.2 s (the paper scenario's)
 
 
-class Failure(Exception):
-    pass
-
-
-def check(cond, what):
-    if not cond:
-        raise Failure(what)
-    print(f"ok   {what}")
-
-
 def isa_hpa(h_m):
     """ISA troposphere pressure (ICAO Doc 7488) at geopotential height h, hPa."""
     return 1013.25 * (1.0 - 2.25577e-5 * h_m) ** 5.25588
 
 
-def recv(conn, types, timeout=WAIT_S, cond=None):
-    """The next message of `types` (satisfying `cond`) from 1/1 within `timeout`."""
-    deadline = time.monotonic() + timeout
-    while True:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            raise Failure(f"no {types} within {timeout} s")
-        msg = conn.recv_match(type=types, blocking=True, timeout=left)
-        if msg is None:
-            continue
-        if msg.get_srcSystem() != 1 or msg.get_srcComponent() != 1:
-            continue
-        if cond is None or cond(msg):
-            return msg
-
-
-def command(conn, cmd, *params):
-    p = list(params) + [0.0] * (7 - len(params))
-    conn.mav.command_long_send(1, 1, cmd, 0, *p)
-    return recv(conn, "COMMAND_ACK", cond=lambda a: a.command == cmd).result
-
-
 def stamp(msg):
     t = msg.get_type()
     return msg.time_usec if t in ("HIGHRES_IMU", "RAW_IMU") else msg.time_boot_ms * 1000
+
+
+def checks(conn, home_alt_m):
+    recv(conn, "HEARTBEAT")
+    check(M.WIRE_PROTOCOL_VERSION == "2.0", "pymavlink uses the MAVLink 2 dialect")
+    for msg_id, name in ((24, "GPS_RAW_INT"), (108, "SIM_STATE")):
+        r = command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 200000)
+        check(r == M.MAV_RESULT_ACCEPTED, f"SET_MESSAGE_INTERVAL({name} {msg_id}, 200 ms) accepted")
+    for msg_id, name in SENSORS.items():
+        r = command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 20000)
+        check(r == M.MAV_RESULT_ACCEPTED, f"SET_MESSAGE_INTERVAL({name} {msg_id}, 20 ms) accepted")
+    sim = recv(conn, "SIM_STATE")
+    true_alt_m = sim.alt
+    check(abs(true_alt_m - home_alt_m) < 60.0,
+          f"SIM_STATE: true height {true_alt_m:.1f} m (home {home_alt_m:.1f} m)")
+
+    # Start at a GPS_RAW_INT, then take INTERVALS whole intervals.
+    recv(conn, "GPS_RAW_INT")
+    recv(conn, "GPS_RAW_INT")
+    types = list(SENSORS.values()) + ["GPS_RAW_INT"]
+    per_interval = []  # {name: count} between consecutive fixes
+    counts = {n: 0 for n in SENSORS.values()}
+    seen = {n: [] for n in SENSORS.values()}
+    last_highres_us = None
+    fixes_stamped = 0
+    deadline = time.monotonic() + WAIT_S * 3
+    while len(per_interval) < INTERVALS:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise Failure(f"only {len(per_interval)} of {INTERVALS} GPS intervals within {WAIT_S * 3} s")
+        msg = recv(conn, types, timeout=left)
+        t = msg.get_type()
+        if t == "GPS_RAW_INT":
+            per_interval.append(counts)
+            counts = {n: 0 for n in SENSORS.values()}
+            if last_highres_us == msg.time_usec:
+                fixes_stamped += 1
+            last_highres_us = None
+            continue
+        counts[t] += 1
+        seen[t].append(msg)
+        if t == "HIGHRES_IMU":
+            last_highres_us = msg.time_usec
+
+    for name in SENSORS.values():
+        n = [c[name] for c in per_interval]
+        mean = sum(n) / len(n)
+        check(abs(mean - SAMPLES_PER_GPS) <= 0.5 and min(n) >= SAMPLES_PER_GPS - 2,
+              f"{name}: {mean:.2f} per GPS_RAW_INT (min {min(n)}, max {max(n)}) over {len(n)} fixes")
+        st = [stamp(m) for m in seen[name]]
+        check(all(b > a for a, b in zip(st, st[1:])),
+              f"{name}: {len(st)} stamps strictly increasing")
+    check(fixes_stamped >= INTERVALS - 2,
+          f"last HIGHRES_IMU before a fix has its time_usec: {fixes_stamped}/{INTERVALS}")
+
+    hr = seen["HIGHRES_IMU"]
+    worst = max(abs(m.zacc + G0) for m in hr)
+    check(worst < 0.5, f"HIGHRES_IMU: zacc ~ -9.81 m/s^2 (worst |zacc + g| {worst:.3f})")
+    worst = max(max(abs(m.xacc), abs(m.yacc)) for m in hr)
+    check(worst < 0.5, f"HIGHRES_IMU: |xacc|, |yacc| small (worst {worst:.3f} m/s^2)")
+    worst = max(max(abs(m.xgyro), abs(m.ygyro), abs(m.zgyro)) for m in hr)
+    check(worst < 0.1, f"HIGHRES_IMU: gyro rates small (worst {worst:.4f} rad/s)")
+    check(all(m.fields_updated & 0x1A3F == 0x1A3F for m in hr),
+          "HIGHRES_IMU: fields_updated flags acc, gyro, abs_pressure, pressure_alt, temperature")
+    isa_home = isa_hpa(home_alt_m)
+    isa_true = isa_hpa(true_alt_m)
+    worst = max(abs(m.abs_pressure - isa_true) for m in hr)
+    check(worst < 0.5 and all(abs(m.abs_pressure - isa_home) < 5.0 for m in hr),
+          f"HIGHRES_IMU: abs_pressure {hr[-1].abs_pressure:.2f} hPa (ISA {isa_home:.2f} at home "
+          f"{home_alt_m:.0f} m, {isa_true:.2f} at {true_alt_m:.1f} m; worst {worst:.3f})")
+    worst = max(abs(m.pressure_alt - true_alt_m) for m in hr)
+    check(worst < 5.0, f"HIGHRES_IMU: pressure_alt {hr[-1].pressure_alt:.1f} m (worst off {worst:.2f} m)")
+    t_isa = 15.0 - 6.5e-3 * true_alt_m
+    check(all(abs(m.temperature - t_isa) < 0.5 for m in hr),
+          f"HIGHRES_IMU: temperature {hr[-1].temperature:.2f} degC (ISA {t_isa:.2f})")
+
+    sc = seen["SCALED_IMU"]
+    worst = max(abs(m.zacc + 1000) for m in sc)
+    check(worst < 50, f"SCALED_IMU: zacc ~ -1000 mG (worst off {worst} mG)")
+    check(all(abs(m.xacc) < 50 and abs(m.yacc) < 50 for m in sc), "SCALED_IMU: |xacc|, |yacc| < 50 mG")
+    by_ms = {m.time_boot_ms: (m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro) for m in sc}
+    raw = seen["RAW_IMU"]
+    pairs = [(by_ms.get(m.time_usec // 1000), (m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro))
+             for m in raw]
+    matched = [p for p in pairs if p[0] is not None]
+    check(len(matched) >= len(raw) - 2 and all(a == b for a, b in matched),
+          f"RAW_IMU = SCALED_IMU sample by sample ({len(matched)} matched)")
+
+    at = seen["ATTITUDE"]
+    worst = max(max(abs(m.roll), abs(m.pitch)) for m in at)
+    check(worst < 0.02, f"ATTITUDE: |roll|, |pitch| small (worst {math.degrees(worst):.3f} deg)")
+    check(all(-math.pi - 1e-6 <= m.yaw <= math.pi + 1e-6 for m in at), "ATTITUDE: yaw in (-pi, pi]")
+
+    sp = seen["SCALED_PRESSURE"]
+    worst = max(abs(m.press_abs - isa_true) for m in sp)
+    check(worst < 0.5 and all(abs(m.press_abs - isa_home) < 5.0 for m in sp),
+          f"SCALED_PRESSURE: press_abs {sp[-1].press_abs:.2f} hPa (ISA {isa_home:.2f} at home, "
+          f"{isa_true:.2f} at the true height; worst {worst:.3f})")
+    check(all(m.press_diff == 0.0 for m in sp), "SCALED_PRESSURE: press_diff 0")
+    check(all(abs(m.temperature - 100 * t_isa) < 50 for m in sp),
+          f"SCALED_PRESSURE: temperature {sp[-1].temperature} cdegC")
 
 
 def main():
@@ -103,127 +172,12 @@ def main():
     with open(args.scenario, "rb") as f:
         home_alt_m = tomllib.load(f)["home"]["alt_m"]
 
-    conn = mavutil.mavlink_connection(
-        "udpin:127.0.0.1:0", source_system=255, source_component=190, dialect="ardupilotmega"
-    )
-    port = conn.port.getsockname()[1]
-    sitl = subprocess.Popen(
-        [args.sitl, "serve", "--scenario", args.scenario, "--connect",
-         f"udpout:127.0.0.1:{port}", "--speedup", "5", "--seed", "4"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-    )
     try:
-        recv(conn, "HEARTBEAT")
-        check(M.WIRE_PROTOCOL_VERSION == "2.0", "pymavlink uses the MAVLink 2 dialect")
-        for msg_id, name in ((24, "GPS_RAW_INT"), (108, "SIM_STATE")):
-            r = command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 200000)
-            check(r == M.MAV_RESULT_ACCEPTED, f"SET_MESSAGE_INTERVAL({name} {msg_id}, 200 ms) accepted")
-        for msg_id, name in SENSORS.items():
-            r = command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 20000)
-            check(r == M.MAV_RESULT_ACCEPTED, f"SET_MESSAGE_INTERVAL({name} {msg_id}, 20 ms) accepted")
-        sim = recv(conn, "SIM_STATE")
-        true_alt_m = sim.alt
-        check(abs(true_alt_m - home_alt_m) < 60.0,
-              f"SIM_STATE: true height {true_alt_m:.1f} m (home {home_alt_m:.1f} m)")
-
-        # Start at a GPS_RAW_INT, then take INTERVALS whole intervals.
-        recv(conn, "GPS_RAW_INT")
-        recv(conn, "GPS_RAW_INT")
-        types = list(SENSORS.values()) + ["GPS_RAW_INT"]
-        per_interval = []  # {name: count} between consecutive fixes
-        counts = {n: 0 for n in SENSORS.values()}
-        seen = {n: [] for n in SENSORS.values()}
-        last_highres_us = None
-        fixes_stamped = 0
-        deadline = time.monotonic() + WAIT_S * 3
-        while len(per_interval) < INTERVALS:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise Failure(f"only {len(per_interval)} of {INTERVALS} GPS intervals within {WAIT_S * 3} s")
-            msg = recv(conn, types, timeout=left)
-            t = msg.get_type()
-            if t == "GPS_RAW_INT":
-                per_interval.append(counts)
-                counts = {n: 0 for n in SENSORS.values()}
-                if last_highres_us == msg.time_usec:
-                    fixes_stamped += 1
-                last_highres_us = None
-                continue
-            counts[t] += 1
-            seen[t].append(msg)
-            if t == "HIGHRES_IMU":
-                last_highres_us = msg.time_usec
-
-        for name in SENSORS.values():
-            n = [c[name] for c in per_interval]
-            mean = sum(n) / len(n)
-            check(abs(mean - SAMPLES_PER_GPS) <= 0.5 and min(n) >= SAMPLES_PER_GPS - 2,
-                  f"{name}: {mean:.2f} per GPS_RAW_INT (min {min(n)}, max {max(n)}) over {len(n)} fixes")
-            st = [stamp(m) for m in seen[name]]
-            check(all(b > a for a, b in zip(st, st[1:])),
-                  f"{name}: {len(st)} stamps strictly increasing")
-        check(fixes_stamped >= INTERVALS - 2,
-              f"last HIGHRES_IMU before a fix has its time_usec: {fixes_stamped}/{INTERVALS}")
-
-        hr = seen["HIGHRES_IMU"]
-        worst = max(abs(m.zacc + G0) for m in hr)
-        check(worst < 0.5, f"HIGHRES_IMU: zacc ~ -9.81 m/s^2 (worst |zacc + g| {worst:.3f})")
-        worst = max(max(abs(m.xacc), abs(m.yacc)) for m in hr)
-        check(worst < 0.5, f"HIGHRES_IMU: |xacc|, |yacc| small (worst {worst:.3f} m/s^2)")
-        worst = max(max(abs(m.xgyro), abs(m.ygyro), abs(m.zgyro)) for m in hr)
-        check(worst < 0.1, f"HIGHRES_IMU: gyro rates small (worst {worst:.4f} rad/s)")
-        check(all(m.fields_updated & 0x1A3F == 0x1A3F for m in hr),
-              "HIGHRES_IMU: fields_updated flags acc, gyro, abs_pressure, pressure_alt, temperature")
-        isa_home = isa_hpa(home_alt_m)
-        isa_true = isa_hpa(true_alt_m)
-        worst = max(abs(m.abs_pressure - isa_true) for m in hr)
-        check(worst < 0.5 and all(abs(m.abs_pressure - isa_home) < 5.0 for m in hr),
-              f"HIGHRES_IMU: abs_pressure {hr[-1].abs_pressure:.2f} hPa (ISA {isa_home:.2f} at home "
-              f"{home_alt_m:.0f} m, {isa_true:.2f} at {true_alt_m:.1f} m; worst {worst:.3f})")
-        worst = max(abs(m.pressure_alt - true_alt_m) for m in hr)
-        check(worst < 5.0, f"HIGHRES_IMU: pressure_alt {hr[-1].pressure_alt:.1f} m (worst off {worst:.2f} m)")
-        t_isa = 15.0 - 6.5e-3 * true_alt_m
-        check(all(abs(m.temperature - t_isa) < 0.5 for m in hr),
-              f"HIGHRES_IMU: temperature {hr[-1].temperature:.2f} degC (ISA {t_isa:.2f})")
-
-        sc = seen["SCALED_IMU"]
-        worst = max(abs(m.zacc + 1000) for m in sc)
-        check(worst < 50, f"SCALED_IMU: zacc ~ -1000 mG (worst off {worst} mG)")
-        check(all(abs(m.xacc) < 50 and abs(m.yacc) < 50 for m in sc), "SCALED_IMU: |xacc|, |yacc| < 50 mG")
-        by_ms = {m.time_boot_ms: (m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro) for m in sc}
-        raw = seen["RAW_IMU"]
-        pairs = [(by_ms.get(m.time_usec // 1000), (m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro))
-                 for m in raw]
-        matched = [p for p in pairs if p[0] is not None]
-        check(len(matched) >= len(raw) - 2 and all(a == b for a, b in matched),
-              f"RAW_IMU = SCALED_IMU sample by sample ({len(matched)} matched)")
-
-        at = seen["ATTITUDE"]
-        worst = max(max(abs(m.roll), abs(m.pitch)) for m in at)
-        check(worst < 0.02, f"ATTITUDE: |roll|, |pitch| small (worst {math.degrees(worst):.3f} deg)")
-        check(all(-math.pi - 1e-6 <= m.yaw <= math.pi + 1e-6 for m in at), "ATTITUDE: yaw in (-pi, pi]")
-
-        sp = seen["SCALED_PRESSURE"]
-        worst = max(abs(m.press_abs - isa_true) for m in sp)
-        check(worst < 0.5 and all(abs(m.press_abs - isa_home) < 5.0 for m in sp),
-              f"SCALED_PRESSURE: press_abs {sp[-1].press_abs:.2f} hPa (ISA {isa_home:.2f} at home, "
-              f"{isa_true:.2f} at the true height; worst {worst:.3f})")
-        check(all(m.press_diff == 0.0 for m in sp), "SCALED_PRESSURE: press_diff 0")
-        check(all(abs(m.temperature - 100 * t_isa) < 50 for m in sp),
-              f"SCALED_PRESSURE: temperature {sp[-1].temperature} cdegC")
+        with serving(args.sitl, ("--scenario", args.scenario)) as conn:
+            checks(conn, home_alt_m)
     except Failure as e:
         print(f"FAIL sitl_sensors_pymavlink: {e}")
         return 1
-    finally:
-        sitl.terminate()
-        try:
-            _, err = sitl.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            sitl.kill()
-            _, err = sitl.communicate(timeout=10)
-        if err:
-            sys.stderr.write(err.decode(errors="replace"))
     print("sitl_sensors_pymavlink: all checks passed")
     return 0
 
