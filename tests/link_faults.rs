@@ -6,8 +6,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
-use common::TempDir;
 use common::relay::{Relay, selftest::pump};
+use common::{TempDir, decision_logs, free_port};
 
 use std::net::UdpSocket;
 use std::time::Duration;
@@ -115,31 +115,6 @@ fn a_cut_drops_everything_both_ways_and_the_stranger_reaches_both_sides() {
     assert_eq!(&buf[..k], b"hello a");
 }
 
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// The decision logs (`*.jsonl`) in `dir`, by name (the tlogs hold wall-clock times).
-fn logs(dir: &std::path::Path) -> Vec<(String, String)> {
-    let mut v: Vec<(String, String)> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap())
-        .filter(|e| e.file_name().to_string_lossy().ends_with(".jsonl"))
-        .map(|e| {
-            (
-                e.file_name().to_string_lossy().into_owned(),
-                std::fs::read_to_string(e.path()).unwrap(),
-            )
-        })
-        .collect();
-    v.sort();
-    v
-}
-
 fn rehearse_through(relay: Option<(f64, u64)>, dir: &std::path::Path) -> Vec<u64> {
     let base = RehearseArgs {
         attack: "drift".to_owned(),
@@ -182,7 +157,7 @@ fn a_lossless_relay_changes_nothing_and_ten_percent_loss_still_completes() {
     let t0 = rehearse_through(None, direct.path());
     let t1 = rehearse_through(Some((0.0, 5)), relayed.path());
     assert_eq!(t0, t1);
-    let (a, b) = (logs(direct.path()), logs(relayed.path()));
+    let (a, b) = (decision_logs(direct.path()), decision_logs(relayed.path()));
     assert!(!a.is_empty());
     assert!(a == b, "the same decision log through a lossless relay");
     let t2 = rehearse_through(Some((0.1, 5)), lossy.path());

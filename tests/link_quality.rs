@@ -20,10 +20,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
-use common::TempDir;
 use common::relay::Relay;
+use common::{TempDir, decision_logs, free_port};
 
-use std::net::UdpSocket;
 use std::path::Path;
 use std::time::Duration;
 
@@ -34,14 +33,6 @@ fn env_u64(name: &str, default: u64) -> u64 {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(default)
-}
-
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 /// The events named `event` in a decision log.
@@ -252,14 +243,14 @@ fn cuts_of_two_to_eight_seconds_are_reported_each_time_and_raise_no_alarm() {
 }
 
 /// One MAVLink 2 frame from `system`/`component`.
-fn frame(system: u32, component: u8, seq: u8, msg: &driftguard::link::MavMessage) -> Vec<u8> {
-    let header = driftguard::link::MavHeader {
-        system_id: system,
-        component_id: component,
-        sequence: seq,
-    };
+/// One MAVLink 2 frame of `(header, message)` with sequence number `seq`.
+fn wire(
+    (mut header, msg): (driftguard::link::MavHeader, driftguard::link::MavMessage),
+    seq: u8,
+) -> Vec<u8> {
+    header.sequence = seq;
     let mut wire = Vec::new();
-    mavlink::write_versioned_msg(&mut wire, mavlink::MavlinkVersion::V2, header, msg).unwrap();
+    mavlink::write_versioned_msg(&mut wire, mavlink::MavlinkVersion::V2, header, &msg).unwrap();
     wire
 }
 
@@ -267,49 +258,22 @@ fn frame(system: u32, component: u8, seq: u8, msg: &driftguard::link::MavMessage
 /// another address (autopilot heartbeats of system 1 and of system 7), GPS fixes
 /// stamped 0 and 2⁶⁴−1, forged "accepted" and IN_PROGRESS acks for the fallback.
 fn stranger_frames() -> Vec<Vec<u8>> {
-    use driftguard::link::{MavMessage, dialect};
-    let heartbeat = MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
-        custom_mode: 4,
-        mavtype: dialect::MavType::MAV_TYPE_QUADROTOR,
-        autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-        base_mode: dialect::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
-            | dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-        system_status: dialect::MavState::MAV_STATE_ACTIVE,
-        mavlink_version: 3,
-    });
-    let gps = |time_usec: u64| {
-        MavMessage::GPS_RAW_INT(dialect::GPS_RAW_INT_DATA {
-            time_usec,
-            lat: 473_977_420,
-            lon: 85_455_940,
-            alt: 500_000,
-            eph: 80,
-            epv: 120,
-            vel: 500,
-            cog: 9000,
-            fix_type: dialect::GpsFixType::GPS_FIX_TYPE_3D_FIX,
-            satellites_visible: 10,
-            ..Default::default()
-        })
-    };
-    let ack = |result| {
-        MavMessage::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
-            command: dialect::MavCmd::MAV_CMD_SET_EKF_SOURCE_SET,
-            result,
-            progress: 0,
-            result_param2: 0,
-            target_system: 1,
-            target_component: 191,
-        })
-    };
+    use driftguard::link::peer::SyntheticAutopilot;
+    use driftguard::link::vocab::{Command, CommandResult};
+    let (one, seven) = (
+        SyntheticAutopilot { system_id: 1 },
+        SyntheticAutopilot { system_id: 7 },
+    );
+    let fallback = Command::SetEkfSourceSet { set: 2 };
+    let (lat, lon, alt_mm) = (473_977_420, 85_455_940, 500_000);
     vec![
-        frame(1, 1, 0, &heartbeat),
-        frame(7, 1, 0, &heartbeat),
-        frame(1, 1, 1, &gps(0)),
-        frame(1, 1, 2, &gps(u64::MAX)),
-        frame(1, 1, 3, &ack(dialect::MavResult::MAV_RESULT_ACCEPTED)),
-        frame(1, 1, 4, &ack(dialect::MavResult::MAV_RESULT_IN_PROGRESS)),
-        frame(7, 1, 1, &ack(dialect::MavResult::MAV_RESULT_ACCEPTED)),
+        wire(one.heartbeat(4), 0),
+        wire(seven.heartbeat(4), 0),
+        wire(one.gps_fix_3d(0, lat, lon, alt_mm), 1),
+        wire(one.gps_fix_3d(u64::MAX, lat, lon, alt_mm), 2),
+        wire(one.command_ack(&fallback, CommandResult::Accepted), 3),
+        wire(one.command_ack(&fallback, CommandResult::InProgress), 4),
+        wire(seven.command_ack(&fallback, CommandResult::Accepted), 1),
     ]
 }
 
@@ -364,18 +328,7 @@ fn rehearse_with_stranger(stranger: bool) -> (Vec<(String, String)>, Vec<Episode
         received += 1;
     }
     relay.stop();
-    let mut logs: Vec<(String, String)> = std::fs::read_dir(dir.path())
-        .unwrap()
-        .map(|e| e.unwrap())
-        .filter(|e| e.file_name().to_string_lossy().ends_with(".jsonl"))
-        .map(|e| {
-            (
-                e.file_name().to_string_lossy().into_owned(),
-                std::fs::read_to_string(e.path()).unwrap(),
-            )
-        })
-        .collect();
-    logs.sort();
+    let logs = decision_logs(dir.path());
     (logs, results, received)
 }
 

@@ -31,6 +31,35 @@ pub use statustext::text_of;
 #[allow(unused_imports)]
 pub use temp::TempDir;
 
+/// A UDP port free on loopback now (bound, then released for the code under test).
+#[allow(dead_code)]
+pub fn free_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// The decision logs (`*.jsonl`) in `dir` with their text, by name (the tlogs beside
+/// them hold wall-clock times, so runs are compared on these).
+#[allow(dead_code)]
+pub fn decision_logs(dir: &Path) -> Vec<(String, String)> {
+    let mut v: Vec<(String, String)> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".jsonl"))
+        .map(|e| {
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read_to_string(e.path()).unwrap(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
 /// `fixtures/<rel>` in the repository.
 #[allow(dead_code)]
 pub fn fixture(rel: &str) -> PathBuf {
