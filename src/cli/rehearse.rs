@@ -33,7 +33,7 @@ use driftguard_sitl::gnss::AttackKind;
 use driftguard_sitl::scenario::Scenario;
 use driftguard_sitl::world::World;
 
-use crate::config::{LogLevel, Mode, MonitorConfig, Overrides};
+use crate::config::{LogLevel, MonitorConfig, Overrides};
 use crate::daemon::{self, Core, Recorder, TickBrain};
 use crate::link::tlog::TlogWriter;
 use crate::link::transport::Link;
@@ -62,6 +62,11 @@ pub struct RehearseArgs {
     /// Response policy: alarm | ekf-source | mode:NAME, comma-separated = escalation.
     #[arg(long, default_value = "ekf-source")]
     pub response: String,
+    /// fly: the monitor flies the mission (GUIDED velocity setpoints); watch: it only
+    /// watches, and the SITL's vehicle holds its position in GUIDED at the start (the
+    /// issue-13 hover case: a drag moves the fix, not the vehicle).
+    #[arg(long, default_value = "fly", value_parser = ["fly", "watch"])]
+    pub mode: String,
     /// Run the SITL on its wall clock (real time) instead of lockstep.
     #[arg(long)]
     pub realtime: bool,
@@ -81,7 +86,7 @@ pub struct RehearseArgs {
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
     /// Monitor config file (as `monitor --config`: detector parameters, streams, …;
-    /// mode is always fly, and the flags above win).
+    /// the flags above win).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Write each episode's decision log (tick level) as DIR/episode-K-KIND.jsonl and
@@ -115,6 +120,7 @@ impl Default for RehearseArgs {
             seed: 1,
             attack: "drift".to_owned(),
             response: "ekf-source".to_owned(),
+            mode: "fly".to_owned(),
             realtime: false,
             lockstep_timeout_ms: 1000,
             model: None,
@@ -265,7 +271,7 @@ pub fn rehearse(args: &RehearseArgs) -> anyhow::Result<Vec<EpisodeResult>> {
         None => Scenario::paper()?,
     };
     let overrides = Overrides {
-        mode: Some("fly".to_owned()),
+        mode: Some(args.mode.clone()),
         response: Some(args.response.clone()),
         model_dir: args.model.clone(),
         ..Overrides::default()
@@ -278,7 +284,6 @@ pub fn rehearse(args: &RehearseArgs) -> anyhow::Result<Vec<EpisodeResult>> {
     ]);
     cfg.obstacle_radius_m = scenario.obstacle.radius_m;
     cfg.decision_log_level = LogLevel::Tick;
-    debug_assert_eq!(cfg.mode, Mode::Fly);
     if let Some(dir) = &args.decision_log_dir {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("--decision-log-dir {}", dir.display()))?;
