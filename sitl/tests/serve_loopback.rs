@@ -778,3 +778,219 @@ fn sensor_samples_arrive_before_each_fix_over_udp_and_match_the_world() {
     assert_eq!(s.report.steps, 5);
     assert_eq!(s.lockstep_timeouts, 0);
 }
+
+/// ODOMETRY as a companion sends it to ArduPilot (the daemon's convention): pose NED
+/// about the origin labelled MAV_FRAME_LOCAL_FRD, velocity NED through the identity
+/// quaternion labelled MAV_FRAME_BODY_FRD.
+fn odometry(pos_enu: Vector3<f64>, vel_enu: Vector3<f64>, time_usec: u64) -> MavMessage {
+    let mut cov = [0f32; 21];
+    cov[0] = 4.0;
+    cov[6] = 4.0;
+    cov[11] = 9.0;
+    cov[15] = f32::NAN;
+    cov[18] = f32::NAN;
+    cov[20] = f32::NAN;
+    MavMessage::ODOMETRY(dialect::ODOMETRY_DATA {
+        time_usec,
+        x: pos_enu.y as f32,
+        y: pos_enu.x as f32,
+        z: -pos_enu.z as f32,
+        q: [1.0, 0.0, 0.0, 0.0],
+        vx: vel_enu.y as f32,
+        vy: vel_enu.x as f32,
+        vz: -vel_enu.z as f32,
+        rollspeed: f32::NAN,
+        pitchspeed: f32::NAN,
+        yawspeed: f32::NAN,
+        pose_covariance: cov,
+        velocity_covariance: cov,
+        frame_id: dialect::MavFrame::MAV_FRAME_LOCAL_FRD,
+        child_frame_id: dialect::MavFrame::MAV_FRAME_BODY_FRD,
+        reset_counter: 1,
+        estimator_type: dialect::MavEstimatorType::MAV_ESTIMATOR_TYPE_UNKNOWN,
+        quality: 0,
+    })
+}
+
+fn position_estimate(lat_e7: i32, lon_e7: i32) -> MavMessage {
+    MavMessage::COMMAND_INT(dialect::COMMAND_INT_DATA {
+        param1: 1.0,
+        param2: 0.0,
+        param3: 3.0,
+        param4: f32::NAN,
+        x: lat_e7,
+        y: lon_e7,
+        z: f32::NAN,
+        command: dialect::MavCmd::MAV_CMD_EXTERNAL_POSITION_ESTIMATE,
+        target_system: 1,
+        target_component: 1,
+        frame: dialect::MavFrame::MAV_FRAME_GLOBAL,
+        current: 0,
+        autocontinue: 0,
+    })
+}
+
+/// What one lockstep tick brought: GLOBAL_POSITION_INT, EKF_STATUS_REPORT flags, the
+/// STATUSTEXTs, and the tick's fix (GPS_RAW_INT comes last in a tick).
+struct TickSeen {
+    pos: dialect::GLOBAL_POSITION_INT_DATA,
+    ekf: dialect::EkfStatusFlags,
+    texts: Vec<String>,
+    gps: dialect::GPS_RAW_INT_DATA,
+}
+
+impl Client {
+    /// Step the lockstep SITL once (after `before`, e.g. an ODOMETRY) and collect the tick.
+    fn tick(&mut self, gps: &dialect::GPS_RAW_INT_DATA, before: Option<MavMessage>) -> TickSeen {
+        if let Some(m) = before {
+            self.send(&m);
+        }
+        let stamp = u32::try_from(gps.time_usec / 1000).unwrap();
+        self.setpoint(stamp, [0.0, 0.0, 0.0]);
+        let mut pos = None;
+        let mut ekf = None;
+        let mut texts = Vec::new();
+        let gps = self.wait_for("a tick", |_, m| match m {
+            MavMessage::GLOBAL_POSITION_INT(p) => {
+                pos = Some(p.clone());
+                None
+            }
+            MavMessage::EKF_STATUS_REPORT(e) => {
+                ekf = Some(e.flags);
+                None
+            }
+            MavMessage::STATUSTEXT(_) => {
+                texts.extend(text_of(m));
+                None
+            }
+            MavMessage::GPS_RAW_INT(g) => Some(g.clone()),
+            _ => None,
+        });
+        TickSeen {
+            pos: pos.unwrap(),
+            ekf: ekf.unwrap(),
+            texts,
+            gps,
+        }
+    }
+}
+
+// Real time (see above). Issue 14: the estimator's source set 2 navigates on the
+// companion's ODOMETRY while it is fresh and dead-reckons otherwise, and says which.
+#[test]
+fn source_set_2_follows_the_companions_odometry_and_dead_reckons_when_it_stops() {
+    use dialect::EkfStatusFlags as F;
+    use dialect::MavResult as R;
+    let seed = 9;
+    let (sitl, mut c) = start(world(None, seed), lockstep(), false, None);
+    let replica = world(None, seed);
+    let frame = replica.frame().clone();
+    let dt_s = replica.dt_s();
+    c.stream(messages::ids::GLOBAL_POSITION_INT, 200_000.0);
+    c.stream(messages::ids::EKF_STATUS_REPORT, 200_000.0);
+    c.stream(messages::ids::GPS_RAW_INT, 200_000.0);
+    let mut gps = c.gps();
+    let t = c.tick(&gps, None);
+    gps = t.gps;
+    assert!(t.ekf.contains(F::EKF_POS_HORIZ_ABS));
+    // On GNSS (source set 1) the EKF takes no position reset.
+    let hold = frame.enu_to_geodetic(&Vector3::new(0.0, 0.0, 0.0));
+    let (lat0, lon0) = (
+        (hold.lat_rad.to_degrees() * 1e7).round() as i32,
+        (hold.lon_rad.to_degrees() * 1e7).round() as i32,
+    );
+    c.send(&position_estimate(lat0, lon0));
+    assert_eq!(
+        c.ack(dialect::MavCmd::MAV_CMD_EXTERNAL_POSITION_ESTIMATE),
+        R::MAV_RESULT_FAILED
+    );
+    // Only as COMMAND_INT.
+    assert_eq!(
+        c.command(
+            dialect::MavCmd::MAV_CMD_EXTERNAL_POSITION_ESTIMATE,
+            params(&[1.0, 0.0, 3.0])
+        ),
+        R::MAV_RESULT_COMMAND_INT_ONLY
+    );
+    let r = c.command(dialect::MavCmd::MAV_CMD_SET_EKF_SOURCE_SET, params(&[2.0]));
+    assert_eq!(r, R::MAV_RESULT_ACCEPTED);
+    let t = c.tick(&gps, None);
+    gps = t.gps;
+    assert!(t.texts.contains(&"EKF3 IMU0 stopped aiding".to_owned()), "{:?}", t.texts);
+
+    // Stream a far position: the estimate follows it (carried over the tick by its velocity).
+    let far = Vector3::new(800.0, -600.0, 40.0);
+    let vel = Vector3::new(2.0, 1.0, 0.0);
+    let mut said_extnav = 0;
+    for k in 0..6 {
+        let p = far + vel * (f64::from(k) * dt_s);
+        let t = c.tick(&gps, Some(odometry(p, vel, gps.time_usec)));
+        gps = t.gps;
+        let want = frame.enu_to_geodetic(&(p + vel * dt_s));
+        let lat = (want.lat_rad.to_degrees() * 1e7).round() as i32;
+        let lon = (want.lon_rad.to_degrees() * 1e7).round() as i32;
+        assert!(
+            (t.pos.lat - lat).abs() <= 2 && (t.pos.lon - lon).abs() <= 2,
+            "tick {k}: {:?} vs {lat} {lon}",
+            t.pos
+        );
+        assert_eq!(t.pos.relative_alt, 40_000);
+        assert!(t.ekf.contains(F::EKF_POS_HORIZ_ABS), "fusing ExternalNav");
+        said_extnav += t
+            .texts
+            .iter()
+            .filter(|s| *s == "EKF3 IMU0 is using external nav data")
+            .count();
+        if k == 2 {
+            // While it fuses a fresh estimate it takes no one-shot reset either.
+            c.send(&position_estimate(lat0, lon0));
+            assert_eq!(
+                c.ack(dialect::MavCmd::MAV_CMD_EXTERNAL_POSITION_ESTIMATE),
+                R::MAV_RESULT_FAILED
+            );
+        }
+    }
+    assert_eq!(said_extnav, 1, "said once, at the change");
+
+    // Stop: within EXTNAV_FRESH_S + a tick it dead-reckons and says so.
+    let fresh_ticks = (driftguard_sitl::world::EXTNAV_FRESH_S / dt_s).floor() as usize;
+    let mut stopped_at = None;
+    for k in 0..=fresh_ticks + 1 {
+        let t = c.tick(&gps, None);
+        gps = t.gps;
+        if t.texts.contains(&"EKF3 IMU0 stopped aiding".to_owned()) {
+            assert!(!t.ekf.contains(F::EKF_POS_HORIZ_ABS), "dead-reckoning");
+            stopped_at = Some(k);
+            break;
+        }
+        assert!(t.ekf.contains(F::EKF_POS_HORIZ_ABS), "still fresh at {k}");
+    }
+    let stopped_at = stopped_at.expect("dead reckoning said within 0.5 s + a tick");
+    assert_eq!(stopped_at, fresh_ticks, "the first tick the estimate is older than 0.5 s");
+
+    // Dead-reckoning, the one-shot reset is taken: the position jumps to it.
+    let there = frame.enu_to_geodetic(&Vector3::new(-50.0, 70.0, 0.0));
+    let (lat, lon) = (
+        (there.lat_rad.to_degrees() * 1e7).round() as i32,
+        (there.lon_rad.to_degrees() * 1e7).round() as i32,
+    );
+    c.send(&position_estimate(lat, lon));
+    assert_eq!(
+        c.ack(dialect::MavCmd::MAV_CMD_EXTERNAL_POSITION_ESTIMATE),
+        R::MAV_RESULT_ACCEPTED
+    );
+    let t = c.tick(&gps, None);
+    // The reset carries the estimate's own velocity over the tick: within a few metres.
+    let got = frame.geodetic_to_enu(&driftguard_sitl::geo::Geodetic::from_deg(
+        f64::from(t.pos.lat) * 1e-7,
+        f64::from(t.pos.lon) * 1e-7,
+        frame.home.alt_m,
+    ));
+    assert!(
+        (got.x + 50.0).abs() < 5.0 && (got.y - 70.0).abs() < 5.0,
+        "{got:?}"
+    );
+    let s = sitl.stop();
+    assert_eq!(s.counters.extnav, 7, "6 ODOMETRY + 1 reset");
+    assert_eq!(s.counters.extnav_rejected, 0);
+}

@@ -29,6 +29,21 @@
 //! limit: a frame whose send fails is not recorded, so a replay of that session can
 //! differ from the live decision log after that point.
 //!
+//! # ExternalNav (issue 14)
+//! While the brain's output carries an estimate ([`BrainOutput::extnav`], filled from
+//! [`crate::monitor::Decision::extnav`] while an `extnav` response step runs), every
+//! tick queues one ODOMETRY for the vehicle ([`crate::link::encode::odometry`]: NED
+//! about the autopilot's origin, frames labelled for the autopilot its HEARTBEAT
+//! names), before the tick's setpoint and named values (so a lockstep SITL has it
+//! before it steps). The first tick of each stream also sends
+//! MAV_CMD_EXTERNAL_POSITION_ESTIMATE (COMMAND_INT, the estimate's latitude and
+//! longitude from HOME_POSITION, accuracy = the horizontal σ), once and outside the
+//! command protocol's retries: its refusal (ArduPilot takes it only while
+//! dead-reckoning) is logged and changes nothing. Nothing is streamed before the
+//! vehicle and its home are known, while the link is lost, or in a passive replay
+//! (counted in [`CoreStats::odometry_skipped`]). All of it goes through the same
+//! [`Outbox`] and pinned identity as every other frame.
+//!
 //! # Link hazards
 //! Garbage, bad CRCs, unknown ids and unknown enum values are dropped by the link layer
 //! and counted ([`super::ShellStats`]); NaN/out-of-range fields and time going
@@ -53,9 +68,11 @@ use crate::link::telemetry::{DecodeStats, Decoded, TelemetryDecoder};
 use crate::link::tlog::{TlogError, TlogReader};
 use crate::link::transport::LinkError;
 use crate::link::vocab::{
-    Command, Identity, ImuSource, Severity, SpoofingState, Stream, Target, TargetSystem, Telemetry,
+    Command, CommandAck, CommandResult, ExternalNavNed, HomePosition, Identity, ImuSource,
+    MAV_CMD_EXTERNAL_POSITION_ESTIMATE, OdometryFrames, Severity, SpoofingState, Stream, Target,
+    TargetSystem, Telemetry, offset_lat_lon_deg,
 };
-use crate::monitor::Mode;
+use crate::monitor::{ExtNavEstimate, Mode};
 use crate::monitor::decision_log::{DecisionLog, DecisionLogError, Event, LineWanted};
 use crate::monitor::watchdog::{LinkState, Transition, Watchdog};
 
@@ -118,6 +135,11 @@ pub struct BrainOutput {
     pub values: Vec<(&'static str, f32)>,
     /// Daemon events to log (the `ins` availability changes), after the decision line.
     pub events: Vec<Event>,
+    /// The companion's estimate while an `extnav` response step runs
+    /// ([`crate::monitor::Decision::extnav`]): the core streams it to the vehicle as
+    /// ODOMETRY, one per tick, and sends MAV_CMD_EXTERNAL_POSITION_ESTIMATE at the
+    /// first tick of each stream (see [`Core`]'s ExternalNav section).
+    pub extnav: Option<ExtNavEstimate>,
 }
 
 impl BrainOutput {
@@ -129,6 +151,7 @@ impl BrainOutput {
         self.texts.clear();
         self.values.clear();
         self.events.clear();
+        self.extnav = None;
     }
 }
 
@@ -186,6 +209,28 @@ pub struct CoreStats {
     pub accepted: u64,
     /// Commands completed otherwise.
     pub not_accepted: u64,
+    /// ODOMETRY messages queued for the vehicle (the ExternalNav stream).
+    pub odometry_sent: u64,
+    /// Ticks with an ExternalNav estimate that could not be streamed (vehicle or
+    /// HOME_POSITION not known yet, link lost, or an estimate the encoder refused).
+    pub odometry_skipped: u64,
+    /// MAV_CMD_EXTERNAL_POSITION_ESTIMATE sent (one per ExternalNav stream).
+    pub position_estimates_sent: u64,
+    /// Of which answered ACCEPTED.
+    pub position_estimates_accepted: u64,
+}
+
+/// The ExternalNav stream's state in the core.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct ExtNavStream {
+    /// Streaming now (the last tick carried an estimate).
+    active: bool,
+    /// ODOMETRY.reset_counter: incremented at the start of each stream (each one
+    /// starts from the companion filter's rollback, a jump the autopilot must take
+    /// as a reset, not fuse as a measurement).
+    resets: u8,
+    /// The one-shot MAV_CMD_EXTERNAL_POSITION_ESTIMATE of this stream is sent.
+    position_estimate_sent: bool,
 }
 
 /// The request a telemetry item answers.
@@ -248,6 +293,11 @@ pub struct Core<B: Brain> {
     connected_us: Option<u64>,
     /// "Not monitoring" was said (and not yet taken back).
     not_monitoring: bool,
+    /// The vehicle's home (HOME_POSITION): the origin of the ExternalNav estimate.
+    home: Option<HomePosition>,
+    /// The ODOMETRY convention of the vehicle's autopilot (from its HEARTBEAT).
+    odometry_frames: OdometryFrames,
+    extnav: ExtNavStream,
 }
 
 impl<B: Brain> std::fmt::Debug for Core<B> {
@@ -343,6 +393,9 @@ impl<B: Brain> Core<B> {
             last_tick_us: None,
             connected_us: None,
             not_monitoring: false,
+            home: None,
+            odometry_frames: OdometryFrames::ArduPilot,
+            extnav: ExtNavStream::default(),
         })
     }
 
@@ -643,6 +696,9 @@ impl<B: Brain> Core<B> {
         // Per-tick messages carry the time of the fix they answer (a lockstep SITL
         // ignores a tick message stamped earlier than its current tick).
         let stamp_ms = self.stamp_ms(now_us);
+        if let Some(est) = &bo.extnav {
+            self.stream_extnav(est, out);
+        }
         if let (Some(v), Some(target), Mode::Fly) = (bo.setpoint_ned_m_s, target, self.cfg.mode)
             && let Err(e) = out.velocity_setpoint_ned(target, stamp_ms, v)
         {
@@ -653,6 +709,78 @@ impl<B: Brain> Core<B> {
             let _ = out.named_value_float(stamp_ms, name, value);
         }
         Ok(())
+    }
+
+    /// One tick's ExternalNav estimate onto the link: ODOMETRY (NED about the origin:
+    /// home's local position added), and at the first tick of a stream
+    /// MAV_CMD_EXTERNAL_POSITION_ESTIMATE with the estimate's latitude and longitude
+    /// (from HOME_POSITION). Only to the known vehicle, over a connected link, once
+    /// its home is known; otherwise counted as skipped. Never in a passive replay.
+    fn stream_extnav(&mut self, est: &ExtNavEstimate, out: &mut Outbox) {
+        if self.cfg.passive {
+            return;
+        }
+        let (Some(target), Some(home), LinkState::Connected) =
+            (self.target(), self.home, self.watchdog.state())
+        else {
+            self.stats.odometry_skipped += 1;
+            return;
+        };
+        let starting = !self.extnav.active;
+        if starting {
+            self.extnav = ExtNavStream {
+                active: true,
+                resets: self.extnav.resets.wrapping_add(1),
+                position_estimate_sent: false,
+            };
+            tracing::warn!(
+                resets = self.extnav.resets,
+                "ExternalNav stream started: ODOMETRY to the autopilot every tick"
+            );
+        }
+        let ned = ExternalNavNed::from_enu_about_home(
+            est.t_us,
+            est.pos_enu_m,
+            est.vel_enu_m_s,
+            est.pos_sigma_m,
+            est.vel_sigma_m_s,
+            home.local_ned_m,
+            self.extnav.resets,
+        );
+        if !self.extnav.position_estimate_sent {
+            self.extnav.position_estimate_sent = true;
+            let (lat, lon) =
+                offset_lat_lon_deg(home.lat_deg, home.lon_deg, est.pos_enu_m[1], est.pos_enu_m[0]);
+            match out.external_position_estimate(target, est.t_us, lat, lon, ned.horizontal_sigma_m())
+            {
+                Ok(()) => self.stats.position_estimates_sent += 1,
+                Err(e) => tracing::warn!(%e, "EXTERNAL_POSITION_ESTIMATE not sent"),
+            }
+        }
+        match out.odometry(&ned, self.odometry_frames) {
+            Ok(()) => self.stats.odometry_sent += 1,
+            Err(e) => {
+                self.stats.odometry_skipped += 1;
+                tracing::warn!(%e, "ODOMETRY not sent");
+            }
+        }
+    }
+
+    /// The answer to MAV_CMD_EXTERNAL_POSITION_ESTIMATE: logged, never escalated (a
+    /// one-shot reset the ODOMETRY stream does not depend on; ArduPilot refuses it
+    /// unless its EKF is dead-reckoning, PX4 may not know it).
+    fn position_estimate_ack(&mut self, ack: &CommandAck) {
+        match ack.result {
+            CommandResult::Accepted => {
+                self.stats.position_estimates_accepted += 1;
+                tracing::info!("EXTERNAL_POSITION_ESTIMATE accepted");
+            }
+            CommandResult::InProgress => {}
+            r => tracing::info!(
+                result = r.name(),
+                "EXTERNAL_POSITION_ESTIMATE not accepted (the ODOMETRY stream goes on)"
+            ),
+        }
     }
 
     /// One received frame (or one record of a recording) at `now_us`.
@@ -689,6 +817,7 @@ impl<B: Brain> Core<B> {
                 if self.system_id.is_none() {
                     self.system_id = Some(hb.system_id);
                 }
+                self.odometry_frames = OdometryFrames::for_autopilot(hb.autopilot);
                 match self.watchdog.on_heartbeat(now_us) {
                     Some(Transition::Connected) => {
                         self.connected_us = Some(now_us);
@@ -723,6 +852,11 @@ impl<B: Brain> Core<B> {
                     _ => {}
                 }
             }
+            Telemetry::CommandAck(ack) if ack.command_id == MAV_CMD_EXTERNAL_POSITION_ESTIMATE => {
+                self.position_estimate_ack(ack);
+                return Ok(());
+            }
+            Telemetry::HomePosition(h) => self.home = Some(*h),
             Telemetry::CommandAck(ack) => {
                 let done = self.tracker.as_mut().and_then(|t| t.on_ack(now_us, ack));
                 if let Some(c) = done {
@@ -803,6 +937,13 @@ impl<B: Brain> Core<B> {
         self.brain.on_telemetry(now_us, &telemetry, &mut bo);
         if self.brain.ticks() > ticks {
             self.last_tick_us = Some(now_us);
+            if bo.extnav.is_none() && self.extnav.active {
+                self.extnav.active = false;
+                tracing::warn!(
+                    sent = self.stats.odometry_sent,
+                    "ExternalNav stream stopped: the autopilot dead-reckons once its timeout passes"
+                );
+            }
         }
         let r = self.apply(now_us, &bo, out);
         self.scratch = bo;
@@ -958,6 +1099,15 @@ impl<B: Brain> Core<B> {
             in_flight,
             ticks: self.brain.ticks(),
         })?;
+        if self.stats.odometry_sent > 0 || self.stats.odometry_skipped > 0 {
+            tracing::info!(
+                odometry_sent = self.stats.odometry_sent,
+                odometry_skipped = self.stats.odometry_skipped,
+                position_estimates_sent = self.stats.position_estimates_sent,
+                position_estimates_accepted = self.stats.position_estimates_accepted,
+                "ExternalNav stream"
+            );
+        }
         Ok(())
     }
 }

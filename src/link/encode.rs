@@ -14,7 +14,10 @@
 use mavlink::MavlinkVersion;
 use thiserror::Error;
 
-use super::vocab::{Command, Identity, Severity, SpoofingState, SystemStatus, Target};
+use super::vocab::{
+    Command, ExternalNavNed, Identity, OdometryFrames, Severity, SpoofingState, SystemStatus,
+    Target,
+};
 use super::{MavHeader, MavMessage, dialect};
 
 /// STATUSTEXT carries at most this many bytes of text per chunk.
@@ -293,6 +296,160 @@ pub fn velocity_setpoint_ned(
     ))
 }
 
+/// Indices of the diagonal of a 6×6 covariance stored as its upper-right triangle,
+/// row-major, in 21 floats (ODOMETRY's `pose_covariance` and `velocity_covariance`):
+/// row r starts at Σ_{k<r} (6 − k), so (r, r) is at that plus 0.
+pub const COVARIANCE_DIAGONAL: [usize; 6] = [0, 6, 11, 15, 18, 20];
+
+/// The 21-float upper triangle of a 6×6 covariance whose first three states (x, y,
+/// z or vx, vy, vz) have the variances σ² of `sigma` and no correlation, and whose
+/// rotational states are unknown: NaN on their diagonal (elements 15, 18, 20; PX4
+/// then leaves attitude alone, and ArduPilot's EKF3 skips the yaw sample of a NaN
+/// angle error), every cross term 0.
+#[must_use]
+pub fn covariance_upper_triangle(sigma: [f64; 3]) -> [f32; 21] {
+    let mut c = [0f32; 21];
+    for (i, s) in sigma.iter().enumerate() {
+        c[COVARIANCE_DIAGONAL[i]] = (s * s) as f32;
+    }
+    for &i in &COVARIANCE_DIAGONAL[3..] {
+        c[i] = f32::NAN;
+    }
+    c
+}
+
+/// Largest |position| ODOMETRY carries, m (f32 keeps 0.01 m up to about 1e5 m).
+pub const ODOMETRY_POS_MAX_M: f64 = 100_000.0;
+/// Largest |velocity| ODOMETRY carries, m/s.
+pub const ODOMETRY_SPEED_MAX_M_S: f64 = 100.0;
+/// Largest σ ODOMETRY carries, m or m/s (a larger one says the estimate is useless).
+pub const ODOMETRY_SIGMA_MAX: f64 = 10_000.0;
+
+fn check(field: &'static str, value: f64, min: f64, max: f64) -> Result<f32, EncodeError> {
+    if !value.is_finite() {
+        return Err(EncodeError::NotFinite { field });
+    }
+    if !(min..=max).contains(&value) {
+        return Err(EncodeError::OutOfRange {
+            field,
+            value,
+            min,
+            max,
+        });
+    }
+    Ok(value as f32)
+}
+
+/// ODOMETRY carrying the companion's estimate `est` to the autopilot's ExternalNav
+/// source, labelled for `frames` ([`OdometryFrames`]):
+///
+/// - `x, y, z`: NED metres about the origin; `vx, vy, vz`: NED m/s (ArduPilot: the
+///   "body" frame of the identity quaternion, i.e. NED; PX4: MAV_FRAME_LOCAL_NED);
+/// - `q`: ArduPilot the identity (we estimate no attitude: its EK3_SRC2_YAW must be a
+///   compass, never 6), PX4 NaN (unknown); angular rates NaN (unknown);
+/// - covariances from the σs ([`covariance_upper_triangle`]), rotations unknown;
+/// - `time_usec`: the estimate's time on the monitor's clock (the vehicle's
+///   GPS_RAW_INT time, µs since its boot): both autopilots jitter-correct or
+///   time-sync the sender's clock;
+/// - `reset_counter` as given; `estimator_type` UNKNOWN (no MAV_ESTIMATOR_TYPE names
+///   a GNSS-free strapdown INS, and neither autopilot reads it); `quality` 0
+///   ("unknown": the covariances carry the confidence; ArduPilot's VISO_QUAL_MIN and
+///   PX4's EKF2_EV_QMIN must stay at their default 0).
+///
+/// # Errors
+/// [`EncodeError::NotFinite`] / [`EncodeError::OutOfRange`] for a non-finite or
+/// absurd position, velocity or σ (nothing is sent then: an autopilot fusing a NaN
+/// is worse than one that notices the stream stopped).
+pub fn odometry(est: &ExternalNavNed, frames: OdometryFrames) -> Result<MavMessage, EncodeError> {
+    let names_p = ["x", "y", "z"];
+    let names_v = ["vx", "vy", "vz"];
+    let mut p = [0f32; 3];
+    let mut v = [0f32; 3];
+    for i in 0..3 {
+        p[i] = check(names_p[i], est.pos_ned_m[i], -ODOMETRY_POS_MAX_M, ODOMETRY_POS_MAX_M)?;
+        v[i] = check(
+            names_v[i],
+            est.vel_ned_m_s[i],
+            -ODOMETRY_SPEED_MAX_M_S,
+            ODOMETRY_SPEED_MAX_M_S,
+        )?;
+        check("pos_sigma", est.pos_sigma_ned_m[i], 0.0, ODOMETRY_SIGMA_MAX)?;
+        check("vel_sigma", est.vel_sigma_ned_m_s[i], 0.0, ODOMETRY_SIGMA_MAX)?;
+    }
+    use dialect::MavFrame as F;
+    let (frame_id, child_frame_id, q) = match frames {
+        OdometryFrames::ArduPilot => (F::MAV_FRAME_LOCAL_FRD, F::MAV_FRAME_BODY_FRD, [1.0, 0.0, 0.0, 0.0]),
+        OdometryFrames::Px4 => (
+            F::MAV_FRAME_LOCAL_NED,
+            F::MAV_FRAME_LOCAL_NED,
+            [f32::NAN, 0.0, 0.0, 0.0],
+        ),
+    };
+    Ok(MavMessage::ODOMETRY(dialect::ODOMETRY_DATA {
+        time_usec: est.time_us,
+        x: p[0],
+        y: p[1],
+        z: p[2],
+        q,
+        vx: v[0],
+        vy: v[1],
+        vz: v[2],
+        rollspeed: f32::NAN,
+        pitchspeed: f32::NAN,
+        yawspeed: f32::NAN,
+        pose_covariance: covariance_upper_triangle(est.pos_sigma_ned_m),
+        velocity_covariance: covariance_upper_triangle(est.vel_sigma_ned_m_s),
+        frame_id,
+        child_frame_id,
+        reset_counter: est.reset_counter,
+        estimator_type: dialect::MavEstimatorType::MAV_ESTIMATOR_TYPE_UNKNOWN,
+        quality: 0,
+    }))
+}
+
+/// MAV_CMD_EXTERNAL_POSITION_ESTIMATE wraps its transmission time at this many
+/// seconds (the definition asks for a wrap of at most 250 s), so an f32 keeps µs.
+pub const EXTERNAL_POSITION_WRAP_S: u64 = 250;
+
+/// COMMAND_INT MAV_CMD_EXTERNAL_POSITION_ESTIMATE (43003) to `target`: a one-shot
+/// reset of a dead-reckoning estimator to (`lat_deg`, `lon_deg`) with 1-σ
+/// `accuracy_m`, in MAV_FRAME_GLOBAL (x, y = degE7; z = NaN: altitude "not used,
+/// should be sent as NaN"); param1 the transmission time `time_us` wrapped at
+/// [`EXTERNAL_POSITION_WRAP_S`], param2 the processing time 0 ("not known").
+/// COMMAND_INT, not COMMAND_LONG: degE7 integers keep centimetres where an f32
+/// degree would keep metres, and ArduPilot handles it as COMMAND_INT.
+///
+/// # Errors
+/// [`EncodeError::NotFinite`] / [`EncodeError::OutOfRange`] for a latitude beyond
+/// ±90°, a longitude beyond ±180°, or a negative or non-finite accuracy.
+pub fn external_position_estimate(
+    target: Target,
+    time_us: u64,
+    lat_deg: f64,
+    lon_deg: f64,
+    accuracy_m: f64,
+) -> Result<MavMessage, EncodeError> {
+    check("lat", lat_deg, -90.0, 90.0)?;
+    check("lon", lon_deg, -180.0, 180.0)?;
+    let accuracy = check("accuracy", accuracy_m, 0.0, ODOMETRY_SIGMA_MAX)?;
+    let wrapped_us = time_us % (EXTERNAL_POSITION_WRAP_S * 1_000_000);
+    Ok(MavMessage::COMMAND_INT(dialect::COMMAND_INT_DATA {
+        param1: (wrapped_us as f64 * 1e-6) as f32,
+        param2: 0.0,
+        param3: accuracy,
+        param4: f32::NAN,
+        x: (lat_deg * 1e7).round() as i32,
+        y: (lon_deg * 1e7).round() as i32,
+        z: f32::NAN,
+        command: dialect::MavCmd::MAV_CMD_EXTERNAL_POSITION_ESTIMATE,
+        target_system: target.system_id,
+        target_component: target.component_id,
+        frame: dialect::MavFrame::MAV_FRAME_GLOBAL,
+        current: 0,
+        autocontinue: 0,
+    }))
+}
+
 /// The raw bytes of one frame (`header` + `msg`, unsigned) in `version`, as the crate
 /// serialises it: what tlogs store and what goes on the wire.
 ///
@@ -554,6 +711,143 @@ mod tests {
         assert_eq!(s.type_mask.bits(), 3527);
         assert!(velocity_setpoint_ned(t, 5, [f64::NAN, 0.0, 0.0]).is_err());
         assert!(velocity_setpoint_ned(t, 5, [0.0, 99.0, 0.0]).is_err());
+    }
+
+    fn estimate() -> ExternalNavNed {
+        ExternalNavNed::from_enu_about_home(
+            7_000_000,
+            [100.0, -250.0, 30.0],
+            [1.5, 2.5, -0.5],
+            [3.0, 4.0, 6.0],
+            [0.3, 0.4, 0.6],
+            [10.0, -20.0, 1.0],
+            2,
+        )
+    }
+
+    #[test]
+    fn enu_about_home_becomes_ned_about_the_origin_and_back() {
+        let e = estimate();
+        // north = ENU y + home north; east = ENU x + home east; down = −up + home down.
+        assert_eq!(e.pos_ned_m, [-250.0 + 10.0, 100.0 - 20.0, -30.0 + 1.0]);
+        assert_eq!(e.vel_ned_m_s, [2.5, 1.5, 0.5]);
+        assert_eq!(e.pos_sigma_ned_m, [4.0, 3.0, 6.0]);
+        assert_eq!(e.vel_sigma_ned_m_s, [0.4, 0.3, 0.6]);
+        assert_eq!(e.pos_enu_about_home([10.0, -20.0, 1.0]), [100.0, -250.0, 30.0]);
+        assert_eq!(crate::link::vocab::ned_to_enu(e.vel_ned_m_s), [1.5, 2.5, -0.5]);
+        assert_eq!(e.horizontal_sigma_m(), 4.0);
+    }
+
+    #[test]
+    fn covariance_is_the_upper_triangle_row_major() {
+        // Enumerate (r, c), c ≥ r, row-major: the diagonal falls where the constant says.
+        let mut k = 0;
+        for r in 0..6 {
+            for c in r..6 {
+                if r == c {
+                    assert_eq!(COVARIANCE_DIAGONAL[r], k, "({r}, {r})");
+                }
+                k += 1;
+            }
+        }
+        assert_eq!(k, 21);
+        let c = covariance_upper_triangle([1.0, 2.0, 3.0]);
+        assert_eq!((c[0], c[6], c[11]), (1.0, 4.0, 9.0));
+        assert!(c[15].is_nan() && c[18].is_nan() && c[20].is_nan());
+        let off: Vec<usize> = (0..21).filter(|i| !COVARIANCE_DIAGONAL.contains(i)).collect();
+        assert!(off.iter().all(|&i| c[i] == 0.0), "{c:?}");
+    }
+
+    #[test]
+    fn odometry_round_trips_through_the_wire_in_both_conventions() {
+        let e = estimate();
+        for frames in [OdometryFrames::ArduPilot, OdometryFrames::Px4] {
+            let msg = odometry(&e, frames).unwrap();
+            let bytes =
+                frame_bytes(Identity::companion(1).header(0), MavlinkVersion::V2, &msg).unwrap();
+            let (_, back) = mavlink::MavlinkReader::new(&bytes[..])
+                .read_any_message::<MavMessage>()
+                .unwrap();
+            let MavMessage::ODOMETRY(o) = back else {
+                panic!("not ODOMETRY")
+            };
+            assert_eq!(o.time_usec, 7_000_000);
+            assert_eq!((o.x, o.y, o.z), (-240.0, 80.0, -29.0));
+            assert_eq!((o.vx, o.vy, o.vz), (2.5, 1.5, 0.5));
+            assert_eq!((o.pose_covariance[0], o.pose_covariance[6]), (16.0, 9.0));
+            assert_eq!(o.pose_covariance[11], 36.0);
+            assert!((o.velocity_covariance[0] - 0.16).abs() < 1e-6);
+            assert!(o.pose_covariance[15].is_nan() && o.velocity_covariance[20].is_nan());
+            assert!(o.rollspeed.is_nan() && o.yawspeed.is_nan());
+            assert_eq!((o.reset_counter, o.quality), (2, 0));
+            // Back to ENU about home.
+            let back_enu = ExternalNavNed {
+                pos_ned_m: [f64::from(o.x), f64::from(o.y), f64::from(o.z)],
+                ..e
+            }
+            .pos_enu_about_home([10.0, -20.0, 1.0]);
+            assert_eq!(back_enu, [100.0, -250.0, 30.0]);
+            match frames {
+                OdometryFrames::ArduPilot => {
+                    // GCS_MAVLINK::handle_odometry drops anything else.
+                    assert_eq!((o.frame_id as u8, o.child_frame_id as u8), (20, 12));
+                    assert_eq!(o.q, [1.0, 0.0, 0.0, 0.0]);
+                }
+                OdometryFrames::Px4 => {
+                    assert_eq!((o.frame_id as u8, o.child_frame_id as u8), (1, 1));
+                    assert!(o.q[0].is_nan());
+                }
+            }
+        }
+        assert_eq!(OdometryFrames::for_autopilot(3), OdometryFrames::ArduPilot);
+        assert_eq!(OdometryFrames::for_autopilot(12), OdometryFrames::Px4);
+    }
+
+    #[test]
+    fn odometry_refuses_nan_and_absurd_values() {
+        let mut e = estimate();
+        e.pos_ned_m[1] = f64::NAN;
+        assert_eq!(
+            odometry(&e, OdometryFrames::ArduPilot),
+            Err(EncodeError::NotFinite { field: "y" })
+        );
+        let mut e = estimate();
+        e.vel_ned_m_s[2] = 1e3;
+        assert!(matches!(
+            odometry(&e, OdometryFrames::ArduPilot),
+            Err(EncodeError::OutOfRange { field: "vz", .. })
+        ));
+        let mut e = estimate();
+        e.pos_sigma_ned_m[0] = -1.0;
+        assert!(odometry(&e, OdometryFrames::Px4).is_err());
+    }
+
+    #[test]
+    fn external_position_estimate_is_a_global_command_int() {
+        let t = Target::autopilot(1);
+        let MavMessage::COMMAND_INT(c) =
+            external_position_estimate(t, 251_500_000, 47.397_742_1, 8.545_594_3, 4.0).unwrap()
+        else {
+            panic!("not COMMAND_INT")
+        };
+        assert_eq!(c.command as u32, 43003);
+        assert_eq!(c.frame as u8, 0, "MAV_FRAME_GLOBAL");
+        assert_eq!((c.x, c.y), (473_977_421, 85_455_943));
+        assert!(c.z.is_nan());
+        assert!((c.param1 - 1.5).abs() < 1e-6, "wrapped at 250 s: {}", c.param1);
+        assert_eq!((c.param2, c.param3), (0.0, 4.0));
+        assert_eq!((c.target_system, c.target_component), (1, 1));
+        assert!(external_position_estimate(t, 0, 91.0, 0.0, 1.0).is_err());
+        assert!(external_position_estimate(t, 0, 0.0, 0.0, f64::NAN).is_err());
+    }
+
+    #[test]
+    fn lat_lon_offsets_follow_the_wgs84_radii() {
+        // 1° of latitude is 111.2 km near 47° N; 1° of longitude 75.9 km there.
+        let (lat, lon) = crate::link::vocab::offset_lat_lon_deg(47.0, 8.0, 1_000.0, 1_000.0);
+        assert!(((lat - 47.0) * 111_180.0 - 1_000.0).abs() < 2.0, "{lat}");
+        assert!(((lon - 8.0) * 75_960.0 - 1_000.0).abs() < 3.0, "{lon}");
+        assert_eq!(crate::link::vocab::offset_lat_lon_deg(47.0, 8.0, 0.0, 0.0), (47.0, 8.0));
     }
 
     #[test]

@@ -8,7 +8,7 @@ use std::ops::Deref;
 use super::encode::{self, EncodeError};
 use super::tlog::TlogEntry;
 use super::transport::Received;
-use super::vocab::{Command, Severity, SpoofingState, Target};
+use super::vocab::{Command, ExternalNavNed, OdometryFrames, Severity, SpoofingState, Target};
 use super::{MavHeader, MavMessage};
 
 /// A received, parsed frame: its header and message. Implemented by what the
@@ -134,6 +134,57 @@ impl Outbox {
             velocity_ned_m_s,
         )?);
         Ok(())
+    }
+
+    /// ODOMETRY for the autopilot's ExternalNav source ([`encode::odometry`]).
+    ///
+    /// # Errors
+    /// As [`encode::odometry`]; nothing is queued then.
+    pub fn odometry(
+        &mut self,
+        estimate: &ExternalNavNed,
+        frames: OdometryFrames,
+    ) -> Result<(), EncodeError> {
+        self.messages.push(encode::odometry(estimate, frames)?);
+        Ok(())
+    }
+
+    /// COMMAND_INT MAV_CMD_EXTERNAL_POSITION_ESTIMATE
+    /// ([`encode::external_position_estimate`]).
+    ///
+    /// # Errors
+    /// As [`encode::external_position_estimate`]; nothing is queued then.
+    pub fn external_position_estimate(
+        &mut self,
+        target: Target,
+        time_us: u64,
+        lat_deg: f64,
+        lon_deg: f64,
+        accuracy_m: f64,
+    ) -> Result<(), EncodeError> {
+        self.messages.push(encode::external_position_estimate(
+            target, time_us, lat_deg, lon_deg, accuracy_m,
+        )?);
+        Ok(())
+    }
+
+    /// The ODOMETRYs queued, as (time µs, NED position m, frame_id, child_frame_id,
+    /// reset_counter), in order (for tests that must not name MAVLink types).
+    #[must_use]
+    pub fn odometries(&self) -> Vec<(u64, [f32; 3], u8, u8, u8)> {
+        self.messages
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::ODOMETRY(o) => Some((
+                    o.time_usec,
+                    [o.x, o.y, o.z],
+                    o.frame_id as u8,
+                    o.child_frame_id as u8,
+                    o.reset_counter,
+                )),
+                _ => None,
+            })
+            .collect()
     }
 
     /// NAMED_VALUE_FLOAT ([`encode::named_value_float`]).

@@ -46,7 +46,8 @@
 use super::messages::{self, MavMessage, ids};
 use crate::flow::FlowParams;
 use crate::sensors::ImuSample;
-use crate::world::{Command, Outcome, Source, World};
+use crate::geo::Geodetic;
+use crate::world::{Aiding, Command, EXTNAV_FRESH_S, ExternalNav, Outcome, Source, World};
 use mavlink::MavHeader;
 use mavlink::dialects::all as dialect;
 use nalgebra::Vector3;
@@ -143,6 +144,11 @@ pub struct Counters {
     pub setpoints_ignored: u64,
     /// World ticks taken.
     pub steps: u64,
+    /// ExternalNav estimates taken (ODOMETRY, or VISION_POSITION_ESTIMATE).
+    pub extnav: u64,
+    /// ODOMETRY / VISION_* dropped: frames we do not read, a bad quaternion, or a
+    /// non-finite field.
+    pub extnav_rejected: u64,
 }
 
 /// One requested stream.
@@ -176,6 +182,11 @@ pub struct Autopilot {
     outcome_reported: bool,
     counters: Counters,
     max_true_deviation_m: f64,
+    /// The estimator's aiding as last reported (a STATUSTEXT on each change).
+    aiding: Aiding,
+    /// The last VISION_SPEED_ESTIMATE (ENU m/s) and the world time it came: the
+    /// velocity of the next VISION_POSITION_ESTIMATE while fresh.
+    vision_speed: Option<(Vector3<f64>, f64)>,
 }
 
 /// What the episode came to (for the JSON summary and rehearsals).
@@ -220,7 +231,10 @@ impl Autopilot {
             outcome_reported: false,
             counters: Counters::default(),
             max_true_deviation_m: 0.0,
+            aiding: Aiding::Gnss,
+            vision_speed: None,
         };
+        ap.aiding = ap.world.observation().estimator.aiding;
         ap.track_deviation();
         ap
     }
@@ -342,6 +356,33 @@ impl Autopilot {
                 self.command(c.command, p, from, parse_errors, out);
             }
             MavMessage::COMMAND_INT(c)
+                if self.addressed_to_us(c.target_system, c.target_component)
+                    && c.command == dialect::MavCmd::MAV_CMD_EXTERNAL_POSITION_ESTIMATE =>
+            {
+                // Latitude and longitude as degE7 integers (an f32 would lose metres).
+                self.counters.commands += 1;
+                let result = self.external_position_estimate(c);
+                out.push(messages::command_ack(c.command, result, from.0, from.1));
+            }
+            MavMessage::ODOMETRY(o) => self.odometry(o),
+            MavMessage::VISION_SPEED_ESTIMATE(v) => {
+                let vel = Vector3::new(f64::from(v.y), f64::from(v.x), -f64::from(v.z));
+                if vel.iter().all(|x| x.is_finite()) {
+                    self.vision_speed = Some((vel, self.world.observation().t_s));
+                } else {
+                    self.counters.extnav_rejected += 1;
+                }
+            }
+            MavMessage::VISION_POSITION_ESTIMATE(v) => {
+                let t_s = self.world.observation().t_s;
+                let vel = match self.vision_speed {
+                    Some((vel, t)) if t_s - t <= EXTNAV_FRESH_S => vel,
+                    _ => Vector3::zeros(),
+                };
+                let pos = Vector3::new(f64::from(v.y), f64::from(v.x), -f64::from(v.z));
+                self.take_extnav(pos, vel);
+            }
+            MavMessage::COMMAND_INT(c)
                 if self.addressed_to_us(c.target_system, c.target_component) =>
             {
                 // x, y are integers (degE7 or local); z a float: as param5..7.
@@ -434,6 +475,8 @@ impl Autopilot {
                 after.extend(self.message(ids::HOME_POSITION, parse_errors));
                 R::MAV_RESULT_ACCEPTED
             }
+            // Only as COMMAND_INT (degE7 latitude and longitude), as ArduPilot takes it.
+            C::MAV_CMD_EXTERNAL_POSITION_ESTIMATE => R::MAV_RESULT_COMMAND_INT_ONLY,
             C::MAV_CMD_SET_EKF_SOURCE_SET => match p[0] {
                 1.0 => {
                     self.switch_source(Source::Gnss, &mut after);
@@ -636,6 +679,111 @@ impl Autopilot {
         }
     }
 
+    /// An estimate for the estimator's ExternalNav source, ENU about home, valid now
+    /// (lockstep: the world time at receipt; the latency is zero, and the world
+    /// carries the estimate forward by its velocity over its age at each tick).
+    fn take_extnav(&mut self, pos_enu_m: Vector3<f64>, vel_enu_m_s: Vector3<f64>) {
+        if !(pos_enu_m.iter().chain(vel_enu_m_s.iter())).all(|x| x.is_finite()) {
+            self.counters.extnav_rejected += 1;
+            return;
+        }
+        self.counters.extnav += 1;
+        self.world.set_external_nav(ExternalNav {
+            t_s: self.world.observation().t_s,
+            pos_enu_m,
+            vel_enu_m_s,
+        });
+    }
+
+    /// ODOMETRY from the companion, read as ArduPilot reads it: the pose NED about
+    /// the origin (home, in this SITL), labelled MAV_FRAME_LOCAL_FRD (ArduPilot's
+    /// label) or MAV_FRAME_LOCAL_NED (PX4's); the velocity in MAV_FRAME_BODY_FRD
+    /// rotated into NED by `q` (ArduPilot), or already NED in MAV_FRAME_LOCAL_NED
+    /// (PX4). Other frames, a non-unit or NaN quaternion for a body velocity, and
+    /// non-finite fields are dropped and counted.
+    fn odometry(&mut self, o: &dialect::ODOMETRY_DATA) {
+        use dialect::MavFrame as F;
+        let pose_ok = matches!(o.frame_id, F::MAV_FRAME_LOCAL_FRD | F::MAV_FRAME_LOCAL_NED);
+        let v = Vector3::new(f64::from(o.vx), f64::from(o.vy), f64::from(o.vz));
+        let vel_ned = match o.child_frame_id {
+            F::MAV_FRAME_LOCAL_NED => Some(v),
+            F::MAV_FRAME_BODY_FRD => {
+                let [w, x, y, z] = o.q.map(f64::from);
+                let n = (w * w + x * x + y * y + z * z).sqrt();
+                if n.is_finite() && (n - 1.0).abs() < 1e-3 {
+                    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                        w, x, y, z,
+                    ));
+                    Some(q * v)
+                } else {
+                    None
+                }
+            }
+            _ => None,
+        };
+        let (true, Some(vel_ned)) = (pose_ok, vel_ned) else {
+            self.counters.extnav_rejected += 1;
+            return;
+        };
+        let pos = Vector3::new(f64::from(o.y), f64::from(o.x), -f64::from(o.z));
+        let vel = Vector3::new(vel_ned.y, vel_ned.x, -vel_ned.z);
+        self.take_extnav(pos, vel);
+    }
+
+    /// MAV_CMD_EXTERNAL_POSITION_ESTIMATE (COMMAND_INT, MAV_FRAME_GLOBAL): a one-shot
+    /// reset of a dead-reckoning estimate, as ArduPilot's EKF3 takes it (it refuses
+    /// while a position source is being fused): in source set 2 without a fresh
+    /// ExternalNav estimate, ACCEPTED, the latitude and longitude become the
+    /// estimator's horizontal position (through [`World::set_external_nav`] at the
+    /// current time, keeping its height and velocity: the world navigates on it from
+    /// the next tick, and reports ExternalNav aiding for up to
+    /// [`EXTNAV_FRESH_S`] after it); on GNSS (source set 1) or while a fresh
+    /// ExternalNav estimate is being fused, MAV_RESULT_FAILED. A frame other than
+    /// MAV_FRAME_GLOBAL (altitude unused) or an invalid latitude/longitude: DENIED.
+    fn external_position_estimate(&mut self, c: &dialect::COMMAND_INT_DATA) -> dialect::MavResult {
+        use dialect::MavResult as R;
+        let lat_deg = f64::from(c.x) * 1e-7;
+        let lon_deg = f64::from(c.y) * 1e-7;
+        if c.frame != dialect::MavFrame::MAV_FRAME_GLOBAL
+            || !(-90.0..=90.0).contains(&lat_deg)
+            || !(-180.0..=180.0).contains(&lon_deg)
+        {
+            return R::MAV_RESULT_DENIED;
+        }
+        let est = self.world.observation().estimator;
+        if est.source != Source::Inertial || est.aiding == Aiding::ExternalNav {
+            return R::MAV_RESULT_FAILED;
+        }
+        let home_alt_m = self.world.frame().home.alt_m;
+        let mut enu = self
+            .world
+            .frame()
+            .geodetic_to_enu(&Geodetic::from_deg(lat_deg, lon_deg, home_alt_m));
+        enu.z = est.pos_enu_m.z;
+        self.take_extnav(enu, est.vel_enu_m_s);
+        R::MAV_RESULT_ACCEPTED
+    }
+
+    /// A STATUSTEXT when the estimator's aiding changes, in ArduPilot EKF3's words
+    /// (`AP_NavEKF3_Control.cpp`): "EKF3 IMU0 is using GPS", "EKF3 IMU0 is using
+    /// external nav data", and "EKF3 IMU0 stopped aiding" when it dead-reckons (EKF3
+    /// says that only once its position timeout passes and it gives up aiding; this
+    /// SITL says it as soon as the estimate is older than [`EXTNAV_FRESH_S`]).
+    fn report_aiding(&mut self, out: &mut Vec<MavMessage>) {
+        let aiding = self.world.observation().estimator.aiding;
+        if aiding == self.aiding {
+            return;
+        }
+        self.aiding = aiding;
+        use dialect::MavSeverity as S;
+        let (severity, text) = match aiding {
+            Aiding::Gnss => (S::MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS"),
+            Aiding::ExternalNav => (S::MAV_SEVERITY_INFO, "EKF3 IMU0 is using external nav data"),
+            Aiding::DeadReckoning => (S::MAV_SEVERITY_WARNING, "EKF3 IMU0 stopped aiding"),
+        };
+        out.push(messages::statustext(severity, text));
+    }
+
     fn switch_source(&mut self, source: Source, after: &mut Vec<MavMessage>) {
         if self.world.source() != source {
             self.world.set_source(source);
@@ -800,6 +948,7 @@ impl Autopilot {
         self.world.step(&cmd);
         self.counters.steps += 1;
         self.track_deviation();
+        self.report_aiding(out);
         self.streams_due(parse_errors, out);
         if !self.outcome_reported
             && let Some(o) = self.world.outcome()
@@ -1519,6 +1668,107 @@ mod tests {
         ] {
             assert_eq!(a.is_earlier_tick_stamp(stamp), earlier, "{stamp}");
         }
+    }
+
+    fn odo(
+        frame_id: dialect::MavFrame,
+        child: dialect::MavFrame,
+        q: [f32; 4],
+        pos_ned: [f32; 3],
+        vel: [f32; 3],
+    ) -> MavMessage {
+        MavMessage::ODOMETRY(dialect::ODOMETRY_DATA {
+            time_usec: 1,
+            x: pos_ned[0],
+            y: pos_ned[1],
+            z: pos_ned[2],
+            q,
+            vx: vel[0],
+            vy: vel[1],
+            vz: vel[2],
+            rollspeed: f32::NAN,
+            pitchspeed: f32::NAN,
+            yawspeed: f32::NAN,
+            pose_covariance: [0.0; 21],
+            velocity_covariance: [0.0; 21],
+            frame_id,
+            child_frame_id: child,
+            reset_counter: 0,
+            estimator_type: dialect::MavEstimatorType::MAV_ESTIMATOR_TYPE_UNKNOWN,
+            quality: 0,
+        })
+    }
+
+    #[test]
+    fn odometry_is_read_in_both_conventions_and_odd_frames_are_dropped() {
+        use dialect::MavFrame as F;
+        let mut a = ap(3);
+        let mut out = Vec::new();
+        cmd(&mut a, C::MAV_CMD_SET_EKF_SOURCE_SET, p1(2.0, 0.0));
+        let dt = a.world().dt_s();
+        // ArduPilot's labels; a body velocity rotated by q: yaw +90° (nose east), body
+        // forward 1 m/s is east, i.e. NED (0, 1, 0), ENU (1, 0, 0).
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        let m = odo(F::MAV_FRAME_LOCAL_FRD, F::MAV_FRAME_BODY_FRD, [h, 0.0, 0.0, h], [10.0, 20.0, -5.0], [1.0, 0.0, 0.0]);
+        a.on_message(&GCS, &m, 0, &mut out);
+        a.step(0, &mut out);
+        let e = a.world().observation().estimator;
+        assert_eq!(e.aiding, Aiding::ExternalNav);
+        assert!((e.vel_enu_m_s - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-6, "{e:?}");
+        assert!((e.pos_enu_m - Vector3::new(20.0 + dt, 10.0, 5.0)).norm() < 1e-5, "{e:?}");
+        assert!(out.iter().any(|m| matches!(m, MavMessage::STATUSTEXT(t)
+            if t.text.to_str().unwrap() == "EKF3 IMU0 is using external nav data")));
+        // PX4's labels: velocity already NED.
+        let m = odo(F::MAV_FRAME_LOCAL_NED, F::MAV_FRAME_LOCAL_NED, [f32::NAN, 0.0, 0.0, 0.0], [1.0, 2.0, -3.0], [0.5, 0.0, 0.0]);
+        a.on_message(&GCS, &m, 0, &mut out);
+        a.step(0, &mut out);
+        let e = a.world().observation().estimator;
+        assert!((e.vel_enu_m_s - Vector3::new(0.0, 0.5, 0.0)).norm() < 1e-6, "{e:?}");
+        assert_eq!(a.counters().extnav, 2);
+        // Dropped: a global frame, a body velocity without a quaternion, NaN.
+        for m in [
+            odo(F::MAV_FRAME_GLOBAL, F::MAV_FRAME_LOCAL_NED, [1.0, 0.0, 0.0, 0.0], [0.0; 3], [0.0; 3]),
+            odo(F::MAV_FRAME_LOCAL_FRD, F::MAV_FRAME_BODY_FRD, [f32::NAN, 0.0, 0.0, 0.0], [0.0; 3], [0.0; 3]),
+            odo(F::MAV_FRAME_LOCAL_NED, F::MAV_FRAME_LOCAL_NED, [1.0, 0.0, 0.0, 0.0], [f32::NAN, 0.0, 0.0], [0.0; 3]),
+        ] {
+            a.on_message(&GCS, &m, 0, &mut out);
+        }
+        assert_eq!(a.counters().extnav_rejected, 3);
+        assert_eq!(a.counters().extnav, 2);
+        // VISION_POSITION_ESTIMATE (+ VISION_SPEED_ESTIMATE): NED about home too.
+        a.on_message(
+            &GCS,
+            &MavMessage::VISION_SPEED_ESTIMATE(dialect::VISION_SPEED_ESTIMATE_DATA {
+                usec: 1,
+                x: 0.0,
+                y: 2.0,
+                z: 0.0,
+                covariance: [0.0; 9],
+                reset_counter: 0,
+            }),
+            0,
+            &mut out,
+        );
+        a.on_message(
+            &GCS,
+            &MavMessage::VISION_POSITION_ESTIMATE(dialect::VISION_POSITION_ESTIMATE_DATA {
+                usec: 1,
+                x: -7.0,
+                y: 3.0,
+                z: -1.0,
+                roll: 0.0,
+                pitch: 0.0,
+                yaw: 0.0,
+                covariance: [0.0; 21],
+                reset_counter: 0,
+            }),
+            0,
+            &mut out,
+        );
+        a.step(0, &mut out);
+        let e = a.world().observation().estimator;
+        assert!((e.pos_enu_m - Vector3::new(3.0 + 2.0 * dt, -7.0, 1.0)).norm() < 1e-5, "{e:?}");
+        assert_eq!(a.counters().extnav, 3);
     }
 
     #[test]

@@ -35,7 +35,7 @@
 
 use crate::geo::LocalFrame;
 use crate::sensors::{G0_M_S2, ImuSample};
-use crate::world::{Observation, Source};
+use crate::world::{Aiding, Observation, Source};
 use mavlink::dialects::all as dialect;
 use nalgebra::Vector3;
 
@@ -467,7 +467,10 @@ pub fn home_position(frame: &LocalFrame, time_boot_us: u64) -> MavMessage {
 
 /// EKF_STATUS_REPORT of the estimator stand-in. Flags: attitude, velocities,
 /// relative horizontal and absolute vertical position always; absolute
-/// horizontal position only while GNSS-aided. Variances are ArduPilot-style
+/// horizontal position only while GNSS-aided or fusing a fresh ExternalNav
+/// estimate (source set 2), not while dead-reckoning (EKF3 clears
+/// `horiz_pos_abs` once its position source times out; `const_pos_mode` only
+/// comes later, when it gives up aiding, and this SITL never sets it). Variances are ArduPilot-style
 /// test ratios (1 = at the gate): GNSS-aided, the distance between the GNSS
 /// fix and the estimate over 3·h_acc (3·v_acc vertically); inertial, the time
 /// since the last correction over 60 s (capped at 1).
@@ -494,6 +497,13 @@ pub fn ekf_status_report(obs: &Observation, sigma_m: f64) -> MavMessage {
                 (d.x.hypot(d.y) / gate_h).min(10.0),
                 (d.z.abs() / gate_v).min(10.0),
             )
+        }
+        // Fusing the companion's ExternalNav estimate: ArduPilot's EKF3 is in
+        // AID_ABSOLUTE with a position source, so it reports an absolute horizontal
+        // position (`horiz_pos_abs`, `pred_horiz_pos_abs`) as with GNSS.
+        Source::Inertial if obs.estimator.aiding == Aiding::ExternalNav => {
+            flags |= F::EKF_POS_HORIZ_ABS | F::EKF_PRED_POS_HORIZ_ABS;
+            (0.1, 0.1, 0.1)
         }
         Source::Inertial => {
             let r = (obs.inertial.since_correction_s / 60.0).min(1.0);
