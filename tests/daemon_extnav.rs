@@ -154,7 +154,8 @@ fn ack(command: dialect::MavCmd, result: dialect::MavResult) -> MavMessage {
 /// Feed one frame at `now_us`; the outbox it produced.
 fn feed<B: Brain>(core: &mut Core<B>, now_us: u64, header: MavHeader, m: &MavMessage) -> Outbox {
     let mut out = Outbox::default();
-    core.on_frame(now_us, &(header, m.clone()), &mut out).unwrap();
+    core.on_frame(now_us, &(header, m.clone()), &mut out)
+        .unwrap();
     out
 }
 
@@ -202,7 +203,11 @@ fn extnav_ticks_send_one_odometry_each_and_one_position_estimate_per_stream() {
             assert_eq!(t_us, 1_000_000 + i * 200_000, "the estimate's own time");
             // ENU (100 + i, 200, 30) about home = NED (200, 100 + i, −30).
             assert_eq!(pos_ned, [200.0, 100.0 + i as f32, -30.0]);
-            assert_eq!((frame_id, child), (20, 12), "ArduPilot's LOCAL_FRD / BODY_FRD");
+            assert_eq!(
+                (frame_id, child),
+                (20, 12),
+                "ArduPilot's LOCAL_FRD / BODY_FRD"
+            );
             assert_eq!(reset, if i < 10 { 1 } else { 2 }, "a new stream is a reset");
             // Before the tick's setpoint and named values (the lockstep tick message).
             let o = index_of(&out, |m| matches!(m, MavMessage::ODOMETRY(_))).unwrap();
@@ -215,12 +220,24 @@ fn extnav_ticks_send_one_odometry_each_and_one_position_estimate_per_stream() {
         }
         if let Some(c) = pe.first() {
             let est = ExtNavBrain::estimate(i);
-            let (lat, lon) =
-                offset_lat_lon_deg(HOME_LAT_DEG, HOME_LON_DEG, est.pos_enu_m[1], est.pos_enu_m[0]);
+            let (lat, lon) = offset_lat_lon_deg(
+                HOME_LAT_DEG,
+                HOME_LON_DEG,
+                est.pos_enu_m[1],
+                est.pos_enu_m[0],
+            );
             assert_eq!(c.frame, dialect::MavFrame::MAV_FRAME_GLOBAL);
             // Home as HOME_POSITION carries it (degE7), offset by the estimate.
-            assert!((f64::from(c.x) * 1e-7 - lat).abs() < 2e-7, "{} vs {lat}", c.x);
-            assert!((f64::from(c.y) * 1e-7 - lon).abs() < 2e-7, "{} vs {lon}", c.y);
+            assert!(
+                (f64::from(c.x) * 1e-7 - lat).abs() < 2e-7,
+                "{} vs {lat}",
+                c.x
+            );
+            assert!(
+                (f64::from(c.y) * 1e-7 - lon).abs() < 2e-7,
+                "{} vs {lon}",
+                c.y
+            );
             assert_eq!(c.param3, 4.0, "accuracy = the larger horizontal σ");
             assert_eq!((c.target_system, c.target_component), (1, 1));
             // Sent before the ODOMETRY of the same tick (the stream then overrides it).
@@ -330,7 +347,11 @@ fn a_px4_vehicle_gets_local_ned_frames_about_its_origin() {
     // velocity ENU (1, 2, −0.5) → NED (2, 1, 0.5); σ ENU (3, 4, 5) → NED (4, 3, 5).
     assert_eq!((o.vx, o.vy, o.vz), (2.0, 1.0, 0.5));
     assert_eq!(
-        (o.pose_covariance[0], o.pose_covariance[6], o.pose_covariance[11]),
+        (
+            o.pose_covariance[0],
+            o.pose_covariance[6],
+            o.pose_covariance[11]
+        ),
         (16.0, 9.0, 25.0)
     );
     assert!(o.pose_covariance[15].is_nan(), "attitude unknown");

@@ -916,7 +916,11 @@ fn source_set_2_follows_the_companions_odometry_and_dead_reckons_when_it_stops()
     assert_eq!(r, R::MAV_RESULT_ACCEPTED);
     let t = c.tick(&gps, None);
     gps = t.gps;
-    assert!(t.texts.contains(&"EKF3 IMU0 stopped aiding".to_owned()), "{:?}", t.texts);
+    assert!(
+        t.texts.contains(&"EKF3 IMU0 stopped aiding".to_owned()),
+        "{:?}",
+        t.texts
+    );
 
     // Stream a far position: the estimate follows it (carried over the tick by its velocity).
     let far = Vector3::new(800.0, -600.0, 40.0);
@@ -966,7 +970,15 @@ fn source_set_2_follows_the_companions_odometry_and_dead_reckons_when_it_stops()
         assert!(t.ekf.contains(F::EKF_POS_HORIZ_ABS), "still fresh at {k}");
     }
     let stopped_at = stopped_at.expect("dead reckoning said within 0.5 s + a tick");
-    assert_eq!(stopped_at, fresh_ticks, "the first tick the estimate is older than 0.5 s");
+    // The last ODOMETRY came at world time T (before its tick's step); the k-th tick
+    // without one steps to T + (k + 2)·dt: dead reckoning at the first such tick whose
+    // estimate is older than EXTNAV_FRESH_S, i.e. within 0.5 s + a tick of it.
+    let age_s = |k: usize| (k + 2) as f64 * dt_s;
+    assert!(
+        age_s(stopped_at) > driftguard_sitl::world::EXTNAV_FRESH_S
+            && age_s(stopped_at) - dt_s <= driftguard_sitl::world::EXTNAV_FRESH_S,
+        "stopped at {stopped_at}"
+    );
 
     // Dead-reckoning, the one-shot reset is taken: the position jumps to it.
     let there = frame.enu_to_geodetic(&Vector3::new(-50.0, 70.0, 0.0));

@@ -72,9 +72,9 @@ use crate::link::vocab::{
     MAV_CMD_EXTERNAL_POSITION_ESTIMATE, OdometryFrames, Severity, SpoofingState, Stream, Target,
     TargetSystem, Telemetry, offset_lat_lon_deg,
 };
-use crate::monitor::{ExtNavEstimate, Mode};
 use crate::monitor::decision_log::{DecisionLog, DecisionLogError, Event, LineWanted};
 use crate::monitor::watchdog::{LinkState, Transition, Watchdog};
+use crate::monitor::{ExtNavEstimate, Mode};
 
 /// Requested stream intervals (µs); `None` = not requested.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -749,10 +749,19 @@ impl<B: Brain> Core<B> {
         );
         if !self.extnav.position_estimate_sent {
             self.extnav.position_estimate_sent = true;
-            let (lat, lon) =
-                offset_lat_lon_deg(home.lat_deg, home.lon_deg, est.pos_enu_m[1], est.pos_enu_m[0]);
-            match out.external_position_estimate(target, est.t_us, lat, lon, ned.horizontal_sigma_m())
-            {
+            let (lat, lon) = offset_lat_lon_deg(
+                home.lat_deg,
+                home.lon_deg,
+                est.pos_enu_m[1],
+                est.pos_enu_m[0],
+            );
+            match out.external_position_estimate(
+                target,
+                est.t_us,
+                lat,
+                lon,
+                ned.horizontal_sigma_m(),
+            ) {
                 Ok(()) => self.stats.position_estimates_sent += 1,
                 Err(e) => tracing::warn!(%e, "EXTERNAL_POSITION_ESTIMATE not sent"),
             }

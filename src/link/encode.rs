@@ -366,7 +366,12 @@ pub fn odometry(est: &ExternalNavNed, frames: OdometryFrames) -> Result<MavMessa
     let mut p = [0f32; 3];
     let mut v = [0f32; 3];
     for i in 0..3 {
-        p[i] = check(names_p[i], est.pos_ned_m[i], -ODOMETRY_POS_MAX_M, ODOMETRY_POS_MAX_M)?;
+        p[i] = check(
+            names_p[i],
+            est.pos_ned_m[i],
+            -ODOMETRY_POS_MAX_M,
+            ODOMETRY_POS_MAX_M,
+        )?;
         v[i] = check(
             names_v[i],
             est.vel_ned_m_s[i],
@@ -374,11 +379,20 @@ pub fn odometry(est: &ExternalNavNed, frames: OdometryFrames) -> Result<MavMessa
             ODOMETRY_SPEED_MAX_M_S,
         )?;
         check("pos_sigma", est.pos_sigma_ned_m[i], 0.0, ODOMETRY_SIGMA_MAX)?;
-        check("vel_sigma", est.vel_sigma_ned_m_s[i], 0.0, ODOMETRY_SIGMA_MAX)?;
+        check(
+            "vel_sigma",
+            est.vel_sigma_ned_m_s[i],
+            0.0,
+            ODOMETRY_SIGMA_MAX,
+        )?;
     }
     use dialect::MavFrame as F;
     let (frame_id, child_frame_id, q) = match frames {
-        OdometryFrames::ArduPilot => (F::MAV_FRAME_LOCAL_FRD, F::MAV_FRAME_BODY_FRD, [1.0, 0.0, 0.0, 0.0]),
+        OdometryFrames::ArduPilot => (
+            F::MAV_FRAME_LOCAL_FRD,
+            F::MAV_FRAME_BODY_FRD,
+            [1.0, 0.0, 0.0, 0.0],
+        ),
         OdometryFrames::Px4 => (
             F::MAV_FRAME_LOCAL_NED,
             F::MAV_FRAME_LOCAL_NED,
@@ -733,8 +747,14 @@ mod tests {
         assert_eq!(e.vel_ned_m_s, [2.5, 1.5, 0.5]);
         assert_eq!(e.pos_sigma_ned_m, [4.0, 3.0, 6.0]);
         assert_eq!(e.vel_sigma_ned_m_s, [0.4, 0.3, 0.6]);
-        assert_eq!(e.pos_enu_about_home([10.0, -20.0, 1.0]), [100.0, -250.0, 30.0]);
-        assert_eq!(crate::link::vocab::ned_to_enu(e.vel_ned_m_s), [1.5, 2.5, -0.5]);
+        assert_eq!(
+            e.pos_enu_about_home([10.0, -20.0, 1.0]),
+            [100.0, -250.0, 30.0]
+        );
+        assert_eq!(
+            crate::link::vocab::ned_to_enu(e.vel_ned_m_s),
+            [1.5, 2.5, -0.5]
+        );
         assert_eq!(e.horizontal_sigma_m(), 4.0);
     }
 
@@ -754,7 +774,9 @@ mod tests {
         let c = covariance_upper_triangle([1.0, 2.0, 3.0]);
         assert_eq!((c[0], c[6], c[11]), (1.0, 4.0, 9.0));
         assert!(c[15].is_nan() && c[18].is_nan() && c[20].is_nan());
-        let off: Vec<usize> = (0..21).filter(|i| !COVARIANCE_DIAGONAL.contains(i)).collect();
+        let off: Vec<usize> = (0..21)
+            .filter(|i| !COVARIANCE_DIAGONAL.contains(i))
+            .collect();
         assert!(off.iter().all(|&i| c[i] == 0.0), "{c:?}");
     }
 
@@ -834,7 +856,11 @@ mod tests {
         assert_eq!(c.frame as u8, 0, "MAV_FRAME_GLOBAL");
         assert_eq!((c.x, c.y), (473_977_421, 85_455_943));
         assert!(c.z.is_nan());
-        assert!((c.param1 - 1.5).abs() < 1e-6, "wrapped at 250 s: {}", c.param1);
+        assert!(
+            (c.param1 - 1.5).abs() < 1e-6,
+            "wrapped at 250 s: {}",
+            c.param1
+        );
         assert_eq!((c.param2, c.param3), (0.0, 4.0));
         assert_eq!((c.target_system, c.target_component), (1, 1));
         assert!(external_position_estimate(t, 0, 91.0, 0.0, 1.0).is_err());
@@ -847,7 +873,10 @@ mod tests {
         let (lat, lon) = crate::link::vocab::offset_lat_lon_deg(47.0, 8.0, 1_000.0, 1_000.0);
         assert!(((lat - 47.0) * 111_180.0 - 1_000.0).abs() < 2.0, "{lat}");
         assert!(((lon - 8.0) * 75_960.0 - 1_000.0).abs() < 3.0, "{lon}");
-        assert_eq!(crate::link::vocab::offset_lat_lon_deg(47.0, 8.0, 0.0, 0.0), (47.0, 8.0));
+        assert_eq!(
+            crate::link::vocab::offset_lat_lon_deg(47.0, 8.0, 0.0, 0.0),
+            (47.0, 8.0)
+        );
     }
 
     #[test]

@@ -45,8 +45,8 @@
 
 use super::messages::{self, MavMessage, ids};
 use crate::flow::FlowParams;
-use crate::sensors::ImuSample;
 use crate::geo::Geodetic;
+use crate::sensors::ImuSample;
 use crate::world::{Aiding, Command, EXTNAV_FRESH_S, ExternalNav, Outcome, Source, World};
 use mavlink::MavHeader;
 use mavlink::dialects::all as dialect;
@@ -1709,27 +1709,66 @@ mod tests {
         // ArduPilot's labels; a body velocity rotated by q: yaw +90° (nose east), body
         // forward 1 m/s is east, i.e. NED (0, 1, 0), ENU (1, 0, 0).
         let h = std::f32::consts::FRAC_1_SQRT_2;
-        let m = odo(F::MAV_FRAME_LOCAL_FRD, F::MAV_FRAME_BODY_FRD, [h, 0.0, 0.0, h], [10.0, 20.0, -5.0], [1.0, 0.0, 0.0]);
+        let m = odo(
+            F::MAV_FRAME_LOCAL_FRD,
+            F::MAV_FRAME_BODY_FRD,
+            [h, 0.0, 0.0, h],
+            [10.0, 20.0, -5.0],
+            [1.0, 0.0, 0.0],
+        );
         a.on_message(&GCS, &m, 0, &mut out);
         a.step(0, &mut out);
         let e = a.world().observation().estimator;
         assert_eq!(e.aiding, Aiding::ExternalNav);
-        assert!((e.vel_enu_m_s - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-6, "{e:?}");
-        assert!((e.pos_enu_m - Vector3::new(20.0 + dt, 10.0, 5.0)).norm() < 1e-5, "{e:?}");
+        assert!(
+            (e.vel_enu_m_s - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-6,
+            "{e:?}"
+        );
+        assert!(
+            (e.pos_enu_m - Vector3::new(20.0 + dt, 10.0, 5.0)).norm() < 1e-5,
+            "{e:?}"
+        );
         assert!(out.iter().any(|m| matches!(m, MavMessage::STATUSTEXT(t)
             if t.text.to_str().unwrap() == "EKF3 IMU0 is using external nav data")));
         // PX4's labels: velocity already NED.
-        let m = odo(F::MAV_FRAME_LOCAL_NED, F::MAV_FRAME_LOCAL_NED, [f32::NAN, 0.0, 0.0, 0.0], [1.0, 2.0, -3.0], [0.5, 0.0, 0.0]);
+        let m = odo(
+            F::MAV_FRAME_LOCAL_NED,
+            F::MAV_FRAME_LOCAL_NED,
+            [f32::NAN, 0.0, 0.0, 0.0],
+            [1.0, 2.0, -3.0],
+            [0.5, 0.0, 0.0],
+        );
         a.on_message(&GCS, &m, 0, &mut out);
         a.step(0, &mut out);
         let e = a.world().observation().estimator;
-        assert!((e.vel_enu_m_s - Vector3::new(0.0, 0.5, 0.0)).norm() < 1e-6, "{e:?}");
+        assert!(
+            (e.vel_enu_m_s - Vector3::new(0.0, 0.5, 0.0)).norm() < 1e-6,
+            "{e:?}"
+        );
         assert_eq!(a.counters().extnav, 2);
         // Dropped: a global frame, a body velocity without a quaternion, NaN.
         for m in [
-            odo(F::MAV_FRAME_GLOBAL, F::MAV_FRAME_LOCAL_NED, [1.0, 0.0, 0.0, 0.0], [0.0; 3], [0.0; 3]),
-            odo(F::MAV_FRAME_LOCAL_FRD, F::MAV_FRAME_BODY_FRD, [f32::NAN, 0.0, 0.0, 0.0], [0.0; 3], [0.0; 3]),
-            odo(F::MAV_FRAME_LOCAL_NED, F::MAV_FRAME_LOCAL_NED, [1.0, 0.0, 0.0, 0.0], [f32::NAN, 0.0, 0.0], [0.0; 3]),
+            odo(
+                F::MAV_FRAME_GLOBAL,
+                F::MAV_FRAME_LOCAL_NED,
+                [1.0, 0.0, 0.0, 0.0],
+                [0.0; 3],
+                [0.0; 3],
+            ),
+            odo(
+                F::MAV_FRAME_LOCAL_FRD,
+                F::MAV_FRAME_BODY_FRD,
+                [f32::NAN, 0.0, 0.0, 0.0],
+                [0.0; 3],
+                [0.0; 3],
+            ),
+            odo(
+                F::MAV_FRAME_LOCAL_NED,
+                F::MAV_FRAME_LOCAL_NED,
+                [1.0, 0.0, 0.0, 0.0],
+                [f32::NAN, 0.0, 0.0],
+                [0.0; 3],
+            ),
         ] {
             a.on_message(&GCS, &m, 0, &mut out);
         }
@@ -1767,7 +1806,10 @@ mod tests {
         );
         a.step(0, &mut out);
         let e = a.world().observation().estimator;
-        assert!((e.pos_enu_m - Vector3::new(3.0 + 2.0 * dt, -7.0, 1.0)).norm() < 1e-5, "{e:?}");
+        assert!(
+            (e.pos_enu_m - Vector3::new(3.0 + 2.0 * dt, -7.0, 1.0)).norm() < 1e-5,
+            "{e:?}"
+        );
         assert_eq!(a.counters().extnav, 3);
     }
 
