@@ -884,7 +884,7 @@ fn source_set_2_follows_the_companions_odometry_and_dead_reckons_when_it_stops()
     let seed = 9;
     let (sitl, mut c) = start(world(None, seed), lockstep(), false, None);
     let replica = world(None, seed);
-    let frame = replica.frame().clone();
+    let frame = *replica.frame();
     let dt_s = replica.dt_s();
     c.stream(messages::ids::GLOBAL_POSITION_INT, 200_000.0);
     c.stream(messages::ids::EKF_STATUS_REPORT, 200_000.0);

@@ -762,10 +762,10 @@ mod tests {
     fn covariance_is_the_upper_triangle_row_major() {
         // Enumerate (r, c), c ≥ r, row-major: the diagonal falls where the constant says.
         let mut k = 0;
-        for r in 0..6 {
+        for (r, &diagonal) in COVARIANCE_DIAGONAL.iter().enumerate() {
             for c in r..6 {
                 if r == c {
-                    assert_eq!(COVARIANCE_DIAGONAL[r], k, "({r}, {r})");
+                    assert_eq!(diagonal, k, "({r}, {r})");
                 }
                 k += 1;
             }
