@@ -12,8 +12,11 @@ use common::Shared;
 
 use driftguard::config::{LogLevel, Mode, MonitorConfig};
 use driftguard::daemon::{Brain, BrainOutput, Core, CoreConfig};
+use driftguard::link::MavlinkVersion;
 use driftguard::link::command::{CommandConfig, Completion};
 use driftguard::link::frame::Outbox;
+use driftguard::link::tlog::TlogWriter;
+use driftguard::link::vocab::Identity;
 use driftguard::link::vocab::{SpoofingState, TargetSystem, Telemetry, offset_lat_lon_deg};
 use driftguard::link::{MavHeader, MavMessage, dialect};
 use driftguard::monitor::ExtNavEstimate;
@@ -282,6 +285,17 @@ fn extnav_ticks_send_one_odometry_each_and_one_position_estimate_per_stream() {
     assert!(out.is_empty());
     assert_eq!(core.stats().position_estimates_accepted, 1);
     core.finish().unwrap();
+    // For scripts/interop/odometry_pymavlink.py: what the daemon sent, as a tlog that
+    // an independent MAVLink stack decodes.
+    if let Some(path) = std::env::var_os("DRIFTGUARD_EXTNAV_TLOG") {
+        let mut w = TlogWriter::create_truncating(std::path::Path::new(&path)).unwrap();
+        for (k, m) in all.iter().enumerate() {
+            let header = Identity::companion(1).header(k as u8);
+            w.write_message(k as u64 * 1_000, header, MavlinkVersion::V2, m)
+                .unwrap();
+        }
+        w.flush().unwrap();
+    }
 }
 
 #[test]
