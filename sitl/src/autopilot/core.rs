@@ -37,6 +37,14 @@
 //! The world's kinematics limit the flight-path angle (30° in the paper's
 //! scene), so climbs (NAV_TAKEOFF) and descents are flown as tight spirals
 //! over their point, not straight up or down.
+//! ExternalNav (issue 14): ODOMETRY (ArduPilot's MAV_FRAME_LOCAL_FRD /
+//! MAV_FRAME_BODY_FRD labels with the velocity rotated by `q`, or PX4's
+//! MAV_FRAME_LOCAL_NED) and VISION_POSITION_ESTIMATE + VISION_SPEED_ESTIMATE, NED
+//! about home, go to [`World::set_external_nav`] at the world time of receipt
+//! (lockstep: zero latency); in source set 2 the world navigates on them while
+//! fresh. Each change of the estimator's aiding is a STATUSTEXT in EKF3's words;
+//! MAV_CMD_EXTERNAL_POSITION_ESTIMATE (COMMAND_INT) resets a dead-reckoning
+//! estimate and is refused otherwise.
 //! Navigation uses the estimator's idea of the position
 //! ([`crate::world::Observation::nav_pos_enu_m`]), so a spoofed fix also
 //! misleads RTL and LAND, as on a real vehicle. The episode starts armed in
