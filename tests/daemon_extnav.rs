@@ -371,3 +371,77 @@ fn a_px4_vehicle_gets_local_ned_frames_about_its_origin() {
     assert!(o.pose_covariance[15].is_nan(), "attitude unknown");
     assert_eq!(o.reset_counter, 1);
 }
+
+#[test]
+fn on_ardupilot_the_estimate_is_placed_about_the_ekf_origin_once_it_is_known() {
+    let log = Shared::default();
+    let mut core = core(vec![1, 2, 3], &log);
+    let mut sent: Vec<MavMessage> = Vec::new();
+    let out = feed(
+        &mut core,
+        0,
+        AUTOPILOT,
+        &heartbeat(dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA),
+    );
+    sent.extend(out.iter().cloned());
+    // ArduPilot's HOME_POSITION: x, y, z are zeros whatever the origin.
+    let out = feed(&mut core, 0, AUTOPILOT, &home([0.0, 0.0, 0.0]));
+    sent.extend(out.iter().cloned());
+    let out = feed(&mut core, 200_000, AUTOPILOT, &gps(1));
+    sent.extend(out.iter().cloned());
+    let (_, pos, _, _, reset) = out.odometries()[0];
+    assert_eq!(
+        (pos, reset),
+        ([200.0, 101.0, -30.0], 1),
+        "about home meanwhile"
+    );
+    // It asks for GPS_GLOBAL_ORIGIN (after the stream requests, one MAV_CMD in flight
+    // at a time: the autopilot answers each).
+    let mut asked = false;
+    for _ in 0..50 {
+        let Some(cmd) = sent.iter().find_map(|m| match m {
+            MavMessage::COMMAND_LONG(c) => Some(c.clone()),
+            _ => None,
+        }) else {
+            let out = feed(&mut core, 300_000, AUTOPILOT, &home([0.0, 0.0, 0.0]));
+            sent = out.iter().cloned().collect();
+            if sent.is_empty() {
+                break;
+            }
+            continue;
+        };
+        asked |= cmd.command == dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE && cmd.param1 == 49.0;
+        let out = feed(
+            &mut core,
+            300_000,
+            AUTOPILOT,
+            &ack(cmd.command, dialect::MavResult::MAV_RESULT_ACCEPTED),
+        );
+        sent.retain(|m| !matches!(m, MavMessage::COMMAND_LONG(c) if *c == cmd));
+        sent.extend(out.iter().cloned());
+    }
+    assert!(asked, "REQUEST_MESSAGE(49) sent");
+    // The EKF origin is 10 m south, 20 m east and 2 m below home.
+    let (lat, lon) = offset_lat_lon_deg(HOME_LAT_DEG, HOME_LON_DEG, -10.0, 20.0);
+    feed(
+        &mut core,
+        350_000,
+        AUTOPILOT,
+        &MavMessage::GPS_GLOBAL_ORIGIN(dialect::GPS_GLOBAL_ORIGIN_DATA {
+            latitude: (lat * 1e7).round() as i32,
+            longitude: (lon * 1e7).round() as i32,
+            altitude: 498_000,
+            time_usec: 0,
+        }),
+    );
+    let out = feed(&mut core, 400_000, AUTOPILOT, &gps(2));
+    let (_, pos, _, _, reset) = out.odometries()[0];
+    // NED (200, 102, −30) about home + home (10, −20, −2) about the origin.
+    let want = [210.0f32, 82.0, -32.0];
+    for (got, want) in pos.iter().zip(want) {
+        assert!((got - want).abs() < 0.05, "{pos:?} vs {want:?}");
+    }
+    assert_eq!(reset, 2, "the placement moved: a reset for the autopilot");
+    let out = feed(&mut core, 600_000, AUTOPILOT, &gps(3));
+    assert_eq!(out.odometries()[0].4, 2, "no further reset");
+}

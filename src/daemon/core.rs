@@ -68,9 +68,10 @@ use crate::link::telemetry::{DecodeStats, Decoded, TelemetryDecoder};
 use crate::link::tlog::{TlogError, TlogReader};
 use crate::link::transport::LinkError;
 use crate::link::vocab::{
-    Command, CommandAck, CommandResult, ExternalNavNed, HomePosition, Identity, ImuSource,
-    MAV_CMD_EXTERNAL_POSITION_ESTIMATE, OdometryFrames, Severity, SpoofingState, Stream, Target,
-    TargetSystem, Telemetry, offset_lat_lon_deg,
+    Command, CommandAck, CommandResult, ExternalNavNed, GPS_GLOBAL_ORIGIN_ID, GlobalOrigin,
+    HomePosition, Identity, ImuSource, MAV_CMD_EXTERNAL_POSITION_ESTIMATE, OdometryFrames,
+    Severity, SpoofingState, Stream, Target, TargetSystem, Telemetry, north_east_m,
+    offset_lat_lon_deg,
 };
 use crate::monitor::decision_log::{DecisionLog, DecisionLogError, Event, LineWanted};
 use crate::monitor::watchdog::{LinkState, Transition, Watchdog};
@@ -295,6 +296,9 @@ pub struct Core<B: Brain> {
     not_monitoring: bool,
     /// The vehicle's home (HOME_POSITION): the origin of the ExternalNav estimate.
     home: Option<HomePosition>,
+    /// The autopilot's local origin (GPS_GLOBAL_ORIGIN), once it sent it: where
+    /// ODOMETRY's NED frame is (ArduPilot's HOME_POSITION.x/y/z are zeros).
+    origin: Option<GlobalOrigin>,
     /// The ODOMETRY convention of the vehicle's autopilot (from its HEARTBEAT).
     odometry_frames: OdometryFrames,
     extnav: ExtNavStream,
@@ -394,6 +398,7 @@ impl<B: Brain> Core<B> {
             connected_us: None,
             not_monitoring: false,
             home: None,
+            origin: None,
             odometry_frames: OdometryFrames::ArduPilot,
             extnav: ExtNavStream::default(),
         })
@@ -738,13 +743,20 @@ impl<B: Brain> Core<B> {
                 "ExternalNav stream started: ODOMETRY to the autopilot every tick"
             );
         }
+        if starting && self.origin.is_none() && self.odometry_frames == OdometryFrames::ArduPilot {
+            // ArduPilot's HOME_POSITION does not say where home is in its local frame;
+            // GPS_GLOBAL_ORIGIN does (sent on the next frame's advance).
+            self.pending.push_back(Command::RequestMessage {
+                message_id: GPS_GLOBAL_ORIGIN_ID,
+            });
+        }
         let ned = ExternalNavNed::from_enu_about_home(
             est.t_us,
             est.pos_enu_m,
             est.vel_enu_m_s,
             est.pos_sigma_m,
             est.vel_sigma_m_s,
-            home.local_ned_m,
+            self.home_about_origin(&home),
             self.extnav.resets,
         );
         if !self.extnav.position_estimate_sent {
@@ -772,6 +784,19 @@ impl<B: Brain> Core<B> {
                 self.stats.odometry_skipped += 1;
                 tracing::warn!(%e, "ODOMETRY not sent");
             }
+        }
+    }
+
+    /// Home in the autopilot's local NED frame: from GPS_GLOBAL_ORIGIN when the
+    /// autopilot sent it (north/east on the tangent plane at the origin, down = the
+    /// origin's altitude minus home's), else HOME_POSITION's x, y, z.
+    fn home_about_origin(&self, home: &HomePosition) -> [f64; 3] {
+        match self.origin {
+            Some(o) => {
+                let (n, e) = north_east_m(o.lat_deg, o.lon_deg, home.lat_deg, home.lon_deg);
+                [n, e, o.alt_msl_m - home.alt_msl_m]
+            }
+            None => home.local_ned_m,
         }
     }
 
@@ -865,7 +890,23 @@ impl<B: Brain> Core<B> {
                 self.position_estimate_ack(ack);
                 return Ok(());
             }
-            Telemetry::HomePosition(h) => self.home = Some(*h),
+            Telemetry::HomePosition(h) => {
+                let moved = self.home.is_some_and(|old| {
+                    (old.lat_deg, old.lon_deg, old.alt_msl_m, old.local_ned_m)
+                        != (h.lat_deg, h.lon_deg, h.alt_msl_m, h.local_ned_m)
+                });
+                if moved && self.extnav.active {
+                    // The estimate's placement moves: a reset for the autopilot.
+                    self.extnav.resets = self.extnav.resets.wrapping_add(1);
+                }
+                self.home = Some(*h);
+            }
+            Telemetry::GlobalOrigin(o) => {
+                if self.origin != Some(*o) && self.extnav.active {
+                    self.extnav.resets = self.extnav.resets.wrapping_add(1);
+                }
+                self.origin = Some(*o);
+            }
             Telemetry::CommandAck(ack) => {
                 let done = self.tracker.as_mut().and_then(|t| t.on_ack(now_us, ack));
                 if let Some(c) = done {

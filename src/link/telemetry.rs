@@ -44,8 +44,8 @@ use thiserror::Error;
 
 use super::vocab::{
     AdsbVehicle, AttitudeRecord, BaroRecord, COMPANION_COMPONENT_ID, CommandAck, CommandResult,
-    EkfStatus, FixType, GlobalPosition, GpsRaw, Heartbeat, HomePosition, ImuRecord, ImuSource,
-    SimState, SystemStatus, TargetSystem, Telemetry,
+    EkfStatus, FixType, GlobalOrigin, GlobalPosition, GpsRaw, Heartbeat, HomePosition, ImuRecord,
+    ImuSource, SimState, SystemStatus, TargetSystem, Telemetry,
 };
 use super::{MavHeader, MavMessage, dialect};
 
@@ -293,6 +293,14 @@ impl TelemetryDecoder {
             }
             MavMessage::ADSB_VEHICLE(m) => Telemetry::AdsbVehicle(adsb_vehicle(m)?),
             MavMessage::HOME_POSITION(m) => Telemetry::HomePosition(home_position(m)?),
+            MavMessage::GPS_GLOBAL_ORIGIN(m) => {
+                const M: &str = "GPS_GLOBAL_ORIGIN";
+                Telemetry::GlobalOrigin(GlobalOrigin {
+                    lat_deg: lat_e7(m.latitude, M, "latitude")?,
+                    lon_deg: lon_e7(m.longitude, M, "longitude")?,
+                    alt_msl_m: alt_mm(m.altitude, M, "altitude")?,
+                })
+            }
             MavMessage::COMMAND_ACK(m) => Telemetry::CommandAck(CommandAck {
                 system_id,
                 component_id: header.component_id,

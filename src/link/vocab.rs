@@ -286,6 +286,21 @@ pub struct HomePosition {
     pub time_us: u64,
 }
 
+/// GPS_GLOBAL_ORIGIN: where the autopilot's local NED frame (ArduPilot: the EKF
+/// origin) is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GlobalOrigin {
+    /// Latitude (deg).
+    pub lat_deg: f64,
+    /// Longitude (deg).
+    pub lon_deg: f64,
+    /// Altitude above mean sea level (m).
+    pub alt_msl_m: f64,
+}
+
+/// GPS_GLOBAL_ORIGIN's message id (REQUEST_MESSAGE param1).
+pub const GPS_GLOBAL_ORIGIN_ID: u32 = 49;
+
 /// MAV_RESULT of a COMMAND_ACK.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum CommandResult {
@@ -485,6 +500,8 @@ pub enum Telemetry {
     AdsbVehicle(AdsbVehicle),
     /// HOME_POSITION.
     HomePosition(HomePosition),
+    /// GPS_GLOBAL_ORIGIN: the autopilot's local (EKF) origin.
+    GlobalOrigin(GlobalOrigin),
     /// COMMAND_ACK.
     CommandAck(CommandAck),
     /// SIM_STATE.
@@ -509,6 +526,7 @@ impl Telemetry {
             Self::GlobalPosition(_) => "global_position",
             Self::AdsbVehicle(_) => "adsb_vehicle",
             Self::HomePosition(_) => "home_position",
+            Self::GlobalOrigin(_) => "global_origin",
             Self::CommandAck(_) => "command_ack",
             Self::SimState(_) => "sim_state",
             Self::EkfStatus(_) => "ekf_status",
@@ -1011,4 +1029,20 @@ pub fn offset_lat_lon_deg(lat_deg: f64, lon_deg: f64, north_m: f64, east_m: f64)
     let dlat = north_m / m;
     let dlon = east_m / (n * phi.cos().max(1e-9));
     (lat_deg + dlat.to_degrees(), lon_deg + dlon.to_degrees())
+}
+
+/// The north and east metres of (`lat_deg`, `lon_deg`) from (`lat0_deg`, `lon0_deg`)
+/// on the tangent plane at the latter (the inverse of [`offset_lat_lon_deg`], with
+/// the same WGS-84 radii of curvature).
+#[must_use]
+pub fn north_east_m(lat0_deg: f64, lon0_deg: f64, lat_deg: f64, lon_deg: f64) -> (f64, f64) {
+    let phi = lat0_deg.to_radians();
+    let s2 = phi.sin().powi(2);
+    let w = (1.0 - WGS84_E2 * s2).sqrt();
+    let m = WGS84_A_M * (1.0 - WGS84_E2) / (w * w * w);
+    let n = WGS84_A_M / w;
+    (
+        (lat_deg - lat0_deg).to_radians() * m,
+        (lon_deg - lon0_deg).to_radians() * n * phi.cos(),
+    )
 }

@@ -471,6 +471,11 @@ impl Autopilot {
                     after.push(self.heartbeat());
                     R::MAV_RESULT_ACCEPTED
                 }
+                Some(ids::GPS_GLOBAL_ORIGIN) => {
+                    let us = self.time_boot_us();
+                    after.push(messages::gps_global_origin(self.world.frame(), us));
+                    R::MAV_RESULT_ACCEPTED
+                }
                 Some(id) if ids::STREAMS.contains(&id) || ids::SENSOR_STREAMS.contains(&id) => {
                     after.extend(self.message(id, parse_errors));
                     R::MAV_RESULT_ACCEPTED
@@ -1712,6 +1717,12 @@ mod tests {
         use dialect::MavFrame as F;
         let mut a = ap(3);
         let mut out = Vec::new();
+        // The local origin, on request: home (HOME_POSITION's x, y, z are 0).
+        let (r, extra) = cmd(&mut a, C::MAV_CMD_REQUEST_MESSAGE, p1(49.0, 0.0));
+        assert_eq!(
+            (r, names(&extra)),
+            (R::MAV_RESULT_ACCEPTED, vec!["GPS_GLOBAL_ORIGIN"])
+        );
         cmd(&mut a, C::MAV_CMD_SET_EKF_SOURCE_SET, p1(2.0, 0.0));
         let dt = a.world().dt_s();
         // ArduPilot's labels; a body velocity rotated by q: yaw +90° (nose east), body

@@ -58,6 +58,8 @@ pub mod ids {
     pub const EKF_STATUS_REPORT: u32 = 193;
     /// HOME_POSITION.
     pub const HOME_POSITION: u32 = 242;
+    /// GPS_GLOBAL_ORIGIN (on request only: the local origin, which is home).
+    pub const GPS_GLOBAL_ORIGIN: u32 = 49;
     /// ADSB_VEHICLE.
     pub const ADSB_VEHICLE: u32 = 246;
     /// SCALED_IMU.
@@ -461,6 +463,18 @@ pub fn home_position(frame: &LocalFrame, time_boot_us: u64) -> MavMessage {
         approach_x: 0.0,
         approach_y: 0.0,
         approach_z: 0.0,
+        time_usec: time_boot_us,
+    })
+}
+
+/// GPS_GLOBAL_ORIGIN: the local NED origin, which in this SITL is home (as
+/// HOME_POSITION's x, y, z = 0 say).
+pub fn gps_global_origin(frame: &LocalFrame, time_boot_us: u64) -> MavMessage {
+    let h = frame.home;
+    MavMessage::GPS_GLOBAL_ORIGIN(dialect::GPS_GLOBAL_ORIGIN_DATA {
+        latitude: deg_e7(h.lat_rad.to_degrees()),
+        longitude: deg_e7(h.lon_rad.to_degrees()),
+        altitude: sat_i32(h.alt_m * 1e3),
         time_usec: time_boot_us,
     })
 }
