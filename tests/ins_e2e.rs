@@ -112,7 +112,6 @@ fn highres_imu_reaches_the_monitor_over_udp() {
 }
 
 #[test]
-#[ignore = "needs the ins detector (branch r-ins)"]
 fn a_one_metre_per_second_drag_alarms_ins() {
     let (log, _tlog, _dir) = rehearse_drag("ins-e2e-alarm");
     let events = ins_events(&log);

@@ -536,6 +536,7 @@ fn the_ins_check_runs_in_the_tick_and_degrades_on_an_imu_cut() {
         mu0: 1.0,
         sigma0: 0.5,
         obs_var_scale: 8.0,
+        prior_var_scale: 1.0,
         cfg: paper_config(),
     }
     .build()

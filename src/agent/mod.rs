@@ -15,7 +15,7 @@ pub mod model;
 pub mod state;
 
 pub use model::{
-    BocpdParams, Calibration, DetectorCalibration, Model, ModelError, ModelMeta, Policy,
+    BocpdParams, Calibration, DetectorCalibration, InsParams, Model, ModelError, ModelMeta, Policy,
 };
 pub use state::{
     ACTION_DIM, RewardParams, RewardTerms, STATE_DIM, StateScale, build_state, flow_params, reward,

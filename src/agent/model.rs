@@ -238,6 +238,39 @@ pub struct DetectorCalibration {
     pub attack: String,
     /// `bocpd_dq`: BOCPD on the critic's increment Δq_t = q_t − q_{t−1}.
     pub bocpd_dq: BocpdParams,
+    /// `ins`: BOCPD on the inertial statistic, with the aided filter's GNSS R it was
+    /// calibrated with (absent in tables written before issue 13's calibration: the
+    /// monitor then runs without `ins`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ins: Option<InsParams>,
+}
+
+/// `ins`'s calibrated parameters: BOCPD (Gaussian, known variance) on the statistic
+/// s_t with prior N(`mu0`, `prior_var_scale`·`sigma0`²), observation variance
+/// `obs_var_scale`·`sigma0`², constant hazard, alarm when the MAP run length ≤ `tau`
+/// after `warmup` ticks; and the 1σ the aided filter gives each GNSS fix (its R),
+/// which the statistic — hence μ0, σ0 — depends on.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InsParams {
+    /// Mean μ0 of the nominal statistic.
+    pub mu0: f64,
+    /// Its nominal standard deviation σ0.
+    pub sigma0: f64,
+    /// c in obs_var = c·σ0².
+    pub obs_var_scale: f64,
+    /// k in var0 = k·σ0² (the prior on a segment's mean).
+    pub prior_var_scale: f64,
+    /// Constant hazard H.
+    pub hazard: f64,
+    /// Alarm threshold τ on the MAP run length.
+    pub tau: u64,
+    /// Ticks before an alarm may be raised.
+    pub warmup: u64,
+    /// The aided filter's GNSS horizontal position 1σ, m.
+    pub gnss_r_horizontal_m: f64,
+    /// The aided filter's GNSS vertical position 1σ, m.
+    pub gnss_r_vertical_m: f64,
 }
 
 /// Why a model could not be loaded or saved (one line each).

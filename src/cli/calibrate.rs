@@ -1,9 +1,10 @@
 //! `driftguard calibrate --model DIR`: measure and tune the detectors that need
-//! per-model parameters (`bocpd_dq`) on nominal and attacked flights of the model's
-//! calibration seeds only, and write them into `DIR/model.json` as its `detectors`
+//! per-model parameters (`bocpd_dq`; `ins` with its aided filter's GNSS R) on nominal
+//! and attacked flights of the model's calibration seeds only, and write them into `DIR/model.json` as its `detectors`
 //! table (the rest of the file is kept as it is). The monitor, `replay` and
 //! `rehearse` build their detectors from that table; `eval` runs the same
-//! calibration itself and says so if the table differs from it.
+//! `bocpd_dq` calibration itself and says so if the table differs from it, and takes
+//! `ins` from the table (its grid flies every R: too slow to repeat per run).
 
 use std::path::PathBuf;
 
@@ -69,7 +70,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
     }
     let scenario = load_scenario(args.scenario.as_ref())?;
     let mut model = Model::load(&args.model)?;
-    let table = pipeline::calibrate_model(
+    let (table, ins_tuning) = pipeline::calibrate_model(
         &scenario,
         &model,
         &args.attack,
@@ -90,6 +91,42 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
         table.attacked_flights,
         table.seed_base
     );
+    println!(
+        "ins grid (R horizontal/vertical m, hazard, obs_var/var, var0/var, nominal flights alarmed, attacked alarmed before onset, detected, median delay ticks):"
+    );
+    for (r, (h, v, t)) in ins_tuning.per_r.iter().enumerate() {
+        println!("  R {h}/{v}: nominal mu0 {} sigma0 {}", t.mu0, t.sigma0);
+        for (i, tr) in t.trials.iter().enumerate() {
+            let chosen = r == ins_tuning.chosen_r && i == t.chosen;
+            println!(
+                "  | {h} | {v} | {} | {} | {} | {} | {} | {}/{} | {} |{}",
+                tr.hazard,
+                tr.obs_var_scale,
+                tr.prior_var_scale,
+                tr.nominal_false_alarm_flights,
+                tr.attacked_false_alarms,
+                tr.detected,
+                t.attacked_flights,
+                tr.median_delay_steps
+                    .map_or("-".to_owned(), |d| format!("{d}")),
+                if chosen { " chosen" } else { "" }
+            );
+        }
+    }
+    if let Some(p) = &table.ins {
+        println!(
+            "ins: mu0 {} sigma0 {} obs_var_scale {} prior_var_scale {} hazard {} tau {} warmup {} gnss_r {} m / {} m",
+            p.mu0,
+            p.sigma0,
+            p.obs_var_scale,
+            p.prior_var_scale,
+            p.hazard,
+            p.tau,
+            p.warmup,
+            p.gnss_r_horizontal_m,
+            p.gnss_r_vertical_m
+        );
+    }
     model.meta.detectors = Some(table);
     model.save_meta(&args.model)?;
     println!("wrote {}", args.model.join("model.json").display());

@@ -68,9 +68,11 @@ pub struct EvalOptions {
     /// Drift-duration levels of the paper's drift attack, T_drift in ticks.
     #[arg(long, value_delimiter = ',', default_value = "25,50,100,200,400")]
     pub durations: Vec<u32>,
-    /// Detector that drives the fallback in the mission-outcome runs.
-    #[arg(long, default_value = "bocpd_dq")]
-    pub primary: String,
+    /// Detector that drives the fallback in the mission-outcome runs (default: the
+    /// latched any-of `bocpd_dq|ins`, or `bocpd_dq` when the model's table has no
+    /// `ins` entry).
+    #[arg(long)]
+    pub primary: Option<String>,
     /// LSTM-AE file (safetensors, from `--save-lstm-ae` or `detect
     /// --train-lstm-ae`); default: train one on the calibration flights.
     #[arg(long, value_name = "FILE")]
@@ -167,6 +169,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
 
     // Calibration flights (nominal, calibration seeds): q for the LSTM-AE,
     // the innovation statistics for the beyond-the-paper BOCPD.
+    // The `ins` check flies with the model's calibrated R (its table's `ins` entry).
+    let table = model.meta.detectors.as_ref();
+    let ins_cfg = crate::monitor::ins_config(table);
     let data = pipeline::fly_calibration(
         &scenario,
         &model,
@@ -174,6 +179,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         &args.attack,
         args.calibration_flights,
         args.calibration_attacked,
+        ins_cfg,
     )?;
     let lstm = if args.no_lstm_ae {
         None
@@ -193,8 +199,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         write(&out.join("lstm_ae.safetensors"), &l.to_bytes()?)?;
         Some(l)
     };
-    let (specs, tuning) = pipeline::detector_specs(cal, &data, lstm)?;
-    if let Some(table) = &model.meta.detectors
+    let (specs, tuning) = pipeline::detector_specs(cal, &data, lstm, table)?;
+    if let Some(table) = table
         && !pipeline::table_agrees(&specs, table)
     {
         eprintln!(
@@ -202,6 +208,27 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             table.command
         );
     }
+    match table {
+        Some(t) if t.ins.is_some() => {
+            if !pipeline::ins_table_agrees(&data, t) {
+                eprintln!(
+                    "note: the model's ins entry ({}) has another nominal mu0/sigma0 than this run's calibration flights at its R; ins uses the table: rerun `driftguard calibrate` to refresh it",
+                    t.command
+                );
+            }
+        }
+        _ => eprintln!(
+            "note: the model's detectors table has no `ins` entry: running without ins and bocpd_dq|ins (run `driftguard calibrate --model DIR` to add it)"
+        ),
+    }
+    let primary = args.primary.clone().unwrap_or_else(|| {
+        let any_of = crate::monitor::DEFAULT_PRIMARY;
+        if specs.iter().any(|s| s.label() == any_of) {
+            any_of.to_owned()
+        } else {
+            crate::monitor::FALLBACK_PRIMARY.to_owned()
+        }
+    });
     let opts = RunOptions {
         episodes: args.episodes,
         attack: args.attack.clone(),
@@ -209,7 +236,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         sweep_episodes: args.sweep_episodes,
         rates_m_s: args.rates.clone(),
         durations_steps: args.durations.clone(),
-        primary: args.primary.clone(),
+        primary,
         calibration_flights: args.calibration_flights,
         calibration_attacked: args.calibration_attacked,
     };
@@ -219,6 +246,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         scenario,
         model,
         specs,
+        ins: ins_cfg,
     };
     let bar = if args.quiet {
         indicatif::ProgressBar::hidden()
@@ -306,6 +334,7 @@ fn run_merge(dirs: &[PathBuf], out: &Path, started: Instant) -> anyhow::Result<(
         scenario,
         model,
         specs: Vec::new(),
+        ins: crate::monitor::ins::InsConfig::default(),
     };
     finish(&cfg, &parsed, &ctx, SHIPPED_TRAINING_LOG, out, started)
 }

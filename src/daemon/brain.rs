@@ -54,10 +54,13 @@ pub enum BrainError {
 /// telemetry conversion ([`crate::monitor::InputConverter`]).
 ///
 /// - Detectors: [`crate::monitor::monitor_specs`] (the one factory; `bocpd_dq` from
-///   the model's `detectors` table); the latching (primary) one is
-///   `detector.primary`, by default `bocpd_dq` (BOCPD on Δq: the paper's BOCPD on q
-///   never alarms with the shipped model, see the README's results section). A model
-///   without the table cannot build `bocpd_dq`: [`BrainError::Uncalibrated`].
+///   the model's `detectors` table, `ins` and the latched any-of `bocpd_dq|ins` when
+///   the table has its `ins` entry, whose GNSS R the `ins` check's aided filter
+///   takes); the latching (primary) one is `detector.primary`, by default
+///   `bocpd_dq|ins` (the paper's BOCPD on q never alarms with the shipped model, see
+///   the README's results section), `bocpd_dq` with a note in the log and the start
+///   record when the table has no `ins`. A model without the table cannot build
+///   `bocpd_dq`: [`BrainError::Uncalibrated`].
 /// - Home (the local origin) is the first HOME_POSITION; fixes before it are counted
 ///   and not ticked ([`TickBrain::fixes_before_home`]).
 /// - The latest GLOBAL_POSITION_INT and ADSB_VEHICLE are the estimator and obstacle
@@ -137,7 +140,10 @@ impl TickBrain {
     /// # Errors
     /// [`BrainError`] naming what could not be built.
     pub fn from_config(cfg: &BrainConfig) -> Result<Self, BrainError> {
-        use crate::monitor::{FactoryError, TickConfig, build_all, monitor_specs, primary_index};
+        use crate::monitor::{
+            FactoryError, TickConfig, build_all, ins_config, monitor_specs, primary_index,
+            primary_note,
+        };
         let (model, model_name) = match &cfg.model_dir {
             Some(dir) => (
                 crate::agent::model::Model::load(dir)?,
@@ -156,6 +162,12 @@ impl TickBrain {
             tick_cfg.goal_enu_m = nalgebra::Vector3::new(g[0], g[1], g[2]);
         }
         let specs = monitor_specs(cal, model.meta.detectors.as_ref(), &cfg.detector);
+        // The `ins` check's aided filter with the GNSS R it was calibrated with.
+        tick_cfg.ins = ins_config(model.meta.detectors.as_ref());
+        let note = primary_note(&specs, &cfg.detector);
+        if let Some(n) = &note {
+            tracing::info!("{n}");
+        }
         tick_cfg.primary = primary_index(&specs, &cfg.detector).map_err(|e| match e {
             FactoryError::Uncalibrated { detector } => BrainError::Uncalibrated {
                 model: model_name.clone(),
@@ -165,7 +177,7 @@ impl TickBrain {
         })?;
         let detectors = build_all(&specs)?;
         let labels: Vec<&str> = detectors.iter().map(|s| s.label).collect();
-        let description = format!(
+        let mut description = format!(
             "model {model_name} (hidden {}, mu0 {:.4}, sigma0 {:.4}); detectors {}; primary {}",
             model.meta.hidden,
             cal.mu0,
@@ -173,6 +185,15 @@ impl TickBrain {
             labels.join(","),
             labels.get(tick_cfg.primary).copied().unwrap_or("?"),
         );
+        if labels.contains(&"ins") {
+            description.push_str(&format!(
+                "; ins gnss_r {} m / {} m",
+                tick_cfg.ins.aiding_sigma_h_m, tick_cfg.ins.aiding_sigma_v_m
+            ));
+        }
+        if let Some(n) = note {
+            description.push_str(&format!(" ({n})"));
+        }
         let monitor = crate::monitor::Monitor::new(
             tick_cfg,
             model.policy(),
@@ -443,7 +464,8 @@ impl Brain for TickBrain {
         {
             out.values.push(("map_rl", map_run_length as f32));
         }
-        let ins_value = d.detector("ins").and_then(|r| ins_statistic(&r.verdict));
+        // The statistic itself (the decision carries it), reported when `ins` runs.
+        let ins_value = d.detector("ins").and(d.ins_statistic);
         let tick = d.tick;
         self.ins_report
             .after_tick(t_us, self.monitor.ins_status(), ins_value, out);
@@ -486,20 +508,6 @@ impl Brain for TickBrain {
     }
 }
 
-/// The scalar a detector's verdict carries, for the `ins` NAMED_VALUE_FLOAT. No
-/// wildcard arm on purpose: a new kind of diagnostics (the `ins` detector's) must say
-/// here which of its numbers is the statistic.
-fn ins_statistic(v: &crate::detect::Verdict) -> Option<f64> {
-    use crate::detect::Diagnostics as D;
-    match v.diagnostics {
-        D::PageHinkley { test_increase, .. } => Some(test_increase),
-        D::Threshold { innovation_m, .. } => innovation_m,
-        D::LstmAe { error, .. } => error,
-        D::Bocpd { map_run_length, .. } => Some(map_run_length as f64),
-        D::None => None,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -520,7 +528,7 @@ mod tests {
     fn the_shipped_brain_latches_on_the_shipped_primary() {
         let b = TickBrain::from_config(&config()).unwrap_or_else(|e| unreachable!("{e}"));
         assert!(
-            b.describe().contains("primary bocpd_dq"),
+            b.describe().contains("primary bocpd_dq|ins"),
             "{}",
             b.describe()
         );

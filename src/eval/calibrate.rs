@@ -19,6 +19,20 @@ use crate::monitor::{PAPER_HAZARD, PAPER_TAU, PAPER_WARMUP};
 pub const HAZARDS: [f64; 3] = [PAPER_HAZARD, 1e-3, 1e-4];
 /// The grid of observation-variance inflations c.
 pub const OBS_VAR_SCALES: [f64; 4] = [1.0, 2.0, 4.0, 8.0];
+/// `ins`'s grid of observation-variance inflations c: [`OBS_VAR_SCALES`] and 16
+/// (on the 1 + 3 grid alone every false-alarm-free point sat at its edge, c = 8).
+pub const INS_OBS_VAR_SCALES: [f64; 5] = [1.0, 2.0, 4.0, 8.0, 16.0];
+/// `bocpd_dq`'s prior width on a segment's mean: var0 = σ0² only (the paper's).
+pub const DQ_PRIOR_VAR_SCALES: [f64; 1] = [1.0];
+/// `ins`'s grid of prior widths k on a segment's mean, var0 = k·σ0² (a drag moves
+/// the statistic by several σ0, which a prior of σ0² finds unlikely).
+pub const INS_PRIOR_VAR_SCALES: [f64; 3] = [1.0, 4.0, 16.0];
+/// `ins`'s grid of the aided filter's GNSS measurement 1σ, horizontal, m; the
+/// vertical is [`INS_R_VERTICAL_RATIO`] times it. Each value gives its own
+/// statistic, so each is flown on the calibration seeds.
+pub const INS_R_HORIZONTAL_M: [f64; 4] = [0.5, 1.0, 2.0, 3.0];
+/// Vertical / horizontal aiding 1σ (the GNSS vertical error is the larger).
+pub const INS_R_VERTICAL_RATIO: f64 = 4.0;
 
 /// One grid point and how it did on the calibration flights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -27,6 +41,9 @@ pub struct Trial {
     pub hazard: f64,
     /// c in obs_var = c·σ0².
     pub obs_var_scale: f64,
+    /// k in var0 = k·σ0² (the prior on a segment's mean).
+    #[serde(default = "one")]
+    pub prior_var_scale: f64,
     /// Nominal calibration flights with an alarm.
     pub nominal_false_alarm_flights: usize,
     /// Attacked calibration flights alarmed before the onset.
@@ -37,12 +54,16 @@ pub struct Trial {
     pub median_delay_steps: Option<f64>,
 }
 
+fn one() -> f64 {
+    1.0
+}
+
 /// The chosen configuration and the whole grid.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Tuning {
-    /// μ0 of nominal Δq.
+    /// μ0 of the nominal signal.
     pub mu0: f64,
-    /// σ0 of nominal Δq.
+    /// σ0 of the nominal signal.
     pub sigma0: f64,
     /// Nominal calibration flights.
     pub nominal_flights: usize,
@@ -71,32 +92,6 @@ pub fn bocpd_config(hazard: f64) -> BocpdConfig {
     }
 }
 
-/// The tick index of the first alarm of BOCPD(μ0, σ0², c·σ0², H) over the
-/// Δq of `q` (tick 0 gives no Δq).
-///
-/// # Errors
-/// [`DetectError`] for invalid parameters.
-pub fn first_alarm(
-    q: &[f64],
-    mu0: f64,
-    sigma0: f64,
-    c: f64,
-    hazard: f64,
-) -> Result<Option<usize>, DetectError> {
-    let var = sigma0 * sigma0;
-    let mut d = Bocpd::new(
-        GaussianKnownVariance::new(mu0, var, c * var)?,
-        bocpd_config(hazard),
-    )?;
-    for t in 1..q.len() {
-        let v = d.update(&Sample::scalar(q[t] - q[t - 1]));
-        if v.alarm {
-            return Ok(Some(t));
-        }
-    }
-    Ok(None)
-}
-
 /// `ins`'s BOCPD warm-up, ticks: its statistic starts at 12 s (tick 60), so the
 /// paper's 50 would blind it until tick 110, after the paper's onset (tick 100).
 pub const INS_WARMUP: u64 = 20;
@@ -109,24 +104,89 @@ pub fn ins_bocpd_config(hazard: f64) -> BocpdConfig {
     }
 }
 
-/// The tick index of the first alarm of BOCPD(μ0, σ0², c·σ0², H) (warm-up
-/// [`INS_WARMUP`]) over the series `xs` itself (NaN ticks skipped, as the tick's detector skips them).
+/// What a detector watches of a recorded series: the series itself (`ins`, NaN
+/// ticks skipped as the tick's detector skips them) or its increments (`bocpd_dq`:
+/// tick t watches x_t − x_{t−1}; tick 0 gives none).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SeriesKind {
+    /// The values x_t.
+    Levels,
+    /// The increments x_t − x_{t−1}.
+    Increments,
+}
+
+/// A grid: hazards × observation inflations c × prior widths k (in that nesting,
+/// the first of each the preferred on ties), with the BOCPD's warm-up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Grid<'a> {
+    /// Hazards H.
+    pub hazards: &'a [f64],
+    /// c in obs_var = c·σ0².
+    pub obs_var_scales: &'a [f64],
+    /// k in var0 = k·σ0².
+    pub prior_var_scales: &'a [f64],
+    /// Ticks before an alarm.
+    pub warmup: u64,
+    /// Which series the detector watches.
+    pub kind: SeriesKind,
+}
+
+/// `bocpd_dq`'s grid: [`HAZARDS`] × [`OBS_VAR_SCALES`], var0 = σ0², the paper's
+/// warm-up, on Δq.
+pub const DQ_GRID: Grid<'static> = Grid {
+    hazards: &HAZARDS,
+    obs_var_scales: &OBS_VAR_SCALES,
+    prior_var_scales: &DQ_PRIOR_VAR_SCALES,
+    warmup: PAPER_WARMUP,
+    kind: SeriesKind::Increments,
+};
+
+/// `ins`'s grid (for one aiding R): [`HAZARDS`] × [`INS_OBS_VAR_SCALES`] ×
+/// [`INS_PRIOR_VAR_SCALES`], warm-up [`INS_WARMUP`], on the statistic itself.
+pub const INS_GRID: Grid<'static> = Grid {
+    hazards: &HAZARDS,
+    obs_var_scales: &INS_OBS_VAR_SCALES,
+    prior_var_scales: &INS_PRIOR_VAR_SCALES,
+    warmup: INS_WARMUP,
+    kind: SeriesKind::Levels,
+};
+
+/// One BOCPD point: prior N(μ0, k·σ0²), observation variance c·σ0², hazard H.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Point {
+    /// μ0.
+    pub mu0: f64,
+    /// σ0.
+    pub sigma0: f64,
+    /// c.
+    pub obs_var_scale: f64,
+    /// k.
+    pub prior_var_scale: f64,
+    /// H.
+    pub hazard: f64,
+    /// Warm-up, ticks.
+    pub warmup: u64,
+}
+
+/// The tick index of the first alarm of BOCPD at `p` over `xs` watched as `kind`.
 ///
 /// # Errors
 /// [`DetectError`] for invalid parameters.
-pub fn first_alarm_series(
-    xs: &[f64],
-    mu0: f64,
-    sigma0: f64,
-    c: f64,
-    hazard: f64,
-) -> Result<Option<usize>, DetectError> {
-    let var = sigma0 * sigma0;
+pub fn first_alarm(xs: &[f64], kind: SeriesKind, p: &Point) -> Result<Option<usize>, DetectError> {
+    let var = p.sigma0 * p.sigma0;
     let mut d = Bocpd::new(
-        GaussianKnownVariance::new(mu0, var, c * var)?,
-        ins_bocpd_config(hazard),
+        GaussianKnownVariance::new(p.mu0, p.prior_var_scale * var, p.obs_var_scale * var)?,
+        BocpdConfig {
+            warmup: p.warmup,
+            ..bocpd_config(p.hazard)
+        },
     )?;
-    for (t, &x) in xs.iter().enumerate() {
+    for t in 0..xs.len() {
+        let x = match kind {
+            SeriesKind::Levels => xs[t],
+            SeriesKind::Increments if t == 0 => continue,
+            SeriesKind::Increments => xs[t] - xs[t - 1],
+        };
         if d.update(&Sample::scalar(x)).alarm {
             return Ok(Some(t));
         }
@@ -134,84 +194,10 @@ pub fn first_alarm_series(
     Ok(None)
 }
 
-/// Tune `ins` over the same grid and with the same choice rule as
-/// [`tune_bocpd_dq`], on the statistic's series (not its increments).
-///
-/// # Errors
-/// [`DetectError`] for invalid statistics.
-pub fn tune_bocpd_ins(
-    mu0: f64,
-    sigma0: f64,
-    nominal: &[Vec<f64>],
-    attacked: &[(Vec<f64>, Option<usize>)],
-) -> Result<Tuning, DetectError> {
-    tune_with(mu0, sigma0, nominal, attacked, first_alarm_series)
-}
-
-/// Tune over the grid. `attacked` holds (q series, onset tick).
-///
-/// Choice: the fewest false alarms (nominal + pre-onset), then the most
-/// detections, then the shortest median delay; ties keep grid order (the
-/// paper's hazard and c = 1 first).
-///
-/// # Errors
-/// [`DetectError`] for invalid statistics.
-pub fn tune_bocpd_dq(
-    mu0: f64,
-    sigma0: f64,
-    nominal: &[Vec<f64>],
-    attacked: &[(Vec<f64>, Option<usize>)],
-) -> Result<Tuning, DetectError> {
-    tune_with(mu0, sigma0, nominal, attacked, first_alarm)
-}
-
-type AlarmFn = fn(&[f64], f64, f64, f64, f64) -> Result<Option<usize>, DetectError>;
-
-fn tune_with(
-    mu0: f64,
-    sigma0: f64,
-    nominal: &[Vec<f64>],
-    attacked: &[(Vec<f64>, Option<usize>)],
-    first_alarm: AlarmFn,
-) -> Result<Tuning, DetectError> {
-    let mut trials = Vec::new();
-    for &hazard in &HAZARDS {
-        for &c in &OBS_VAR_SCALES {
-            let mut nominal_false = 0;
-            for q in nominal {
-                if first_alarm(q, mu0, sigma0, c, hazard)?.is_some() {
-                    nominal_false += 1;
-                }
-            }
-            let (mut early, mut detected, mut delays) = (0, 0, Vec::new());
-            for (q, onset) in attacked {
-                match (first_alarm(q, mu0, sigma0, c, hazard)?, onset) {
-                    (Some(a), Some(o)) if a >= *o => {
-                        detected += 1;
-                        delays.push((a - o) as f64);
-                    }
-                    (Some(_), _) => early += 1,
-                    _ => {}
-                }
-            }
-            delays.sort_by(f64::total_cmp);
-            let median = if delays.is_empty() {
-                None
-            } else if delays.len() % 2 == 1 {
-                Some(delays[delays.len() / 2])
-            } else {
-                Some(0.5 * (delays[delays.len() / 2 - 1] + delays[delays.len() / 2]))
-            };
-            trials.push(Trial {
-                hazard,
-                obs_var_scale: c,
-                nominal_false_alarm_flights: nominal_false,
-                attacked_false_alarms: early,
-                detected,
-                median_delay_steps: median,
-            });
-        }
-    }
+/// The choice rule: the fewest false alarms (nominal + pre-onset), then the most
+/// detections, then the shortest median delay; ties keep the first (grid order).
+/// `None` for no trials.
+pub fn choose<'t>(trials: impl IntoIterator<Item = &'t Trial>) -> Option<usize> {
     let key = |t: &Trial| {
         (
             t.nominal_false_alarm_flights + t.attacked_false_alarms,
@@ -219,12 +205,72 @@ fn tune_with(
             t.median_delay_steps.unwrap_or(f64::INFINITY),
         )
     };
-    let mut chosen = 0;
-    for (i, t) in trials.iter().enumerate() {
+    let mut best: Option<(usize, (usize, usize, f64))> = None;
+    for (i, t) in trials.into_iter().enumerate() {
         let (a, b, c) = key(t);
-        let (a0, b0, c0) = key(&trials[chosen]);
-        if (a, b) < (a0, b0) || ((a, b) == (a0, b0) && c < c0) {
-            chosen = i;
+        let better = match best {
+            None => true,
+            Some((_, (a0, b0, c0))) => (a, b) < (a0, b0) || ((a, b) == (a0, b0) && c < c0),
+        };
+        if better {
+            best = Some((i, (a, b, c)));
+        }
+    }
+    best.map(|(i, _)| i)
+}
+
+/// The one grid search: every point of `grid` with the nominal μ0, σ0 of the
+/// signal, judged on the `nominal` series and the `attacked` (series, onset tick)
+/// of the calibration flights, chosen by [`choose`].
+///
+/// # Errors
+/// [`DetectError`] for invalid statistics.
+pub fn grid_search(
+    grid: &Grid<'_>,
+    mu0: f64,
+    sigma0: f64,
+    nominal: &[Vec<f64>],
+    attacked: &[(Vec<f64>, Option<usize>)],
+) -> Result<Tuning, DetectError> {
+    let mut trials = Vec::new();
+    for &hazard in grid.hazards {
+        for &obs_var_scale in grid.obs_var_scales {
+            for &prior_var_scale in grid.prior_var_scales {
+                let p = Point {
+                    mu0,
+                    sigma0,
+                    obs_var_scale,
+                    prior_var_scale,
+                    hazard,
+                    warmup: grid.warmup,
+                };
+                let mut nominal_false = 0;
+                for xs in nominal {
+                    if first_alarm(xs, grid.kind, &p)?.is_some() {
+                        nominal_false += 1;
+                    }
+                }
+                let (mut early, mut detected, mut delays) = (0, 0, Vec::new());
+                for (xs, onset) in attacked {
+                    match (first_alarm(xs, grid.kind, &p)?, onset) {
+                        (Some(a), Some(o)) if a >= *o => {
+                            detected += 1;
+                            delays.push((a - o) as f64);
+                        }
+                        (Some(_), _) => early += 1,
+                        _ => {}
+                    }
+                }
+                trials.push(Trial {
+                    hazard,
+                    obs_var_scale,
+                    prior_var_scale,
+                    nominal_false_alarm_flights: nominal_false,
+                    attacked_false_alarms: early,
+                    detected,
+                    median_delay_steps: median(&mut delays),
+                });
+            }
         }
     }
     Ok(Tuning {
@@ -232,9 +278,44 @@ fn tune_with(
         sigma0,
         nominal_flights: nominal.len(),
         attacked_flights: attacked.len(),
-        chosen,
+        chosen: choose(&trials).unwrap_or(0),
         trials,
     })
+}
+
+fn median(xs: &mut [f64]) -> Option<f64> {
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(xs[n / 2]),
+        _ => Some(0.5 * (xs[n / 2 - 1] + xs[n / 2])),
+    }
+}
+
+/// `ins`'s grid over the aided filter's R as well: one [`grid_search`] per R value
+/// (each on the statistic flown with that R), and the R whose chosen trial wins
+/// under [`choose`] (ties: the first R).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InsTuning {
+    /// Per R: (horizontal 1σ m, vertical 1σ m, its grid search).
+    pub per_r: Vec<(f64, f64, Tuning)>,
+    /// Index into `per_r` of the chosen R.
+    pub chosen_r: usize,
+}
+
+impl InsTuning {
+    /// Choose among per-R grid searches.
+    #[must_use]
+    pub fn new(per_r: Vec<(f64, f64, Tuning)>) -> Self {
+        let chosen_r = choose(per_r.iter().filter_map(|(_, _, t)| t.choice())).unwrap_or(0);
+        Self { per_r, chosen_r }
+    }
+
+    /// The chosen (R horizontal, R vertical, tuning).
+    pub fn choice(&self) -> Option<&(f64, f64, Tuning)> {
+        self.per_r.get(self.chosen_r)
+    }
 }
 
 #[cfg(test)]
@@ -270,7 +351,7 @@ mod tests {
             }
             attacked.push((q, Some(100)));
         }
-        let tuning = tune_bocpd_dq(0.3, 0.04, &nominal, &attacked).unwrap();
+        let tuning = grid_search(&DQ_GRID, 0.3, 0.04, &nominal, &attacked).unwrap();
         let c = tuning.choice().unwrap();
         assert_eq!(
             c.nominal_false_alarm_flights + c.attacked_false_alarms,

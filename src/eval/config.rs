@@ -42,4 +42,8 @@ pub struct EvalConfig {
     pub calibration_attacked: usize,
     /// The `bocpd_dq` tuning on calibration seeds.
     pub tuning: Option<calibrate::Tuning>,
+    /// The `ins` check's aided-filter GNSS 1σ (horizontal, vertical), m, from the
+    /// model's table (`None`: no `ins` in the run).
+    #[serde(default)]
+    pub ins_gnss_r_m: Option<[f64; 2]>,
 }

@@ -73,7 +73,8 @@ pub enum EpisodeError {
 
 /// Fly one episode of `scenario` under `attack` with seed `seed`: the
 /// model's agent flies (fly mode), `detectors` watch, `policy` responds to
-/// the primary detector (index `primary`).
+/// the primary detector (index `primary`); the `ins` check set to `ins` (the
+/// model's calibrated R: [`crate::monitor::ins_config`]).
 ///
 /// # Errors
 /// [`EpisodeError`] if the world or the monitor cannot be built.
@@ -87,9 +88,11 @@ pub fn run_episode(
     policy: Policy,
     attack: Option<AttackKind>,
     seed: u64,
+    ins: crate::monitor::ins::InsConfig,
 ) -> Result<EpisodeTrace, EpisodeError> {
     let mut cfg = TickConfig::from_scenario(scenario, model.meta.state_scale, Mode::Fly);
     cfg.primary = primary;
+    cfg.ins = ins;
     let n_det = detectors.len();
     let mut monitor = Monitor::new(cfg, agent, detectors, policy)?;
     let mut world = World::new(scenario, attack, seed)
@@ -236,6 +239,7 @@ mod measure {
                     Policy::alarm_only(),
                     attack,
                     seed,
+                    crate::monitor::ins::InsConfig::default(),
                 )
                 .unwrap();
                 let st = &tr.ins_statistic;
@@ -301,6 +305,7 @@ mod measure {
                         mu0: 1.0,
                         sigma0: 0.46,
                         obs_var_scale: 8.0,
+                        prior_var_scale: 1.0,
                         cfg: crate::eval::calibrate::ins_bocpd_config(1e-3),
                     }
                     .build()

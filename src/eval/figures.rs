@@ -156,6 +156,7 @@ pub fn fly_ins_track(
         crate::monitor::Policy::alarm_only(),
         Some(driftguard_sitl::gnss::AttackKind::ConstVelocity),
         seed,
+        ctx.ins,
     )
     .map_err(|source| crate::eval::EvalError::Episode {
         index: usize::MAX,

@@ -255,6 +255,7 @@ mod tests {
             calibration_flights: 0,
             calibration_attacked: 0,
             tuning: None,
+            ins_gnss_r_m: None,
         }
     }
 

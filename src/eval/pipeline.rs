@@ -13,7 +13,9 @@
 //!    [`LSTM_AE_FLIGHTS`] nominal calibration flights (unless one is loaded);
 //! 4. [`detector_specs`]: the compared detectors in the table's order, with
 //!    the statistics measured in 2 and the `bocpd_dq` tuning
-//!    ([`super::calibrate`]);
+//!    ([`super::calibrate`]); `ins` from the model's `detectors` table (tuned by
+//!    `driftguard calibrate`, [`calibrate_model`], over the aided filter's R too:
+//!    [`ins_params`]);
 //! 5. [`eval_config`]: the run's [`EvalConfig`].
 
 use driftguard_sitl::gnss::AttackKind;
@@ -22,12 +24,13 @@ use driftguard_sitl::scenario::Scenario;
 use super::calibrate::{self, Tuning};
 use super::episode::run_episode;
 use super::{EvalConfig, EvalError};
-use crate::agent::{BocpdParams, Calibration, DetectorCalibration, Model};
+use crate::agent::{BocpdParams, Calibration, DetectorCalibration, InsParams, Model};
 use crate::detect::lstm_ae::{LstmAe, LstmAeConfig, LstmAeError};
 use crate::detect::page_hinkley::PageHinkleyConfig;
 use crate::detect::{DetectError, ThresholdConfig};
 use crate::monitor::Policy;
 use crate::monitor::detectors::{self, DetectorSpec};
+use crate::monitor::ins::InsConfig;
 
 /// The nominal calibration flights (the first ones) whose q trains the LSTM
 /// autoencoder.
@@ -90,7 +93,7 @@ pub struct CalibrationData {
     pub innovation_m: Vec<f64>,
     /// The `ins` statistic per tick of each nominal flight (NaN while unavailable).
     pub nominal_ins: Vec<Vec<f64>>,
-    /// The `ins` statistic of each attacked flight, with its onset tick.
+    /// The `ins` statistic of each attacked flight (main attack), with its onset tick.
     pub attacked_ins: Vec<(Vec<f64>, Option<usize>)>,
     /// The finite Δq_t = q_t − q_{t−1} of every nominal flight.
     pub dq: Vec<f64>,
@@ -98,7 +101,8 @@ pub struct CalibrationData {
 
 /// Fly `nominal` nominal and `attacked` attacked (under `attack`)
 /// calibration flights, world seeds `calibration_base + j`, with the paper's
-/// BOCPD, Page-Hinkley and the threshold detector (alarms only).
+/// BOCPD, Page-Hinkley and the threshold detector (alarms only), the `ins` check
+/// set to `ins`.
 ///
 /// # Errors
 /// An unknown attack name, a detector that cannot be built, a failing
@@ -110,6 +114,7 @@ pub fn fly_calibration(
     attack: &str,
     nominal: usize,
     attacked: usize,
+    ins: InsConfig,
 ) -> Result<CalibrationData, EvalError> {
     let base_specs = vec![
         DetectorSpec::paper_bocpd(cal),
@@ -130,19 +135,7 @@ pub fn fly_calibration(
         nominal_ins: Vec::new(),
         attacked_ins: Vec::new(),
     };
-    let fly = |attack, seed| {
-        run_episode(
-            scenario,
-            model,
-            model.policy(),
-            detectors::build_all(&base_specs).map_err(EvalError::CalibrationDetector)?,
-            0,
-            Policy::alarm_only(),
-            attack,
-            seed,
-        )
-        .map_err(EvalError::CalibrationFlight)
-    };
+    let fly = |attack, seed| fly_one(scenario, model, &base_specs, attack, seed, ins);
     for j in 0..nominal {
         let tr = fly(None, calibration_base + j as u64)?;
         if j < LSTM_AE_FLIGHTS {
@@ -163,29 +156,191 @@ pub fn fly_calibration(
         data.attacked_ins.push((tr.ins_statistic, tr.onset_step));
         data.attacked_q.push((tr.q, tr.onset_step));
     }
-    // `ins` is also judged on slow drags: const-velocity at 1 m/s on the same
-    // calibration seeds (the test seeds are never flown here).
+    Ok(data)
+}
+
+fn fly_one(
+    scenario: &Scenario,
+    model: &Model,
+    specs: &[DetectorSpec],
+    attack: Option<AttackKind>,
+    seed: u64,
+    ins: InsConfig,
+) -> Result<super::episode::EpisodeTrace, EvalError> {
+    run_episode(
+        scenario,
+        model,
+        model.policy(),
+        detectors::build_all(specs).map_err(EvalError::CalibrationDetector)?,
+        0,
+        Policy::alarm_only(),
+        attack,
+        seed,
+        ins,
+    )
+    .map_err(EvalError::CalibrationFlight)
+}
+
+/// The speed of the slow drag `ins` is also calibrated on, m/s.
+pub const INS_SLOW_DRAG_M_S: f64 = 1.0;
+
+/// The `ins` statistic of calibration flights flown with the check set to `ins`:
+/// `nominal` nominal flights, and `attacked` flights of each of `attack` and a
+/// const-velocity drag at [`INS_SLOW_DRAG_M_S`] along the scenario's direction
+/// (the same calibration seeds; the test seeds are never flown here). Returns
+/// (nominal series, attacked (series, onset)).
+///
+/// # Errors
+/// As [`fly_calibration`].
+pub fn fly_ins_calibration(
+    scenario: &Scenario,
+    model: &Model,
+    attack: &str,
+    nominal: usize,
+    attacked: usize,
+    ins: InsConfig,
+) -> Result<InsSeries, EvalError> {
+    let main_attack: AttackKind = attack.parse().map_err(|e| EvalError::Invalid {
+        flag: "--attack",
+        reason: format!("{e}"),
+    })?;
+    // The statistic depends on no detector but on the latch (the aided filter takes
+    // fixes until it): the one primary is the any-of with no members, which never
+    // alarms, so the statistic is the unlatched one throughout.
+    let specs = [DetectorSpec::AnyOf];
+    let base = model.meta.seeds.calibration_base;
     let mut slow = scenario.clone();
     let v = slow.attack.velocity_enu_m_s;
     let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
     if n > 0.0 {
-        slow.attack.velocity_enu_m_s = [v[0] / n, v[1] / n, v[2] / n];
+        slow.attack.velocity_enu_m_s = v.map(|x| x / n * INS_SLOW_DRAG_M_S);
     }
-    for j in 0..attacked {
-        let tr = run_episode(
-            &slow,
-            model,
-            model.policy(),
-            detectors::build_all(&base_specs).map_err(EvalError::CalibrationDetector)?,
-            0,
-            Policy::alarm_only(),
-            Some(AttackKind::ConstVelocity),
-            calibration_base + j as u64,
-        )
-        .map_err(EvalError::CalibrationFlight)?;
-        data.attacked_ins.push((tr.ins_statistic, tr.onset_step));
+    let mut out = InsSeries::default();
+    for j in 0..nominal {
+        let tr = fly_one(scenario, model, &specs, None, base + j as u64, ins)?;
+        out.nominal.push(tr.ins_statistic);
     }
-    Ok(data)
+    for (s, a) in [(scenario, main_attack), (&slow, AttackKind::ConstVelocity)] {
+        for j in 0..attacked {
+            let tr = fly_one(s, model, &specs, Some(a), base + j as u64, ins)?;
+            out.attacked.push((tr.ins_statistic, tr.onset_step));
+        }
+    }
+    Ok(out)
+}
+
+/// The `ins` statistic of a set of calibration flights.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct InsSeries {
+    /// Per nominal flight.
+    pub nominal: Vec<Vec<f64>>,
+    /// Per attacked flight, with its onset tick.
+    pub attacked: Vec<(Vec<f64>, Option<usize>)>,
+}
+
+/// The check's settings with the aided filter's GNSS 1σ `r_h_m` horizontal,
+/// `r_v_m` vertical.
+#[must_use]
+pub fn ins_with_r(r_h_m: f64, r_v_m: f64) -> InsConfig {
+    InsConfig {
+        aiding_sigma_h_m: r_h_m,
+        aiding_sigma_v_m: r_v_m,
+        ..InsConfig::default()
+    }
+}
+
+/// μ0, σ0 of the finite values of nominal `ins` series.
+#[must_use]
+pub fn ins_stats(nominal: &[Vec<f64>]) -> (f64, f64) {
+    let all: Vec<f64> = nominal
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|x| x.is_finite())
+        .collect();
+    calibration_stats(&all)
+}
+
+/// `ins`'s parameters: for every R of [`calibrate::INS_R_HORIZONTAL_M`] (vertical
+/// [`calibrate::INS_R_VERTICAL_RATIO`] × it), the calibration flights of
+/// [`fly_ins_calibration`] flown with that R (one thread per R; the result does not
+/// depend on the threads), μ0, σ0 of its nominal statistic and [`calibrate::INS_GRID`]
+/// searched on them; the R whose choice wins ([`calibrate::InsTuning`]).
+///
+/// # Errors
+/// As [`fly_ins_calibration`]; [`EvalError::CalibrationDetector`] from the tuning.
+pub fn ins_params(
+    scenario: &Scenario,
+    model: &Model,
+    attack: &str,
+    nominal: usize,
+    attacked: usize,
+) -> Result<(InsParams, calibrate::InsTuning), EvalError> {
+    let rs: Vec<(f64, f64)> = calibrate::INS_R_HORIZONTAL_M
+        .iter()
+        .map(|&h| (h, h * calibrate::INS_R_VERTICAL_RATIO))
+        .collect();
+    let results: Vec<Result<(f64, f64, Tuning), EvalError>> = std::thread::scope(|sc| {
+        let handles: Vec<_> = rs
+            .iter()
+            .map(|&(h, v)| {
+                sc.spawn(move || {
+                    let series = fly_ins_calibration(
+                        scenario,
+                        model,
+                        attack,
+                        nominal,
+                        attacked,
+                        ins_with_r(h, v),
+                    )?;
+                    let (mu0, sigma0) = ins_stats(&series.nominal);
+                    let t = calibrate::grid_search(
+                        &calibrate::INS_GRID,
+                        mu0,
+                        sigma0,
+                        &series.nominal,
+                        &series.attacked,
+                    )
+                    .map_err(EvalError::CalibrationDetector)?;
+                    Ok((h, v, t))
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join().unwrap_or_else(|_| {
+                    Err(EvalError::Invalid {
+                        flag: "calibrate",
+                        reason: "an ins calibration thread panicked".to_owned(),
+                    })
+                })
+            })
+            .collect()
+    });
+    let per_r = results.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let tuning = calibrate::InsTuning::new(per_r);
+    let (h, v, t) = tuning.choice().cloned().ok_or_else(|| EvalError::Invalid {
+        flag: "calibrate",
+        reason: "empty ins grid".to_owned(),
+    })?;
+    let trial = t.choice().cloned().ok_or_else(|| EvalError::Invalid {
+        flag: "calibrate",
+        reason: "empty ins grid".to_owned(),
+    })?;
+    let cfg = calibrate::ins_bocpd_config(trial.hazard);
+    let params = InsParams {
+        mu0: t.mu0,
+        sigma0: t.sigma0,
+        obs_var_scale: trial.obs_var_scale,
+        prior_var_scale: trial.prior_var_scale,
+        hazard: cfg.hazard,
+        tau: cfg.tau,
+        warmup: cfg.warmup,
+        gnss_r_horizontal_m: h,
+        gnss_r_vertical_m: v,
+    };
+    Ok((params, tuning))
 }
 
 /// Train the LSTM autoencoder (default settings) on [`CalibrationData::lstm_q`];
@@ -211,14 +366,20 @@ fn calibration_stats(xs: &[f64]) -> (f64, f64) {
 
 /// `bocpd_dq`'s parameters from the calibration flights: μ0, σ0 of the nominal Δq,
 /// hazard and variance inflation tuned on the calibration seeds
-/// ([`calibrate::tune_bocpd_dq`]; the paper's hazard and no inflation if no setting
+/// ([`calibrate::grid_search`] on [`calibrate::DQ_GRID`]; the paper's hazard and no inflation if no setting
 /// qualifies), the paper's τ and warm-up; and the tuning itself.
 ///
 /// # Errors
 /// [`DetectError`] for statistics the tuning's detectors refuse.
 pub fn bocpd_dq_params(data: &CalibrationData) -> Result<(BocpdParams, Tuning), DetectError> {
     let (dqmu, dqsd) = calibration_stats(&data.dq);
-    let tuning = calibrate::tune_bocpd_dq(dqmu, dqsd, &data.nominal_q, &data.attacked_q)?;
+    let tuning = calibrate::grid_search(
+        &calibrate::DQ_GRID,
+        dqmu,
+        dqsd,
+        &data.nominal_q,
+        &data.attacked_q,
+    )?;
     let (hazard, obs_var_scale) = tuning
         .choice()
         .map_or((crate::monitor::PAPER_HAZARD, 1.0), |t| {
@@ -237,12 +398,14 @@ pub fn bocpd_dq_params(data: &CalibrationData) -> Result<(BocpdParams, Tuning), 
 }
 
 /// The model's `detectors` table from calibration flights of `attack` (the flights
-/// of [`fly_calibration`] with `model`'s calibration seeds), recording `command`.
+/// of [`fly_calibration`] with `model`'s calibration seeds) and `ins`'s parameters,
+/// recording `command`.
 ///
 /// # Errors
 /// As [`bocpd_dq_params`].
 pub fn detector_calibration(
     data: &CalibrationData,
+    ins: Option<InsParams>,
     model: &Model,
     attack: &str,
     command: String,
@@ -255,11 +418,13 @@ pub fn detector_calibration(
         attacked_flights: data.attacked_q.len(),
         attack: attack.to_owned(),
         bocpd_dq,
+        ins,
     })
 }
 
 /// `driftguard calibrate`: fly `nominal` + `attacked` calibration flights of `model`
-/// and return its `detectors` table, recording `command`.
+/// (and, per R of `ins`'s grid, `nominal` + 2 × `attacked`: [`ins_params`]) and
+/// return its `detectors` table, recording `command`, with `ins`'s grid.
 ///
 /// # Errors
 /// As [`fly_calibration`]; [`EvalError::CalibrationDetector`] from the tuning.
@@ -270,10 +435,31 @@ pub fn calibrate_model(
     nominal: usize,
     attacked: usize,
     command: String,
-) -> Result<DetectorCalibration, EvalError> {
+) -> Result<(DetectorCalibration, calibrate::InsTuning), EvalError> {
     let (cal, _) = model_inputs(model, None)?;
-    let data = fly_calibration(scenario, model, cal, attack, nominal, attacked)?;
-    detector_calibration(&data, model, attack, command).map_err(EvalError::CalibrationDetector)
+    let data = fly_calibration(
+        scenario,
+        model,
+        cal,
+        attack,
+        nominal,
+        attacked,
+        InsConfig::default(),
+    )?;
+    let (ins, tuning) = ins_params(scenario, model, attack, nominal, attacked)?;
+    let table = detector_calibration(&data, Some(ins), model, attack, command)
+        .map_err(EvalError::CalibrationDetector)?;
+    Ok((table, tuning))
+}
+
+/// Whether the `ins` entry of `table` has the μ0, σ0 this run measured on its own
+/// nominal calibration flights (flown with the table's R): `eval` warns when not.
+#[must_use]
+pub fn ins_table_agrees(data: &CalibrationData, table: &DetectorCalibration) -> bool {
+    let (mu0, sigma0) = ins_stats(&data.nominal_ins);
+    table
+        .ins
+        .is_some_and(|p| p.mu0.to_bits() == mu0.to_bits() && p.sigma0.to_bits() == sigma0.to_bits())
 }
 
 /// Whether `specs`' `bocpd_dq` is the one `table` describes (same numbers, to the
@@ -308,7 +494,9 @@ pub fn table_agrees(specs: &[DetectorSpec], table: &DetectorCalibration) -> bool
 /// σ0), `lstm_ae` (when given), `page_hinkley`, `threshold` (its gate σ the
 /// per-axis RMS of the nominal innovation), `bocpd_dq` (μ0, σ0 of the nominal
 /// Δq, tuned on the calibration flights), `bocpd_innovation` (μ0, σ0 of the
-/// nominal innovation) — and the `bocpd_dq` tuning.
+/// nominal innovation), then `ins` (from `table`'s `ins` entry, tuned by `driftguard
+/// calibrate`) and the any-of `bocpd_dq|ins` when the table has it — and the
+/// `bocpd_dq` tuning.
 ///
 /// # Errors
 /// [`DetectError`] for statistics the tuning's detectors refuse.
@@ -316,6 +504,7 @@ pub fn detector_specs(
     cal: Calibration,
     data: &CalibrationData,
     lstm: Option<LstmAe>,
+    table: Option<&DetectorCalibration>,
 ) -> Result<(Vec<DetectorSpec>, Tuning), DetectError> {
     let innov = &data.innovation_m;
     let (imu, isd) = calibration_stats(innov);
@@ -342,35 +531,11 @@ pub fn detector_specs(
         sigma0: isd,
         cfg: paper_cfg,
     });
-    specs.push(bocpd_ins_spec(data)?);
-    specs.push(DetectorSpec::AnyOf);
+    if let Some(ins) = table.and_then(|t| t.ins.as_ref()) {
+        specs.push(DetectorSpec::bocpd_ins(ins));
+        specs.push(DetectorSpec::AnyOf);
+    }
     Ok((specs, tuning))
-}
-
-/// `ins` (beyond the paper): μ0, σ0 of the nominal statistic of the calibration
-/// flights, hazard and inflation tuned on them ([`super::calibrate::tune_bocpd_ins`]).
-///
-/// # Errors
-/// [`DetectError`] for statistics the tuning's detectors refuse.
-pub fn bocpd_ins_spec(data: &CalibrationData) -> Result<DetectorSpec, DetectError> {
-    let all: Vec<f64> = data
-        .nominal_ins
-        .iter()
-        .flatten()
-        .copied()
-        .filter(|x| x.is_finite())
-        .collect();
-    let (mu0, sigma0) = calibration_stats(&all);
-    let t = super::calibrate::tune_bocpd_ins(mu0, sigma0, &data.nominal_ins, &data.attacked_ins)?;
-    let (hazard, c) = t.choice().map_or((crate::monitor::PAPER_HAZARD, 1.0), |c| {
-        (c.hazard, c.obs_var_scale)
-    });
-    Ok(DetectorSpec::BocpdIns {
-        mu0,
-        sigma0,
-        obs_var_scale: c,
-        cfg: calibrate::ins_bocpd_config(hazard),
-    })
 }
 
 /// The configuration of a run with first test seed `seed` over `specs`.
@@ -410,6 +575,13 @@ pub fn eval_config(
         calibration_flights: opts.calibration_flights,
         calibration_attacked: opts.calibration_attacked,
         tuning: Some(tuning),
+        ins_gnss_r_m: specs
+            .iter()
+            .any(|s| s.label() == "ins")
+            .then_some(())
+            .and(model.meta.detectors.as_ref())
+            .and_then(|t| t.ins)
+            .map(|p| [p.gnss_r_horizontal_m, p.gnss_r_vertical_m]),
     };
     if !specs.iter().any(|s| s.label() == cfg.primary) {
         return Err(EvalError::UnknownPrimary {

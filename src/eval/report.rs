@@ -310,6 +310,11 @@ pub fn markdown(m: &Metrics, dt_s: f64) -> String {
     for (l, d) in &cfg.detectors {
         s.push_str(&format!("- `{l}`: {d}\n"));
     }
+    if let Some([h, v]) = cfg.ins_gnss_r_m {
+        s.push_str(&format!(
+            "- `ins`'s aided filter: GNSS R = {h} m horizontal, {v} m vertical (1σ; chosen with the BOCPD settings by `driftguard calibrate` on calibration seeds: the model's detectors table).\n"
+        ));
+    }
     if let Some(t) = &cfg.tuning {
         s.push_str(&format!(
             "\n### `bocpd_dq` tuning on calibration seeds ({} nominal, {} attacked flights; Δq: μ0 = {:.5}, σ0 = {:.5})\n\n| hazard | obs_var / var0 | nominal flights alarmed | attacked alarmed before onset | detected | median delay (ticks) | chosen |\n| --- | --- | --- | --- | --- | --- | --- |\n",

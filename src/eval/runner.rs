@@ -25,6 +25,8 @@ pub struct EvalContext {
     pub model: Model,
     /// Detector specifications (the table's order).
     pub specs: Vec<DetectorSpec>,
+    /// The `ins` check's settings (the model's calibrated R).
+    pub ins: crate::monitor::ins::InsConfig,
 }
 
 fn run_job(ctx: &EvalContext, primary: usize, job: &Job) -> Result<EpisodeRecord, EvalError> {
@@ -54,6 +56,7 @@ fn run_job(ctx: &EvalContext, primary: usize, job: &Job) -> Result<EpisodeRecord
             policy,
             attack,
             job.seed,
+            ctx.ins,
         )
         .map_err(|source| EvalError::Episode {
             index: job.index,

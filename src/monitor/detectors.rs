@@ -18,9 +18,13 @@
 //! model's files (the `detectors` table of `model.json`, written by `driftguard
 //! calibrate` with the seeds it used), never from code constants: a model without
 //! that table cannot build `bocpd_dq`, and a monitor whose primary is `bocpd_dq`
-//! then refuses to start ([`FactoryError::Uncalibrated`]).
+//! then refuses to start ([`FactoryError::Uncalibrated`]). `ins` and the latched
+//! any-of `bocpd_dq|ins` join the set when the table has its `ins` entry (μ0, σ0,
+//! the BOCPD settings and the aided filter's GNSS R, all from calibration seeds;
+//! [`ins_config`] gives the check's R); the default primary is then the any-of,
+//! else `bocpd_dq` ([`primary_index`]).
 
-use crate::agent::{BocpdParams, Calibration, DetectorCalibration};
+use crate::agent::{BocpdParams, Calibration, DetectorCalibration, InsParams};
 use crate::detect::bocpd::BocpdConfig;
 use crate::detect::lstm_ae::LstmAe;
 use crate::detect::page_hinkley::PageHinkleyConfig;
@@ -128,10 +132,15 @@ pub fn paper_config() -> BocpdConfig {
     }
 }
 
-/// The label of the detector that drives the response by default: the paper's
-/// `bocpd` on q never alarms with the shipped model (q's level is not stationary),
-/// `bocpd_dq` does (README, "Results").
-pub const DEFAULT_PRIMARY: &str = "bocpd_dq";
+/// The label of the detector that drives the response by default: the latched
+/// any-of of `bocpd_dq` and `ins` (the paper's `bocpd` on q never alarms with the
+/// shipped model, q's level is not stationary; `bocpd_dq` misses slow drags that
+/// `ins` catches: README, "Results").
+pub const DEFAULT_PRIMARY: &str = ANY_OF_LABEL;
+
+/// The default primary when the model's table has no `ins` entry (the any-of
+/// cannot be built): `bocpd_dq`.
+pub const FALLBACK_PRIMARY: &str = "bocpd_dq";
 
 /// The members of the latched any-of (issue 13): `bocpd_dq` on Δq and `ins` on the
 /// inertial statistic.
@@ -209,6 +218,8 @@ pub enum DetectorSpec {
         sigma0: f64,
         /// c in obs_var = c·σ0² (tuned on calibration seeds).
         obs_var_scale: f64,
+        /// k in var0 = k·σ0² (tuned on calibration seeds).
+        prior_var_scale: f64,
         /// BOCPD settings.
         cfg: BocpdConfig,
     },
@@ -241,6 +252,23 @@ impl DetectorSpec {
             mu0: p.mu0,
             sigma0: p.sigma0,
             obs_var_scale: p.obs_var_scale,
+            cfg: BocpdConfig {
+                hazard: p.hazard,
+                tau: p.tau,
+                warmup: p.warmup,
+                ..BocpdConfig::default()
+            },
+        }
+    }
+
+    /// `ins` from a calibrated parameter set.
+    #[must_use]
+    pub fn bocpd_ins(p: &InsParams) -> Self {
+        Self::BocpdIns {
+            mu0: p.mu0,
+            sigma0: p.sigma0,
+            obs_var_scale: p.obs_var_scale,
+            prior_var_scale: p.prior_var_scale,
             cfg: BocpdConfig {
                 hazard: p.hazard,
                 tau: p.tau,
@@ -318,9 +346,10 @@ impl DetectorSpec {
                 mu0,
                 sigma0,
                 obs_var_scale,
+                prior_var_scale,
                 cfg,
             } => format!(
-                "BEYOND THE PAPER: BOCPD on the ins statistic (RMS normalised residual of the GNSS fix against an unaided inertial shadow restarted every 10 s, and of the GNSS height against the baro), mu0 = {mu0:.4}, var0 = {sigma0:.4}^2, obs_var = {obs_var_scale} x var0 (nominal calibration flights; hazard and the inflation tuned on calibration seeds), hazard {}, alarm MAP run length <= {} after {} ticks; skipped while the check is unavailable",
+                "BEYOND THE PAPER: BOCPD on the ins statistic (RMS normalised residual of the GNSS fix against an unaided inertial shadow, and of the GNSS height against the baro), mu0 = {mu0:.4}, var0 = {prior_var_scale} x {sigma0:.4}^2, obs_var = {obs_var_scale} x {sigma0:.4}^2 (nominal calibration flights; the aided filter's GNSS R, hazard, inflation and prior width tuned on calibration seeds: the model's detectors table), hazard {}, alarm MAP run length <= {} after {} ticks; skipped while the check is unavailable",
                 cfg.hazard, cfg.tau, cfg.warmup
             ),
             DetectorSpec::BocpdInnovation { mu0, sigma0, cfg } => format!(
@@ -336,12 +365,15 @@ impl DetectorSpec {
     /// [`DetectError`] for invalid parameters.
     pub fn build(&self) -> Result<DetectorSlot, DetectError> {
         let label = self.label();
-        let gaussian = |mu0: f64, sigma0: f64, obs_var_scale: f64, cfg: BocpdConfig| {
+        let gaussian_k = |mu0: f64, sigma0: f64, k: f64, obs_var_scale: f64, cfg: BocpdConfig| {
             let var = sigma0 * sigma0;
             Bocpd::new(
-                GaussianKnownVariance::new(mu0, var, obs_var_scale * var)?,
+                GaussianKnownVariance::new(mu0, k * var, obs_var_scale * var)?,
                 cfg,
             )
+        };
+        let gaussian = |mu0: f64, sigma0: f64, obs_var_scale: f64, cfg: BocpdConfig| {
+            gaussian_k(mu0, sigma0, 1.0, obs_var_scale, cfg)
         };
         Ok(match self {
             DetectorSpec::PaperBocpd { cal, cfg } => DetectorSlot::new(
@@ -377,11 +409,18 @@ impl DetectorSpec {
                 mu0,
                 sigma0,
                 obs_var_scale,
+                prior_var_scale,
                 cfg,
             } => DetectorSlot::new(
                 label,
                 Signal::Ins,
-                Box::new(gaussian(*mu0, *sigma0, *obs_var_scale, *cfg)?),
+                Box::new(gaussian_k(
+                    *mu0,
+                    *sigma0,
+                    *prior_var_scale,
+                    *obs_var_scale,
+                    *cfg,
+                )?),
             ),
             DetectorSpec::BocpdInnovation { mu0, sigma0, cfg } => DetectorSlot::new(
                 label,
@@ -422,12 +461,13 @@ pub enum FactoryError {
 }
 
 /// The labels that need the model's `detectors` table.
-pub const CALIBRATED_LABELS: [&str; 1] = ["bocpd_dq"];
+pub const CALIBRATED_LABELS: [&str; 3] = ["bocpd_dq", "ins", ANY_OF_LABEL];
 
 /// The monitor's detector set for a model: `bocpd` (the paper's, on q, with
 /// `overrides`' hazard, τ and warm-up), `page_hinkley` (River defaults, on q),
 /// `threshold` (χ² + 5σ innovation gate with σ = 1 m), then `bocpd_dq` (on Δq,
-/// from the model's `detectors` table, when it has one).
+/// from the model's `detectors` table, when it has one), then `ins` and the latched
+/// any-of `bocpd_dq|ins` (when the table has its `ins` entry).
 #[must_use]
 pub fn monitor_specs(
     cal: Calibration,
@@ -451,12 +491,42 @@ pub fn monitor_specs(
     ];
     if let Some(t) = table {
         v.push(DetectorSpec::bocpd_dq(&t.bocpd_dq));
+        if let Some(ins) = &t.ins {
+            v.push(DetectorSpec::bocpd_ins(ins));
+            v.push(DetectorSpec::AnyOf);
+        }
     }
     v
 }
 
-/// The index of the primary (`overrides.primary`, else [`DEFAULT_PRIMARY`]) in
-/// `specs`.
+/// The `ins` check's settings for a model: the defaults with the aided filter's
+/// GNSS R from the table's `ins` entry (the defaults when it has none).
+#[must_use]
+pub fn ins_config(table: Option<&DetectorCalibration>) -> super::ins::InsConfig {
+    let mut c = super::ins::InsConfig::default();
+    if let Some(p) = table.and_then(|t| t.ins.as_ref()) {
+        c.aiding_sigma_h_m = p.gnss_r_horizontal_m;
+        c.aiding_sigma_v_m = p.gnss_r_vertical_m;
+    }
+    c
+}
+
+/// Why the default primary is not [`DEFAULT_PRIMARY`] for this set, in one line
+/// (`None` when it is, or when a primary was chosen explicitly).
+#[must_use]
+pub fn primary_note(specs: &[DetectorSpec], overrides: &DetectorOverrides) -> Option<String> {
+    (overrides.primary.is_none()
+        && !specs.iter().any(|s| s.label() == DEFAULT_PRIMARY)
+        && specs.iter().any(|s| s.label() == FALLBACK_PRIMARY))
+    .then(|| {
+        format!(
+            "the model's detectors table has no `ins` entry: running without ins, primary {FALLBACK_PRIMARY} (run `driftguard calibrate --model DIR` to add it)"
+        )
+    })
+}
+
+/// The index of the primary (`overrides.primary`, else [`DEFAULT_PRIMARY`], else —
+/// the set has no `ins` — [`FALLBACK_PRIMARY`], see [`primary_note`]) in `specs`.
 ///
 /// # Errors
 /// [`FactoryError::Uncalibrated`] when the primary is a calibrated detector the set
@@ -466,7 +536,11 @@ pub fn primary_index(
     specs: &[DetectorSpec],
     overrides: &DetectorOverrides,
 ) -> Result<usize, FactoryError> {
-    let primary = overrides.primary.as_deref().unwrap_or(DEFAULT_PRIMARY);
+    let primary = match overrides.primary.as_deref() {
+        Some(p) => p,
+        None if specs.iter().any(|s| s.label() == DEFAULT_PRIMARY) => DEFAULT_PRIMARY,
+        None => FALLBACK_PRIMARY,
+    };
     if let Some(i) = specs.iter().position(|s| s.label() == primary) {
         return Ok(i);
     }
@@ -527,7 +601,71 @@ mod tests {
                 tau: PAPER_TAU,
                 warmup: PAPER_WARMUP,
             },
+            ins: None,
         }
+    }
+
+    fn ins_params() -> InsParams {
+        InsParams {
+            mu0: 1.0,
+            sigma0: 0.4,
+            obs_var_scale: 2.0,
+            prior_var_scale: 16.0,
+            hazard: 1e-3,
+            tau: PAPER_TAU,
+            warmup: 20,
+            gnss_r_horizontal_m: 2.0,
+            gnss_r_vertical_m: 8.0,
+        }
+    }
+
+    #[test]
+    fn with_the_ins_entry_the_set_has_ins_and_the_any_of_as_primary() {
+        let mut t = table();
+        t.ins = Some(ins_params());
+        let specs = monitor_specs(cal(), Some(&t), &DetectorOverrides::default());
+        let labels: Vec<&str> = specs.iter().map(DetectorSpec::label).collect();
+        assert_eq!(
+            labels,
+            [
+                "bocpd",
+                "page_hinkley",
+                "threshold",
+                "bocpd_dq",
+                "ins",
+                ANY_OF_LABEL
+            ]
+        );
+        assert_eq!(primary_index(&specs, &DetectorOverrides::default()), Ok(5));
+        assert_eq!(primary_note(&specs, &DetectorOverrides::default()), None);
+        assert!(matches!(
+            &specs[4],
+            DetectorSpec::BocpdIns { prior_var_scale, cfg, .. } if *prior_var_scale == 16.0 && cfg.warmup == 20
+        ));
+        let c = ins_config(Some(&t));
+        assert_eq!((c.aiding_sigma_h_m, c.aiding_sigma_v_m), (2.0, 8.0));
+        assert_eq!(
+            ins_config(Some(&table())),
+            super::super::ins::InsConfig::default()
+        );
+    }
+
+    #[test]
+    fn a_table_without_ins_falls_back_to_bocpd_dq_and_says_so() {
+        let t = table();
+        let specs = monitor_specs(cal(), Some(&t), &DetectorOverrides::default());
+        assert_eq!(primary_index(&specs, &DetectorOverrides::default()), Ok(3));
+        assert!(primary_note(&specs, &DetectorOverrides::default()).is_some());
+        let any_of = DetectorOverrides {
+            primary: Some(ANY_OF_LABEL.to_owned()),
+            ..DetectorOverrides::default()
+        };
+        assert_eq!(
+            primary_index(&specs, &any_of),
+            Err(FactoryError::Uncalibrated {
+                detector: ANY_OF_LABEL.to_owned()
+            })
+        );
     }
 
     #[test]

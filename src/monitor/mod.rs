@@ -27,9 +27,9 @@ pub mod watchdog;
 
 pub use decision::{Decision, DetectorReport, TickStatus};
 pub use detectors::{
-    DEFAULT_PRIMARY, DetectorOverrides, DetectorSlot, DetectorSpec, FactoryError, PAPER_HAZARD,
-    PAPER_TAU, PAPER_WARMUP, Signal, build_all, detector_index, monitor_specs, paper_config,
-    primary_index, standard_detectors,
+    DEFAULT_PRIMARY, DetectorOverrides, DetectorSlot, DetectorSpec, FALLBACK_PRIMARY, FactoryError,
+    PAPER_HAZARD, PAPER_TAU, PAPER_WARMUP, Signal, build_all, detector_index, ins_config,
+    monitor_specs, paper_config, primary_index, primary_note, standard_detectors,
 };
 pub use inputs::{
     EstimatorInput, FixInput, InputConverter, NavSource, ObstacleInput, ReceiverDiagnostics,

@@ -142,6 +142,10 @@ pub struct TickConfig {
     /// Δq and no innovation (both detectors skip it and re-warm from the next one),
     /// µs.
     pub gap_us: u64,
+    /// The `ins` check's settings (its aided filter's GNSS R from the model's table).
+    pub ins: super::ins::InsConfig,
+    /// The `ins` check's navigation filter settings.
+    pub nav: crate::nav::NavConfig,
 }
 
 /// Default [`TickConfig::gap_us`]: five nominal 5 Hz periods.
@@ -163,6 +167,8 @@ impl TickConfig {
             primary: 0,
             nominal_dt_us: (scenario.dt_s * 1e6).round().max(1.0) as u64,
             gap_us: DEFAULT_GAP_US,
+            ins: super::ins::InsConfig::default(),
+            nav: crate::nav::NavConfig::default(),
         }
     }
 
@@ -263,14 +269,12 @@ impl Monitor {
             ticks: 0,
             decision,
             samples: super::ins::SampleBuffer::default(),
-            ins: super::ins::InsCheck::new(
-                super::ins::InsConfig::default(),
-                crate::nav::NavConfig::default(),
-            )
-            .map_err(|_| TickError::InvalidConfig {
-                name: "nav",
-                value: f64::NAN,
-                requirement: "a valid navigation config",
+            ins: super::ins::InsCheck::new(cfg.ins, cfg.nav).map_err(|_| {
+                TickError::InvalidConfig {
+                    name: "nav",
+                    value: f64::NAN,
+                    requirement: "a valid navigation config",
+                }
             })?,
         })
     }
