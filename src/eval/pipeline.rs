@@ -116,7 +116,11 @@ pub fn fly_calibration(
     attacked: usize,
     ins: InsConfig,
 ) -> Result<CalibrationData, EvalError> {
+    // The primary (first) is the any-of with no members, which never alarms: no
+    // latch stops the `ins` check's aided filter taking fixes (q, Δq and the
+    // innovation do not depend on the latch with no response).
     let base_specs = vec![
+        DetectorSpec::AnyOf,
         DetectorSpec::paper_bocpd(cal),
         DetectorSpec::PageHinkley(PageHinkleyConfig::default()),
         DetectorSpec::Threshold(ThresholdConfig::default()),
@@ -453,13 +457,15 @@ pub fn calibrate_model(
 }
 
 /// Whether the `ins` entry of `table` has the μ0, σ0 this run measured on its own
-/// nominal calibration flights (flown with the table's R): `eval` warns when not.
+/// nominal calibration flights (flown with the table's R), to a relative 1e-12
+/// (model.json's decimal floats may parse back an ulp away): `eval` warns when not.
 #[must_use]
 pub fn ins_table_agrees(data: &CalibrationData, table: &DetectorCalibration) -> bool {
     let (mu0, sigma0) = ins_stats(&data.nominal_ins);
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs());
     table
         .ins
-        .is_some_and(|p| p.mu0.to_bits() == mu0.to_bits() && p.sigma0.to_bits() == sigma0.to_bits())
+        .is_some_and(|p| close(p.mu0, mu0) && close(p.sigma0, sigma0))
 }
 
 /// Whether `specs`' `bocpd_dq` is the one `table` describes (same numbers, to the
