@@ -46,7 +46,8 @@
 //! - [`records`]: `episodes.jsonl` and the merge of shards;
 //! - [`stats`], [`mod@metrics`]: `metrics.json`;
 //! - [`report`], [`figures`]: `metrics.md`, the summary table and the figures;
-//! - [`calibrate`]: the `bocpd_dq` tuning on calibration seeds;
+//! - [`calibrate`]: the one grid search on calibration seeds (`bocpd_dq`, and `ins` with
+//!   its aided filter's GNSS R for `driftguard calibrate`);
 //! - the compared detectors are [`crate::monitor::DetectorSpec`]s, built by the
 //!   monitor's one factory;
 //! - [`episode`]: one in-process episode;

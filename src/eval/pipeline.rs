@@ -243,14 +243,10 @@ pub struct InsSeries {
 }
 
 /// The check's settings with the aided filter's GNSS 1σ `r_h_m` horizontal,
-/// `r_v_m` vertical.
+/// `r_v_m` vertical, as the monitor runs it ([`detectors::ins_with_r`]).
 #[must_use]
 pub fn ins_with_r(r_h_m: f64, r_v_m: f64) -> InsConfig {
-    InsConfig {
-        aiding_sigma_h_m: r_h_m,
-        aiding_sigma_v_m: r_v_m,
-        ..InsConfig::default()
-    }
+    detectors::ins_with_r(r_h_m, r_v_m)
 }
 
 /// μ0, σ0 of the finite values of nominal `ins` series.

@@ -499,16 +499,37 @@ pub fn monitor_specs(
     v
 }
 
+/// The IMU rate `ins` is calibrated at, Hz (the eval's feed, 50 Hz as the daemon
+/// requests it, lossless).
+pub const INS_CALIBRATED_IMU_RATE_HZ: u32 = 50;
+
 /// The `ins` check's settings for a model: the defaults with the aided filter's
-/// GNSS R from the table's `ins` entry (the defaults when it has none).
+/// GNSS R from the table's `ins` entry (the defaults when it has none), and — when
+/// the table has it — the check available only at ≥ 80 % of the IMU rate the
+/// statistic's μ0, σ0 were measured at ([`INS_CALIBRATED_IMU_RATE_HZ`]): a stream
+/// losing more samples integrates over gaps the calibration never saw (30 % link
+/// loss each way gave a false alarm on a nominal flight, `tests/link_quality.rs`).
 #[must_use]
 pub fn ins_config(table: Option<&DetectorCalibration>) -> super::ins::InsConfig {
-    let mut c = super::ins::InsConfig::default();
-    if let Some(p) = table.and_then(|t| t.ins.as_ref()) {
-        c.aiding_sigma_h_m = p.gnss_r_horizontal_m;
-        c.aiding_sigma_v_m = p.gnss_r_vertical_m;
+    table
+        .and_then(|t| t.ins.as_ref())
+        .map_or_else(super::ins::InsConfig::default, |p| {
+            ins_with_r(p.gnss_r_horizontal_m, p.gnss_r_vertical_m)
+        })
+}
+
+/// The check as `driftguard calibrate` flies it and the monitor runs it: the
+/// aided filter's GNSS 1σ `r_h_m` horizontal, `r_v_m` vertical, available at ≥ 80 %
+/// of [`INS_CALIBRATED_IMU_RATE_HZ`], the rest the defaults.
+#[must_use]
+pub fn ins_with_r(r_h_m: f64, r_v_m: f64) -> super::ins::InsConfig {
+    let d = super::ins::InsConfig::default();
+    super::ins::InsConfig {
+        aiding_sigma_h_m: r_h_m,
+        aiding_sigma_v_m: r_v_m,
+        min_rate_hz: d.min_rate_hz.max(INS_CALIBRATED_IMU_RATE_HZ * 4 / 5),
+        ..d
     }
-    c
 }
 
 /// Why the default primary is not [`DEFAULT_PRIMARY`] for this set, in one line
@@ -644,6 +665,7 @@ mod tests {
         ));
         let c = ins_config(Some(&t));
         assert_eq!((c.aiding_sigma_h_m, c.aiding_sigma_v_m), (2.0, 8.0));
+        assert_eq!(c.min_rate_hz, 40);
         assert_eq!(
             ins_config(Some(&table())),
             super::super::ins::InsConfig::default()
