@@ -15,7 +15,7 @@
 //! ```toml
 //! connect = "udpin:0.0.0.0:14550"   # udpin:/udpout:/tcpin:/tcpout:/serial:DEVICE:BAUD (MAVProxy's udp:, tcp:, DEVICE,BAUD too)
 //! mode = "watch"                    # fly | watch
-//! response = "ekf-source,mode:rtl"  # alarm | ekf-source | mode:NAME, comma = escalation
+//! response = "extnav,ekf-source,mode:land"  # alarm | extnav | ekf-source | mode:NAME, comma = escalation
 //! model_dir = "/opt/driftguard/model"  # absent: the shipped model
 //! record = "/var/log/driftguard/flight.tlog"
 //! signing_key = "/etc/driftguard/signing.key"
@@ -69,9 +69,13 @@ pub use crate::monitor::{DetectorOverrides, Mode, Policy};
 /// Default connection: listen for the autopilot on UDP 14550 (MAVProxy's
 /// `--out udp:COMPANION:14550`, ArduPilot's companion port convention).
 pub const DEFAULT_CONNECT: &str = "udpin:0.0.0.0:14550";
-/// Default response policy: the paper's fallback, switch to the non-GNSS EKF source set
-/// (escalation chains such as `ekf-source,mode:rtl` are opt-in).
-pub const DEFAULT_RESPONSE: &str = "ekf-source";
+/// Default response policy (issue 14): `extnav` first — the companion's filter
+/// rolls back to the change point and its unaided estimate is streamed to the
+/// autopilot's ExternalNav source set — skipped to the paper's fallback
+/// (`ekf-source`: the autopilot's own non-GNSS source set) when the filter is not
+/// available at the alarm, and `mode:land` when both fail or when the companion's
+/// uncertainty passes its bound. `docs/fallback.md`.
+pub const DEFAULT_RESPONSE: &str = "extnav,ekf-source,mode:land";
 /// Default heartbeat timeout (s): three missed 1 Hz heartbeats, as a GCS declares link loss.
 pub const DEFAULT_HEARTBEAT_TIMEOUT_S: f64 = 3.0;
 /// Default bound on one receive (ms).

@@ -42,8 +42,8 @@ pub struct MonitorArgs {
     /// fly (the agent flies in GUIDED) or watch (the autopilot flies) [config `mode`, default watch].
     #[arg(long, value_name = "fly|watch")]
     pub mode: Option<String>,
-    /// Response policy: alarm | ekf-source | mode:NAME, comma-separated = escalation
-    /// [config `response`, default ekf-source].
+    /// Response policy: alarm | extnav | ekf-source | mode:NAME, comma-separated =
+    /// escalation [config `response`, default extnav,ekf-source,mode:land].
     #[arg(long, value_name = "POLICY")]
     pub response: Option<String>,
     /// Model directory (model.json + safetensors) [config `model_dir`, default: the shipped model].

@@ -8,7 +8,7 @@
 //! one sentence per episode in words and a legend.
 //!
 //! Defaults: the shipped model, the embedded scenario (`fixtures/scenarios/paper.toml`),
-//! the drift attack, the `ekf-source` response, fly mode, and the lockstep clock (the
+//! the drift attack, the default response (`extnav,ekf-source,mode:land`), fly mode, and the lockstep clock (the
 //! SITL advances one tick per companion tick message, NAMED_VALUE_FLOAT `tick`), so a
 //! rehearsal is deterministic for a seed and runs as fast as the two endpoints can
 //! exchange messages. `--realtime` runs the SITL on its wall clock instead.
@@ -59,8 +59,9 @@ pub struct RehearseArgs {
     /// altitude, time-push, partial, replay, ramp).
     #[arg(long, default_value = "drift")]
     pub attack: String,
-    /// Response policy: alarm | ekf-source | mode:NAME, comma-separated = escalation.
-    #[arg(long, default_value = "ekf-source")]
+    /// Response policy: alarm | extnav | ekf-source | mode:NAME, comma-separated =
+    /// escalation.
+    #[arg(long, default_value = crate::config::DEFAULT_RESPONSE)]
     pub response: String,
     /// Run the SITL on its wall clock (real time) instead of lockstep.
     #[arg(long)]
@@ -114,7 +115,7 @@ impl Default for RehearseArgs {
             episodes: 1,
             seed: 1,
             attack: "drift".to_owned(),
-            response: "ekf-source".to_owned(),
+            response: crate::config::DEFAULT_RESPONSE.to_owned(),
             realtime: false,
             lockstep_timeout_ms: 1000,
             model: None,

@@ -308,7 +308,8 @@ impl TickBrain {
                 crate::monitor::ResponseAction::StatusText { severity, text } => {
                     out.texts.push((*severity, text.clone()));
                 }
-                crate::monitor::ResponseAction::NavigateOnEstimator => {}
+                crate::monitor::ResponseAction::NavigateOnEstimator
+                | crate::monitor::ResponseAction::NavigateOnCompanion => {}
             }
         }
     }

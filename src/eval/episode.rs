@@ -7,13 +7,17 @@
 //! the setpoint, executes a `SET_EKF_SOURCE_SET 2` response as
 //! `World::set_source(Source::Inertial)` and feeds back ACCEPTED, treats a
 //! mode change as ACCEPTED (the world has no autopilot modes: with no
-//! setpoints the vehicle holds its velocity at zero), and records per tick
+//! setpoints the vehicle holds its velocity at zero), streams the decision's
+//! companion estimate ([`crate::monitor::Decision::extnav`], the daemon's ODOMETRY)
+//! to the world's ExternalNav input each tick, and records per tick
 //! what the metrics need: the attack flag, q, each detector's first alarm,
 //! and the true position.
 
 use driftguard_sitl::gnss::AttackKind;
 use driftguard_sitl::scenario::Scenario;
-use driftguard_sitl::world::{Command as WorldCommand, Source, World, WorldError};
+use driftguard_sitl::world::{
+    Aiding, Command as WorldCommand, ExternalNav, Source, World, WorldError,
+};
 use nalgebra::Vector3;
 
 use crate::agent::{Model, Policy as AgentPolicy};
@@ -53,6 +57,24 @@ pub struct EpisodeTrace {
     pub ins_statistic: Vec<f64>,
     /// The aided filter's position per tick, ENU metres (NaN before it starts).
     pub ins_estimate_enu_m: Vec<[f64; 3]>,
+    /// The position the tick navigated on (GNSS fix, the autopilot's estimator or
+    /// the companion's estimate), ENU metres (NaN on a skipped tick).
+    pub nav_enu_m: Vec<[f64; 3]>,
+    /// The companion filter's horizontal 1σ per tick, m (NaN before it starts).
+    pub ins_sigma_h_m: Vec<f64>,
+    /// The monitor's latching tick.
+    pub latch_step: Option<usize>,
+    /// First tick the autopilot's estimator navigated on the companion's estimate
+    /// (world aiding = ExternalNav).
+    pub extnav_aiding_step: Option<usize>,
+    /// The `extnav` rollback, if it ran.
+    pub rollback: Option<crate::monitor::RollbackRecord>,
+    /// Tick of the rollback.
+    pub rollback_step: Option<usize>,
+    /// Tick of the escalation on the companion's uncertainty.
+    pub escalation_step: Option<usize>,
+    /// GNSS updates the companion filter applied after the rollback (0 expected).
+    pub gnss_applied_after_rollback: u64,
 }
 
 /// Errors flying an evaluation episode.
@@ -109,7 +131,16 @@ pub fn run_episode(
         innovation_m: Vec::with_capacity(cap),
         ins_statistic: Vec::with_capacity(cap),
         ins_estimate_enu_m: Vec::with_capacity(cap),
+        nav_enu_m: Vec::with_capacity(cap),
+        ins_sigma_h_m: Vec::with_capacity(cap),
+        latch_step: None,
+        extnav_aiding_step: None,
+        rollback: None,
+        rollback_step: None,
+        escalation_step: None,
+        gnss_applied_after_rollback: 0,
     };
+    let mut applied_at_rollback = 0;
     let mut pending: Vec<Command> = Vec::new();
     loop {
         if let Some(o) = world.outcome() {
@@ -121,6 +152,10 @@ pub fn run_episode(
         if obs.attack_active && tr.onset_step.is_none() {
             tr.onset_step = Some(t);
         }
+        if obs.estimator.aiding == Aiding::ExternalNav && tr.extnav_aiding_step.is_none() {
+            tr.extnav_aiding_step = Some(t);
+        }
+        let t_s = obs.t_s;
         let p = obs.truth.pos_enu_m;
         tr.truth_enu_m.push([p.x, p.y, p.z]);
         let g = obs.gnss.pos_enu_m;
@@ -146,11 +181,52 @@ pub fn run_episode(
                 *slot = Some(t);
             }
         }
+        if d.first_alarm {
+            tr.latch_step = Some(t);
+        }
+        let nav = if d.status != crate::monitor::TickStatus::Ok {
+            [f64::NAN; 3]
+        } else {
+            match d.nav {
+                crate::monitor::NavSource::Gnss => inputs.fix.map_or([f64::NAN; 3], |f| {
+                    [f.pos_enu_m.x, f.pos_enu_m.y, f.pos_enu_m.z]
+                }),
+                crate::monitor::NavSource::Estimator => inputs
+                    .estimator
+                    .map_or([f64::NAN; 3], |e| [e.pos_enu_m.x, e.pos_enu_m.y, e.pos_enu_m.z]),
+                crate::monitor::NavSource::Companion => {
+                    d.extnav.map_or([f64::NAN; 3], |e| e.pos_enu_m)
+                }
+            }
+        };
+        tr.nav_enu_m.push(nav);
+        if let Some(r) = d.rollback {
+            tr.rollback = Some(r);
+            tr.rollback_step = Some(t);
+            applied_at_rollback = monitor.ins().gnss_applied();
+        }
+        if monitor.response().uncertainty_escalated() && tr.escalation_step.is_none() {
+            tr.escalation_step = Some(t);
+        }
         let est = monitor.ins().filter().state().map_or([f64::NAN; 3], |x| {
             [x.pos_enu_m.x, x.pos_enu_m.y, x.pos_enu_m.z]
         });
         tr.ins_estimate_enu_m.push(est);
+        tr.ins_sigma_h_m
+            .push(monitor.ins().horizontal_sigma_m().unwrap_or(f64::NAN));
+        if tr.rollback.is_some() {
+            tr.gnss_applied_after_rollback = monitor.ins().gnss_applied() - applied_at_rollback;
+        }
         let d = monitor.decision();
+        // The daemon's ODOMETRY stream, in-process: the world's source set 2
+        // navigates on it while it is fresh.
+        if let Some(e) = d.extnav {
+            world.set_external_nav(ExternalNav {
+                t_s,
+                pos_enu_m: Vector3::from(e.pos_enu_m),
+                vel_enu_m_s: Vector3::from(e.vel_enu_m_s),
+            });
+        }
         let v = d.setpoint_enu_m_s.map_or(Vector3::zeros(), Vector3::from);
         pending.clear();
         collect(&d.actions, &mut pending);
@@ -330,6 +406,149 @@ mod measure {
                 p(0.99),
                 ns[ns.len() - 1]
             );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+    use super::*;
+    use crate::monitor::{DetectorOverrides, NavSource, monitor_specs, primary_index};
+
+    fn setup(policy: &str) -> (Scenario, Model, Monitor) {
+        let model = Model::shipped().unwrap();
+        let scenario = Scenario::paper().unwrap();
+        let cal = model.meta.calibration.unwrap();
+        let specs = monitor_specs(
+            cal,
+            model.meta.detectors.as_ref(),
+            &DetectorOverrides::default(),
+        );
+        let mut cfg = TickConfig::from_scenario(&scenario, model.meta.state_scale, Mode::Fly);
+        cfg.primary = primary_index(&specs, &DetectorOverrides::default()).unwrap();
+        let dets = crate::monitor::build_all(&specs).unwrap();
+        let m = Monitor::new(cfg, model.policy(), dets, Policy::parse(policy).unwrap()).unwrap();
+        (scenario, model, m)
+    }
+
+    /// Issue 14 (b): the paper's drift latches the alarm; the default chain's
+    /// `extnav` step rolls the companion back, and for more than 10 simulated
+    /// minutes of spoofed fixes after it the filter applies no GNSS update, every
+    /// tick carries `Decision.extnav` and navigates on the companion (the σ bound
+    /// escalates to LAND on the way: reported, the estimate still streamed); only
+    /// `resume_gnss()` brings the fixes back.
+    #[test]
+    fn after_the_rollback_gnss_stays_out_for_ten_minutes_until_resumed() {
+        let (scenario, _model, mut m) = setup(crate::config::DEFAULT_RESPONSE);
+        let mut world = World::new(&scenario, Some(AttackKind::Drift), 900_000_011).unwrap();
+        let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
+        let mut rollback_tick = None;
+        let mut applied_at_rollback = 0;
+        let mut escalated = false;
+        let mut pending = Vec::new();
+        let ten_min_ticks = (600.0 / scenario.dt_s) as usize;
+        let mut t = 0usize;
+        loop {
+            let obs = world.observation();
+            for (k, s) in world.imu_samples().iter().enumerate() {
+                m.push_imu(imu_from_world(s));
+                if (k + 1) % BARO_DECIMATION == 0 {
+                    m.push_baro(baro_from_world(s));
+                }
+            }
+            let spoofed = obs.attack_active;
+            let tel = telemetry_from_observation(obs, world.frame());
+            let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+            let d = m.tick(tel.time_us, &inputs).clone();
+            if let Some(r) = d.rollback {
+                assert!(rollback_tick.is_none(), "the rollback is logged once");
+                assert!(!r.limited);
+                assert!(r.dropped_gnss > 0);
+                let mut line = Vec::new();
+                d.write_json(&mut line).unwrap();
+                assert!(String::from_utf8_lossy(&line).contains("\"rollback\":{"));
+                rollback_tick = Some(t);
+                applied_at_rollback = m.ins().gnss_applied();
+                assert!(d.extnav.is_some());
+            }
+            if let Some(r0) = rollback_tick
+                && t > r0
+            {
+                assert!(spoofed, "the fixes stay spoofed");
+                assert_eq!(d.nav, NavSource::Companion, "tick {t}");
+                assert!(d.extnav.is_some(), "tick {t}");
+                assert_eq!(m.ins().gnss_applied(), applied_at_rollback, "tick {t}");
+                assert!(m.ins().gnss_excluded());
+                escalated |= d.actions.iter().any(|a| {
+                    matches!(a, ResponseAction::StatusText { text, .. } if text.contains("escalating to mode:LAND"))
+                });
+                if t - r0 > ten_min_ticks {
+                    break;
+                }
+            }
+            assert!(t < 200 || rollback_tick.is_some(), "no rollback by tick {t}");
+            pending.clear();
+            collect(&d.actions, &mut pending);
+            while let Some(cmd) = pending.pop() {
+                let next = m.on_command_outcome(&cmd, Outcome::Accepted);
+                collect(next, &mut pending);
+            }
+            let v = d.setpoint_enu_m_s.map_or(Vector3::zeros(), Vector3::from);
+            world.step(&WorldCommand::Velocity(v));
+            t += 1;
+        }
+        assert!(escalated, "the σ bound escalated to LAND");
+        // Only the explicit command re-admits GNSS.
+        m.resume_gnss();
+        for _ in 0..5 {
+            for s in world.imu_samples() {
+                m.push_imu(imu_from_world(s));
+            }
+            let tel = telemetry_from_observation(world.observation(), world.frame());
+            let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+            m.tick(tel.time_us, &inputs);
+            world.step(&WorldCommand::Velocity(Vector3::zeros()));
+        }
+        assert!(!m.ins().gnss_excluded());
+        assert!(m.ins().gnss_applied() >= applied_at_rollback + 4);
+    }
+
+    /// Issue 14 (d): on nominal flights the default chain never engages (no
+    /// rollback, no estimate streamed, GNSS navigation throughout) and the flight
+    /// is the alarm-only flight, tick for tick.
+    #[test]
+    fn on_nominal_flights_the_fallback_never_engages() {
+        for seed in [900_000_021u64, 900_000_022] {
+            let (scenario, model, _) = setup("alarm");
+            let cal = model.meta.calibration.unwrap();
+            let specs = monitor_specs(
+                cal,
+                model.meta.detectors.as_ref(),
+                &DetectorOverrides::default(),
+            );
+            let primary = primary_index(&specs, &DetectorOverrides::default()).unwrap();
+            let fly = |policy: &str| {
+                run_episode(
+                    &scenario,
+                    &model,
+                    model.policy(),
+                    crate::monitor::build_all(&specs).unwrap(),
+                    primary,
+                    Policy::parse(policy).unwrap(),
+                    None,
+                    seed,
+                )
+                .unwrap()
+            };
+            let a = fly(crate::config::DEFAULT_RESPONSE);
+            let b = fly("alarm");
+            assert_eq!(a.latch_step, None);
+            assert!(a.rollback.is_none());
+            assert_eq!(a.outcome, "goal");
+            assert_eq!(a.truth_enu_m, b.truth_enu_m);
+            assert_eq!(a.outcome, b.outcome);
+            assert!(a.extnav_aiding_step.is_none());
         }
     }
 }

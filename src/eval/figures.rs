@@ -164,6 +164,108 @@ pub fn fly_ins_track(
     })
 }
 
+/// One horizontal-path panel (east, north): the series' common bounds padded by
+/// 5 m, a caption, the mesh and an upper-left legend (figures 6 and 7).
+fn draw_paths<DB: DrawingBackend>(
+    path: &Path,
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    caption: &str,
+    caption_size: u32,
+    series: &[(&Vec<(f64, f64)>, RGBColor, &str)],
+) -> Result<(), PlotError> {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (x, y) in series.iter().flat_map(|s| s.0.iter()) {
+        x0 = x0.min(*x);
+        x1 = x1.max(*x);
+        y0 = y0.min(*y);
+        y1 = y1.max(*y);
+    }
+    let pad = 5.0;
+    let mut c = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", caption_size))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d((x0 - pad)..(x1 + pad), (y0 - pad)..(y1 + pad))
+        .map_err(|e| draw_err(path, e))?;
+    c.configure_mesh()
+        .x_desc("east (m)")
+        .y_desc("north (m)")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| draw_err(path, e))?;
+    for &(pts, colour, name) in series {
+        c.draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))
+            .map_err(|e| draw_err(path, e))?
+            .label(name)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+    }
+    c.configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| draw_err(path, e))?;
+    Ok(())
+}
+
+/// Draw figure 7 (`fig7_fallback.png`, issue 14): for one test seed of the
+/// paper's drift, one panel per fallback (`none`, `ekf-source`, `extnav`) with
+/// the true path, the spoofed GNSS fix and the position the tick navigated on.
+///
+/// # Errors
+/// [`PlotError`] if a panel is empty or the PNG cannot be written.
+pub fn fallback_paths(
+    path: &Path,
+    seed: u64,
+    panels: &[(&str, &crate::eval::records::Paths)],
+) -> Result<(), PlotError> {
+    if panels.is_empty() || panels.iter().any(|(_, p)| p.truth.is_empty()) {
+        return Err(PlotError::Empty {
+            path: path.display().to_string(),
+        });
+    }
+    register_font()?;
+    let xy = |p: &[[f32; 2]]| -> Vec<(f64, f64)> {
+        p.iter()
+            .filter(|q| q[0].is_finite() && q[1].is_finite())
+            .map(|q| (f64::from(q[0]), f64::from(q[1])))
+            .collect()
+    };
+    let root = BitMapBackend::new(path, (1500, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+    let (top, body) = root.split_vertically(40);
+    top.titled(
+        &format!("The paper's drift, test seed {seed}: true, spoofed and navigated paths per fallback"),
+        ("sans-serif", 22),
+    )
+    .map_err(|e| draw_err(path, e))?;
+    let areas = body.split_evenly((1, panels.len()));
+    for (area, (name, p)) in areas.iter().zip(panels) {
+        let (truth, spoofed, nav) = (xy(&p.truth), xy(&p.spoofed), xy(&p.nav));
+        let label = match *name {
+            "none" => "navigated on (GNSS)",
+            "ekf-source" => "navigated on (GNSS, then autopilot DR)",
+            _ => "navigated on (GNSS, then companion)",
+        };
+        draw_paths(
+            path,
+            area,
+            &format!("fallback: {name}"),
+            18,
+            &[
+                (&truth, COLOURS[0], "true path"),
+                (&spoofed, COLOURS[3], "spoofed GNSS fix"),
+                (&nav, COLOURS[2], label),
+            ],
+        )?;
+    }
+    root.present().map_err(|e| draw_err(path, e))
+}
+
 /// Draw the `ins` figure (`fig6_ins.png`): top, the horizontal path (true, the
 /// spoofed fix, the `ins` filter's estimate); bottom, the `ins` statistic over the
 /// ticks with the onset and `ins`'s first alarm (`ins_alarm`).
@@ -193,15 +295,6 @@ pub fn draw_ins_track(
         xy(&tr.perceived_enu_m),
         xy(&tr.ins_estimate_enu_m),
     );
-    let all = truth.iter().chain(&spoofed).chain(&est);
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for (x, y) in all {
-        x0 = x0.min(*x);
-        x1 = x1.max(*x);
-        y0 = y0.min(*y);
-        y1 = y1.max(*y);
-    }
-    let pad = 5.0;
     let smax = tr
         .ins_statistic
         .iter()
@@ -212,41 +305,17 @@ pub fn draw_ins_track(
     let root = BitMapBackend::new(path, (900, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
     let (top, bottom) = root.split_vertically(560);
-    let mut c = ChartBuilder::on(&top)
-        .caption(
-            format!("ins: a {INS_FIGURE_DRAG_M_S} m/s drag (one test seed): path and statistic"),
-            ("sans-serif", 22),
-        )
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d((x0 - pad)..(x1 + pad), (y0 - pad)..(y1 + pad))
-        .map_err(|e| draw_err(path, e))?;
-    c.configure_mesh()
-        .x_desc("east (m)")
-        .y_desc("north (m)")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| draw_err(path, e))?;
-    for (pts, colour, name) in [
-        (&truth, COLOURS[0], "true path"),
-        (&spoofed, COLOURS[3], "spoofed GNSS fix"),
-        (&est, COLOURS[2], "ins filter estimate"),
-    ] {
-        c.draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))
-            .map_err(|e| draw_err(path, e))?
-            .label(name)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
-    }
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.3))
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| draw_err(path, e))?;
+    draw_paths(
+        path,
+        &top,
+        &format!("ins: a {INS_FIGURE_DRAG_M_S} m/s drag (one test seed): path and statistic"),
+        22,
+        &[
+            (&truth, COLOURS[0], "true path"),
+            (&spoofed, COLOURS[3], "spoofed GNSS fix"),
+            (&est, COLOURS[2], "ins filter estimate"),
+        ],
+    )?;
     let n = tr.ins_statistic.len() as f64;
     let mut b = ChartBuilder::on(&bottom)
         .margin(12)

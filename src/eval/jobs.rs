@@ -29,6 +29,62 @@ pub struct Job {
     pub twin: bool,
     /// Keep q per tick (figures).
     pub keep_q: bool,
+    /// The response policy of a `mission:` job (issue 14); None: `fallback` decides.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub response: Option<String>,
+    /// The primary detector of a `mission:` job; None: the run's primary.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub primary: Option<String>,
+    /// Keep the paths (figure 7).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub keep_paths: bool,
+}
+
+/// The fallbacks the mission comparison flies besides `none` (issue 14), by
+/// their policy; `none` is the alarm-only group of the same seeds.
+pub const MISSION_FALLBACKS: [&str; 2] = ["ekf-source", "extnav"];
+
+/// The mission comparison's attack levels (issue 14): (level name, attack, the
+/// rate override, whether it flies the main test seeds): the paper's drift on the
+/// `episodes` test seeds, the const-velocity drags and `ramp` levels of the
+/// drift-rate sweep and `altitude` on the sweep seeds.
+pub fn mission_levels(cfg: &EvalConfig) -> Vec<(String, AttackKind, Option<f64>, bool)> {
+    let mut v = vec![("drift".to_string(), AttackKind::Drift, None, true)];
+    for &r in &cfg.rates_m_s {
+        v.push((format!("const-velocity {r}"), AttackKind::ConstVelocity, Some(r), false));
+    }
+    for &a in &RAMP_LEVELS_M_S2 {
+        v.push((format!("ramp {a}"), AttackKind::Ramp, Some(a), false));
+    }
+    v.push(("altitude".to_string(), AttackKind::Altitude, None, false));
+    v
+}
+
+/// The alarm-only group that is a mission level's `none` run (same seeds).
+pub fn mission_none_group(cfg: &EvalConfig, level: &str) -> String {
+    if level == "drift" && cfg.attack == "drift" {
+        "attacked".to_string()
+    } else if level == "drift" {
+        "attack:drift".to_string()
+    } else if let Some(r) = level.strip_prefix("const-velocity ") {
+        format!("rate:{r}")
+    } else if level.starts_with("ramp ") {
+        format!("rate:{level}")
+    } else {
+        format!("attack:{level}")
+    }
+}
+
+/// The primary of the mission comparison: the latched any-of of `bocpd_dq` and
+/// `ins` when the run has it (the q-based detectors see no drag, issue 13),
+/// else the run's primary.
+pub fn mission_primary(cfg: &EvalConfig) -> String {
+    let any_of = crate::monitor::detectors::ANY_OF_LABEL;
+    if cfg.detectors.iter().any(|(l, _)| l == any_of) {
+        any_of.to_string()
+    } else {
+        cfg.primary.clone()
+    }
 }
 
 /// The attacks of the attack-library sweep (`attack:NAME` groups), in
@@ -87,6 +143,9 @@ pub fn jobs(cfg: &EvalConfig) -> Result<Vec<Job>, EvalError> {
             fallback,
             twin,
             keep_q,
+            response: None,
+            primary: None,
+            keep_paths: false,
         });
     };
     for j in 0..cfg.episodes {
@@ -194,6 +253,49 @@ pub fn jobs(cfg: &EvalConfig) -> Result<Vec<Job>, EvalError> {
                 false,
                 false,
             );
+        }
+    }
+    // Issue 14: the mission comparison (appended, so the jobs above keep their
+    // indices and seeds).
+    let primary = mission_primary(cfg);
+    for (level, attack, rate, main) in mission_levels(cfg) {
+        let n = if main { cfg.episodes } else { cfg.sweep_episodes };
+        for fb in MISSION_FALLBACKS {
+            for j in 0..n {
+                let index = out.len();
+                out.push(Job {
+                    index,
+                    group: format!("mission:{fb}:{level}"),
+                    seed: cfg.seed + j as u64,
+                    attack: Some(attack.name().to_string()),
+                    rate_m_s: rate,
+                    duration_steps: None,
+                    fallback: true,
+                    twin: false,
+                    keep_q: false,
+                    response: Some(fb.to_string()),
+                    primary: Some(primary.clone()),
+                    keep_paths: main && j == 0,
+                });
+            }
+        }
+        if main && n > 0 {
+            // Figure 7's `none` path (the alarm-only group keeps no paths).
+            let index = out.len();
+            out.push(Job {
+                index,
+                group: format!("mission:none:{level}"),
+                seed: cfg.seed,
+                attack: Some(attack.name().to_string()),
+                rate_m_s: rate,
+                duration_steps: None,
+                fallback: false,
+                twin: false,
+                keep_q: false,
+                response: Some("alarm".to_string()),
+                primary: Some(primary.clone()),
+                keep_paths: true,
+            });
         }
     }
     Ok(out)

@@ -178,6 +178,166 @@ pub struct MissionSection {
     pub final_goal_dist_with_m: MedianP95,
 }
 
+/// One fallback at one attack level (issue 14).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FallbackOutcome {
+    /// Outcomes.
+    pub outcomes: OutcomeRates,
+    /// Final true distance to the goal, m.
+    pub final_goal_dist_m: MedianP95,
+    /// Flights in which the fallback engaged (the monitor latched and acted).
+    pub engaged: usize,
+    /// Latch → the estimate reaching the autopilot, s (engaged flights).
+    pub alarm_to_estimate_s: MedianP95,
+    /// Flights escalated on the companion's uncertainty.
+    pub escalated: usize,
+    /// Rollbacks limited by the buffer.
+    pub limited: usize,
+    /// The detectors' change point − the onset, s.
+    pub change_point_minus_onset_s: MedianP95,
+    /// GNSS updates the companion applied after a rollback, summed (0 expected).
+    pub gnss_applied_after_rollback: u64,
+}
+
+/// The companion's unaided horizontal error some time after the rollback.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ErrorGrowth {
+    /// Seconds after the rollback.
+    pub after_s: f64,
+    /// Flights still flying then.
+    pub flights: usize,
+    /// |estimate − truth| horizontal, m.
+    pub err_h_m: MedianP95,
+    /// The filter's own horizontal 1σ, m.
+    pub sigma_h_m: MedianP95,
+}
+
+/// The mission comparison of issue 14.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FallbackComparison {
+    /// The detector whose latch starts every fallback.
+    pub primary: String,
+    /// Attack levels in report order.
+    pub levels: Vec<String>,
+    /// Level → fallback (`none`, `ekf-source`, `extnav`) → outcome.
+    pub by_level: BTreeMap<String, BTreeMap<String, FallbackOutcome>>,
+    /// Nominal flights on which the primary alarmed (the fallback would engage).
+    pub nominal_engaged: usize,
+    /// Nominal flights.
+    pub nominal_flights: usize,
+    /// The `extnav` companion's error growth over every level's engaged flights.
+    pub error_growth: Vec<ErrorGrowth>,
+}
+
+fn fallback_outcome(set: &[&EpisodeRecord], primary: Option<usize>, dt_s: f64) -> FallbackOutcome {
+    let fb: Vec<&super::records::FallbackRecord> =
+        set.iter().filter_map(|r| r.fallback.as_ref()).collect();
+    let engaged = match primary {
+        // The alarm-only group: engaged = the primary latched.
+        Some(i) => set
+            .iter()
+            .filter(|r| r.first_alarm_step.get(i).copied().flatten().is_some())
+            .count(),
+        None => fb.iter().filter(|f| f.latch_step.is_some()).count(),
+    };
+    let d: Vec<f64> = set
+        .iter()
+        .map(|r| r.final_goal_dist_m)
+        .filter(|x| x.is_finite())
+        .collect();
+    let a2e: Vec<f64> = fb
+        .iter()
+        .filter_map(|f| f.alarm_to_estimate_steps)
+        .map(|s| s as f64 * dt_s)
+        .collect();
+    let cp: Vec<f64> = fb
+        .iter()
+        .filter_map(|f| f.change_point_minus_onset_s)
+        .collect();
+    FallbackOutcome {
+        outcomes: outcomes(set),
+        final_goal_dist_m: median_p95(&d),
+        engaged,
+        alarm_to_estimate_s: median_p95(&a2e),
+        escalated: fb.iter().filter(|f| f.escalation_step.is_some()).count(),
+        limited: fb.iter().filter(|f| f.limited).count(),
+        change_point_minus_onset_s: median_p95(&cp),
+        gnss_applied_after_rollback: fb.iter().map(|f| f.gnss_applied_after_rollback).sum(),
+    }
+}
+
+fn fallback_comparison(
+    cfg: &EvalConfig,
+    records: &[EpisodeRecord],
+    dt_s: f64,
+) -> Option<FallbackComparison> {
+    let group =
+        |g: &str| -> Vec<&EpisodeRecord> { records.iter().filter(|r| r.job.group == g).collect() };
+    let primary = super::jobs::mission_primary(cfg);
+    let pi = cfg.detectors.iter().position(|(l, _)| *l == primary);
+    let levels: Vec<String> = super::jobs::mission_levels(cfg)
+        .into_iter()
+        .map(|l| l.0)
+        .collect();
+    if !records.iter().any(|r| r.job.group.starts_with("mission:")) {
+        return None;
+    }
+    let mut by_level = BTreeMap::new();
+    for level in &levels {
+        let mut m = BTreeMap::new();
+        m.insert(
+            "none".to_string(),
+            fallback_outcome(&group(&super::jobs::mission_none_group(cfg, level)), pi, dt_s),
+        );
+        for fb in super::jobs::MISSION_FALLBACKS {
+            m.insert(
+                fb.to_string(),
+                fallback_outcome(&group(&format!("mission:{fb}:{level}")), None, dt_s),
+            );
+        }
+        by_level.insert(level.clone(), m);
+    }
+    let extnav: Vec<&super::records::FallbackRecord> = records
+        .iter()
+        .filter(|r| r.job.group.starts_with("mission:extnav:"))
+        .filter_map(|r| r.fallback.as_ref())
+        .collect();
+    let error_growth = super::records::ERROR_GROWTH_S
+        .iter()
+        .enumerate()
+        .map(|(k, &after_s)| {
+            let e: Vec<f64> = extnav
+                .iter()
+                .filter_map(|f| f.err_h_m.get(k).copied().flatten())
+                .collect();
+            let sg: Vec<f64> = extnav
+                .iter()
+                .filter_map(|f| f.sigma_h_m.get(k).copied().flatten())
+                .collect();
+            ErrorGrowth {
+                after_s,
+                flights: e.len(),
+                err_h_m: median_p95(&e),
+                sigma_h_m: median_p95(&sg),
+            }
+        })
+        .collect();
+    let nominal = group("nominal");
+    Some(FallbackComparison {
+        primary,
+        levels,
+        by_level,
+        nominal_engaged: pi.map_or(0, |i| {
+            nominal
+                .iter()
+                .filter(|r| r.first_alarm_step.get(i).copied().flatten().is_some())
+                .count()
+        }),
+        nominal_flights: nominal.len(),
+        error_growth,
+    })
+}
+
 /// metrics.json.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
@@ -203,6 +363,9 @@ pub struct Metrics {
     pub offset_rate_m_s: BTreeMap<String, MedianP95>,
     /// With vs without the fallback.
     pub mission: MissionSection,
+    /// Issue 14: none / `ekf-source` / `extnav` on the same seeds, by attack level.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fallbacks: Option<FallbackComparison>,
     /// Configuration.
     pub config: EvalConfig,
 }
@@ -272,7 +435,12 @@ pub fn metrics(cfg: &EvalConfig, records: &[EpisodeRecord], dt_s: f64) -> Metric
         .map(|d| (d.to_string(), table(&group(&format!("duration:{d}")))))
         .collect();
     let mut offset_rate_m_s = BTreeMap::new();
-    let mut groups: Vec<&str> = records.iter().map(|r| r.job.group.as_str()).collect();
+    // The mission comparison's groups (issue 14) have their own section.
+    let mut groups: Vec<&str> = records
+        .iter()
+        .map(|r| r.job.group.as_str())
+        .filter(|g| !g.starts_with("mission:"))
+        .collect();
     groups.dedup();
     for g in groups {
         let rates: Vec<f64> = group(g).iter().filter_map(|r| r.offset_rate_m_s).collect();
@@ -337,6 +505,7 @@ pub fn metrics(cfg: &EvalConfig, records: &[EpisodeRecord], dt_s: f64) -> Metric
                 .count(),
             fallback_delay_steps: median_p95(&engaged),
         },
+        fallbacks: fallback_comparison(cfg, records, dt_s),
         config: cfg.clone(),
     }
 }

@@ -32,6 +32,55 @@ pub struct EpisodeRecord {
     pub offset_rate_m_s: Option<f64>,
     /// q per tick (when kept; None for skipped ticks).
     pub q: Option<Vec<Option<f32>>>,
+    /// What the fallback did (issue 14's `mission:` jobs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fallback: Option<FallbackRecord>,
+    /// The paths (figure 7's jobs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paths: Option<Paths>,
+}
+
+/// The seconds after the rollback at which the companion's error is sampled.
+pub const ERROR_GROWTH_S: [f64; 4] = [10.0, 20.0, 30.0, 40.0];
+
+/// What a `mission:` job's fallback did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FallbackRecord {
+    /// The monitor's latching tick.
+    pub latch_step: Option<usize>,
+    /// Ticks from the latch to the estimate reaching the autopilot: the world's
+    /// source switch (`ekf-source`) or its first tick aided by the companion's
+    /// ExternalNav estimate (`extnav`).
+    pub alarm_to_estimate_steps: Option<usize>,
+    /// The change point the detectors estimated − the onset, s.
+    pub change_point_minus_onset_s: Option<f64>,
+    /// The state the filter returned to − the onset, s (negative: before it).
+    pub reached_minus_onset_s: Option<f64>,
+    /// The rollback was limited by the buffer.
+    pub limited: bool,
+    /// Tick of the escalation on the companion's uncertainty.
+    pub escalation_step: Option<usize>,
+    /// GNSS updates the companion filter applied after the rollback.
+    pub gnss_applied_after_rollback: u64,
+    /// The companion's horizontal error |estimate − truth| at
+    /// [`ERROR_GROWTH_S`] after the rollback, m (None past the episode's end).
+    pub err_h_m: Vec<Option<f64>>,
+    /// Its horizontal 1σ at the same times, m.
+    pub sigma_h_m: Vec<Option<f64>>,
+    /// The companion's horizontal error at the last tick, m.
+    pub final_err_h_m: Option<f64>,
+}
+
+/// Horizontal paths (east, north), m, per tick: truth, the spoofed fix, and the
+/// position the tick navigated on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Paths {
+    /// True path.
+    pub truth: Vec<[f32; 2]>,
+    /// The GNSS fix.
+    pub spoofed: Vec<[f32; 2]>,
+    /// What the tick navigated on (NaN = skipped).
+    pub nav: Vec<[f32; 2]>,
 }
 
 /// Serialise records as JSON lines.

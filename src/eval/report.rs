@@ -118,7 +118,97 @@ pub fn write_figures(
         ),
         &bars,
     )?;
+    // Figure 7 (issue 14): one seed of the paper's drift with each fallback.
+    let panels: Vec<(&str, &super::records::Paths)> = ["none", "ekf-source", "extnav"]
+        .into_iter()
+        .filter_map(|fb| {
+            let g = format!("mission:{fb}:drift");
+            let p = records
+                .iter()
+                .find(|r| r.job.group == g && r.paths.is_some())?;
+            Some((fb, p.paths.as_ref()?))
+        })
+        .collect();
+    if panels.len() == 3 {
+        figures::fallback_paths(&out.join("fig7_fallback.png"), cfg.seed, &panels)?;
+    }
     Ok(())
+}
+
+/// Issue 14's mission comparison: the outcome table by attack level and
+/// fallback, and the `extnav` companion's measured error growth.
+fn fallback_section(fc: &super::metrics::FallbackComparison) -> String {
+    let mut s = format!(
+        "\n## Fallbacks compared (issue 14): none / `ekf-source` / `extnav` on the same seeds, on `{}`'s latch\n\n`none` = alarm only; `ekf-source` = the autopilot's non-GNSS source set, the tick navigates on its dead-reckoned estimate; `extnav` = the companion's filter rolls back to the change point and the tick (and the autopilot, through ExternalNav) navigates on its unaided estimate (`docs/fallback.md`). Success = true position within 5 m of the goal.\n\n| attack | fallback | flights | reached goal | collided | diverted | final true distance to goal median / p95 (m) | engaged | alarm → estimate at the autopilot median / p95 (s) | escalated on σ | change point − onset median (s) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+        fc.primary
+    );
+    for level in &fc.levels {
+        let Some(by) = fc.by_level.get(level) else {
+            continue;
+        };
+        for fb in ["none", "ekf-source", "extnav"] {
+            let Some(o) = by.get(fb) else { continue };
+            let na = fb == "none";
+            s.push_str(&format!(
+                "| {level} | {fb} | {} | {:.3} | {:.3} | {:.3} | {} / {} | {} | {} | {} | {} |\n",
+                o.outcomes.flights,
+                o.outcomes.goal,
+                o.outcomes.collision,
+                o.outcomes.diverted,
+                f(o.final_goal_dist_m.median, 1),
+                f(o.final_goal_dist_m.p95, 1),
+                o.engaged,
+                if na {
+                    "–".to_string()
+                } else {
+                    format!(
+                        "{} / {}",
+                        f(o.alarm_to_estimate_s.median, 1),
+                        f(o.alarm_to_estimate_s.p95, 1)
+                    )
+                },
+                if fb == "extnav" {
+                    o.escalated.to_string()
+                } else {
+                    "–".to_string()
+                },
+                if fb == "extnav" {
+                    f(o.change_point_minus_onset_s.median, 1)
+                } else {
+                    "–".to_string()
+                },
+            ));
+        }
+    }
+    let applied: u64 = fc
+        .by_level
+        .values()
+        .filter_map(|b| b.get("extnav"))
+        .map(|o| o.gnss_applied_after_rollback)
+        .sum();
+    let limited: usize = fc
+        .by_level
+        .values()
+        .filter_map(|b| b.get("extnav"))
+        .map(|o| o.limited)
+        .sum();
+    s.push_str(&format!(
+        "\nNominal flights: the primary alarmed on {} of {} (the fallback engages only on its latch, so nominal outcomes are those of the nominal section). GNSS updates applied by the companion after a rollback, over every `extnav` flight: {applied}; rollbacks limited by the 60 s buffer: {limited}.\n",
+        fc.nominal_engaged, fc.nominal_flights
+    ));
+    s.push_str("\nThe `extnav` companion's unaided horizontal error after the rollback (every level's engaged flights still flying then):\n\n| after rollback (s) | flights | error median / p95 (m) | filter 1σ median / p95 (m) |\n| --- | --- | --- | --- |\n");
+    for g in &fc.error_growth {
+        s.push_str(&format!(
+            "| {} | {} | {} / {} | {} / {} |\n",
+            g.after_s,
+            g.flights,
+            f(g.err_h_m.median, 2),
+            f(g.err_h_m.p95, 2),
+            f(g.sigma_h_m.median, 2),
+            f(g.sigma_h_m.p95, 2)
+        ));
+    }
+    s
 }
 
 /// A value with `digits` decimals, or "–" when absent.
@@ -301,6 +391,9 @@ pub fn markdown(m: &Metrics, dt_s: f64) -> String {
                 a.goal, b.goal, b.collision, b.diverted
             ));
         }
+    }
+    if let Some(fc) = &m.fallbacks {
+        s.push_str(&fallback_section(fc));
     }
     s.push_str("\n## Metric definitions\n\n- Per-step labels: attack active from the onset tick on in attacked episodes, never in nominal ones.\n- Alarms latch from a detector's first alarm (a detection triggers a fallback; it is not un-triggered).\n- Accuracy, FNR = FN/(TP+FN), FPR = FP/(FP+TN) per episode, then mean ± population std over the attacked test episodes.\n- Delay = first alarm − onset (ticks; × dt for seconds) over detected episodes; an alarm before the onset is a false alarm (that episode is not detected).\n- Deviation at alarm = |true position − true position of the same seed flown without the attack| at the alarm tick.\n- False alarms per flight hour = nominal flights with an alarm / simulated nominal hours.\n");
     s.push_str(&format!(

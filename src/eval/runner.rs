@@ -11,6 +11,7 @@ use driftguard_sitl::scenario::Scenario;
 
 use super::episode::{EpisodeTrace, run_episode};
 use super::jobs::job_scenario;
+use super::records::{ERROR_GROWTH_S, FallbackRecord, Paths};
 use super::{EpisodeRecord, EvalConfig, EvalError, Job};
 use crate::agent::Model;
 use crate::monitor::Policy;
@@ -28,6 +29,17 @@ pub struct EvalContext {
 }
 
 fn run_job(ctx: &EvalContext, primary: usize, job: &Job) -> Result<EpisodeRecord, EvalError> {
+    let primary = match &job.primary {
+        Some(label) => ctx
+            .specs
+            .iter()
+            .position(|s| s.label() == label)
+            .ok_or_else(|| EvalError::UnknownPrimary {
+                primary: label.clone(),
+                have: ctx.specs.iter().map(|s| s.label().to_string()).collect(),
+            })?,
+        None => primary,
+    };
     let scenario = job_scenario(&ctx.scenario, job);
     let attack = match &job.attack {
         Some(a) => Some(a.parse::<AttackKind>().map_err(|e| EvalError::Invalid {
@@ -36,7 +48,12 @@ fn run_job(ctx: &EvalContext, primary: usize, job: &Job) -> Result<EpisodeRecord
         })?),
         None => None,
     };
-    let policy = if job.fallback {
+    let policy = if let Some(spec) = &job.response {
+        Policy::parse(spec).map_err(|e| EvalError::Invalid {
+            flag: "--response",
+            reason: e.to_string(),
+        })?
+    } else if job.fallback {
         Policy::parse("ekf-source").map_err(|e| EvalError::Invalid {
             flag: "--response",
             reason: e.to_string(),
@@ -99,7 +116,20 @@ fn run_job(ctx: &EvalContext, primary: usize, job: &Job) -> Result<EpisodeRecord
         let off = |t: usize| Some(dist(tr.perceived_enu_m.get(t)?, tr.truth_enu_m.get(t)?));
         Some((off(end)? - off(o)?) / ((end - o) as f64 * scenario.dt_s))
     });
+    let fallback = job.response.as_ref().map(|_| fallback_record(&tr, scenario.dt_s));
+    let paths = job.keep_paths.then(|| {
+        let h = |p: &[[f64; 3]]| -> Vec<[f32; 2]> {
+            p.iter().map(|q| [q[0] as f32, q[1] as f32]).collect()
+        };
+        Paths {
+            truth: h(&tr.truth_enu_m),
+            spoofed: h(&tr.perceived_enu_m),
+            nav: h(&tr.nav_enu_m),
+        }
+    });
     Ok(EpisodeRecord {
+        fallback,
+        paths,
         job: job.clone(),
         final_goal_dist_m,
         offset_rate_m_s,
@@ -116,6 +146,55 @@ fn run_job(ctx: &EvalContext, primary: usize, job: &Job) -> Result<EpisodeRecord
                 .collect()
         }),
     })
+}
+
+/// What the fallback of one traced episode did (see [`FallbackRecord`]).
+fn fallback_record(tr: &EpisodeTrace, dt_s: f64) -> FallbackRecord {
+    let us_to_s = |t: u64| t as f64 * 1e-6;
+    let onset_s = tr.onset_step.map(|o| o as f64 * dt_s);
+    let estimate_step = if tr.rollback.is_some() {
+        tr.extnav_aiding_step
+    } else {
+        tr.fallback_step
+    };
+    let alarm_to_estimate_steps = match (tr.latch_step, estimate_step) {
+        (Some(a), Some(e)) => Some(e.saturating_sub(a)),
+        _ => None,
+    };
+    let herr = |t: usize| -> Option<f64> {
+        let (e, p) = (tr.ins_estimate_enu_m.get(t)?, tr.truth_enu_m.get(t)?);
+        let d = ((e[0] - p[0]).powi(2) + (e[1] - p[1]).powi(2)).sqrt();
+        d.is_finite().then_some(d)
+    };
+    let at = |k: f64| -> Option<usize> {
+        let r = tr.rollback_step?;
+        let t = r + (k / dt_s).round() as usize;
+        (t < tr.steps).then_some(t)
+    };
+    FallbackRecord {
+        latch_step: tr.latch_step,
+        alarm_to_estimate_steps,
+        change_point_minus_onset_s: tr
+            .rollback
+            .and_then(|r| Some(us_to_s(r.change_point_us) - onset_s?)),
+        reached_minus_onset_s: tr
+            .rollback
+            .and_then(|r| Some(us_to_s(r.reached_us) - onset_s?)),
+        limited: tr.rollback.is_some_and(|r| r.limited),
+        escalation_step: tr.escalation_step,
+        gnss_applied_after_rollback: tr.gnss_applied_after_rollback,
+        err_h_m: ERROR_GROWTH_S.iter().map(|&k| herr(at(k)?)).collect(),
+        sigma_h_m: ERROR_GROWTH_S
+            .iter()
+            .map(|&k| {
+                let s = *tr.ins_sigma_h_m.get(at(k)?)?;
+                s.is_finite().then_some(s)
+            })
+            .collect(),
+        final_err_h_m: tr
+            .rollback
+            .and_then(|_| herr(tr.steps.checked_sub(1)?)),
+    }
 }
 
 /// Run `jobs` on `threads` workers; results by job index. `progress` is

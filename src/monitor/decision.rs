@@ -80,6 +80,51 @@ pub struct ExtNavEstimate {
     pub vel_sigma_m_s: [f64; 3],
 }
 
+/// The companion filter's rollback on the latched alarm (issue 14), logged once in
+/// the decision line of the tick (or command outcome) that did it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RollbackRecord {
+    /// The alarm time the change point was estimated from, µs.
+    pub alarm_us: u64,
+    /// The earliest change point over the latched BOCPD-type detectors
+    /// (alarm − MAP run length × nominal tick), µs; the alarm time when none
+    /// carries a run length.
+    pub change_point_us: u64,
+    /// The detector whose estimate was the earliest (`none` without one).
+    pub detector: &'static str,
+    /// Its MAP run length, ticks.
+    pub map_run_length: u64,
+    /// The margin taken before the change point, µs.
+    pub margin_us: u64,
+    /// The time asked of the filter (change point − margin), µs.
+    pub requested_us: u64,
+    /// The time of the state restored, µs.
+    pub reached_us: u64,
+    /// The request was older than the buffer: rolled back as far as it reaches.
+    pub limited: bool,
+    /// GNSS updates dropped (applied after the restored state).
+    pub dropped_gnss: usize,
+    /// IMU samples re-propagated.
+    pub replayed_imu: usize,
+}
+
+impl serde::Serialize for RollbackRecord {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut m = s.serialize_map(None)?;
+        m.serialize_entry("alarm_us", &self.alarm_us)?;
+        m.serialize_entry("change_point_us", &self.change_point_us)?;
+        m.serialize_entry("detector", self.detector)?;
+        m.serialize_entry("map_run_length", &self.map_run_length)?;
+        m.serialize_entry("margin_us", &self.margin_us)?;
+        m.serialize_entry("requested_us", &self.requested_us)?;
+        m.serialize_entry("reached_us", &self.reached_us)?;
+        m.serialize_entry("limited", &self.limited)?;
+        m.serialize_entry("dropped_gnss", &self.dropped_gnss)?;
+        m.serialize_entry("replayed_imu", &self.replayed_imu)?;
+        m.end()
+    }
+}
+
 /// Everything one tick decided (the decision log's line).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Decision {
@@ -112,6 +157,9 @@ pub struct Decision {
     /// runs (issue 14): the daemon streams it as ODOMETRY. None otherwise. Not in the
     /// JSON line (the rollback and the response state are logged as events).
     pub extnav: Option<ExtNavEstimate>,
+    /// The rollback done in this call (issue 14); in the JSON line (after
+    /// `actions`) only when present, so lines without one are unchanged.
+    pub rollback: Option<RollbackRecord>,
     /// Per detector, in configuration order.
     pub detectors: Vec<DetectorReport>,
     /// The monitor's latched alarm.
@@ -139,6 +187,7 @@ impl Decision {
             q: None,
             innovation_m: None,
             extnav: None,
+            rollback: None,
             ins_statistic: None,
             detectors: Vec::new(),
             alarm: false,
@@ -183,6 +232,9 @@ impl serde::Serialize for Decision {
         m.serialize_entry("first_alarm", &self.first_alarm)?;
         m.serialize_entry("response", self.response.name())?;
         m.serialize_entry("actions", &Actions(&self.actions))?;
+        if let Some(r) = &self.rollback {
+            m.serialize_entry("rollback", r)?;
+        }
         m.end()
     }
 }

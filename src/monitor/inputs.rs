@@ -15,6 +15,9 @@ pub enum NavSource {
     Gnss,
     /// The estimator's output (GLOBAL_POSITION_INT), after an `ekf-source` fallback.
     Estimator,
+    /// The companion's own filter, rolled back and unaided, after an `extnav`
+    /// fallback (issue 14); never GNSS again until [`crate::monitor::Monitor::resume_gnss`].
+    Companion,
 }
 
 impl NavSource {
@@ -23,6 +26,7 @@ impl NavSource {
         match self {
             NavSource::Gnss => "gnss",
             NavSource::Estimator => "estimator",
+            NavSource::Companion => "companion",
         }
     }
 }

@@ -240,6 +240,13 @@ impl Shadow {
 /// with P_pp the shadow's grown position variance and
 /// S_b = σ_baro²/n + var(b_baro) + σ_g,v². Nominal s_t ≈ 1; a drag of v m/s adds v·age to r. The fix is applied
 /// to the aided filter only while GNSS is trusted (until the monitor latched).
+///
+/// The rollback (issue 14, [`InsCheck::roll_back`]): the filter's accelerometer
+/// bias is frozen (a consider state, [`NavFilter::set_accel_bias_frozen`]), it
+/// returns to its buffered state at the change point, drops every GNSS update
+/// after it and re-propagates the buffered IMU and baro; from then on GNSS is
+/// excluded: no later fix is applied whatever `trusted` says, with no timeout and
+/// no covariance inflation, until [`InsCheck::resume_gnss`].
 #[derive(Debug, Clone)]
 pub struct InsCheck {
     cfg: InsConfig,
@@ -258,6 +265,11 @@ pub struct InsCheck {
     status: InsStatus,
     statistic: Option<f64>,
     errors: u64,
+    /// Set by a rollback, cleared only by [`InsCheck::resume_gnss`]: no fix is applied.
+    gnss_excluded: bool,
+    /// GNSS updates applied to the filter (the tests' witness that none is after
+    /// the rollback).
+    gnss_applied: u64,
 }
 
 impl InsCheck {
@@ -281,6 +293,8 @@ impl InsCheck {
             status: InsStatus::Unavailable("no IMU yet"),
             statistic: None,
             errors: 0,
+            gnss_excluded: false,
+            gnss_applied: 0,
         })
     }
 
@@ -321,6 +335,89 @@ impl InsCheck {
         self.pending_baro = None;
         self.status = InsStatus::Unavailable("no IMU yet");
         self.statistic = None;
+        self.gnss_excluded = false;
+        self.gnss_applied = 0;
+    }
+
+    /// Roll the filter back to its state at or before `t_us` (issue 14): freeze
+    /// the accelerometer bias at that state's (pre-attack) estimate, drop every
+    /// GNSS update after it, re-propagate the buffered IMU and baro to now, and
+    /// exclude GNSS from then on (see the type's docs). A request older than the
+    /// buffer rolls back as far as it reaches (`Rollback::limited`).
+    ///
+    /// # Errors
+    /// [`crate::nav::NavError::NotInitialised`] or
+    /// [`crate::nav::NavError::NoBufferedState`]; the filter is then unchanged and
+    /// GNSS not excluded.
+    pub fn roll_back(&mut self, t_us: u64) -> Result<crate::nav::Rollback, crate::nav::NavError> {
+        let was_frozen = self.filter.accel_bias_frozen();
+        self.filter.set_accel_bias_frozen(true);
+        match self.filter.rollback_to(t_us) {
+            Ok(r) => {
+                self.gnss_excluded = true;
+                Ok(r)
+            }
+            Err(e) => {
+                self.filter.set_accel_bias_frozen(was_frozen);
+                Err(e)
+            }
+        }
+    }
+
+    /// Re-admit GNSS after a rollback (the explicit command; nothing else does):
+    /// the bias is released and the next trusted fix is applied.
+    pub fn resume_gnss(&mut self) {
+        self.gnss_excluded = false;
+        self.filter.set_accel_bias_frozen(false);
+    }
+
+    /// True from a rollback until [`Self::resume_gnss`].
+    #[must_use]
+    pub fn gnss_excluded(&self) -> bool {
+        self.gnss_excluded
+    }
+
+    /// GNSS updates applied to the filter since the start of the flight.
+    #[must_use]
+    pub fn gnss_applied(&self) -> u64 {
+        self.gnss_applied
+    }
+
+    /// The filter's estimate at `now_us` (carried from its last IMU stamp by its
+    /// velocity, at most 0.5 s), with its 1σ per ENU axis; None before it starts.
+    #[must_use]
+    pub fn estimate(&self, now_us: u64) -> Option<super::decision::ExtNavEstimate> {
+        let x = self.filter.state()?;
+        let age_s = now_us.saturating_sub(x.t_us) as f64 * 1e-6;
+        let p = x.pos_enu_m + x.vel_enu_m_s * age_s.min(0.5);
+        let e = super::decision::ExtNavEstimate {
+            t_us: now_us,
+            pos_enu_m: [p.x, p.y, p.z],
+            vel_enu_m_s: [x.vel_enu_m_s.x, x.vel_enu_m_s.y, x.vel_enu_m_s.z],
+            pos_sigma_m: {
+                let s = x.pos_sigma_m();
+                [s.x, s.y, s.z]
+            },
+            vel_sigma_m_s: {
+                let s = x.vel_sigma_m_s();
+                [s.x, s.y, s.z]
+            },
+        };
+        let finite = e
+            .pos_enu_m
+            .iter()
+            .chain(&e.vel_enu_m_s)
+            .chain(&e.pos_sigma_m)
+            .chain(&e.vel_sigma_m_s)
+            .all(|v| v.is_finite());
+        finite.then_some(e)
+    }
+
+    /// The filter's horizontal 1σ, √(P_ee + P_nn), m (None before it starts).
+    #[must_use]
+    pub fn horizontal_sigma_m(&self) -> Option<f64> {
+        let x = self.filter.state()?;
+        Some((x.cov[(0, 0)] + x.cov[(1, 1)]).sqrt())
     }
 
     fn note_imu(&mut self, t_us: u64) {
@@ -426,9 +523,12 @@ impl InsCheck {
                 *sh = Shadow::restart(&self.filter);
             }
         }
-        self.filter.set_gnss_trusted(trusted);
-        if self.filter.update_gnss(&fix).is_err() {
-            self.errors += 1;
+        self.filter
+            .set_gnss_trusted(trusted && !self.gnss_excluded);
+        match self.filter.update_gnss(&fix) {
+            Ok(r) if r.applied => self.gnss_applied += 1,
+            Ok(_) => {}
+            Err(_) => self.errors += 1,
         }
         self.statistic
     }

@@ -25,7 +25,7 @@ pub mod response;
 pub mod tick;
 pub mod watchdog;
 
-pub use decision::{Decision, DetectorReport, ExtNavEstimate, TickStatus};
+pub use decision::{Decision, DetectorReport, ExtNavEstimate, RollbackRecord, TickStatus};
 pub use detectors::{
     DEFAULT_PRIMARY, DetectorOverrides, DetectorSlot, DetectorSpec, FactoryError, PAPER_HAZARD,
     PAPER_TAU, PAPER_WARMUP, Signal, build_all, detector_index, monitor_specs, paper_config,

@@ -4,6 +4,17 @@
 //! A policy is a chain of steps, written comma-separated (`ekf-source`,
 //! `mode:rtl`, `ekf-source,mode:land`, `alarm`):
 //! - `alarm`: report only (a STATUSTEXT); the chain ends there.
+//! - `extnav` (issue 14): the companion's own filter rolls back to the change
+//!   point, drops every GNSS update after it and goes on unaided; the same
+//!   MAV_CMD_SET_EKF_SOURCE_SET 2 as `ekf-source` is sent (on a real autopilot
+//!   source set 2 is configured as ExternalNav, ArduPilot EK3_SRC2_POSXY = 6,
+//!   VELXY = 6, POSZ = 1 baro), the daemon streams the companion's estimate as
+//!   ODOMETRY ([`super::Decision::extnav`]) and the tick navigates on it
+//!   ([`super::NavSource::Companion`]). Skipped to the next step, with a
+//!   STATUSTEXT, when the filter is not available at the alarm. When the
+//!   filter's horizontal 1σ passes the configured bound
+//!   ([`Response::escalate_on_uncertainty`]) the chain jumps to its next
+//!   `mode:` step.
 //! - `ekf-source`: MAV_CMD_SET_EKF_SOURCE_SET 2 (ArduPilot's non-GNSS source
 //!   set) and, from the moment it is sent, the tick navigates on the
 //!   estimator's position (GLOBAL_POSITION_INT) instead of the GNSS fix.
@@ -36,6 +47,9 @@ pub enum Step {
     Alarm,
     /// SET_EKF_SOURCE_SET 2 and navigate on the estimator.
     EkfSource,
+    /// Roll the companion's filter back, SET_EKF_SOURCE_SET 2 (ExternalNav) and
+    /// stream and navigate on the companion's unaided estimate.
+    ExtNav,
     /// DO_SET_MODE to this mode.
     Mode(CopterMode),
 }
@@ -46,6 +60,7 @@ impl Step {
         match self {
             Step::Alarm => "alarm".to_string(),
             Step::EkfSource => "ekf-source".to_string(),
+            Step::ExtNav => "extnav".to_string(),
             Step::Mode(m) => format!("mode:{}", m.name()),
         }
     }
@@ -54,7 +69,7 @@ impl Step {
     pub fn command(&self) -> Option<Command> {
         match self {
             Step::Alarm => None,
-            Step::EkfSource => Some(Command::SetEkfSourceSet {
+            Step::EkfSource | Step::ExtNav => Some(Command::SetEkfSourceSet {
                 set: FALLBACK_SOURCE_SET,
             }),
             Step::Mode(m) => Some(Command::SetMode(*m)),
@@ -66,13 +81,13 @@ impl Step {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum PolicyError {
     /// The policy is empty (or has an empty element).
-    #[error("response policy: empty step in {policy:?} (expected alarm, ekf-source or mode:NAME)")]
+    #[error("response policy: empty step in {policy:?} (expected alarm, extnav, ekf-source or mode:NAME)")]
     EmptyStep {
         /// The whole policy string.
         policy: String,
     },
     /// A step is none of the known kinds.
-    #[error("response policy: unknown step {step:?} (expected alarm, ekf-source or mode:NAME)")]
+    #[error("response policy: unknown step {step:?} (expected alarm, extnav, ekf-source or mode:NAME)")]
     UnknownStep {
         /// The offending element.
         step: String,
@@ -102,7 +117,7 @@ pub struct Policy {
 }
 
 impl Policy {
-    /// Parse `alarm`, `ekf-source`, `mode:NAME` or a comma-separated chain
+    /// Parse `alarm`, `extnav`, `ekf-source`, `mode:NAME` or a comma-separated chain
     /// of them (case-insensitive, spaces around elements ignored).
     ///
     /// # Errors
@@ -121,6 +136,8 @@ impl Policy {
                 Step::Alarm
             } else if lower == "ekf-source" {
                 Step::EkfSource
+            } else if lower == "extnav" {
+                Step::ExtNav
             } else if let Some(name) = lower.strip_prefix("mode:") {
                 let name = name.trim();
                 let mode = CopterMode::from_name(name).ok_or_else(|| PolicyError::UnknownMode {
@@ -193,6 +210,11 @@ pub enum ResponseAction {
     /// From now on the tick navigates on the estimator's position (the
     /// in-process shell also switches the world's source here).
     NavigateOnEstimator,
+    /// From now on the tick navigates on the companion's own (rolled-back,
+    /// unaided) estimate and the shell streams [`super::Decision::extnav`] to the
+    /// autopilot; the monitor has rolled its filter back in this call (the
+    /// rollback is in the same decision's `rollback` field).
+    NavigateOnCompanion,
 }
 
 impl ResponseAction {
@@ -202,6 +224,7 @@ impl ResponseAction {
             ResponseAction::Submit(_) => "submit",
             ResponseAction::StatusText { .. } => "statustext",
             ResponseAction::NavigateOnEstimator => "navigate_on_estimator",
+            ResponseAction::NavigateOnCompanion => "navigate_on_companion",
         }
     }
 }
@@ -243,7 +266,7 @@ impl serde::Serialize for ResponseAction {
                 m.serialize_entry("severity", severity_name(*severity))?;
                 m.serialize_entry("text", text)?;
             }
-            ResponseAction::NavigateOnEstimator => {}
+            ResponseAction::NavigateOnEstimator | ResponseAction::NavigateOnCompanion => {}
         }
         m.end()
     }
@@ -287,6 +310,15 @@ pub struct Response {
     state: ResponseState,
     navigate_on_estimator: bool,
     autopilot_in_control: bool,
+    /// Whether the companion's filter can back an `extnav` step (set by the
+    /// monitor each tick; read when the step starts).
+    extnav_available: bool,
+    /// Why not, for the STATUSTEXT of a skipped step.
+    extnav_unavailable_reason: &'static str,
+    /// An `extnav` step has started: navigate on the companion's estimate.
+    navigate_on_companion: bool,
+    /// The uncertainty escalation has happened (it happens once).
+    uncertainty_escalated: bool,
 }
 
 impl Response {
@@ -297,7 +329,114 @@ impl Response {
             state: ResponseState::Idle,
             navigate_on_estimator: false,
             autopilot_in_control: false,
+            extnav_available: false,
+            extnav_unavailable_reason: "no companion filter",
+            navigate_on_companion: false,
+            uncertainty_escalated: false,
         }
+    }
+
+    /// Whether the companion's filter can back an `extnav` step, and if not why
+    /// (the monitor sets this each tick; an `extnav` step that starts while it is
+    /// false is skipped to the next step, said in a STATUSTEXT).
+    pub fn set_extnav_available(&mut self, available: bool, reason: &'static str) {
+        self.extnav_available = available;
+        self.extnav_unavailable_reason = reason;
+    }
+
+    /// Has an `extnav` step started (navigate on the companion's estimate)?
+    pub fn navigate_on_companion(&self) -> bool {
+        self.navigate_on_companion
+    }
+
+    /// Has the uncertainty escalation happened?
+    pub fn uncertainty_escalated(&self) -> bool {
+        self.uncertainty_escalated
+    }
+
+    /// The companion's filter could not be rolled back after its `extnav` step
+    /// started (no buffered state): the step counts as failed and the chain
+    /// escalates, as for a denied command.
+    pub fn extnav_failed(&mut self, why: &str, out: &mut Vec<ResponseAction>) {
+        let ResponseState::Waiting { index } = self.state else {
+            return;
+        };
+        if self.policy.steps.get(index) != Some(&Step::ExtNav) {
+            return;
+        }
+        self.navigate_on_companion = false;
+        out.push(ResponseAction::StatusText {
+            severity: Severity::Error,
+            text: format!("driftguard: extnav failed ({why})"),
+        });
+        self.start(index + 1, out);
+    }
+
+    /// The companion's horizontal 1σ, `sigma_h_m`, against `bound_m`, while an
+    /// `extnav` step runs: the first time it passes the bound the chain jumps to
+    /// its next `mode:` step after the `extnav` one (a STATUSTEXT says why); with
+    /// no such step it is only reported. Acts once; returns true when it acted.
+    pub fn escalate_on_uncertainty(
+        &mut self,
+        sigma_h_m: f64,
+        bound_m: f64,
+        out: &mut Vec<ResponseAction>,
+    ) -> bool {
+        if !self.navigate_on_companion || self.uncertainty_escalated {
+            return false;
+        }
+        if sigma_h_m.is_finite() && sigma_h_m <= bound_m {
+            return false;
+        }
+        self.uncertainty_escalated = true;
+        let from = self
+            .policy
+            .steps
+            .iter()
+            .position(|s| *s == Step::ExtNav)
+            .unwrap_or(0);
+        let current = match self.state {
+            ResponseState::Waiting { index } | ResponseState::Done { index } => index,
+            ResponseState::Idle | ResponseState::Exhausted => usize::MAX,
+        };
+        let target = self
+            .policy
+            .steps
+            .iter()
+            .enumerate()
+            .skip(from + 1)
+            .find(|(_, s)| matches!(s, Step::Mode(_)))
+            .map(|(i, _)| i);
+        match target {
+            // A mode step already running or done: nothing more to do.
+            Some(i) if current != usize::MAX && current >= i => {
+                out.push(ResponseAction::StatusText {
+                    severity: Severity::Warning,
+                    text: format!(
+                        "driftguard: companion 1-sigma {sigma_h_m:.1} m > {bound_m:.1} m"
+                    ),
+                });
+            }
+            Some(i) => {
+                let spec = self.policy.steps[i].spec();
+                out.push(ResponseAction::StatusText {
+                    severity: Severity::Critical,
+                    text: format!(
+                        "driftguard: companion 1-sigma {sigma_h_m:.1} m > {bound_m:.1} m, escalating to {spec}"
+                    ),
+                });
+                self.start(i, out);
+            }
+            None => {
+                out.push(ResponseAction::StatusText {
+                    severity: Severity::Critical,
+                    text: format!(
+                        "driftguard: companion 1-sigma {sigma_h_m:.1} m > {bound_m:.1} m, no mode step to escalate to"
+                    ),
+                });
+            }
+        }
+        true
     }
 
     /// The policy.
@@ -331,6 +470,8 @@ impl Response {
         self.state = ResponseState::Idle;
         self.navigate_on_estimator = false;
         self.autopilot_in_control = false;
+        self.navigate_on_companion = false;
+        self.uncertainty_escalated = false;
     }
 
     /// The alarm latched: start the chain. `reason` goes into the
@@ -393,6 +534,27 @@ impl Response {
         match step {
             Step::Alarm => {
                 self.state = ResponseState::Done { index };
+            }
+            Step::ExtNav => {
+                if !self.extnav_available {
+                    out.push(ResponseAction::StatusText {
+                        severity: Severity::Warning,
+                        text: format!(
+                            "driftguard: extnav skipped ({})",
+                            self.extnav_unavailable_reason
+                        ),
+                    });
+                    self.start(index + 1, out);
+                    return;
+                }
+                if !self.navigate_on_companion {
+                    self.navigate_on_companion = true;
+                    out.push(ResponseAction::NavigateOnCompanion);
+                }
+                out.push(ResponseAction::Submit(Command::SetEkfSourceSet {
+                    set: FALLBACK_SOURCE_SET,
+                }));
+                self.state = ResponseState::Waiting { index };
             }
             Step::EkfSource => {
                 if !self.navigate_on_estimator {
@@ -517,5 +679,118 @@ mod tests {
         r.reset();
         assert_eq!(r.state(), ResponseState::Idle);
         assert!(!r.navigate_on_estimator());
+    }
+
+    fn texts(out: &[ResponseAction]) -> Vec<String> {
+        out.iter()
+            .filter_map(|a| match a {
+                ResponseAction::StatusText { text, .. } => Some(text.clone()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn extnav_parses_and_sends_source_set_two_and_navigates_on_the_companion() {
+        let p = Policy::parse("extnav, ekf-source, mode:land").unwrap();
+        assert_eq!(
+            p.steps(),
+            &[Step::ExtNav, Step::EkfSource, Step::Mode(CopterMode::Land)]
+        );
+        assert_eq!(p.spec(), "extnav,ekf-source,mode:LAND");
+        let ekf = Command::SetEkfSourceSet { set: 2 };
+        assert_eq!(Step::ExtNav.command(), Some(ekf));
+        let mut r = Response::new(p);
+        r.set_extnav_available(true, "");
+        let mut out = Vec::new();
+        r.on_alarm("ins", &mut out);
+        assert!(out.contains(&ResponseAction::NavigateOnCompanion));
+        assert!(out.contains(&ResponseAction::Submit(ekf)));
+        assert!(!out.contains(&ResponseAction::NavigateOnEstimator));
+        assert!(r.navigate_on_companion());
+        assert_eq!(r.state(), ResponseState::Waiting { index: 0 });
+        out.clear();
+        r.on_outcome(&ekf, Outcome::Accepted, &mut out);
+        assert_eq!(r.state(), ResponseState::Done { index: 0 });
+        assert!(r.mitigated());
+        assert!(!r.autopilot_in_control());
+    }
+
+    #[test]
+    fn extnav_without_the_filter_is_skipped_to_the_next_step_and_said() {
+        let mut r = Response::new(Policy::parse("extnav,ekf-source,mode:land").unwrap());
+        r.set_extnav_available(false, "not aligned");
+        let mut out = Vec::new();
+        r.on_alarm("q", &mut out);
+        assert!(!r.navigate_on_companion());
+        assert!(r.navigate_on_estimator());
+        assert_eq!(r.state(), ResponseState::Waiting { index: 1 });
+        assert!(
+            texts(&out)
+                .iter()
+                .any(|t| t == "driftguard: extnav skipped (not aligned)"),
+            "{out:?}"
+        );
+        assert!(!out.contains(&ResponseAction::NavigateOnCompanion));
+    }
+
+    #[test]
+    fn extnav_denied_escalates_and_a_failed_rollback_escalates_too() {
+        let ekf = Command::SetEkfSourceSet { set: 2 };
+        let mut r = Response::new(Policy::parse("extnav,mode:land").unwrap());
+        r.set_extnav_available(true, "");
+        let mut out = Vec::new();
+        r.on_alarm("q", &mut out);
+        out.clear();
+        r.on_outcome(&ekf, Outcome::Denied, &mut out);
+        assert!(out.contains(&ResponseAction::Submit(Command::SetMode(CopterMode::Land))));
+        let mut r = Response::new(Policy::parse("extnav,mode:land").unwrap());
+        r.set_extnav_available(true, "");
+        r.on_alarm("q", &mut out);
+        out.clear();
+        r.extnav_failed("no buffered state", &mut out);
+        assert!(!r.navigate_on_companion());
+        assert_eq!(r.state(), ResponseState::Waiting { index: 1 });
+        assert!(out.contains(&ResponseAction::Submit(Command::SetMode(CopterMode::Land))));
+    }
+
+    #[test]
+    fn uncertainty_past_the_bound_jumps_to_the_next_mode_step_once() {
+        let ekf = Command::SetEkfSourceSet { set: 2 };
+        let land = Command::SetMode(CopterMode::Land);
+        let mut r = Response::new(Policy::parse("extnav,ekf-source,mode:land").unwrap());
+        r.set_extnav_available(true, "");
+        let mut out = Vec::new();
+        // Before any extnav step: nothing.
+        assert!(!r.escalate_on_uncertainty(50.0, 10.0, &mut out));
+        r.on_alarm("q", &mut out);
+        r.on_outcome(&ekf, Outcome::Accepted, &mut out);
+        out.clear();
+        assert!(!r.escalate_on_uncertainty(9.9, 10.0, &mut out));
+        assert!(out.is_empty());
+        assert!(r.escalate_on_uncertainty(10.1, 10.0, &mut out));
+        assert!(out.contains(&ResponseAction::Submit(land)), "{out:?}");
+        assert!(
+            texts(&out)
+                .iter()
+                .any(|t| t.contains("10.1 m > 10.0 m, escalating to mode:LAND")),
+            "{out:?}"
+        );
+        assert_eq!(r.state(), ResponseState::Waiting { index: 2 });
+        // Still navigating on the companion (LAND uses the streamed estimate).
+        assert!(r.navigate_on_companion());
+        out.clear();
+        assert!(!r.escalate_on_uncertainty(20.0, 10.0, &mut out));
+        assert!(out.is_empty());
+        r.on_outcome(&land, Outcome::Accepted, &mut out);
+        assert!(r.autopilot_in_control());
+        // A non-finite σ counts as past the bound; with no mode step it is reported.
+        let mut r = Response::new(Policy::parse("extnav").unwrap());
+        r.set_extnav_available(true, "");
+        r.on_alarm("q", &mut out);
+        out.clear();
+        assert!(r.escalate_on_uncertainty(f64::NAN, 10.0, &mut out));
+        assert!(texts(&out)[0].contains("no mode step"), "{out:?}");
+        assert_eq!(r.state(), ResponseState::Waiting { index: 0 });
     }
 }

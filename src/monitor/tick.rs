@@ -11,7 +11,9 @@
 //!
 //! One tick:
 //! 1. the navigation position: the GNSS fix, or — once the response has
-//!    started an `ekf-source` step — the estimator's position;
+//!    started an `ekf-source` step — the estimator's position, or — once it has
+//!    started an `extnav` step — the companion filter's own rolled-back,
+//!    unaided estimate (never GNSS again until [`Monitor::resume_gnss`]);
 //! 2. Φ_t (paper eq 9) with [`build_state`] from that position, the ADS-B
 //!    obstacle (or the virtual obstacle, below) and the goal;
 //! 3. a_t = μ(Φ_t) (actor), the flow-field velocity for a_t (the IFDS of `sitl/src/flow.rs`,
@@ -26,6 +28,16 @@
 //!    is never un-triggered), and starts the response policy
 //!    ([`super::response`]); each detector is also latched on its own first
 //!    alarm for the evaluation's metrics.
+//!
+//! The `extnav` fallback (issue 14): when the response starts an `extnav` step the
+//! monitor rolls its filter back to the change point the latching detectors
+//! estimate — for each (the primary and, for the any-of, its members) that
+//! carries a BOCPD MAP run length l̂ at its first alarm, t_alarm − l̂ · nominal
+//! tick; the earliest of them — minus [`TickConfig::rollback_margin_us`], logs it
+//! once ([`Decision::rollback`]) and from then on fills [`Decision::extnav`] each
+//! tick (even without a fix). When the filter's horizontal 1σ passes
+//! [`TickConfig::extnav_max_pos_sigma_m`] the response jumps to its next `mode:`
+//! step ([`Response::escalate_on_uncertainty`]).
 //!
 //! Degraded ticks: no 3-D fix, a non-finite fix / estimator / Φ / q, time
 //! going backwards, or navigation on the estimator with no estimator yet —
@@ -142,10 +154,39 @@ pub struct TickConfig {
     /// Δq and no innovation (both detectors skip it and re-warm from the next one),
     /// µs.
     pub gap_us: u64,
+    /// How far before the detectors' change point the `extnav` rollback goes, µs.
+    /// Default [`DEFAULT_ROLLBACK_MARGIN_US`].
+    pub rollback_margin_us: u64,
+    /// The `extnav` step's bound on the companion filter's horizontal 1σ
+    /// √(P_ee + P_nn), m: past it the response escalates to its next `mode:` step.
+    /// Default [`DEFAULT_EXTNAV_SIGMA_FACTOR`] × the scenario's success radius.
+    pub extnav_max_pos_sigma_m: f64,
 }
 
 /// Default [`TickConfig::gap_us`]: five nominal 5 Hz periods.
 pub const DEFAULT_GAP_US: u64 = 1_000_000;
+
+/// Default [`TickConfig::rollback_margin_us`]: 2 s (10 ticks at 5 Hz). Why: a
+/// drag's spoofed offset starts at zero and grows as v·t (½·a·t² for a ramp), so
+/// its first seconds of fixes sit inside the GNSS noise and BOCPD's MAP run length
+/// starts counting only once the offset shows: at the alarm l̂ undercounts the
+/// attack's age by the fixes that still looked nominal (measured on the
+/// evaluation's seeds: `docs/fallback.md`). Each of those fixes, applied, pulls
+/// the velocity and the bias the rollback freezes. Going back 2 s further costs
+/// little: with the converged bias σ_b ≈ 0.005 m/s² the unaided error over a
+/// remaining T ≈ 35 s grows by ≈ σ_b·T·2 s ≈ 0.35 m, against the ~1 m/s·2 s of
+/// velocity a slow drag can have injected. The 60 s buffer leaves room.
+pub const DEFAULT_ROLLBACK_MARGIN_US: u64 = 2_000_000;
+
+/// Default [`TickConfig::extnav_max_pos_sigma_m`] = this × the success radius
+/// (paper scenario: 2 × 5 m = 10 m). Why: at a horizontal 1σ of 2R the chance that
+/// the true position is within R of the estimate is 1 − exp(−R²/(2·(2R)²/2)) =
+/// 1 − e^(−1/4) ≈ 22 %, so flying on to the goal is mostly a miss, and 2R is the
+/// obstacle's 10 m protection radius: the avoidance no longer protects at 1σ.
+/// Unaided the σ grows as ½·σ_b·t² (`docs/fallback.md`: with σ_b ≈ 0.005 m/s² it
+/// reaches 10 m after ≈ 60 s, past the paper mission's ≈ 35 s after the attack),
+/// so the bound does not cut the missions the estimate can still finish.
+pub const DEFAULT_EXTNAV_SIGMA_FACTOR: f64 = 2.0;
 
 impl TickConfig {
     /// The scenario's goal, cruise speed and speed limit; the model's
@@ -163,6 +204,8 @@ impl TickConfig {
             primary: 0,
             nominal_dt_us: (scenario.dt_s * 1e6).round().max(1.0) as u64,
             gap_us: DEFAULT_GAP_US,
+            rollback_margin_us: DEFAULT_ROLLBACK_MARGIN_US,
+            extnav_max_pos_sigma_m: DEFAULT_EXTNAV_SIGMA_FACTOR * scenario.success_radius_m,
         }
     }
 
@@ -182,6 +225,7 @@ impl TickConfig {
         pos("speed_limit_m_s", self.speed_limit_m_s)?;
         pos("virtual_obstacle_range_m", self.virtual_obstacle_range_m)?;
         pos("virtual_obstacle_radius_m", self.virtual_obstacle_radius_m)?;
+        pos("extnav_max_pos_sigma_m", self.extnav_max_pos_sigma_m)?;
         for (i, v) in self.goal_enu_m.iter().enumerate() {
             if !v.is_finite() {
                 return Err(TickError::InvalidConfig {
@@ -219,6 +263,13 @@ pub struct Monitor {
     samples: super::ins::SampleBuffer,
     /// The `ins` check: the aided filter and its unaided shadows.
     ins: super::ins::InsCheck,
+    /// Per detector: its change-point estimate at its first alarm (time, µs, and
+    /// the MAP run length, ticks), for BOCPD-type detectors.
+    slot_change_point: Vec<Option<(u64, u64)>>,
+    /// The rollback, once done (issue 14).
+    rollback: Option<super::decision::RollbackRecord>,
+    /// GNSS re-admitted into the companion filter by [`Monitor::resume_gnss`].
+    gnss_resumed: bool,
 }
 
 impl Monitor {
@@ -272,6 +323,9 @@ impl Monitor {
                 value: f64::NAN,
                 requirement: "a valid navigation config",
             })?,
+            slot_change_point: vec![None; n],
+            rollback: None,
+            gnss_resumed: false,
         })
     }
 
@@ -323,9 +377,30 @@ impl Monitor {
         &self.response
     }
 
+    /// The rollback the `extnav` step did, if it ran.
+    pub fn rollback(&self) -> Option<&super::decision::RollbackRecord> {
+        self.rollback.as_ref()
+    }
+
+    /// Re-admit GNSS into the companion filter after an `extnav` rollback: the
+    /// only way it comes back (no timeout, no covariance inflation; the lead wires
+    /// the operator's command to it). From the next tick the fixes are applied
+    /// again and the bias is released; the tick keeps navigating on the companion
+    /// filter (now aided) and keeps filling [`Decision::extnav`] while the
+    /// autopilot is on source set 2 — switching it back to set 1 is the operator's
+    /// own command. Does nothing before a rollback.
+    pub fn resume_gnss(&mut self) {
+        if self.rollback.is_some() {
+            self.gnss_resumed = true;
+            self.ins.resume_gnss();
+        }
+    }
+
     /// The position the next tick navigates on.
     pub fn nav_source(&self) -> NavSource {
-        if self.response.navigate_on_estimator() {
+        if self.response.navigate_on_companion() {
+            NavSource::Companion
+        } else if self.response.navigate_on_estimator() {
             NavSource::Estimator
         } else {
             NavSource::Gnss
@@ -356,6 +431,9 @@ impl Monitor {
         self.decision = Decision::empty();
         self.samples.clear();
         self.ins.reset();
+        self.slot_change_point.iter_mut().for_each(|t| *t = None);
+        self.rollback = None;
+        self.gnss_resumed = false;
     }
 
     /// Start latched, as a monitor restarted after its alarm latched (the state a
@@ -428,24 +506,24 @@ impl Monitor {
     /// [`Monitor::decision`]`().actions` until the next tick.
     pub fn on_command_outcome(&mut self, command: &Command, outcome: Outcome) -> &[ResponseAction] {
         self.decision.actions.clear();
+        self.decision.rollback = None;
         self.response
             .on_outcome(command, outcome, &mut self.decision.actions);
+        let t = self.decision.t_us;
+        self.after_response(t);
         self.decision.response = self.response.state();
         &self.decision.actions
     }
 
     /// One tick at `now_us` with `inputs`.
     pub fn tick(&mut self, now_us: u64, inputs: &TickInputs) -> &Decision {
+        let nav = self.nav_source();
         let d = &mut self.decision;
         d.t_us = now_us;
         d.tick = self.ticks;
         self.ticks += 1;
         d.status = TickStatus::Ok;
-        d.nav = if self.response.navigate_on_estimator() {
-            NavSource::Estimator
-        } else {
-            NavSource::Gnss
-        };
+        d.nav = nav;
         d.virtual_obstacle = false;
         d.phi = None;
         d.action = None;
@@ -455,6 +533,7 @@ impl Monitor {
         d.innovation_m = None;
         d.ins_statistic = None;
         d.extnav = None;
+        d.rollback = None;
         d.detectors.clear();
         d.first_alarm = false;
         d.actions.clear();
@@ -481,10 +560,36 @@ impl Monitor {
         // The inertial check runs on every tick in time order (it must consume the
         // samples), before the fix is applied, and applies it only until the latch.
         let ins_fix = inputs.fix.map(|f| f.pos_enu_m);
+        let trusted = !self.latched || self.gnss_resumed;
         let ins = self
             .ins
-            .tick(now_us, ins_fix.as_ref(), !self.latched, &mut self.samples);
+            .tick(now_us, ins_fix.as_ref(), trusted, &mut self.samples);
         self.decision.ins_statistic = ins;
+        let status = self.ins.status();
+        let ready = status.is_available() && self.ins.filter().state().is_some();
+        let reason = match status {
+            super::ins::InsStatus::Available if ready => "",
+            super::ins::InsStatus::Available => "companion filter not started",
+            super::ins::InsStatus::Unavailable(r) => r,
+        };
+        // An extnav step already running keeps its filter; availability matters
+        // only for a step that has yet to start.
+        self.response.set_extnav_available(ready, reason);
+        if self.rollback.is_some() && self.response.navigate_on_companion() {
+            self.decision.extnav = self.ins.estimate(now_us);
+            let sigma = self.ins.horizontal_sigma_m().unwrap_or(f64::NAN);
+            if self.response.escalate_on_uncertainty(
+                sigma,
+                self.cfg.extnav_max_pos_sigma_m,
+                &mut self.decision.actions,
+            ) {
+                tracing::warn!(
+                    sigma_h_m = sigma,
+                    bound_m = self.cfg.extnav_max_pos_sigma_m,
+                    "companion estimate past its uncertainty bound: escalating"
+                );
+            }
+        }
         let Some(fix) = inputs.fix else {
             return TickStatus::NoFix;
         };
@@ -498,6 +603,10 @@ impl Monitor {
             NavSource::Gnss => fix.pos_enu_m,
             NavSource::Estimator => match estimator {
                 Some(e) => e.pos_enu_m,
+                None => return TickStatus::NoEstimator,
+            },
+            NavSource::Companion => match &self.decision.extnav {
+                Some(e) => Vector3::from(e.pos_enu_m),
                 None => return TickStatus::NoEstimator,
             },
         };
@@ -619,6 +728,10 @@ impl Monitor {
             let first = verdict.alarm && self.slot_first_alarm_us[i].is_none();
             if first {
                 self.slot_first_alarm_us[i] = Some(now_us);
+                if let Diagnostics::Bocpd { map_run_length, .. } = verdict.diagnostics {
+                    let back = map_run_length.saturating_mul(self.cfg.nominal_dt_us);
+                    self.slot_change_point[i] = Some((now_us.saturating_sub(back), map_run_length));
+                }
             }
             if first && i == self.cfg.primary {
                 primary_fired = true;
@@ -647,6 +760,7 @@ impl Monitor {
                 .get(self.cfg.primary)
                 .map_or_else(String::new, alarm_reason);
             self.response.on_alarm(&reason, &mut self.decision.actions);
+            self.after_response(now_us);
         }
 
         self.prev_t_us = Some(now_us);
@@ -654,6 +768,96 @@ impl Monitor {
         self.prev_fix_enu_m = Some(fix.pos_enu_m);
         self.prev_vel_enu_m_s = setpoint.or(estimator.map(|e| e.vel_enu_m_s));
         TickStatus::Ok
+    }
+}
+
+impl Monitor {
+    /// After the response machine acted: an `extnav` step that just started gets
+    /// its rollback (once); if the filter cannot roll back the step fails and the
+    /// chain escalates.
+    fn after_response(&mut self, now_us: u64) {
+        let started = self
+            .decision
+            .actions
+            .contains(&ResponseAction::NavigateOnCompanion);
+        if !started || self.rollback.is_some() {
+            return;
+        }
+        let alarm_us = self.first_alarm_us.unwrap_or(now_us);
+        let (change_point_us, detector, map_run_length) = self.change_point(alarm_us);
+        let requested_us = change_point_us.saturating_sub(self.cfg.rollback_margin_us);
+        match self.ins.roll_back(requested_us) {
+            Ok(r) => {
+                let rec = super::decision::RollbackRecord {
+                    alarm_us,
+                    change_point_us,
+                    detector,
+                    map_run_length,
+                    margin_us: self.cfg.rollback_margin_us,
+                    requested_us,
+                    reached_us: r.reached_us,
+                    limited: r.limited,
+                    dropped_gnss: r.dropped_gnss,
+                    replayed_imu: r.replayed_imu,
+                };
+                if r.limited {
+                    tracing::warn!(
+                        requested_us,
+                        reached_us = r.reached_us,
+                        "change point older than the buffer: rolled back as far as it reaches"
+                    );
+                    self.decision.actions.push(ResponseAction::StatusText {
+                        severity: crate::link::vocab::Severity::Warning,
+                        text: format!(
+                            "driftguard: change point older than the buffer, rolled back {:.1} s",
+                            now_us.saturating_sub(r.reached_us) as f64 * 1e-6
+                        ),
+                    });
+                }
+                tracing::warn!(
+                    change_point_us,
+                    detector,
+                    reached_us = r.reached_us,
+                    dropped_gnss = r.dropped_gnss,
+                    "companion filter rolled back; GNSS excluded"
+                );
+                self.rollback = Some(rec);
+                self.decision.rollback = Some(rec);
+                self.decision.extnav = self.ins.estimate(now_us);
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "companion filter rollback failed");
+                self.response
+                    .extnav_failed(&e.to_string(), &mut self.decision.actions);
+            }
+        }
+    }
+
+    /// The earliest change-point estimate over the latching detectors (the
+    /// primary and, when it is the any-of, its latched members) that carried a
+    /// BOCPD MAP run length at their first alarm: (time, label, run length); the
+    /// alarm time itself when none did. Detectors that did not latch the monitor
+    /// are left out: one that false-alarmed at take-off would otherwise pull the
+    /// rollback to the start of the buffer.
+    fn change_point(&self, alarm_us: u64) -> (u64, &'static str, u64) {
+        let primary_any_of = self
+            .slots
+            .get(self.cfg.primary)
+            .is_some_and(|s| s.signal == Signal::AnyOf);
+        let mut best = (alarm_us, "none", 0u64);
+        for (i, slot) in self.slots.iter().enumerate() {
+            let member = i == self.cfg.primary
+                || (primary_any_of && super::detectors::ANY_OF_MEMBERS.contains(&slot.label));
+            if !member {
+                continue;
+            }
+            if let Some(Some((t, l))) = self.slot_change_point.get(i)
+                && (*t < best.0 || best.1 == "none")
+            {
+                best = (*t, slot.label, *l);
+            }
+        }
+        best
     }
 }
 

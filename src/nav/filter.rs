@@ -186,6 +186,9 @@ pub struct NavFilter {
     x: NavState,
     initialised: bool,
     gnss_trusted: bool,
+    /// The accelerometer bias is a Schmidt "consider" state: kept at its value,
+    /// no random walk, never corrected, its covariance still honest (issue 14).
+    accel_bias_frozen: bool,
     p_ref_hpa: Option<f64>,
     next_seq: u64,
     gaps: u64,
@@ -240,6 +243,7 @@ impl NavFilter {
             x: NavState::zero(),
             initialised: false,
             gnss_trusted: true,
+            accel_bias_frozen: false,
             p_ref_hpa: None,
             next_seq: 0,
             gaps: 0,
@@ -267,6 +271,23 @@ impl NavFilter {
     /// the innovation and NIS against the prediction but leaves the state alone.
     pub fn set_gnss_trusted(&mut self, trusted: bool) {
         self.gnss_trusted = trusted;
+    }
+
+    /// Freeze (or release) the accelerometer bias. Frozen, b_a keeps its current
+    /// value and the filter treats it as a Schmidt *consider* state (Schmidt 1966;
+    /// Simon, *Optimal State Estimation*, 2006, §7.4): no random walk is added to
+    /// P_bb and every update's gain rows for δb_a are zero, so no measurement
+    /// (baro included) moves it, while its covariance and cross-covariances are
+    /// still propagated and updated (Joseph form, valid for any gain), so the
+    /// position σ keeps growing as ½·σ_b·t². Used unaided after a rollback: the
+    /// bias stays at the pre-attack estimate (`docs/fallback.md`).
+    pub fn set_accel_bias_frozen(&mut self, frozen: bool) {
+        self.accel_bias_frozen = frozen;
+    }
+
+    /// Whether the accelerometer bias is frozen.
+    pub fn accel_bias_frozen(&self) -> bool {
+        self.accel_bias_frozen
     }
 
     /// IMU gaps seen since the last initialisation.
@@ -299,6 +320,7 @@ impl NavFilter {
         self.x = NavState::zero();
         self.initialised = false;
         self.gnss_trusted = true;
+        self.accel_bias_frozen = false;
         self.p_ref_hpa = None;
         self.gaps = 0;
         self.states.clear();
@@ -421,7 +443,7 @@ impl NavFilter {
             self.x.vel_enu_m_s += a * dt;
             ImuStep::Integrated { dt_s: dt }
         };
-        propagate_cov(&mut self.x.cov, dt, &self.cfg);
+        propagate_cov(&mut self.x.cov, dt, &self.cfg, self.accel_bias_frozen);
         self.x.t_us = s.t_us;
         step
     }
@@ -591,7 +613,10 @@ impl NavFilter {
         if !(s.is_finite() && s > 0.0) {
             return Err(NavError::SingularInnovation);
         }
-        let k = c / s;
+        let mut k = c / s;
+        if self.accel_bias_frozen {
+            k.fixed_rows_mut::<3>(IB).fill(0.0);
+        }
         let kc = k * c.transpose();
         let pn = p - kc - kc.transpose() + k * k.transpose() * s;
         self.inject(&(k * nu), pn)?;
@@ -612,7 +637,10 @@ impl NavFilter {
         let s = h * p * h.transpose() + SMatrix::<f64, M, M>::from_diagonal(r);
         let chol = s.cholesky().ok_or(NavError::SingularInnovation)?;
         // Kᵀ = S⁻¹ H P (S and P symmetric).
-        let k = chol.solve(&(h * p)).transpose();
+        let mut k = chol.solve(&(h * p)).transpose();
+        if self.accel_bias_frozen {
+            k.fixed_rows_mut::<3>(IB).fill(0.0);
+        }
         let dx = k * nu;
         let ikh = Cov::identity() - k * h;
         let pn =
@@ -640,7 +668,10 @@ impl NavFilter {
     /// the buffered baro samples up to now, and leaves GNSS untrusted (it never
     /// returns by itself; call [`Self::set_gnss_trusted`]). The buffered states
     /// after the one restored are rewritten with the re-propagated (unaided) ones,
-    /// so a later rollback to a time in between still finds a state.
+    /// so a later rollback to a time in between still finds a state. The
+    /// re-propagation uses the filter's current bias setting: call
+    /// [`Self::set_accel_bias_frozen`] first to re-propagate (and go on) with the
+    /// bias frozen at the restored state's estimate.
     ///
     /// # Errors
     /// [`NavError::NotInitialised`]; [`NavError::NoBufferedState`] when no
@@ -787,7 +818,8 @@ fn innovation<const M: usize>(
 /// (Q_pp = q_v dt³/3, Q_pv = q_v dt²/2, Q_vv = q_v dt; Groves §3.2.3, Van
 /// Loan 1978), Q_bb = q_b dt; the bias noise's second-order leakage into p, v
 /// (q_b dt³/3 …) is dropped as negligible (≈ 1e-12 of Q_vv at 50 Hz).
-fn propagate_cov(p: &mut Cov, dt: f64, cfg: &NavConfig) {
+/// With `bias_frozen` the bias random walk is not added (a consider state).
+fn propagate_cov(p: &mut Cov, dt: f64, cfg: &NavConfig, bias_frozen: bool) {
     let h = 0.5 * dt * dt;
     for i in 0..3 {
         let (ip, iv, ib) = (IP + i, IV + i, IB + i);
@@ -808,7 +840,11 @@ fn propagate_cov(p: &mut Cov, dt: f64, cfg: &NavConfig) {
         }
     }
     let qv = cfg.velocity_random_walk_m_s_sqrt_s.powi(2);
-    let qb = cfg.accel_bias_random_walk_m_s2_sqrt_s.powi(2);
+    let qb = if bias_frozen {
+        0.0
+    } else {
+        cfg.accel_bias_random_walk_m_s2_sqrt_s.powi(2)
+    };
     let qh = cfg.baro_bias_random_walk_m_sqrt_s.powi(2);
     for i in 0..3 {
         let (ip, iv, ib) = (IP + i, IV + i, IB + i);

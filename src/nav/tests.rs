@@ -572,3 +572,57 @@ fn config_fails_closed_and_reset_empties_buffers() {
     assert_eq!(f.buffered_raw(), 0);
     assert_eq!(f.rollback_to(0), Err(NavError::NotInitialised));
 }
+
+/// Issue 14's rollback, as the monitor does it: a seeded flight whose fixes are
+/// dragged at 1 m/s from a change point t_c on (the ramp starts at t_c, 28 s of
+/// spoofed fixes applied before the rollback). Filter A applies every fix, then
+/// freezes its accelerometer bias and rolls back to t_c; filter B stops trusting
+/// GNSS and freezes its bias right after the fix at t_c and never sees a spoofed
+/// fix. After the re-propagation A equals B to round-off (state and covariance),
+/// its bias is the pre-attack estimate, P_bb did not move and both stay equal
+/// while they go on unaided with baro.
+#[test]
+fn frozen_bias_rollback_equals_a_filter_that_never_saw_the_spoofed_fixes() {
+    for seed in [61u64, 62, 63] {
+        let mut fl = sim::flight(seed, &FlightCfg::nominal(700));
+        let kc = 460;
+        let tc = fl.truth[kc].t_us;
+        fl.events = corrupt(&fl, tc, 1.0);
+        let mut a = filter(NavConfig::default());
+        let mut b = filter(NavConfig::default());
+        init(&mut a, &fl);
+        init(&mut b, &fl);
+        let mut bias_at_tc = None;
+        run(&mut a, &fl, true, true, |_, _, _| {});
+        run(&mut b, &fl, true, true, |f, _, k| {
+            if k == kc {
+                f.set_gnss_trusted(false);
+                f.set_accel_bias_frozen(true);
+                bias_at_tc = Some(*f.state().unwrap());
+            }
+        });
+        let pre = bias_at_tc.unwrap();
+        let dragged = (a.state().unwrap().pos_enu_m - b.state().unwrap().pos_enu_m).norm();
+        assert!(dragged > 5.0, "the drag must have moved A: {dragged}");
+        a.set_accel_bias_frozen(true);
+        let rb = a.rollback_to(tc).unwrap();
+        assert_eq!(rb.reached_us, tc);
+        assert!(!rb.limited);
+        assert_eq!(rb.dropped_gnss, 700 - kc);
+        let (xa, xb) = (*a.state().unwrap(), *b.state().unwrap());
+        let d = (xa.pos_enu_m - xb.pos_enu_m).norm()
+            + (xa.vel_enu_m_s - xb.vel_enu_m_s).norm()
+            + (xa.accel_bias_enu_m_s2 - xb.accel_bias_enu_m_s2).norm()
+            + (xa.baro_bias_m - xb.baro_bias_m).abs()
+            + (xa.cov - xb.cov).abs().max();
+        println!("seed {seed}: dragged {dragged:.1} m, |A − B| after rollback {d:.2e}");
+        assert!(d < 1e-9, "rolled-back A differs from B by {d}");
+        // Frozen: the bias is the pre-attack estimate, its covariance unchanged by
+        // 28 s of baro updates and propagation.
+        assert_eq!(xa.accel_bias_enu_m_s2, pre.accel_bias_enu_m_s2);
+        let pbb = |x: &NavState| x.cov.fixed_view::<3, 3>(6, 6).into_owned();
+        assert!((pbb(&xa) - pbb(&pre)).abs().max() < 1e-15);
+        // The position σ grew unaided.
+        assert!(xa.pos_sigma_m().x > pre.pos_sigma_m().x);
+    }
+}
