@@ -468,6 +468,7 @@ mod tests {
                 let mut line = Vec::new();
                 d.write_json(&mut line).unwrap();
                 assert!(String::from_utf8_lossy(&line).contains("\"rollback\":{"));
+                println!("tick {t}: {r:?}");
                 rollback_tick = Some(t);
                 applied_at_rollback = m.ins().gnss_applied();
                 assert!(d.extnav.is_some());
@@ -498,6 +499,11 @@ mod tests {
             world.step(&WorldCommand::Velocity(v));
             t += 1;
         }
+        println!(
+            "{t} ticks flown, companion 1σ_h {:.1} m, {} GNSS updates applied before the rollback",
+            m.ins().horizontal_sigma_m().unwrap_or(f64::NAN),
+            applied_at_rollback
+        );
         assert!(escalated, "the σ bound escalated to LAND");
         // Only the explicit command re-admits GNSS.
         m.resume_gnss();

@@ -385,11 +385,12 @@ mod tests {
         );
         assert!(AttackKind::ALL.contains(&AttackKind::Ramp));
         assert!(!ATTACK_LIBRARY.contains(&AttackKind::Ramp));
-        // Issue 13: ramp runs only in the drift-rate sweep's `ramp <a>` levels.
+        // Issue 13: ramp runs only in the drift-rate sweep's `ramp <a>` levels
+        // (and issue 14's mission comparison of the same levels).
         assert!(
             all.iter()
                 .filter(|j| j.attack.as_deref() == Some("ramp"))
-                .all(|j| j.group.starts_with("rate:ramp "))
+                .all(|j| j.group.starts_with("rate:ramp ") || j.group.starts_with("mission:"))
         );
         // The main attack may still be any attack.
         let ramp = EvalConfig {
@@ -424,5 +425,51 @@ mod tests {
             // The direction (and the const-velocity speed) untouched.
             assert_eq!(s.attack.velocity_enu_m_s, base.attack.velocity_enu_m_s);
         }
+    }
+
+    /// Issue 14: the mission comparison is appended (every earlier job keeps its
+    /// index, seed and JSON), flies each fallback on the seeds of its `none`
+    /// (alarm-only) group, with the any-of as primary when the run has it.
+    #[test]
+    fn the_mission_comparison_is_appended_on_the_none_groups_seeds() {
+        let mut c = cfg();
+        c.detectors = vec![
+            ("bocpd_dq".into(), String::new()),
+            ("bocpd_dq|ins".into(), String::new()),
+        ];
+        let all = jobs(&c).unwrap();
+        let first = all.iter().position(|j| j.group.starts_with("mission:")).unwrap();
+        assert!(all[first..].iter().all(|j| j.group.starts_with("mission:")));
+        for j in &all[..first] {
+            assert!(j.response.is_none() && j.primary.is_none() && !j.keep_paths);
+            let line = serde_json::to_string(j).unwrap();
+            assert!(!line.contains("response") && !line.contains("keep_paths"), "{line}");
+        }
+        for (level, _, _, _) in mission_levels(&c) {
+            let none = mission_none_group(&c, &level);
+            let seeds = |g: &str| -> Vec<u64> {
+                all.iter().filter(|j| j.group == g).map(|j| j.seed).collect()
+            };
+            let base = seeds(&none);
+            assert!(!base.is_empty(), "{none}");
+            for fb in MISSION_FALLBACKS {
+                let g = format!("mission:{fb}:{level}");
+                assert_eq!(seeds(&g), base, "{g}");
+                assert!(
+                    all.iter()
+                        .filter(|j| j.group == g)
+                        .all(|j| j.primary.as_deref() == Some("bocpd_dq|ins")
+                            && j.response.as_deref() == Some(fb))
+                );
+            }
+        }
+        let base = Scenario::paper().unwrap();
+        let cv = all
+            .iter()
+            .find(|j| j.group == "mission:extnav:const-velocity 0.5")
+            .unwrap();
+        let s = job_scenario(&base, cv);
+        let v = s.attack.velocity_enu_m_s;
+        assert!(((v[0] * v[0] + v[1] * v[1]).sqrt() - 0.5).abs() < 1e-12);
     }
 }
