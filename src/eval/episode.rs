@@ -191,9 +191,11 @@ pub fn run_episode(
                 crate::monitor::NavSource::Gnss => inputs.fix.map_or([f64::NAN; 3], |f| {
                     [f.pos_enu_m.x, f.pos_enu_m.y, f.pos_enu_m.z]
                 }),
-                crate::monitor::NavSource::Estimator => inputs
-                    .estimator
-                    .map_or([f64::NAN; 3], |e| [e.pos_enu_m.x, e.pos_enu_m.y, e.pos_enu_m.z]),
+                crate::monitor::NavSource::Estimator => {
+                    inputs.estimator.map_or([f64::NAN; 3], |e| {
+                        [e.pos_enu_m.x, e.pos_enu_m.y, e.pos_enu_m.z]
+                    })
+                }
                 crate::monitor::NavSource::Companion => {
                     d.extnav.map_or([f64::NAN; 3], |e| e.pos_enu_m)
                 }
@@ -488,7 +490,10 @@ mod tests {
                     break;
                 }
             }
-            assert!(t < 200 || rollback_tick.is_some(), "no rollback by tick {t}");
+            assert!(
+                t < 200 || rollback_tick.is_some(),
+                "no rollback by tick {t}"
+            );
             pending.clear();
             collect(&d.actions, &mut pending);
             while let Some(cmd) = pending.pop() {

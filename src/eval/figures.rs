@@ -239,7 +239,9 @@ pub fn fallback_paths(
     root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
     let (top, body) = root.split_vertically(40);
     top.titled(
-        &format!("The paper's drift, test seed {seed}: true, spoofed and navigated paths per fallback"),
+        &format!(
+            "The paper's drift, test seed {seed}: true, spoofed and navigated paths per fallback"
+        ),
         ("sans-serif", 22),
     )
     .map_err(|e| draw_err(path, e))?;

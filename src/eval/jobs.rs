@@ -51,7 +51,12 @@ pub const MISSION_FALLBACKS: [&str; 2] = ["ekf-source", "extnav"];
 pub fn mission_levels(cfg: &EvalConfig) -> Vec<(String, AttackKind, Option<f64>, bool)> {
     let mut v = vec![("drift".to_string(), AttackKind::Drift, None, true)];
     for &r in &cfg.rates_m_s {
-        v.push((format!("const-velocity {r}"), AttackKind::ConstVelocity, Some(r), false));
+        v.push((
+            format!("const-velocity {r}"),
+            AttackKind::ConstVelocity,
+            Some(r),
+            false,
+        ));
     }
     for &a in &RAMP_LEVELS_M_S2 {
         v.push((format!("ramp {a}"), AttackKind::Ramp, Some(a), false));
@@ -259,7 +264,11 @@ pub fn jobs(cfg: &EvalConfig) -> Result<Vec<Job>, EvalError> {
     // indices and seeds).
     let primary = mission_primary(cfg);
     for (level, attack, rate, main) in mission_levels(cfg) {
-        let n = if main { cfg.episodes } else { cfg.sweep_episodes };
+        let n = if main {
+            cfg.episodes
+        } else {
+            cfg.sweep_episodes
+        };
         for fb in MISSION_FALLBACKS {
             for j in 0..n {
                 let index = out.len();
@@ -438,17 +447,26 @@ mod tests {
             ("bocpd_dq|ins".into(), String::new()),
         ];
         let all = jobs(&c).unwrap();
-        let first = all.iter().position(|j| j.group.starts_with("mission:")).unwrap();
+        let first = all
+            .iter()
+            .position(|j| j.group.starts_with("mission:"))
+            .unwrap();
         assert!(all[first..].iter().all(|j| j.group.starts_with("mission:")));
         for j in &all[..first] {
             assert!(j.response.is_none() && j.primary.is_none() && !j.keep_paths);
             let line = serde_json::to_string(j).unwrap();
-            assert!(!line.contains("response") && !line.contains("keep_paths"), "{line}");
+            assert!(
+                !line.contains("response") && !line.contains("keep_paths"),
+                "{line}"
+            );
         }
         for (level, _, _, _) in mission_levels(&c) {
             let none = mission_none_group(&c, &level);
             let seeds = |g: &str| -> Vec<u64> {
-                all.iter().filter(|j| j.group == g).map(|j| j.seed).collect()
+                all.iter()
+                    .filter(|j| j.group == g)
+                    .map(|j| j.seed)
+                    .collect()
             };
             let base = seeds(&none);
             assert!(!base.is_empty(), "{none}");

@@ -287,7 +287,11 @@ fn fallback_comparison(
         let mut m = BTreeMap::new();
         m.insert(
             "none".to_string(),
-            fallback_outcome(&group(&super::jobs::mission_none_group(cfg, level)), pi, dt_s),
+            fallback_outcome(
+                &group(&super::jobs::mission_none_group(cfg, level)),
+                pi,
+                dt_s,
+            ),
         );
         for fb in super::jobs::MISSION_FALLBACKS {
             m.insert(

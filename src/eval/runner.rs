@@ -116,7 +116,10 @@ fn run_job(ctx: &EvalContext, primary: usize, job: &Job) -> Result<EpisodeRecord
         let off = |t: usize| Some(dist(tr.perceived_enu_m.get(t)?, tr.truth_enu_m.get(t)?));
         Some((off(end)? - off(o)?) / ((end - o) as f64 * scenario.dt_s))
     });
-    let fallback = job.response.as_ref().map(|_| fallback_record(&tr, scenario.dt_s));
+    let fallback = job
+        .response
+        .as_ref()
+        .map(|_| fallback_record(&tr, scenario.dt_s));
     let paths = job.keep_paths.then(|| {
         let h = |p: &[[f64; 3]]| -> Vec<[f32; 2]> {
             p.iter().map(|q| [q[0] as f32, q[1] as f32]).collect()
@@ -191,9 +194,7 @@ fn fallback_record(tr: &EpisodeTrace, dt_s: f64) -> FallbackRecord {
                 s.is_finite().then_some(s)
             })
             .collect(),
-        final_err_h_m: tr
-            .rollback
-            .and_then(|_| herr(tr.steps.checked_sub(1)?)),
+        final_err_h_m: tr.rollback.and_then(|_| herr(tr.steps.checked_sub(1)?)),
     }
 }
 

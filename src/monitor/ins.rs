@@ -523,8 +523,7 @@ impl InsCheck {
                 *sh = Shadow::restart(&self.filter);
             }
         }
-        self.filter
-            .set_gnss_trusted(trusted && !self.gnss_excluded);
+        self.filter.set_gnss_trusted(trusted && !self.gnss_excluded);
         match self.filter.update_gnss(&fix) {
             Ok(r) if r.applied => self.gnss_applied += 1,
             Ok(_) => {}

@@ -81,13 +81,17 @@ impl Step {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum PolicyError {
     /// The policy is empty (or has an empty element).
-    #[error("response policy: empty step in {policy:?} (expected alarm, extnav, ekf-source or mode:NAME)")]
+    #[error(
+        "response policy: empty step in {policy:?} (expected alarm, extnav, ekf-source or mode:NAME)"
+    )]
     EmptyStep {
         /// The whole policy string.
         policy: String,
     },
     /// A step is none of the known kinds.
-    #[error("response policy: unknown step {step:?} (expected alarm, extnav, ekf-source or mode:NAME)")]
+    #[error(
+        "response policy: unknown step {step:?} (expected alarm, extnav, ekf-source or mode:NAME)"
+    )]
     UnknownStep {
         /// The offending element.
         step: String,
