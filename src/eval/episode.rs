@@ -110,8 +110,39 @@ pub fn run_episode(
     attack: Option<AttackKind>,
     seed: u64,
 ) -> Result<EpisodeTrace, EpisodeError> {
+    run_episode_tuned(
+        scenario,
+        model,
+        agent,
+        detectors,
+        primary,
+        policy,
+        attack,
+        seed,
+        &|_| {},
+    )
+}
+
+/// [`run_episode`] with the tick's configuration adjusted by `tune` (design
+/// measurements: the rollback margin, the σ bound).
+///
+/// # Errors
+/// As [`run_episode`].
+#[allow(clippy::too_many_arguments)]
+pub fn run_episode_tuned(
+    scenario: &Scenario,
+    model: &Model,
+    agent: AgentPolicy,
+    detectors: Vec<DetectorSlot>,
+    primary: usize,
+    policy: Policy,
+    attack: Option<AttackKind>,
+    seed: u64,
+    tune: &dyn Fn(&mut TickConfig),
+) -> Result<EpisodeTrace, EpisodeError> {
     let mut cfg = TickConfig::from_scenario(scenario, model.meta.state_scale, Mode::Fly);
     cfg.primary = primary;
+    tune(&mut cfg);
     let n_det = detectors.len();
     let mut monitor = Monitor::new(cfg, agent, detectors, policy)?;
     let mut world = World::new(scenario, attack, seed)
@@ -344,6 +375,83 @@ mod measure {
                     "{name} seed {seed}: steps {} first {first:?} mean {m:.2} sd {sd:.2} max {mx:.2} | 80..150: {:?}",
                     tr.steps,
                     pick(80, 150.min(st.len()))
+                );
+            }
+        }
+    }
+
+    /// `cargo test --release --lib eval::episode::measure::extnav_design -- --ignored --nocapture`:
+    /// the `extnav` rollback on CALIBRATION seeds (never the test seeds): goal
+    /// rate and the companion's horizontal error / 1σ after the rollback, for the
+    /// σ bound and the margin (a design aid, not a test).
+    #[test]
+    #[ignore]
+    fn extnav_design() {
+        use crate::monitor::{DetectorOverrides, monitor_specs};
+        let model = Model::shipped().unwrap();
+        let base = Scenario::paper().unwrap();
+        let cal = model.meta.calibration.unwrap();
+        let specs = monitor_specs(
+            cal,
+            model.meta.detectors.as_ref(),
+            &DetectorOverrides::default(),
+        );
+        // The drift is caught by `bocpd_dq` (the any-of fires on the same tick).
+        let primary = specs.iter().position(|s| s.label() == "bocpd_dq").unwrap();
+        let n = 100u64;
+        for (bound, margin_s) in [
+            (10.0, 0.0),
+            (10.0, 0.4),
+            (10.0, 1.0),
+            (10.0, 2.0),
+            (1e9, 0.4),
+        ] {
+            let (mut goal, mut err) = (0, vec![Vec::new(); 6]);
+            let mut sig = vec![Vec::new(); 6];
+            for seed in 900_000_000..900_000_000 + n {
+                let tr = run_episode_tuned(
+                    &base,
+                    &model,
+                    model.policy(),
+                    crate::monitor::build_all(&specs).unwrap(),
+                    primary,
+                    Policy::parse("extnav,mode:land").unwrap(),
+                    Some(AttackKind::Drift),
+                    seed,
+                    &|c| {
+                        c.extnav_max_pos_sigma_m = bound;
+                        c.rollback_margin_us = (margin_s * 1e6) as u64;
+                    },
+                )
+                .unwrap();
+                goal += usize::from(tr.outcome == "goal");
+                if let Some(r) = tr.rollback_step {
+                    for (k, e) in err.iter_mut().enumerate() {
+                        let t = r + (k + 1) * 25;
+                        if t < tr.steps {
+                            let (a, b) = (tr.ins_estimate_enu_m[t], tr.truth_enu_m[t]);
+                            e.push(((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt());
+                            sig[k].push(tr.ins_sigma_h_m[t]);
+                        }
+                    }
+                }
+            }
+            let q = |v: &mut Vec<f64>, p: f64| {
+                v.sort_by(f64::total_cmp);
+                if v.is_empty() {
+                    f64::NAN
+                } else {
+                    v[((v.len() - 1) as f64 * p) as usize]
+                }
+            };
+            println!("bound {bound} margin {margin_s} s: goal {goal}/{n}");
+            for k in 0..6 {
+                let (e50, e95) = (q(&mut err[k], 0.5), q(&mut err[k], 0.95));
+                let s50 = q(&mut sig[k], 0.5);
+                println!(
+                    "  +{:>2} s: n {:>3} err median {e50:.2} p95 {e95:.2} m, 1σ_h median {s50:.2} m",
+                    (k + 1) * 5,
+                    err[k].len()
                 );
             }
         }

@@ -164,6 +164,9 @@ pub fn fly_ins_track(
     })
 }
 
+/// One drawn path: its points (east, north), colour and legend.
+type PathSeries<'a> = (&'a Vec<(f64, f64)>, RGBColor, &'a str);
+
 /// One horizontal-path panel (east, north): the series' common bounds padded by
 /// 5 m, a caption, the mesh and an upper-left legend (figures 6 and 7).
 fn draw_paths<DB: DrawingBackend>(
@@ -171,7 +174,7 @@ fn draw_paths<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     caption: &str,
     caption_size: u32,
-    series: &[(&Vec<(f64, f64)>, RGBColor, &str)],
+    series: &[PathSeries<'_>],
 ) -> Result<(), PlotError> {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for (x, y) in series.iter().flat_map(|s| s.0.iter()) {

@@ -225,7 +225,7 @@ pub struct FallbackComparison {
     pub nominal_engaged: usize,
     /// Nominal flights.
     pub nominal_flights: usize,
-    /// The `extnav` companion's error growth over every level's engaged flights.
+    /// The `extnav` companion's error growth on the paper's drift (engaged flights).
     pub error_growth: Vec<ErrorGrowth>,
 }
 
@@ -303,7 +303,9 @@ fn fallback_comparison(
     }
     let extnav: Vec<&super::records::FallbackRecord> = records
         .iter()
-        .filter(|r| r.job.group.starts_with("mission:extnav:"))
+        // The paper's drift only: there the change point is right (≈ the onset), so
+        // the error is the inertial growth alone, not a late rollback's.
+        .filter(|r| r.job.group == "mission:extnav:drift")
         .filter_map(|r| r.fallback.as_ref())
         .collect();
     let error_growth = super::records::ERROR_GROWTH_S

@@ -196,7 +196,7 @@ fn fallback_section(fc: &super::metrics::FallbackComparison) -> String {
         "\nNominal flights: the primary alarmed on {} of {} (the fallback engages only on its latch, so nominal outcomes are those of the nominal section). GNSS updates applied by the companion after a rollback, over every `extnav` flight: {applied}; rollbacks limited by the 60 s buffer: {limited}.\n",
         fc.nominal_engaged, fc.nominal_flights
     ));
-    s.push_str("\nThe `extnav` companion's unaided horizontal error after the rollback (every level's engaged flights still flying then):\n\n| after rollback (s) | flights | error median / p95 (m) | filter 1σ median / p95 (m) |\n| --- | --- | --- | --- |\n");
+    s.push_str("\nThe `extnav` companion's unaided horizontal error after the rollback on the paper's drift (its change point is right, so this is the inertial error growth alone; flights still flying then — the later rows keep only the flights that had not reached the goal, the worse ones):\n\n| after rollback (s) | flights | error median / p95 (m) | filter 1σ median / p95 (m) |\n| --- | --- | --- | --- |\n");
     for g in &fc.error_growth {
         s.push_str(&format!(
             "| {} | {} | {} / {} | {} / {} |\n",

@@ -166,17 +166,18 @@ pub struct TickConfig {
 /// Default [`TickConfig::gap_us`]: five nominal 5 Hz periods.
 pub const DEFAULT_GAP_US: u64 = 1_000_000;
 
-/// Default [`TickConfig::rollback_margin_us`]: 2 s (10 ticks at 5 Hz). Why: a
-/// drag's spoofed offset starts at zero and grows as v·t (½·a·t² for a ramp), so
-/// its first seconds of fixes sit inside the GNSS noise and BOCPD's MAP run length
-/// starts counting only once the offset shows: at the alarm l̂ undercounts the
-/// attack's age by the fixes that still looked nominal (measured on the
-/// evaluation's seeds: `docs/fallback.md`). Each of those fixes, applied, pulls
-/// the velocity and the bias the rollback freezes. Going back 2 s further costs
-/// little: with the converged bias σ_b ≈ 0.005 m/s² the unaided error over a
-/// remaining T ≈ 35 s grows by ≈ σ_b·T·2 s ≈ 0.35 m, against the ~1 m/s·2 s of
-/// velocity a slow drag can have injected. The 60 s buffer leaves room.
-pub const DEFAULT_ROLLBACK_MARGIN_US: u64 = 2_000_000;
+/// Default [`TickConfig::rollback_margin_us`]: 0.4 s (2 ticks at 5 Hz). Why: the
+/// change point t_alarm − l̂·T is exact to a tick or two for a drag the latching
+/// detector sees at once (the paper's drift: `bocpd_dq` fires 3–4 ticks after the
+/// onset with l̂ = 3–4, change point − onset = 0.0 s median), and every second
+/// rolled back further is a second more of unaided flight: on 100 CALIBRATION
+/// seeds of the drift (`eval::episode::measure::extnav_design`) the goal rate was
+/// 73 % with a margin of 0 or 0.4 s, 61 % with 1 s, 57 % with 2 s, 22 % of 60 with
+/// 6 s (the unaided error grows ≈ ½·0.02 m/s²·t², `docs/fallback.md`). Two ticks
+/// cover a run length one or two short at no measured cost. A detector that sees
+/// a drag late (`ins` on slow drags: its change point is 10–50 s after the onset)
+/// is not helped by any margin the mission can afford.
+pub const DEFAULT_ROLLBACK_MARGIN_US: u64 = 400_000;
 
 /// Default [`TickConfig::extnav_max_pos_sigma_m`] = this × the success radius
 /// (paper scenario: 2 × 5 m = 10 m). Why: at a horizontal 1σ of 2R the chance that
