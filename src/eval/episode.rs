@@ -670,4 +670,33 @@ mod tests {
             assert!(a.extnav_aiding_step.is_none());
         }
     }
+
+    /// Issue 14: without the companion filter at the alarm (no IMU ever pushed)
+    /// the default chain's `extnav` step is skipped to `ekf-source`, said in a
+    /// STATUSTEXT; no rollback, no estimate streamed, navigation on the estimator.
+    #[test]
+    fn without_the_filter_extnav_is_skipped_to_ekf_source() {
+        let (scenario, _model, mut m) = setup(crate::config::DEFAULT_RESPONSE);
+        let mut world = World::new(&scenario, Some(AttackKind::Drift), 900_000_012).unwrap();
+        let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
+        let mut said = false;
+        for _ in 0..200 {
+            let tel = telemetry_from_observation(world.observation(), world.frame());
+            let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+            let d = m.tick(tel.time_us, &inputs).clone();
+            said |= d.actions.iter().any(|a| {
+                matches!(a, ResponseAction::StatusText { text, .. } if text == "driftguard: extnav skipped (no IMU yet)")
+            });
+            assert!(d.extnav.is_none() && d.rollback.is_none());
+            if d.first_alarm {
+                assert!(d.actions.contains(&ResponseAction::NavigateOnEstimator));
+                assert!(!d.actions.contains(&ResponseAction::NavigateOnCompanion));
+            }
+            let v = d.setpoint_enu_m_s.map_or(Vector3::zeros(), Vector3::from);
+            world.step(&WorldCommand::Velocity(v));
+        }
+        assert!(m.latched() && said);
+        assert_eq!(m.nav_source(), NavSource::Estimator);
+        assert!(m.rollback().is_none());
+    }
 }
