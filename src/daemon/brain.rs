@@ -329,7 +329,8 @@ impl TickBrain {
                 crate::monitor::ResponseAction::StatusText { severity, text } => {
                     out.texts.push((*severity, text.clone()));
                 }
-                crate::monitor::ResponseAction::NavigateOnEstimator => {}
+                crate::monitor::ResponseAction::NavigateOnEstimator
+                | crate::monitor::ResponseAction::NavigateOnCompanion => {}
             }
         }
     }
@@ -455,6 +456,8 @@ impl Brain for TickBrain {
         }
         // ENU → NED for SET_POSITION_TARGET_LOCAL_NED.
         out.setpoint_ned_m_s = d.setpoint_enu_m_s.map(|v| [v[1], v[0], -v[2]]);
+        // The companion's estimate while `extnav` runs: the core streams it as ODOMETRY.
+        out.extnav = d.extnav;
         Self::actions(&d.actions, out);
         if let Some(q) = d.q {
             out.values.push(("q", q as f32));

@@ -7,13 +7,17 @@
 //! the setpoint, executes a `SET_EKF_SOURCE_SET 2` response as
 //! `World::set_source(Source::Inertial)` and feeds back ACCEPTED, treats a
 //! mode change as ACCEPTED (the world has no autopilot modes: with no
-//! setpoints the vehicle holds its velocity at zero), and records per tick
+//! setpoints the vehicle holds its velocity at zero), streams the decision's
+//! companion estimate ([`crate::monitor::Decision::extnav`], the daemon's ODOMETRY)
+//! to the world's ExternalNav input each tick, and records per tick
 //! what the metrics need: the attack flag, q, each detector's first alarm,
 //! and the true position.
 
 use driftguard_sitl::gnss::AttackKind;
 use driftguard_sitl::scenario::Scenario;
-use driftguard_sitl::world::{Command as WorldCommand, Source, World, WorldError};
+use driftguard_sitl::world::{
+    Aiding, Command as WorldCommand, ExternalNav, Source, World, WorldError,
+};
 use nalgebra::Vector3;
 
 use crate::agent::{Model, Policy as AgentPolicy};
@@ -53,6 +57,24 @@ pub struct EpisodeTrace {
     pub ins_statistic: Vec<f64>,
     /// The aided filter's position per tick, ENU metres (NaN before it starts).
     pub ins_estimate_enu_m: Vec<[f64; 3]>,
+    /// The position the tick navigated on (GNSS fix, the autopilot's estimator or
+    /// the companion's estimate), ENU metres (NaN on a skipped tick).
+    pub nav_enu_m: Vec<[f64; 3]>,
+    /// The companion filter's horizontal 1σ per tick, m (NaN before it starts).
+    pub ins_sigma_h_m: Vec<f64>,
+    /// The monitor's latching tick.
+    pub latch_step: Option<usize>,
+    /// First tick the autopilot's estimator navigated on the companion's estimate
+    /// (world aiding = ExternalNav).
+    pub extnav_aiding_step: Option<usize>,
+    /// The `extnav` rollback, if it ran.
+    pub rollback: Option<crate::monitor::RollbackRecord>,
+    /// Tick of the rollback.
+    pub rollback_step: Option<usize>,
+    /// Tick of the escalation on the companion's uncertainty.
+    pub escalation_step: Option<usize>,
+    /// GNSS updates the companion filter applied after the rollback (0 expected).
+    pub gnss_applied_after_rollback: u64,
 }
 
 /// Errors flying an evaluation episode.
@@ -90,9 +112,42 @@ pub fn run_episode(
     seed: u64,
     ins: crate::monitor::ins::InsConfig,
 ) -> Result<EpisodeTrace, EpisodeError> {
+    run_episode_tuned(
+        scenario,
+        model,
+        agent,
+        detectors,
+        primary,
+        policy,
+        attack,
+        seed,
+        ins,
+        &|_| {},
+    )
+}
+
+/// [`run_episode`] with the tick's configuration adjusted by `tune` (design
+/// measurements: the rollback margin, the σ bound).
+///
+/// # Errors
+/// As [`run_episode`].
+#[allow(clippy::too_many_arguments)]
+pub fn run_episode_tuned(
+    scenario: &Scenario,
+    model: &Model,
+    agent: AgentPolicy,
+    detectors: Vec<DetectorSlot>,
+    primary: usize,
+    policy: Policy,
+    attack: Option<AttackKind>,
+    seed: u64,
+    ins: crate::monitor::ins::InsConfig,
+    tune: &dyn Fn(&mut TickConfig),
+) -> Result<EpisodeTrace, EpisodeError> {
     let mut cfg = TickConfig::from_scenario(scenario, model.meta.state_scale, Mode::Fly);
     cfg.primary = primary;
     cfg.ins = ins;
+    tune(&mut cfg);
     let n_det = detectors.len();
     let mut monitor = Monitor::new(cfg, agent, detectors, policy)?;
     let mut world = World::new(scenario, attack, seed)
@@ -112,7 +167,16 @@ pub fn run_episode(
         innovation_m: Vec::with_capacity(cap),
         ins_statistic: Vec::with_capacity(cap),
         ins_estimate_enu_m: Vec::with_capacity(cap),
+        nav_enu_m: Vec::with_capacity(cap),
+        ins_sigma_h_m: Vec::with_capacity(cap),
+        latch_step: None,
+        extnav_aiding_step: None,
+        rollback: None,
+        rollback_step: None,
+        escalation_step: None,
+        gnss_applied_after_rollback: 0,
     };
+    let mut applied_at_rollback = 0;
     let mut pending: Vec<Command> = Vec::new();
     loop {
         if let Some(o) = world.outcome() {
@@ -124,6 +188,10 @@ pub fn run_episode(
         if obs.attack_active && tr.onset_step.is_none() {
             tr.onset_step = Some(t);
         }
+        if obs.estimator.aiding == Aiding::ExternalNav && tr.extnav_aiding_step.is_none() {
+            tr.extnav_aiding_step = Some(t);
+        }
+        let t_s = obs.t_s;
         let p = obs.truth.pos_enu_m;
         tr.truth_enu_m.push([p.x, p.y, p.z]);
         let g = obs.gnss.pos_enu_m;
@@ -149,11 +217,54 @@ pub fn run_episode(
                 *slot = Some(t);
             }
         }
+        if d.first_alarm {
+            tr.latch_step = Some(t);
+        }
+        let nav = if d.status != crate::monitor::TickStatus::Ok {
+            [f64::NAN; 3]
+        } else {
+            match d.nav {
+                crate::monitor::NavSource::Gnss => inputs.fix.map_or([f64::NAN; 3], |f| {
+                    [f.pos_enu_m.x, f.pos_enu_m.y, f.pos_enu_m.z]
+                }),
+                crate::monitor::NavSource::Estimator => {
+                    inputs.estimator.map_or([f64::NAN; 3], |e| {
+                        [e.pos_enu_m.x, e.pos_enu_m.y, e.pos_enu_m.z]
+                    })
+                }
+                crate::monitor::NavSource::Companion => {
+                    d.extnav.map_or([f64::NAN; 3], |e| e.pos_enu_m)
+                }
+            }
+        };
+        tr.nav_enu_m.push(nav);
+        if let Some(r) = d.rollback {
+            tr.rollback = Some(r);
+            tr.rollback_step = Some(t);
+            applied_at_rollback = monitor.ins().gnss_applied();
+        }
+        if monitor.response().uncertainty_escalated() && tr.escalation_step.is_none() {
+            tr.escalation_step = Some(t);
+        }
         let est = monitor.ins().filter().state().map_or([f64::NAN; 3], |x| {
             [x.pos_enu_m.x, x.pos_enu_m.y, x.pos_enu_m.z]
         });
         tr.ins_estimate_enu_m.push(est);
+        tr.ins_sigma_h_m
+            .push(monitor.ins().horizontal_sigma_m().unwrap_or(f64::NAN));
+        if tr.rollback.is_some() {
+            tr.gnss_applied_after_rollback = monitor.ins().gnss_applied() - applied_at_rollback;
+        }
         let d = monitor.decision();
+        // The daemon's ODOMETRY stream, in-process: the world's source set 2
+        // navigates on it while it is fresh.
+        if let Some(e) = d.extnav {
+            world.set_external_nav(ExternalNav {
+                t_s,
+                pos_enu_m: Vector3::from(e.pos_enu_m),
+                vel_enu_m_s: Vector3::from(e.vel_enu_m_s),
+            });
+        }
         let v = d.setpoint_enu_m_s.map_or(Vector3::zeros(), Vector3::from);
         pending.clear();
         collect(&d.actions, &mut pending);
@@ -275,6 +386,84 @@ mod measure {
         }
     }
 
+    /// `cargo test --release --lib eval::episode::measure::extnav_design -- --ignored --nocapture`:
+    /// the `extnav` rollback on CALIBRATION seeds (never the test seeds): goal
+    /// rate and the companion's horizontal error / 1σ after the rollback, for the
+    /// σ bound and the margin (a design aid, not a test).
+    #[test]
+    #[ignore]
+    fn extnav_design() {
+        use crate::monitor::{DetectorOverrides, monitor_specs};
+        let model = Model::shipped().unwrap();
+        let base = Scenario::paper().unwrap();
+        let cal = model.meta.calibration.unwrap();
+        let specs = monitor_specs(
+            cal,
+            model.meta.detectors.as_ref(),
+            &DetectorOverrides::default(),
+        );
+        // The drift is caught by `bocpd_dq` (the any-of fires on the same tick).
+        let primary = specs.iter().position(|s| s.label() == "bocpd_dq").unwrap();
+        let n = 100u64;
+        for (bound, margin_s) in [
+            (10.0, 0.0),
+            (10.0, 0.4),
+            (10.0, 1.0),
+            (10.0, 2.0),
+            (1e9, 0.4),
+        ] {
+            let (mut goal, mut err) = (0, vec![Vec::new(); 6]);
+            let mut sig = vec![Vec::new(); 6];
+            for seed in 900_000_000..900_000_000 + n {
+                let tr = run_episode_tuned(
+                    &base,
+                    &model,
+                    model.policy(),
+                    crate::monitor::build_all(&specs).unwrap(),
+                    primary,
+                    Policy::parse("extnav,mode:land").unwrap(),
+                    Some(AttackKind::Drift),
+                    seed,
+                    crate::monitor::detectors::ins_config(model.meta.detectors.as_ref()),
+                    &|c: &mut TickConfig| {
+                        c.extnav_max_pos_sigma_m = bound;
+                        c.rollback_margin_us = (margin_s * 1e6) as u64;
+                    },
+                )
+                .unwrap();
+                goal += usize::from(tr.outcome == "goal");
+                if let Some(r) = tr.rollback_step {
+                    for (k, e) in err.iter_mut().enumerate() {
+                        let t = r + (k + 1) * 25;
+                        if t < tr.steps {
+                            let (a, b) = (tr.ins_estimate_enu_m[t], tr.truth_enu_m[t]);
+                            e.push(((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt());
+                            sig[k].push(tr.ins_sigma_h_m[t]);
+                        }
+                    }
+                }
+            }
+            let q = |v: &mut Vec<f64>, p: f64| {
+                v.sort_by(f64::total_cmp);
+                if v.is_empty() {
+                    f64::NAN
+                } else {
+                    v[((v.len() - 1) as f64 * p) as usize]
+                }
+            };
+            println!("bound {bound} margin {margin_s} s: goal {goal}/{n}");
+            for k in 0..6 {
+                let (e50, e95) = (q(&mut err[k], 0.5), q(&mut err[k], 0.95));
+                let s50 = q(&mut sig[k], 0.5);
+                println!(
+                    "  +{:>2} s: n {:>3} err median {e50:.2} p95 {e95:.2} m, 1σ_h median {s50:.2} m",
+                    (k + 1) * 5,
+                    err[k].len()
+                );
+            }
+        }
+    }
+
     /// `cargo test --release --lib eval::episode::measure::tick_cost -- --ignored --nocapture`:
     /// p50/p99 of one tick (10 IMU + 2 baro pushes + `Monitor::tick`) with the
     /// standard detectors and `ins`, against the same without samples.
@@ -336,5 +525,187 @@ mod measure {
                 ns[ns.len() - 1]
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+    use super::*;
+    use crate::monitor::{DetectorOverrides, NavSource, monitor_specs, primary_index};
+
+    fn setup(policy: &str) -> (Scenario, Model, Monitor) {
+        let model = Model::shipped().unwrap();
+        let scenario = Scenario::paper().unwrap();
+        let cal = model.meta.calibration.unwrap();
+        let specs = monitor_specs(
+            cal,
+            model.meta.detectors.as_ref(),
+            &DetectorOverrides::default(),
+        );
+        let mut cfg = TickConfig::from_scenario(&scenario, model.meta.state_scale, Mode::Fly);
+        cfg.primary = primary_index(&specs, &DetectorOverrides::default()).unwrap();
+        let dets = crate::monitor::build_all(&specs).unwrap();
+        let m = Monitor::new(cfg, model.policy(), dets, Policy::parse(policy).unwrap()).unwrap();
+        (scenario, model, m)
+    }
+
+    /// Issue 14 (b): the paper's drift latches the alarm; the default chain's
+    /// `extnav` step rolls the companion back, and for more than 10 simulated
+    /// minutes of spoofed fixes after it the filter applies no GNSS update, every
+    /// tick carries `Decision.extnav` and navigates on the companion (the σ bound
+    /// escalates to LAND on the way: reported, the estimate still streamed); only
+    /// `resume_gnss()` brings the fixes back.
+    #[test]
+    fn after_the_rollback_gnss_stays_out_for_ten_minutes_until_resumed() {
+        let (scenario, _model, mut m) = setup(crate::config::DEFAULT_RESPONSE);
+        let mut world = World::new(&scenario, Some(AttackKind::Drift), 900_000_011).unwrap();
+        let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
+        let mut rollback_tick = None;
+        let mut applied_at_rollback = 0;
+        let mut escalated = false;
+        let mut pending = Vec::new();
+        let ten_min_ticks = (600.0 / scenario.dt_s) as usize;
+        let mut t = 0usize;
+        loop {
+            let obs = world.observation();
+            for (k, s) in world.imu_samples().iter().enumerate() {
+                m.push_imu(imu_from_world(s));
+                if (k + 1) % BARO_DECIMATION == 0 {
+                    m.push_baro(baro_from_world(s));
+                }
+            }
+            let spoofed = obs.attack_active;
+            let tel = telemetry_from_observation(obs, world.frame());
+            let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+            let d = m.tick(tel.time_us, &inputs).clone();
+            if let Some(r) = d.rollback {
+                assert!(rollback_tick.is_none(), "the rollback is logged once");
+                assert!(!r.limited);
+                assert!(r.dropped_gnss > 0);
+                let mut line = Vec::new();
+                d.write_json(&mut line).unwrap();
+                assert!(String::from_utf8_lossy(&line).contains("\"rollback\":{"));
+                println!("tick {t}: {r:?}");
+                rollback_tick = Some(t);
+                applied_at_rollback = m.ins().gnss_applied();
+                assert!(d.extnav.is_some());
+            }
+            if let Some(r0) = rollback_tick
+                && t > r0
+            {
+                assert!(spoofed, "the fixes stay spoofed");
+                assert_eq!(d.nav, NavSource::Companion, "tick {t}");
+                assert!(d.extnav.is_some(), "tick {t}");
+                assert_eq!(m.ins().gnss_applied(), applied_at_rollback, "tick {t}");
+                assert!(m.ins().gnss_excluded());
+                escalated |= d.actions.iter().any(|a| {
+                    matches!(a, ResponseAction::StatusText { text, .. } if text.contains("escalating to mode:LAND"))
+                });
+                if t - r0 > ten_min_ticks {
+                    break;
+                }
+            }
+            assert!(
+                t < 200 || rollback_tick.is_some(),
+                "no rollback by tick {t}"
+            );
+            pending.clear();
+            collect(&d.actions, &mut pending);
+            while let Some(cmd) = pending.pop() {
+                let next = m.on_command_outcome(&cmd, Outcome::Accepted);
+                collect(next, &mut pending);
+            }
+            let v = d.setpoint_enu_m_s.map_or(Vector3::zeros(), Vector3::from);
+            world.step(&WorldCommand::Velocity(v));
+            t += 1;
+        }
+        println!(
+            "{t} ticks flown, companion 1σ_h {:.1} m, {} GNSS updates applied before the rollback",
+            m.ins().horizontal_sigma_m().unwrap_or(f64::NAN),
+            applied_at_rollback
+        );
+        assert!(escalated, "the σ bound escalated to LAND");
+        // Only the explicit command re-admits GNSS.
+        m.resume_gnss();
+        for _ in 0..5 {
+            for s in world.imu_samples() {
+                m.push_imu(imu_from_world(s));
+            }
+            let tel = telemetry_from_observation(world.observation(), world.frame());
+            let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+            m.tick(tel.time_us, &inputs);
+            world.step(&WorldCommand::Velocity(Vector3::zeros()));
+        }
+        assert!(!m.ins().gnss_excluded());
+        assert!(m.ins().gnss_applied() >= applied_at_rollback + 4);
+    }
+
+    /// Issue 14 (d): on nominal flights the default chain never engages (no
+    /// rollback, no estimate streamed, GNSS navigation throughout) and the flight
+    /// is the alarm-only flight, tick for tick.
+    #[test]
+    fn on_nominal_flights_the_fallback_never_engages() {
+        for seed in [900_000_021u64, 900_000_022] {
+            let (scenario, model, _) = setup("alarm");
+            let cal = model.meta.calibration.unwrap();
+            let specs = monitor_specs(
+                cal,
+                model.meta.detectors.as_ref(),
+                &DetectorOverrides::default(),
+            );
+            let primary = primary_index(&specs, &DetectorOverrides::default()).unwrap();
+            let fly = |policy: &str| {
+                run_episode(
+                    &scenario,
+                    &model,
+                    model.policy(),
+                    crate::monitor::build_all(&specs).unwrap(),
+                    primary,
+                    Policy::parse(policy).unwrap(),
+                    None,
+                    seed,
+                    crate::monitor::detectors::ins_config(model.meta.detectors.as_ref()),
+                )
+                .unwrap()
+            };
+            let a = fly(crate::config::DEFAULT_RESPONSE);
+            let b = fly("alarm");
+            assert_eq!(a.latch_step, None);
+            assert!(a.rollback.is_none());
+            assert_eq!(a.outcome, "goal");
+            assert_eq!(a.truth_enu_m, b.truth_enu_m);
+            assert_eq!(a.outcome, b.outcome);
+            assert!(a.extnav_aiding_step.is_none());
+        }
+    }
+
+    /// Issue 14: without the companion filter at the alarm (no IMU ever pushed)
+    /// the default chain's `extnav` step is skipped to `ekf-source`, said in a
+    /// STATUSTEXT; no rollback, no estimate streamed, navigation on the estimator.
+    #[test]
+    fn without_the_filter_extnav_is_skipped_to_ekf_source() {
+        let (scenario, _model, mut m) = setup(crate::config::DEFAULT_RESPONSE);
+        let mut world = World::new(&scenario, Some(AttackKind::Drift), 900_000_012).unwrap();
+        let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
+        let mut said = false;
+        for _ in 0..200 {
+            let tel = telemetry_from_observation(world.observation(), world.frame());
+            let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+            let d = m.tick(tel.time_us, &inputs).clone();
+            said |= d.actions.iter().any(|a| {
+                matches!(a, ResponseAction::StatusText { text, .. } if text == "driftguard: extnav skipped (no IMU yet)")
+            });
+            assert!(d.extnav.is_none() && d.rollback.is_none());
+            if d.first_alarm {
+                assert!(d.actions.contains(&ResponseAction::NavigateOnEstimator));
+                assert!(!d.actions.contains(&ResponseAction::NavigateOnCompanion));
+            }
+            let v = d.setpoint_enu_m_s.map_or(Vector3::zeros(), Vector3::from);
+            world.step(&WorldCommand::Velocity(v));
+        }
+        assert!(m.latched() && said);
+        assert_eq!(m.nav_source(), NavSource::Estimator);
+        assert!(m.rollback().is_none());
     }
 }
