@@ -112,9 +112,17 @@ fn the_shipped_primary_catches_the_drift_and_the_fallback_is_acknowledged() {
     let r = attacked(&results);
     let delay = r.delay_s.expect("the drift is detected");
     assert!((0.0..=5.0).contains(&delay), "{r:?}");
-    assert_eq!(r.response.as_deref(), Some("SET_EKF_SOURCE_SET(2)"));
+    // The default chain's first step, extnav, sends SET_EKF_SOURCE_SET(2) and rolls
+    // the companion filter back; the autopilot ends on its ODOMETRY.
+    assert!(
+        r.response
+            .as_deref()
+            .unwrap()
+            .starts_with("extnav, rollback"),
+        "{r:?}"
+    );
     assert_eq!(r.response_outcome.as_deref(), Some("accepted"), "{r:?}");
-    assert_eq!(r.source, "inertial");
+    assert_eq!(r.source, "extnav");
     assert_ne!(r.outcome, "collision", "{r:?}");
 }
 
@@ -166,4 +174,107 @@ fn serial_link_over_a_pty_pair() {
     assert!(r.ticks > 100, "{r:?}");
     assert_eq!(r.response_outcome.as_deref(), Some("accepted"), "{r:?}");
     assert_eq!(r.source, "inertial");
+}
+
+#[test]
+fn the_default_attacked_rehearsal_reaches_the_goal_with_the_rollback() {
+    // Issue 14: the default chain's first step is `extnav`: on the latched alarm the
+    // companion filter rolls back to before the onset, the SITL's source set 2
+    // navigates on its ODOMETRY, and the default drift mission reaches the goal.
+    let r = rehearse_attacked(RehearseArgs::default());
+    assert_eq!(r.outcome, "goal", "{r:?}");
+    assert!(r.alarm_s.is_some() && r.delay_s.unwrap() < 1.0, "{r:?}");
+    let to = r.rollback_to_s.expect("rolled back");
+    assert!(
+        to <= r.onset_s.unwrap(),
+        "rolled back to before the onset: {r:?}"
+    );
+    assert!(
+        r.response.as_deref().unwrap().starts_with("extnav"),
+        "{r:?}"
+    );
+    assert_eq!(r.response_outcome.as_deref(), Some("accepted"), "{r:?}");
+    assert_eq!(
+        r.source, "extnav",
+        "the autopilot ends on the companion's estimate"
+    );
+    // Today's ekf-source on the same seed: dead reckoning from the dragged estimate.
+    let old = rehearse_attacked(args("drift", "ekf-source"));
+    assert_ne!(old.outcome, "goal", "{old:?}");
+    assert_eq!(old.source, "inertial");
+    assert_eq!(old.rollback_to_s, None);
+}
+
+#[test]
+fn the_same_seeds_give_the_same_decisions_in_process_and_over_mavlink() {
+    // Issue 14: `eval`'s in-process episode and `rehearse --seed` (the SITL and the
+    // monitor over loopback UDP) with the default chain, seeds 1-4. Nominal: the same
+    // outcome in the same number of steps. Drift: the same alarm tick and the same
+    // rollback point; then the flight is unaided and the two runs part. Measured on
+    // seeds 1-10 (this test's code with `episodes: 10`, 2026-12-21): reached the goal
+    // or not agrees on 8 of 10 (4/10 in-process, 6/10 over MAVLink: seeds 4 and 10
+    // reach it over MAVLink only, the in-process estimate being ~4 m worse at the
+    // goal; the cause is not found). How a lost mission ends differs by design: on
+    // `mode:land` the in-process autopilot (no flight modes) holds until the step
+    // limit (`timeout`), the SITL lands, and touching down is `left-arena`.
+    use driftguard::agent::Model;
+    use driftguard::eval::episode::run_episode;
+    use driftguard::monitor::{
+        DetectorOverrides, Policy, build_all, ins_config, monitor_specs, primary_index,
+    };
+    use driftguard_sitl::gnss::AttackKind;
+    use driftguard_sitl::scenario::Scenario;
+
+    let scenario = Scenario::paper().unwrap();
+    let model = Model::shipped().unwrap();
+    let cal = model.meta.calibration.unwrap();
+    let specs = monitor_specs(
+        cal,
+        model.meta.detectors.as_ref(),
+        &DetectorOverrides::default(),
+    );
+    let primary = primary_index(&specs, &DetectorOverrides::default()).unwrap();
+    let over_mavlink = rehearse(&RehearseArgs {
+        seed: 1,
+        episodes: 4,
+        ..RehearseArgs::default()
+    })
+    .unwrap();
+    assert_eq!(over_mavlink.len(), 8);
+    let dt_s = scenario.dt_s;
+    for r in &over_mavlink {
+        let attack = (r.attack != "none").then_some(AttackKind::Drift);
+        let tr = run_episode(
+            &scenario,
+            &model,
+            model.policy(),
+            build_all(&specs).unwrap(),
+            primary,
+            Policy::parse(driftguard::config::DEFAULT_RESPONSE).unwrap(),
+            attack,
+            r.seed,
+            ins_config(model.meta.detectors.as_ref()),
+        )
+        .unwrap();
+        let what = format!(
+            "seed {} {}: in-process {tr:?}\nover MAVLink {r:?}",
+            r.seed, r.attack
+        );
+        if attack.is_none() {
+            assert_eq!(tr.outcome, r.outcome, "{what}");
+            assert_eq!(tr.steps as u32, r.steps, "{what}");
+            assert_eq!((tr.latch_step, r.alarm_s), (None, None), "{what}");
+            continue;
+        }
+        let alarm_s = tr.latch_step.map(|k| k as f64 * dt_s);
+        assert!(
+            (alarm_s.unwrap() - r.alarm_s.unwrap()).abs() < 1e-6,
+            "alarm: {what}"
+        );
+        let rolled = tr.rollback.unwrap().reached_us as f64 * 1e-6;
+        assert!(
+            (rolled - r.rollback_to_s.unwrap()).abs() < 1e-6,
+            "rollback: {what}"
+        );
+    }
 }

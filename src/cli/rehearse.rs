@@ -31,7 +31,7 @@ use anyhow::{Context as _, bail};
 use driftguard_sitl::autopilot::{Clock, LinkSpec, ServeConfig, ServeSummary, TickMessage, serve};
 use driftguard_sitl::gnss::AttackKind;
 use driftguard_sitl::scenario::Scenario;
-use driftguard_sitl::world::World;
+use driftguard_sitl::world::{Aiding, World};
 
 use crate::config::{LogLevel, MonitorConfig, Overrides};
 use crate::daemon::{self, Core, Recorder, TickBrain};
@@ -196,8 +196,12 @@ pub struct EpisodeResult {
     pub mission_s: f64,
     /// Largest |truth − the autopilot's position estimate| over the mission, m.
     pub max_nav_error_m: f64,
-    /// Estimator source at the end (`gnss` / `inertial`).
+    /// Estimator source at the end: `gnss`, `inertial` (source set 2 dead-reckoning)
+    /// or `extnav` (source set 2 on the companion's ODOMETRY).
     pub source: String,
+    /// The time of the state the companion filter rolled back to (the `extnav` step),
+    /// mission seconds.
+    pub rollback_to_s: Option<f64>,
     /// Monitor ticks.
     pub ticks: u64,
     /// Lockstep ticks taken on the timeout (0 in a clean lockstep run).
@@ -340,6 +344,8 @@ pub fn rehearse(args: &RehearseArgs) -> anyhow::Result<Vec<EpisodeResult>> {
 }
 
 struct ResponseSeen {
+    /// The time of the state the companion filter rolled back to (extnav), µs.
+    rollback_to_us: Option<u64>,
     command: Option<String>,
     sent_us: Option<u64>,
     outcome: Option<String>,
@@ -349,6 +355,7 @@ struct ResponseSeen {
 /// The first response command and its outcome, from the decision log's events.
 fn response_from_log(log: &[u8]) -> ResponseSeen {
     let mut seen = ResponseSeen {
+        rollback_to_us: None,
         command: None,
         sent_us: None,
         outcome: None,
@@ -359,6 +366,12 @@ fn response_from_log(log: &[u8]) -> ResponseSeen {
         let Ok(v) = serde_json::from_slice::<serde_json::Value>(line) else {
             continue;
         };
+        if seen.rollback_to_us.is_none() {
+            seen.rollback_to_us = v
+                .get("rollback")
+                .and_then(|r| r.get("reached_us"))
+                .and_then(serde_json::Value::as_u64);
+        }
         let event = v.get("event").and_then(|e| e.as_str());
         let command = v.get("command").and_then(|c| c.as_str()).unwrap_or("");
         let t_us = v.get("t_us").and_then(serde_json::Value::as_u64);
@@ -445,7 +458,13 @@ async fn episode_run(
         onset_s: None,
         alarm_s: brain.monitor().first_alarm_us().map(mission_s),
         delay_s: None,
-        response: resp.command,
+        // The extnav step sends the same SET_EKF_SOURCE_SET(2) as ekf-source: the
+        // rollback is what tells them apart, so the column names it.
+        response: match (resp.rollback_to_us, resp.command) {
+            (Some(t), _) => Some(format!("extnav, rollback {:.1}s", mission_s(t))),
+            (None, c) => c,
+        },
+        rollback_to_s: resp.rollback_to_us.map(mission_s),
         response_sent_s: resp.sent_us.map(mission_s),
         response_outcome: resp.outcome,
         response_acked_s: resp.acked_us.map(mission_s),
@@ -456,7 +475,10 @@ async fn episode_run(
         steps: report.steps,
         mission_s: ms(report.t_s),
         max_nav_error_m: ms(report.max_true_deviation_m),
-        source: format!("{:?}", report.source).to_lowercase(),
+        source: match (report.source, report.aiding) {
+            (_, Aiding::ExternalNav) => "extnav".to_owned(),
+            (s, _) => format!("{s:?}").to_lowercase(),
+        },
         ticks: daemon::Brain::ticks(brain),
         lockstep_timeouts: summary.lockstep_timeouts,
         wall_s: ms(wall.elapsed().as_secs_f64()),
@@ -470,7 +492,8 @@ delay = alarm - onset (negative: an alarm before the attack); ack = the autopilo
 offset@alarm = |true position - GNSS fix| at the alarm (what the spoofer had done to the fix; eval's
   \"deviation at alarm\" is another quantity: |truth - truth of the same seed flown unattacked|);
 outcome: goal (reached it), collision (hit the obstacle), left-arena (flew out of the scene's bounds: led astray),
-  timeout (step limit); source = the autopilot's position source at the end (gnss, or inertial after the fallback).
+  timeout (step limit); source = the autopilot's position source at the end (gnss; inertial: source set 2 dead-reckoning;
+  extnav: source set 2 on the companion's ODOMETRY, after the extnav step's rollback to the time in the response column).
 ";
 
 /// One episode in words: what happened, the response and the outcome.
@@ -504,10 +527,10 @@ pub fn sentence(r: &EpisodeResult) -> String {
         "timeout" => "mission lost: out of time".to_owned(),
         other => format!("outcome {other}"),
     };
-    let source = if r.source == "inertial" {
-        " (navigating on the inertial fallback)"
-    } else {
-        ""
+    let source = match r.source.as_str() {
+        "inertial" => " (navigating on the inertial fallback)",
+        "extnav" => " (the autopilot navigating on the companion's rolled-back estimate)",
+        _ => "",
     };
     format!(
         "episode {} (seed {}): {what}{response}; {outcome}{source}.",

@@ -217,6 +217,9 @@ pub struct EpisodeReport {
     pub min_separation_m: f64,
     /// The estimator's source now.
     pub source: Source,
+    /// What the estimator's output rests on now (GNSS, the companion's external
+    /// navigation, dead reckoning).
+    pub aiding: Aiding,
     /// The flight mode now.
     pub mode: Mode,
 }
@@ -1015,6 +1018,7 @@ impl Autopilot {
             goal_distance_m: (obs.truth.pos_enu_m - self.world.goal_enu_m()).norm(),
             min_separation_m: self.world.min_separation_m(),
             source: self.world.source(),
+            aiding: self.world.observation().estimator.aiding,
             mode: self.mode,
         }
     }
