@@ -593,3 +593,132 @@ pub fn eval_config(
     }
     Ok(cfg)
 }
+
+#[cfg(test)]
+mod measure {
+    #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
+    use super::*;
+
+    /// `cargo test --release --lib eval::pipeline::measure -- --ignored --nocapture`:
+    /// candidate shadow designs (lifetime W, count N, minimum compared age) on
+    /// CALIBRATION seeds only (a design aid, not a test): each design's `ins` grid
+    /// search as `calibrate` runs it (R = 1 m / 4 m), then, at its chosen point, the
+    /// fraction of 1 and 2 m/s drags and altitude drifts (50 flights each, seeds
+    /// from the calibration base) detected within 50 ticks of the onset, and the
+    /// nominal statistic's largest value.
+    #[test]
+    #[ignore]
+    fn ins_shadow_designs_on_calibration_seeds() {
+        let model = Model::shipped().unwrap();
+        let scenario = Scenario::paper().unwrap();
+        let base = model.meta.seeds.calibration_base;
+        assert!(base >= 900_000_000);
+        let r = ins_with_r(1.0, 4.0);
+        let designs: [(u64, usize, u64); 6] = [
+            (12, 2, 6),
+            (32, 4, 6),
+            (40, 4, 6),
+            (48, 4, 6),
+            (40, 5, 6),
+            (48, 6, 6),
+        ];
+        let n_eval = 50;
+        std::thread::scope(|sc| {
+            let hs: Vec<_> = designs
+                .iter()
+                .map(|&(w, n, a)| {
+                    let (scenario, model) = (&scenario, &model);
+                    sc.spawn(move || {
+                        let cfg = InsConfig {
+                            window_us: w * 1_000_000,
+                            shadow_count: n,
+                            min_age_us: a * 1_000_000,
+                            ..r
+                        };
+                        let series =
+                            fly_ins_calibration(scenario, model, "drift", 200, 50, cfg).unwrap();
+                        let (mu0, sigma0) = ins_stats(&series.nominal);
+                        let t = calibrate::grid_search(
+                            &calibrate::INS_GRID,
+                            mu0,
+                            sigma0,
+                            &series.nominal,
+                            &series.attacked,
+                        )
+                        .unwrap();
+                        let c = t.choice().unwrap().clone();
+                        let p = calibrate::Point {
+                            mu0,
+                            sigma0,
+                            obs_var_scale: c.obs_var_scale,
+                            prior_var_scale: c.prior_var_scale,
+                            hazard: c.hazard,
+                            warmup: calibrate::INS_WARMUP,
+                        };
+                        let nom_max = series
+                            .nominal
+                            .iter()
+                            .flatten()
+                            .copied()
+                            .filter(|x| x.is_finite())
+                            .fold(0.0, f64::max);
+                        let specs = [DetectorSpec::AnyOf];
+                        let mut line = format!(
+                            "W {w} N {n} min_age {a}: mu0 {mu0:.3} sigma0 {sigma0:.3} nominal max {nom_max:.2} | chosen H {} c {} k {} false {}+{} detected {}/{} median {:?}",
+                            c.hazard,
+                            c.obs_var_scale,
+                            c.prior_var_scale,
+                            c.nominal_false_alarm_flights,
+                            c.attacked_false_alarms,
+                            c.detected,
+                            t.attacked_flights,
+                            c.median_delay_steps
+                        );
+                        for (name, attack, speed) in [
+                            ("cv1", AttackKind::ConstVelocity, Some(1.0)),
+                            ("cv2", AttackKind::ConstVelocity, Some(2.0)),
+                            ("cv0.5", AttackKind::ConstVelocity, Some(0.5)),
+                            ("alt", AttackKind::Altitude, None),
+                        ] {
+                            let mut s = scenario.clone();
+                            if let Some(sp) = speed {
+                                let v = s.attack.velocity_enu_m_s;
+                                let nv = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                                s.attack.velocity_enu_m_s = v.map(|x| x / nv * sp);
+                            }
+                            let (mut within, mut det, mut early) = (0, 0, 0);
+                            for j in 0..n_eval {
+                                let tr =
+                                    fly_one(&s, model, &specs, Some(attack), base + j as u64, cfg)
+                                        .unwrap();
+                                let a = calibrate::first_alarm(
+                                    &tr.ins_statistic,
+                                    calibrate::SeriesKind::Levels,
+                                    &p,
+                                )
+                                .unwrap();
+                                match (a, tr.onset_step) {
+                                    (Some(a), Some(o)) if a >= o => {
+                                        det += 1;
+                                        if a - o <= 50 {
+                                            within += 1;
+                                        }
+                                    }
+                                    (Some(_), _) => early += 1,
+                                    _ => {}
+                                }
+                            }
+                            line.push_str(&format!(
+                                " | {name}: det {det} <=50 {within} early {early}"
+                            ));
+                        }
+                        line
+                    })
+                })
+                .collect();
+            for h in hs {
+                println!("{}", h.join().unwrap());
+            }
+        });
+    }
+}

@@ -95,12 +95,22 @@ use crate::nav::{G0_M_S2, GnssFix, NavConfig, NavFilter, dcm_ned_frd, isa_height
 /// "The `ins` check").
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct InsConfig {
-    /// W: the shadow window, µs. Each of the two shadows restarts from the aided
-    /// filter every W, staggered by W/2, and the older one is compared, so the
-    /// compared interval is W/2..W. Default 12 s: an accelerometer bias error of
-    /// its 0.01 m/s² σ gives ½σ_b W² ≈ 0.7 m at most, under the GNSS noise, while
-    /// a 0.5 m/s drag moves 3–6 m (`docs/measurements.md`).
+    /// W: a shadow's lifetime, µs. Each of the [`InsConfig::shadow_count`] shadows
+    /// restarts from the aided filter every W, staggered by W/N, so at any time
+    /// one of them started at least W·(N−1)/N before and still holds the evidence
+    /// of an onset after it (a restart hands the shadow the aided filter's state,
+    /// which has absorbed a drag into its velocity). Default 32 s: the unaided 1σ
+    /// position error √(σ_g² + (½σ_b W²)² + VRW² W³/3) is ≈ 2–3 m at 30 s with a
+    /// converged bias, so a 1 m/s drag shows at several σ within 10 s
+    /// (`docs/measurements.md`, "Longer-lived shadows").
     pub window_us: u64,
+    /// N: the number of staggered shadows (1..=[`MAX_SHADOWS`]). Default 4.
+    pub shadow_count: usize,
+    /// A shadow is compared only from this age on, µs (younger ones carry too
+    /// little inertial evidence); the statistic is the largest over the shadows
+    /// this old. Default 6 s (the statistic is then available from 12 s). With
+    /// N = 2 and this = W/2 it is the former "older of two shadows".
+    pub min_age_us: u64,
     /// IMU older than this at a tick makes the check unavailable, µs. Default 0.5 s.
     pub stale_us: u64,
     /// Fewer IMU samples than this in the last second makes it unavailable. Default 10.
@@ -123,7 +133,9 @@ pub struct InsConfig {
 impl Default for InsConfig {
     fn default() -> Self {
         Self {
-            window_us: 12_000_000,
+            window_us: 32_000_000,
+            shadow_count: 4,
+            min_age_us: 6_000_000,
             stale_us: 500_000,
             min_rate_hz: 10,
             align_us: 6_000_000,
@@ -134,6 +146,10 @@ impl Default for InsConfig {
         }
     }
 }
+
+/// The most shadows [`InsConfig::shadow_count`] may ask for (a fixed array: no
+/// allocation on the tick).
+pub const MAX_SHADOWS: usize = 8;
 
 /// One unaided copy: position and velocity integrated from the IMU alone since its
 /// restart, with the aided filter's bias and baro bias frozen at the restart and a
@@ -228,13 +244,14 @@ impl Shadow {
 }
 
 /// The `ins` consistency check (issue 13, beyond the paper): an aided
-/// [`NavFilter`] and two unaided shadows restarted from it (the shadow-INS idea of
+/// [`NavFilter`] and N staggered unaided shadows restarted from it (the shadow-INS idea of
 /// Kujur et al., NAVIGATION 2024; Zhang et al., IEEE Sensors J. 2022).
 ///
 /// Each tick, before the fix is applied, the statistic is the RMS normalised
-/// residual of the fix against the older shadow, plus the baro height:
+/// residual of the fix against a shadow, plus the baro height, the largest over the
+/// live shadows at least [`InsConfig::min_age_us`] old:
 ///
-/// s_t = √max( (z_e² + z_n²)/2, (z_u² + z_b²)/2 ),  z_i² = r_i²/(P_pp,i + σ_g,i²),
+/// s_t = max over shadows of √max( (z_e² + z_n²)/2, (z_u² + z_b²)/2 ),  z_i² = r_i²/(P_pp,i + σ_g,i²),
 /// z_b² = r_b²/S_b, r = p_gnss − p_shadow, r_b = p_gnss,up − (h_baro − b_baro),
 ///
 /// with P_pp the shadow's grown position variance and
@@ -244,7 +261,7 @@ impl Shadow {
 pub struct InsCheck {
     cfg: InsConfig,
     filter: NavFilter,
-    shadows: [Shadow; 2],
+    shadows: [Shadow; MAX_SHADOWS],
     aided_since_us: Option<u64>,
     last_imu_us: Option<u64>,
     /// Stamps of the last IMU samples (a ring), for the measured rate.
@@ -269,7 +286,7 @@ impl InsCheck {
         Ok(Self {
             cfg,
             filter: NavFilter::new(nav)?,
-            shadows: [Shadow::DEAD; 2],
+            shadows: [Shadow::DEAD; MAX_SHADOWS],
             aided_since_us: None,
             last_imu_us: None,
             recent_us: [0; 64],
@@ -311,7 +328,7 @@ impl InsCheck {
     /// Back to the start of a flight.
     pub fn reset(&mut self) {
         self.filter.reset();
-        self.shadows = [Shadow::DEAD; 2];
+        self.shadows = [Shadow::DEAD; MAX_SHADOWS];
         self.aided_since_us = None;
         self.last_imu_us = None;
         self.recent_len = 0;
@@ -351,6 +368,7 @@ impl InsCheck {
         self.baro_sum_m = 0.0;
         self.baro_n = 0;
         let nav = *self.filter.config();
+        let n_shadows = self.cfg.shadow_count.clamp(1, MAX_SHADOWS);
         for s in samples.imu.drain(..) {
             let fresh = self.last_imu_us.is_none_or(|t| s.t_us > t);
             if !fresh {
@@ -363,7 +381,7 @@ impl InsCheck {
                     self.errors += 1;
                     continue;
                 }
-                for sh in &mut self.shadows {
+                for sh in &mut self.shadows[..n_shadows] {
                     sh.predict(&s, &nav);
                 }
             }
@@ -415,13 +433,14 @@ impl InsCheck {
         // The shadows restart from the aided state before this fix is applied
         // (their reference is then the inertial prediction, never this fix).
         let w = self.cfg.window_us;
+        let stagger = w / n_shadows as u64;
         let t_f = self.filter.state().map_or(now_us, |x| x.t_us);
         let aided_for = self.aided_since_us.map_or(0, |a| t_f.saturating_sub(a));
-        for (i, sh) in self.shadows.iter_mut().enumerate() {
+        for (i, sh) in self.shadows[..n_shadows].iter_mut().enumerate() {
             let due = !sh.live || t_f.saturating_sub(sh.start_us) >= w;
             // No shadow starts before the aided filter is aligned (its bias and
-            // velocity converged), and the second one half a window later.
-            let start_ok = aided_for >= self.cfg.align_us + if i == 0 { 0 } else { w / 2 };
+            // velocity converged), and shadow i a stagger W/N after shadow i − 1.
+            let start_ok = aided_for >= self.cfg.align_us + i as u64 * stagger;
             if due && start_ok {
                 *sh = Shadow::restart(&self.filter);
             }
@@ -449,13 +468,18 @@ impl InsCheck {
         }
     }
 
-    /// s_t against the older live shadow (age ≥ W/2), None without one.
+    /// s_t: the largest over the live shadows of age ≥ `min_age_us`, None without one.
     fn residual(&self, p: &Vector3<f64>) -> Option<f64> {
-        let sh = self
-            .shadows
+        let n = self.cfg.shadow_count.clamp(1, MAX_SHADOWS);
+        self.shadows[..n]
             .iter()
-            .filter(|s| s.live && s.t_us.saturating_sub(s.start_us) >= self.cfg.window_us / 2)
-            .min_by_key(|s| s.start_us)?;
+            .filter(|s| s.live && s.t_us.saturating_sub(s.start_us) >= self.cfg.min_age_us)
+            .map(|sh| self.residual_against(sh, p))
+            .reduce(f64::max)
+    }
+
+    /// s_t against one shadow.
+    fn residual_against(&self, sh: &Shadow, p: &Vector3<f64>) -> f64 {
         let r = p - sh.pos_enu_m;
         let g = [
             self.cfg.gnss_sigma_h_m.powi(2),
@@ -475,7 +499,7 @@ impl InsCheck {
             sum += rb * rb / sb;
             n += 1.0;
         }
-        Some(horizontal.max(sum / n).sqrt())
+        horizontal.max(sum / n).sqrt()
     }
 }
 
