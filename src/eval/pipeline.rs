@@ -600,7 +600,9 @@ mod measure {
     use super::*;
 
     /// `cargo test --release --lib eval::pipeline::measure -- --ignored --nocapture`:
-    /// candidate shadow designs (lifetime W, count N, minimum compared age) on
+    /// candidate shadow designs (lifetime W, count N, minimum compared age; the
+    /// largest statistic over the shadows that old; 12 / 2 / 6 is then the default
+    /// design up to the ticks where both shadows are old enough) on
     /// CALIBRATION seeds only (a design aid, not a test): each design's `ins` grid
     /// search as `calibrate` runs it (R = 1 m / 4 m), then, at its chosen point, the
     /// fraction of 1 and 2 m/s drags and altitude drifts (50 flights each, seeds
@@ -633,6 +635,7 @@ mod measure {
                             window_us: w * 1_000_000,
                             shadow_count: n,
                             min_age_us: a * 1_000_000,
+                            compare: crate::monitor::ins::ShadowCompare::Largest,
                             ..r
                         };
                         let series =

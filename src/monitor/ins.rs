@@ -99,18 +99,21 @@ pub struct InsConfig {
     /// restarts from the aided filter every W, staggered by W/N, so at any time
     /// one of them started at least W·(N−1)/N before and still holds the evidence
     /// of an onset after it (a restart hands the shadow the aided filter's state,
-    /// which has absorbed a drag into its velocity). Default 32 s: the unaided 1σ
-    /// position error √(σ_g² + (½σ_b W²)² + VRW² W³/3) is ≈ 2–3 m at 30 s with a
-    /// converged bias, so a 1 m/s drag shows at several σ within 10 s
-    /// (`docs/measurements.md`, "Longer-lived shadows").
+    /// which has absorbed a drag into its velocity). Default 12 s: an accelerometer
+    /// bias error of its 0.01 m/s² σ gives ½σ_b W² ≈ 0.7 m at most, under the GNSS
+    /// noise, while a 0.5 m/s drag moves 3–6 m (`docs/measurements.md`). The
+    /// longer-lived candidate (W 32 s, N 4, [`ShadowCompare::Largest`]) is
+    /// measured in `docs/measurements.md`, "Longer-lived shadows".
     pub window_us: u64,
-    /// N: the number of staggered shadows (1..=[`MAX_SHADOWS`]). Default 4.
+    /// N: the number of staggered shadows (1..=[`MAX_SHADOWS`]). Default 2.
     pub shadow_count: usize,
     /// A shadow is compared only from this age on, µs (younger ones carry too
-    /// little inertial evidence); the statistic is the largest over the shadows
-    /// this old. Default 6 s (the statistic is then available from 12 s). With
-    /// N = 2 and this = W/2 it is the former "older of two shadows".
+    /// little inertial evidence). Default 6 s = W/2 (the statistic is then
+    /// available from 12 s).
     pub min_age_us: u64,
+    /// Which of the shadows at least `min_age_us` old the statistic is taken
+    /// against. Default [`ShadowCompare::Oldest`].
+    pub compare: ShadowCompare,
     /// IMU older than this at a tick makes the check unavailable, µs. Default 0.5 s.
     pub stale_us: u64,
     /// Fewer IMU samples than this in the last second makes it unavailable. Default 10.
@@ -133,9 +136,10 @@ pub struct InsConfig {
 impl Default for InsConfig {
     fn default() -> Self {
         Self {
-            window_us: 32_000_000,
-            shadow_count: 4,
+            window_us: 12_000_000,
+            shadow_count: 2,
             min_age_us: 6_000_000,
+            compare: ShadowCompare::Oldest,
             stale_us: 500_000,
             min_rate_hz: 10,
             align_us: 6_000_000,
@@ -145,6 +149,17 @@ impl Default for InsConfig {
             aiding_sigma_v_m: 4.0,
         }
     }
+}
+
+/// Which of the shadows old enough to be compared gives the statistic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ShadowCompare {
+    /// The oldest (the earliest restart): with N = 2 and a minimum age of W/2,
+    /// the older of two shadows, the compared age W/2..W.
+    Oldest,
+    /// The largest s_t over them: the youngest shadow started before an onset has
+    /// the smallest covariance, so it shows a drag at the most σ.
+    Largest,
 }
 
 /// The most shadows [`InsConfig::shadow_count`] may ask for (a fixed array: no
@@ -248,10 +263,11 @@ impl Shadow {
 /// Kujur et al., NAVIGATION 2024; Zhang et al., IEEE Sensors J. 2022).
 ///
 /// Each tick, before the fix is applied, the statistic is the RMS normalised
-/// residual of the fix against a shadow, plus the baro height, the largest over the
-/// live shadows at least [`InsConfig::min_age_us`] old:
+/// residual of the fix against a shadow, plus the baro height, taken against the
+/// oldest (or the largest over the) live shadows at least [`InsConfig::min_age_us`]
+/// old ([`InsConfig::compare`]):
 ///
-/// s_t = max over shadows of √max( (z_e² + z_n²)/2, (z_u² + z_b²)/2 ),  z_i² = r_i²/(P_pp,i + σ_g,i²),
+/// s_t = √max( (z_e² + z_n²)/2, (z_u² + z_b²)/2 ),  z_i² = r_i²/(P_pp,i + σ_g,i²),
 /// z_b² = r_b²/S_b, r = p_gnss − p_shadow, r_b = p_gnss,up − (h_baro − b_baro),
 ///
 /// with P_pp the shadow's grown position variance and
@@ -468,14 +484,21 @@ impl InsCheck {
         }
     }
 
-    /// s_t: the largest over the live shadows of age ≥ `min_age_us`, None without one.
+    /// s_t against the live shadows of age ≥ `min_age_us` (the oldest or the
+    /// largest, [`InsConfig::compare`]), None without one.
     fn residual(&self, p: &Vector3<f64>) -> Option<f64> {
         let n = self.cfg.shadow_count.clamp(1, MAX_SHADOWS);
-        self.shadows[..n]
+        let old_enough = self.shadows[..n]
             .iter()
-            .filter(|s| s.live && s.t_us.saturating_sub(s.start_us) >= self.cfg.min_age_us)
-            .map(|sh| self.residual_against(sh, p))
-            .reduce(f64::max)
+            .filter(|s| s.live && s.t_us.saturating_sub(s.start_us) >= self.cfg.min_age_us);
+        match self.cfg.compare {
+            ShadowCompare::Oldest => old_enough
+                .min_by_key(|s| s.start_us)
+                .map(|sh| self.residual_against(sh, p)),
+            ShadowCompare::Largest => old_enough
+                .map(|sh| self.residual_against(sh, p))
+                .reduce(f64::max),
+        }
     }
 
     /// s_t against one shadow.
@@ -520,7 +543,35 @@ mod tests {
         onset_s: f64,
         imu_until_s: f64,
     ) -> (Vec<Option<f64>>, Vec<InsStatus>) {
-        let mut chk = InsCheck::new(InsConfig::default(), NavConfig::default()).unwrap();
+        fly_with(
+            InsConfig::default(),
+            secs,
+            imu_hz,
+            drag,
+            onset_s,
+            imu_until_s,
+        )
+    }
+
+    /// The longer-lived candidate of `docs/measurements.md`.
+    fn long_lived() -> InsConfig {
+        InsConfig {
+            window_us: 32_000_000,
+            shadow_count: 4,
+            compare: ShadowCompare::Largest,
+            ..InsConfig::default()
+        }
+    }
+
+    fn fly_with(
+        cfg: InsConfig,
+        secs: f64,
+        imu_hz: u32,
+        drag: f64,
+        onset_s: f64,
+        imu_until_s: f64,
+    ) -> (Vec<Option<f64>>, Vec<InsStatus>) {
+        let mut chk = InsCheck::new(cfg, NavConfig::default()).unwrap();
         let mut buf = SampleBuffer::default();
         let v = Vector3::new(1.5, 1.0, 0.0);
         let mut seed: u64 = 12345;
@@ -597,6 +648,25 @@ mod tests {
         let n = mean(&nom[200..300]);
         let d = mean(&drag[200..300]);
         assert!(d > 3.0 * n, "nominal {n}, dragged {d}");
+    }
+
+    #[test]
+    fn longer_lived_shadows_keep_the_evidence_of_an_onset() {
+        // A 1 m/s drag from 30 s: with 12 s shadows the compared shadow 10–20 s
+        // after the onset started after it; with four 32 s shadows one started
+        // before it (a larger normalised residual), and nominal stays near 1.
+        let (nom, st) = fly_with(long_lived(), 120.0, 50, 0.0, 1e9, 1e9);
+        assert!(!st[50].is_available());
+        assert!(st[70].is_available(), "{:?}", st[70]);
+        let n = mean(&nom[70..]);
+        assert!(n < 2.0, "{n}");
+        let (short, _) = fly(60.0, 50, 1.0, 30.0, 1e9);
+        let (long, _) = fly_with(long_lived(), 60.0, 50, 1.0, 30.0, 1e9);
+        let (s, l) = (mean(&short[200..250]), mean(&long[200..250]));
+        assert!(
+            l > 1.5 * s && l > 3.0 * n,
+            "short {s}, long {l}, nominal {n}"
+        );
     }
 
     #[test]
