@@ -103,7 +103,8 @@ pub struct InsConfig {
     /// bias error of its 0.01 m/s² σ gives ½σ_b W² ≈ 0.7 m at most, under the GNSS
     /// noise, while a 0.5 m/s drag moves 3–6 m (`docs/measurements.md`). The
     /// longer-lived candidate (W 32 s, N 4, [`ShadowCompare::Largest`]) is
-    /// measured in `docs/measurements.md`, "Longer-lived shadows".
+    /// measured in `docs/measurements.md`, "Longer-lived shadows (designed on
+    /// calibration seeds)".
     pub window_us: u64,
     /// N: the number of staggered shadows (1..=[`MAX_SHADOWS`]). Default 2.
     pub shadow_count: usize,
