@@ -95,12 +95,26 @@ use crate::nav::{G0_M_S2, GnssFix, NavConfig, NavFilter, dcm_ned_frd, isa_height
 /// "The `ins` check").
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct InsConfig {
-    /// W: the shadow window, µs. Each of the two shadows restarts from the aided
-    /// filter every W, staggered by W/2, and the older one is compared, so the
-    /// compared interval is W/2..W. Default 12 s: an accelerometer bias error of
-    /// its 0.01 m/s² σ gives ½σ_b W² ≈ 0.7 m at most, under the GNSS noise, while
-    /// a 0.5 m/s drag moves 3–6 m (`docs/measurements.md`).
+    /// W: a shadow's lifetime, µs. Each of the [`InsConfig::shadow_count`] shadows
+    /// restarts from the aided filter every W, staggered by W/N, so at any time
+    /// one of them started at least W·(N−1)/N before and still holds the evidence
+    /// of an onset after it (a restart hands the shadow the aided filter's state,
+    /// which has absorbed a drag into its velocity). Default 12 s: an accelerometer
+    /// bias error of its 0.01 m/s² σ gives ½σ_b W² ≈ 0.7 m at most, under the GNSS
+    /// noise, while a 0.5 m/s drag moves 3–6 m (`docs/measurements.md`). The
+    /// longer-lived candidate (W 32 s, N 4, [`ShadowCompare::Largest`]) is
+    /// measured in `docs/measurements.md`, "Longer-lived shadows (designed on
+    /// calibration seeds)".
     pub window_us: u64,
+    /// N: the number of staggered shadows (1..=[`MAX_SHADOWS`]). Default 2.
+    pub shadow_count: usize,
+    /// A shadow is compared only from this age on, µs (younger ones carry too
+    /// little inertial evidence). Default 6 s = W/2 (the statistic is then
+    /// available from 12 s).
+    pub min_age_us: u64,
+    /// Which of the shadows at least `min_age_us` old the statistic is taken
+    /// against. Default [`ShadowCompare::Oldest`].
+    pub compare: ShadowCompare,
     /// IMU older than this at a tick makes the check unavailable, µs. Default 0.5 s.
     pub stale_us: u64,
     /// Fewer IMU samples than this in the last second makes it unavailable. Default 10.
@@ -124,6 +138,9 @@ impl Default for InsConfig {
     fn default() -> Self {
         Self {
             window_us: 12_000_000,
+            shadow_count: 2,
+            min_age_us: 6_000_000,
+            compare: ShadowCompare::Oldest,
             stale_us: 500_000,
             min_rate_hz: 10,
             align_us: 6_000_000,
@@ -134,6 +151,21 @@ impl Default for InsConfig {
         }
     }
 }
+
+/// Which of the shadows old enough to be compared gives the statistic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ShadowCompare {
+    /// The oldest (the earliest restart): with N = 2 and a minimum age of W/2,
+    /// the older of two shadows, the compared age W/2..W.
+    Oldest,
+    /// The largest s_t over them: the youngest shadow started before an onset has
+    /// the smallest covariance, so it shows a drag at the most σ.
+    Largest,
+}
+
+/// The most shadows [`InsConfig::shadow_count`] may ask for (a fixed array: no
+/// allocation on the tick).
+pub const MAX_SHADOWS: usize = 8;
 
 /// One unaided copy: position and velocity integrated from the IMU alone since its
 /// restart, with the aided filter's bias and baro bias frozen at the restart and a
@@ -228,11 +260,13 @@ impl Shadow {
 }
 
 /// The `ins` consistency check (issue 13, beyond the paper): an aided
-/// [`NavFilter`] and two unaided shadows restarted from it (the shadow-INS idea of
+/// [`NavFilter`] and N staggered unaided shadows restarted from it (the shadow-INS idea of
 /// Kujur et al., NAVIGATION 2024; Zhang et al., IEEE Sensors J. 2022).
 ///
 /// Each tick, before the fix is applied, the statistic is the RMS normalised
-/// residual of the fix against the older shadow, plus the baro height:
+/// residual of the fix against a shadow, plus the baro height, taken against the
+/// oldest (or the largest over the) live shadows at least [`InsConfig::min_age_us`]
+/// old ([`InsConfig::compare`]):
 ///
 /// s_t = √max( (z_e² + z_n²)/2, (z_u² + z_b²)/2 ),  z_i² = r_i²/(P_pp,i + σ_g,i²),
 /// z_b² = r_b²/S_b, r = p_gnss − p_shadow, r_b = p_gnss,up − (h_baro − b_baro),
@@ -251,7 +285,7 @@ impl Shadow {
 pub struct InsCheck {
     cfg: InsConfig,
     filter: NavFilter,
-    shadows: [Shadow; 2],
+    shadows: [Shadow; MAX_SHADOWS],
     aided_since_us: Option<u64>,
     last_imu_us: Option<u64>,
     /// Stamps of the last IMU samples (a ring), for the measured rate.
@@ -281,7 +315,7 @@ impl InsCheck {
         Ok(Self {
             cfg,
             filter: NavFilter::new(nav)?,
-            shadows: [Shadow::DEAD; 2],
+            shadows: [Shadow::DEAD; MAX_SHADOWS],
             aided_since_us: None,
             last_imu_us: None,
             recent_us: [0; 64],
@@ -325,7 +359,7 @@ impl InsCheck {
     /// Back to the start of a flight.
     pub fn reset(&mut self) {
         self.filter.reset();
-        self.shadows = [Shadow::DEAD; 2];
+        self.shadows = [Shadow::DEAD; MAX_SHADOWS];
         self.aided_since_us = None;
         self.last_imu_us = None;
         self.recent_len = 0;
@@ -448,6 +482,7 @@ impl InsCheck {
         self.baro_sum_m = 0.0;
         self.baro_n = 0;
         let nav = *self.filter.config();
+        let n_shadows = self.cfg.shadow_count.clamp(1, MAX_SHADOWS);
         for s in samples.imu.drain(..) {
             let fresh = self.last_imu_us.is_none_or(|t| s.t_us > t);
             if !fresh {
@@ -460,7 +495,7 @@ impl InsCheck {
                     self.errors += 1;
                     continue;
                 }
-                for sh in &mut self.shadows {
+                for sh in &mut self.shadows[..n_shadows] {
                     sh.predict(&s, &nav);
                 }
             }
@@ -512,13 +547,14 @@ impl InsCheck {
         // The shadows restart from the aided state before this fix is applied
         // (their reference is then the inertial prediction, never this fix).
         let w = self.cfg.window_us;
+        let stagger = w / n_shadows as u64;
         let t_f = self.filter.state().map_or(now_us, |x| x.t_us);
         let aided_for = self.aided_since_us.map_or(0, |a| t_f.saturating_sub(a));
-        for (i, sh) in self.shadows.iter_mut().enumerate() {
+        for (i, sh) in self.shadows[..n_shadows].iter_mut().enumerate() {
             let due = !sh.live || t_f.saturating_sub(sh.start_us) >= w;
             // No shadow starts before the aided filter is aligned (its bias and
-            // velocity converged), and the second one half a window later.
-            let start_ok = aided_for >= self.cfg.align_us + if i == 0 { 0 } else { w / 2 };
+            // velocity converged), and shadow i a stagger W/N after shadow i − 1.
+            let start_ok = aided_for >= self.cfg.align_us + i as u64 * stagger;
             if due && start_ok {
                 *sh = Shadow::restart(&self.filter);
             }
@@ -548,13 +584,25 @@ impl InsCheck {
         }
     }
 
-    /// s_t against the older live shadow (age ≥ W/2), None without one.
+    /// s_t against the live shadows of age ≥ `min_age_us` (the oldest or the
+    /// largest, [`InsConfig::compare`]), None without one.
     fn residual(&self, p: &Vector3<f64>) -> Option<f64> {
-        let sh = self
-            .shadows
+        let n = self.cfg.shadow_count.clamp(1, MAX_SHADOWS);
+        let old_enough = self.shadows[..n]
             .iter()
-            .filter(|s| s.live && s.t_us.saturating_sub(s.start_us) >= self.cfg.window_us / 2)
-            .min_by_key(|s| s.start_us)?;
+            .filter(|s| s.live && s.t_us.saturating_sub(s.start_us) >= self.cfg.min_age_us);
+        match self.cfg.compare {
+            ShadowCompare::Oldest => old_enough
+                .min_by_key(|s| s.start_us)
+                .map(|sh| self.residual_against(sh, p)),
+            ShadowCompare::Largest => old_enough
+                .map(|sh| self.residual_against(sh, p))
+                .reduce(f64::max),
+        }
+    }
+
+    /// s_t against one shadow.
+    fn residual_against(&self, sh: &Shadow, p: &Vector3<f64>) -> f64 {
         let r = p - sh.pos_enu_m;
         let g = [
             self.cfg.gnss_sigma_h_m.powi(2),
@@ -574,7 +622,7 @@ impl InsCheck {
             sum += rb * rb / sb;
             n += 1.0;
         }
-        Some(horizontal.max(sum / n).sqrt())
+        horizontal.max(sum / n).sqrt()
     }
 }
 
@@ -595,7 +643,35 @@ mod tests {
         onset_s: f64,
         imu_until_s: f64,
     ) -> (Vec<Option<f64>>, Vec<InsStatus>) {
-        let mut chk = InsCheck::new(InsConfig::default(), NavConfig::default()).unwrap();
+        fly_with(
+            InsConfig::default(),
+            secs,
+            imu_hz,
+            drag,
+            onset_s,
+            imu_until_s,
+        )
+    }
+
+    /// The longer-lived candidate of `docs/measurements.md`.
+    fn long_lived() -> InsConfig {
+        InsConfig {
+            window_us: 32_000_000,
+            shadow_count: 4,
+            compare: ShadowCompare::Largest,
+            ..InsConfig::default()
+        }
+    }
+
+    fn fly_with(
+        cfg: InsConfig,
+        secs: f64,
+        imu_hz: u32,
+        drag: f64,
+        onset_s: f64,
+        imu_until_s: f64,
+    ) -> (Vec<Option<f64>>, Vec<InsStatus>) {
+        let mut chk = InsCheck::new(cfg, NavConfig::default()).unwrap();
         let mut buf = SampleBuffer::default();
         let v = Vector3::new(1.5, 1.0, 0.0);
         let mut seed: u64 = 12345;
@@ -672,6 +748,25 @@ mod tests {
         let n = mean(&nom[200..300]);
         let d = mean(&drag[200..300]);
         assert!(d > 3.0 * n, "nominal {n}, dragged {d}");
+    }
+
+    #[test]
+    fn longer_lived_shadows_keep_the_evidence_of_an_onset() {
+        // A 1 m/s drag from 30 s: with 12 s shadows the compared shadow 10–20 s
+        // after the onset started after it; with four 32 s shadows one started
+        // before it (a larger normalised residual), and nominal stays near 1.
+        let (nom, st) = fly_with(long_lived(), 120.0, 50, 0.0, 1e9, 1e9);
+        assert!(!st[50].is_available());
+        assert!(st[70].is_available(), "{:?}", st[70]);
+        let n = mean(&nom[70..]);
+        assert!(n < 2.0, "{n}");
+        let (short, _) = fly(60.0, 50, 1.0, 30.0, 1e9);
+        let (long, _) = fly_with(long_lived(), 60.0, 50, 1.0, 30.0, 1e9);
+        let (s, l) = (mean(&short[200..250]), mean(&long[200..250]));
+        assert!(
+            l > 1.5 * s && l > 3.0 * n,
+            "short {s}, long {l}, nominal {n}"
+        );
     }
 
     #[test]
