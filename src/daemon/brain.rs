@@ -454,6 +454,21 @@ impl Brain for TickBrain {
                 "GNSS spoofing alarm"
             );
         }
+        if let Some(r) = &d.rollback {
+            tracing::warn!(
+                change_point_us = r.change_point_us,
+                detector = r.detector,
+                reached_us = r.reached_us,
+                limited = r.limited,
+                dropped_gnss = r.dropped_gnss,
+                "companion filter rolled back; GNSS excluded until the operator's command"
+            );
+        }
+        for a in &d.actions {
+            if let crate::monitor::ResponseAction::StatusText { text, .. } = a {
+                tracing::info!(%text, "response");
+            }
+        }
         // ENU → NED for SET_POSITION_TARGET_LOCAL_NED.
         out.setpoint_ned_m_s = d.setpoint_enu_m_s.map(|v| [v[1], v[0], -v[2]]);
         // The companion's estimate while `extnav` runs: the core streams it as ODOMETRY.

@@ -590,7 +590,9 @@ impl Monitor {
                 self.cfg.extnav_max_pos_sigma_m,
                 &mut self.decision.actions,
             ) {
-                tracing::warn!(
+                // Debug, not warn: the monitor is a pure part run by the thousand in
+                // `eval`; the daemon says it (the STATUSTEXT action, the brain's log).
+                tracing::debug!(
                     sigma_h_m = sigma,
                     bound_m = self.cfg.extnav_max_pos_sigma_m,
                     "companion estimate past its uncertainty bound: escalating"
@@ -808,7 +810,7 @@ impl Monitor {
                     replayed_imu: r.replayed_imu,
                 };
                 if r.limited {
-                    tracing::warn!(
+                    tracing::debug!(
                         requested_us,
                         reached_us = r.reached_us,
                         "change point older than the buffer: rolled back as far as it reaches"
@@ -821,7 +823,7 @@ impl Monitor {
                         ),
                     });
                 }
-                tracing::warn!(
+                tracing::debug!(
                     change_point_us,
                     detector,
                     reached_us = r.reached_us,
@@ -833,7 +835,7 @@ impl Monitor {
                 self.decision.extnav = self.ins.estimate(now_us);
             }
             Err(e) => {
-                tracing::error!(error = %e, "companion filter rollback failed");
+                tracing::debug!(error = %e, "companion filter rollback failed");
                 self.response
                     .extnav_failed(&e.to_string(), &mut self.decision.actions);
             }
