@@ -266,6 +266,12 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
         summary.shell.send_failures,
         core.brain().monitor().latched(),
     );
+    if s.companion_commands > 0 {
+        println!(
+            "commands to the companion: {}, of which {} re-admitted GNSS",
+            s.companion_commands, s.gnss_resumes
+        );
+    }
     let i = core.brain().inertial_stats();
     println!(
         "inertial: {} IMU and {} baro samples to the monitor, {} unpaired (no attitude), {} of another IMU source, {} dropped, {} dropped for their stamp, ins {}",

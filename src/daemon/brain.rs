@@ -79,6 +79,10 @@ pub enum BrainError {
 ///   tick. After each tick, a change of [`crate::monitor::Monitor::ins_status`] (the
 ///   first tick counts as one) is said once: an `ins_unavailable {t_us, reason}` /
 ///   `ins_available {t_us}` decision-log event and one STATUSTEXT.
+/// - [`Brain::resume_gnss`] (the operator's command, see [`super::core`]) calls
+///   [`crate::monitor::Monitor::resume_gnss`] once the `extnav` step has rolled
+///   back; before that there is nothing to resume. Not persisted: a restarted
+///   monitor has no rollback to resume.
 pub struct TickBrain {
     monitor: crate::monitor::Monitor,
     protection_radius_m: f64,
@@ -498,6 +502,14 @@ impl Brain for TickBrain {
         // Paused by the core (no tick while lost); the detectors keep their state.
     }
 
+    fn resume_gnss(&mut self, _now_us: u64) -> bool {
+        if self.monitor.rollback().is_none() {
+            return false;
+        }
+        self.monitor.resume_gnss();
+        true
+    }
+
     fn spoofing_state(&self) -> SpoofingState {
         if self.monitor.latched() {
             SpoofingState::Detected
@@ -610,5 +622,176 @@ mod tests {
         let mut b = b.with_home_from_first_fix(true);
         b.on_telemetry(0, &Telemetry::GpsRaw(fix), &mut out);
         assert_eq!(b.ticks(), 1);
+    }
+
+    /// The real brain in the core (issue 14): the operator's
+    /// MAV_CMD_SET_EKF_SOURCE_SET(1) to component 191 is DENIED before the rollback
+    /// and changes nothing; after the paper's drift latched the alarm and the
+    /// `extnav` step rolled the companion back, it is ACCEPTED, logged and said, and
+    /// the filter applies GNSS again; the same command to the autopilot gets no
+    /// answer from us.
+    #[test]
+    fn the_operator_command_re_admits_gnss_only_after_the_rollback() {
+        use crate::daemon::{Core, CoreConfig};
+        use crate::eval::observe::{
+            BARO_DECIMATION, baro_from_world, imu_from_world, telemetry_from_observation,
+        };
+        use crate::link::frame::Outbox;
+        use crate::link::peer::SyntheticAutopilot;
+        use crate::link::vocab::{
+            COMPANION_COMPONENT_ID, Command, CommandResult, Outcome, Target, TargetSystem,
+        };
+        use crate::monitor::ResponseAction;
+        use crate::monitor::decision_log::{DecisionLog, LogLevel, Shared};
+        use driftguard_sitl::world::{Command as WorldCommand, World};
+
+        let mut cfg = config();
+        cfg.mode = Mode::Fly;
+        cfg.response =
+            Policy::parse(crate::config::DEFAULT_RESPONSE).unwrap_or_else(|e| unreachable!("{e}"));
+        let brain = TickBrain::from_config(&cfg).unwrap_or_else(|e| unreachable!("{e}"));
+        let core_cfg = CoreConfig {
+            mode: Mode::Fly,
+            target: TargetSystem::FirstAutopilot,
+            heartbeat_timeout_us: 3_000_000,
+            streams: crate::config::MonitorConfig::default().streams,
+            commands: crate::link::command::CommandConfig::default(),
+            response_text: crate::config::DEFAULT_RESPONSE.to_owned(),
+            passive: false,
+        };
+        let log = Shared::default();
+        let mut c = Core::new(
+            core_cfg,
+            brain,
+            DecisionLog::new(Box::new(log.clone()), LogLevel::Event),
+        )
+        .unwrap_or_else(|e| unreachable!("{e}"));
+        let ap = SyntheticAutopilot { system_id: 1 };
+        let mut out = Outbox::default();
+        c.on_frame(0, &ap.heartbeat(4), &mut out)
+            .unwrap_or_else(|e| unreachable!("{e}"));
+        let to_us = Target {
+            system_id: 1,
+            component_id: COMPANION_COMPONENT_ID,
+        };
+        let resume = Command::SetEkfSourceSet { set: 1 };
+        let send = |c: &mut Core<TickBrain>, target: Target| {
+            let mut out = Outbox::default();
+            c.on_frame(
+                1_000,
+                &ap.routed_command(255, 190, target, &resume),
+                &mut out,
+            )
+            .unwrap_or_else(|e| unreachable!("{e}"));
+            out
+        };
+        // (1) Before any rollback: DENIED, nothing changes.
+        let out = send(&mut c, to_us);
+        assert_eq!(
+            out.command_acks(),
+            [(42_007, CommandResult::Denied, 255, 190)]
+        );
+        assert!(out.texts().is_empty());
+        assert!(c.brain().monitor().rollback().is_none());
+        assert!(!c.brain().monitor().ins().gnss_excluded());
+        assert!(!log.text().contains("gnss_resumed"));
+
+        // The paper's drift until the `extnav` step rolls the companion back.
+        let scenario =
+            driftguard_sitl::scenario::Scenario::paper().unwrap_or_else(|e| unreachable!("{e}"));
+        let mut world = World::new(
+            &scenario,
+            Some(driftguard_sitl::gnss::AttackKind::Drift),
+            900_000_011,
+        )
+        .unwrap_or_else(|e| unreachable!("{e}"));
+        let conv =
+            crate::monitor::InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
+        let step = |m: &mut crate::monitor::Monitor, world: &mut World| {
+            for (k, s) in world.imu_samples().iter().enumerate() {
+                m.push_imu(imu_from_world(s));
+                if (k + 1) % BARO_DECIMATION == 0 {
+                    m.push_baro(baro_from_world(s));
+                }
+            }
+            let tel = telemetry_from_observation(world.observation(), world.frame());
+            let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+            let d = m.tick(tel.time_us, &inputs).clone();
+            let mut pending: Vec<Command> = d
+                .actions
+                .iter()
+                .filter_map(|a| match a {
+                    ResponseAction::Submit(c) => Some(*c),
+                    _ => None,
+                })
+                .collect();
+            let mut guard = 0;
+            while let Some(cmd) = pending.pop()
+                && guard < 16
+            {
+                guard += 1;
+                for a in m.on_command_outcome(&cmd, Outcome::Accepted) {
+                    if let ResponseAction::Submit(c) = a {
+                        pending.push(*c);
+                    }
+                }
+            }
+            let v = d
+                .setpoint_enu_m_s
+                .map_or(nalgebra::Vector3::zeros(), nalgebra::Vector3::from);
+            world.step(&WorldCommand::Velocity(v));
+        };
+        let mut ticks = 0;
+        while c.brain().monitor().rollback().is_none() {
+            assert!(ticks < 600, "no rollback by tick {ticks}");
+            step(&mut c.brain_mut().monitor, &mut world);
+            ticks += 1;
+        }
+        for _ in 0..5 {
+            step(&mut c.brain_mut().monitor, &mut world);
+        }
+        let applied = c.brain().monitor().ins().gnss_applied();
+        assert!(c.brain().monitor().ins().gnss_excluded());
+
+        // (3) To the autopilot, to another system: not ours, no answer, still out.
+        for target in [
+            Target::autopilot(1),
+            Target {
+                system_id: 2,
+                component_id: COMPANION_COMPONENT_ID,
+            },
+        ] {
+            let out = send(&mut c, target);
+            assert!(out.command_acks().is_empty(), "{target:?}: {:?}", &*out);
+        }
+        assert!(c.brain().monitor().ins().gnss_excluded());
+        assert!(!log.text().contains("gnss_resumed"));
+
+        // (2) After the rollback: ACCEPTED, logged, said; GNSS applied again.
+        let out = send(&mut c, to_us);
+        assert_eq!(
+            out.command_acks(),
+            [(42_007, CommandResult::Accepted, 255, 190)]
+        );
+        assert_eq!(
+            out.texts(),
+            ["driftguard: GNSS re-admitted by operator command"]
+        );
+        assert!(
+            log.text()
+                .contains(r#""event":"gnss_resumed","t_us":0,"system_id":255,"component_id":190"#),
+            "{}",
+            log.text()
+        );
+        assert!(!c.brain().monitor().ins().gnss_excluded());
+        for _ in 0..5 {
+            step(&mut c.brain_mut().monitor, &mut world);
+        }
+        assert!(
+            c.brain().monitor().ins().gnss_applied() >= applied + 4,
+            "{} after {applied}",
+            c.brain().monitor().ins().gnss_applied()
+        );
+        assert_eq!(c.stats().gnss_resumes, 1);
     }
 }

@@ -44,6 +44,22 @@
 //! (counted in [`CoreStats::odometry_skipped`]). All of it goes through the same
 //! [`Outbox`] and pinned identity as every other frame.
 //!
+//! # Operator command: GNSS back after the rollback
+//! After the `extnav` rollback GNSS stays out of the companion's filter until the
+//! operator says otherwise: a COMMAND_LONG (or COMMAND_INT) addressed to the
+//! companion itself (target = the vehicle's system id, component 191) with
+//! MAV_CMD_SET_EKF_SOURCE_SET (42007) and param1 = 1, from any sender on the
+//! vehicle's link (a GCS's command is routed by the autopilot; the transport's
+//! pinning keeps strangers out). The core calls [`Brain::resume_gnss`] and
+//! answers the sender with COMMAND_ACK: ACCEPTED when a rollback had happened
+//! (GNSS is applied again from the next tick; a `gnss_resumed` decision-log event
+//! with the sender and one STATUSTEXT), DENIED when there is nothing to resume
+//! (or 42007 names another source set), UNSUPPORTED for any other command to
+//! component 191. Commands to the autopilot or to other systems are not ours and
+//! get no answer. The autopilot's own source set is the operator's separate
+//! command (42007 to component 1). Counted in [`CoreStats::companion_commands`]
+//! and [`CoreStats::gnss_resumes`].
+//!
 //! # Link hazards
 //! Garbage, bad CRCs, unknown ids and unknown enum values are dropped by the link layer
 //! and counted ([`super::ShellStats`]); NaN/out-of-range fields and time going
@@ -68,10 +84,10 @@ use crate::link::telemetry::{DecodeStats, Decoded, TelemetryDecoder};
 use crate::link::tlog::{TlogError, TlogReader};
 use crate::link::transport::LinkError;
 use crate::link::vocab::{
-    Command, CommandAck, CommandResult, ExternalNavNed, GPS_GLOBAL_ORIGIN_ID, GlobalOrigin,
-    HomePosition, Identity, ImuSource, MAV_CMD_EXTERNAL_POSITION_ESTIMATE, OdometryFrames,
-    Severity, SpoofingState, Stream, Target, TargetSystem, Telemetry, north_east_m,
-    offset_lat_lon_deg,
+    Command, CommandAck, CommandResult, CompanionCommand, ExternalNavNed, GPS_GLOBAL_ORIGIN_ID,
+    GlobalOrigin, HomePosition, Identity, ImuSource, MAV_CMD_EXTERNAL_POSITION_ESTIMATE,
+    MAV_CMD_SET_EKF_SOURCE_SET, OdometryFrames, Severity, SpoofingState, Stream, Target,
+    TargetSystem, Telemetry, north_east_m, offset_lat_lon_deg,
 };
 use crate::monitor::decision_log::{DecisionLog, DecisionLogError, Event, LineWanted};
 use crate::monitor::watchdog::{LinkState, Transition, Watchdog};
@@ -109,6 +125,14 @@ pub trait Brain {
     fn on_command_outcome(&mut self, now_us: u64, completion: &Completion, out: &mut BrainOutput);
     /// The link state changed (lost: pause, do not reset).
     fn on_link_state(&mut self, now_us: u64, state: LinkState);
+    /// The operator's command re-admits GNSS into the companion's filter after the
+    /// `extnav` rollback ([`crate::monitor::Monitor::resume_gnss`]). True when a
+    /// rollback had happened and GNSS is now admitted again (the core answers
+    /// ACCEPTED), false when there is nothing to resume (DENIED). By default
+    /// nothing to resume (scripted brains).
+    fn resume_gnss(&mut self, _now_us: u64) -> bool {
+        false
+    }
     /// The verdict GNSS_INTEGRITY reports.
     fn spoofing_state(&self) -> SpoofingState;
     /// Ticks run.
@@ -219,6 +243,12 @@ pub struct CoreStats {
     pub position_estimates_sent: u64,
     /// Of which answered ACCEPTED.
     pub position_estimates_accepted: u64,
+    /// COMMAND_LONG / COMMAND_INT addressed to the companion (each answered with a
+    /// COMMAND_ACK to its sender).
+    pub companion_commands: u64,
+    /// Of which re-admitted GNSS (MAV_CMD_SET_EKF_SOURCE_SET(1) after a rollback,
+    /// answered ACCEPTED).
+    pub gnss_resumes: u64,
 }
 
 /// The ExternalNav stream's state in the core.
@@ -438,6 +468,12 @@ impl<B: Brain> Core<B> {
     #[must_use]
     pub fn brain(&self) -> &B {
         &self.brain
+    }
+
+    /// The brain, mutably (tests that drive the real brain's monitor between frames).
+    #[cfg(test)]
+    pub(crate) fn brain_mut(&mut self) -> &mut B {
+        &mut self.brain
     }
 
     /// Lines written to the decision log.
@@ -817,6 +853,72 @@ impl<B: Brain> Core<B> {
         }
     }
 
+    /// A command addressed to the companion (see the module doc's "Operator
+    /// command" section): MAV_CMD_SET_EKF_SOURCE_SET(1) re-admits GNSS through the
+    /// brain (ACCEPTED after a rollback, DENIED before one), 42007 with another
+    /// source set is DENIED, any other command UNSUPPORTED; the COMMAND_ACK goes
+    /// to the sender.
+    fn companion_command(
+        &mut self,
+        c: &CompanionCommand,
+        out: &mut Outbox,
+    ) -> Result<(), DaemonError> {
+        self.stats.companion_commands += 1;
+        let result = if c.is_resume_gnss() {
+            if self.brain.resume_gnss(self.vehicle_us) {
+                CommandResult::Accepted
+            } else {
+                CommandResult::Denied
+            }
+        } else if c.command_id == MAV_CMD_SET_EKF_SOURCE_SET {
+            CommandResult::Denied
+        } else {
+            CommandResult::Unsupported
+        };
+        match result {
+            CommandResult::Accepted => {
+                self.stats.gnss_resumes += 1;
+                self.log.event(&Event::GnssResumed {
+                    t_us: self.vehicle_us,
+                    system_id: c.system_id,
+                    component_id: c.component_id,
+                })?;
+                tracing::warn!(
+                    system_id = c.system_id,
+                    component_id = c.component_id,
+                    "GNSS re-admitted into the companion filter by operator command"
+                );
+                out.command_ack(c, result);
+                self.text(
+                    Severity::Notice,
+                    "driftguard: GNSS re-admitted by operator command",
+                    out,
+                );
+            }
+            CommandResult::Denied => {
+                tracing::warn!(
+                    system_id = c.system_id,
+                    component_id = c.component_id,
+                    param1 = c.param1,
+                    "SET_EKF_SOURCE_SET to the companion denied (no rollback to resume, or not set 1)"
+                );
+                out.command_ack(c, result);
+            }
+            _ => {
+                // A GCS asks every component it hears (capabilities, messages):
+                // answered, not worth a warning.
+                tracing::info!(
+                    system_id = c.system_id,
+                    component_id = c.component_id,
+                    command = c.command_id,
+                    "command to the companion unsupported"
+                );
+                out.command_ack(c, result);
+            }
+        }
+        Ok(())
+    }
+
     /// One received frame (or one record of a recording) at `now_us`.
     ///
     /// # Errors
@@ -885,6 +987,9 @@ impl<B: Brain> Core<B> {
                     }
                     _ => {}
                 }
+            }
+            Telemetry::CompanionCommand(c) => {
+                return self.companion_command(c, out);
             }
             Telemetry::CommandAck(ack) if ack.command_id == MAV_CMD_EXTERNAL_POSITION_ESTIMATE => {
                 self.position_estimate_ack(ack);
@@ -1736,5 +1841,183 @@ mod tests {
             1,
             "{texts:?}"
         );
+    }
+
+    /// A scripted brain whose rollback has (or has not) happened.
+    #[derive(Debug, Default)]
+    struct Rollback {
+        rolled_back: bool,
+        resumed: u64,
+    }
+
+    impl Brain for Rollback {
+        fn describe(&self) -> String {
+            "rollback".to_owned()
+        }
+        fn on_telemetry(&mut self, _now_us: u64, _t: &Telemetry, _out: &mut BrainOutput) {}
+        fn on_command_outcome(&mut self, _now_us: u64, _c: &Completion, _out: &mut BrainOutput) {}
+        fn on_link_state(&mut self, _now_us: u64, _state: LinkState) {}
+        fn resume_gnss(&mut self, _now_us: u64) -> bool {
+            if self.rolled_back {
+                self.resumed += 1;
+            }
+            self.rolled_back
+        }
+        fn spoofing_state(&self) -> SpoofingState {
+            SpoofingState::Detected
+        }
+        fn ticks(&self) -> u64 {
+            0
+        }
+    }
+
+    const RESUME: Command = Command::SetEkfSourceSet { set: 1 };
+
+    fn companion(system_id: u8) -> Target {
+        Target {
+            system_id,
+            component_id: crate::link::vocab::COMPANION_COMPONENT_ID,
+        }
+    }
+
+    /// A connected core around `brain` (system 1); the connection's traffic dropped.
+    fn connected<B: Brain>(brain: B, log: &Shared) -> Core<B> {
+        let mut c =
+            Core::new(config(), brain, event_log(log)).unwrap_or_else(|e| unreachable!("{e}"));
+        let mut out = Outbox::default();
+        c.on_frame(
+            0,
+            &SyntheticAutopilot { system_id: 1 }.heartbeat(4),
+            &mut out,
+        )
+        .unwrap_or_default();
+        c
+    }
+
+    #[test]
+    fn resume_gnss_before_a_rollback_is_denied_and_changes_nothing() {
+        let log = Shared::default();
+        let mut c = connected(Rollback::default(), &log);
+        let ap = SyntheticAutopilot { system_id: 1 };
+        let before = log.text();
+        let mut out = Outbox::default();
+        c.on_frame(
+            1_000,
+            &ap.routed_command(255, 190, companion(1), &RESUME),
+            &mut out,
+        )
+        .unwrap_or_default();
+        assert_eq!(
+            out.command_acks(),
+            [(42_007, CommandResult::Denied, 255, 190)],
+            "DENIED, to the sender"
+        );
+        assert_eq!(out.len(), 1, "nothing but the ack: {:?}", &*out);
+        assert_eq!(log.text(), before, "nothing logged");
+        assert_eq!(c.brain().resumed, 0);
+        let s = c.stats();
+        assert_eq!((s.companion_commands, s.gnss_resumes), (1, 0));
+        // Another source set, another command to us: DENIED, UNSUPPORTED.
+        out.clear();
+        let set2 = Command::SetEkfSourceSet { set: 2 };
+        c.on_frame(
+            1_000,
+            &ap.routed_command(255, 190, companion(1), &set2),
+            &mut out,
+        )
+        .unwrap_or_default();
+        let rtl = Command::SetMode(crate::link::vocab::CopterMode::Rtl);
+        c.on_frame(
+            1_000,
+            &ap.routed_command(255, 190, companion(1), &rtl),
+            &mut out,
+        )
+        .unwrap_or_default();
+        assert_eq!(
+            out.command_acks(),
+            [
+                (42_007, CommandResult::Denied, 255, 190),
+                (rtl.command_id(), CommandResult::Unsupported, 255, 190)
+            ]
+        );
+    }
+
+    #[test]
+    fn resume_gnss_after_the_rollback_is_accepted_logged_and_said() {
+        let log = Shared::default();
+        let brain = Rollback {
+            rolled_back: true,
+            resumed: 0,
+        };
+        let mut c = connected(brain, &log);
+        let ap = SyntheticAutopilot { system_id: 1 };
+        let mut out = Outbox::default();
+        c.on_frame(
+            1_000,
+            &ap.routed_command(255, 190, companion(1), &RESUME),
+            &mut out,
+        )
+        .unwrap_or_default();
+        assert_eq!(
+            out.command_acks(),
+            [(42_007, CommandResult::Accepted, 255, 190)]
+        );
+        assert_eq!(
+            out.texts(),
+            ["driftguard: GNSS re-admitted by operator command"]
+        );
+        assert_eq!(c.brain().resumed, 1);
+        assert!(
+            log.text().contains(
+                r#"{"event":"gnss_resumed","t_us":0,"system_id":255,"component_id":190}"#
+            ),
+            "{}",
+            log.text()
+        );
+        assert_eq!(c.stats().gnss_resumes, 1);
+        // The autopilot itself may send it too (its own routing, component 1).
+        out.clear();
+        c.on_frame(
+            2_000,
+            &ap.routed_command(1, 1, companion(1), &RESUME),
+            &mut out,
+        )
+        .unwrap_or_default();
+        assert_eq!(
+            out.command_acks(),
+            [(42_007, CommandResult::Accepted, 1, 1)]
+        );
+    }
+
+    #[test]
+    fn resume_gnss_to_the_autopilot_or_another_system_is_not_ours() {
+        let log = Shared::default();
+        let brain = Rollback {
+            rolled_back: true,
+            resumed: 0,
+        };
+        let mut c = connected(brain, &log);
+        let ap = SyntheticAutopilot { system_id: 1 };
+        let before = log.text();
+        let mut out = Outbox::default();
+        for (sender, target) in [
+            ((255, 190), Target::autopilot(1)),
+            ((255, 190), companion(2)),
+            ((255, 190), Target::autopilot(0)),
+            ((1, 1), Target::autopilot(1)),
+            ((1, 1), companion(2)),
+        ] {
+            c.on_frame(
+                1_000,
+                &ap.routed_command(sender.0, sender.1, target, &RESUME),
+                &mut out,
+            )
+            .unwrap_or_default();
+        }
+        assert!(out.command_acks().is_empty(), "{:?}", &*out);
+        assert!(out.is_empty(), "{:?}", &*out);
+        assert_eq!(c.brain().resumed, 0);
+        assert_eq!(log.text(), before);
+        assert_eq!(c.stats().companion_commands, 0);
     }
 }

@@ -15,8 +15,8 @@ use mavlink::MavlinkVersion;
 use thiserror::Error;
 
 use super::vocab::{
-    Command, ExternalNavNed, Identity, OdometryFrames, Severity, SpoofingState, SystemStatus,
-    Target,
+    Command, CommandResult, ExternalNavNed, Identity, OdometryFrames, Severity, SpoofingState,
+    SystemStatus, Target,
 };
 use super::{MavHeader, MavMessage, dialect};
 
@@ -120,6 +120,35 @@ pub fn command_long(target: Target, command: &Command, confirmation: u8) -> MavM
         target_system: target.system_id,
         target_component: target.component_id,
         confirmation,
+    })
+}
+
+/// COMMAND_ACK answering `command_id` with `result`, addressed to `to` (the sender of
+/// the command). A command id the dialect does not know cannot have been received
+/// (the codec drops it), so it is answered as the dialect's default command.
+#[must_use]
+pub fn command_ack(to: Target, command_id: u32, result: CommandResult) -> MavMessage {
+    use dialect::MavResult as R;
+    let result = match result {
+        CommandResult::Accepted => R::MAV_RESULT_ACCEPTED,
+        CommandResult::TemporarilyRejected => R::MAV_RESULT_TEMPORARILY_REJECTED,
+        CommandResult::Denied => R::MAV_RESULT_DENIED,
+        CommandResult::Unsupported => R::MAV_RESULT_UNSUPPORTED,
+        CommandResult::Failed => R::MAV_RESULT_FAILED,
+        CommandResult::InProgress => R::MAV_RESULT_IN_PROGRESS,
+        CommandResult::Cancelled => R::MAV_RESULT_CANCELLED,
+        CommandResult::CommandLongOnly => R::MAV_RESULT_COMMAND_LONG_ONLY,
+        CommandResult::CommandIntOnly => R::MAV_RESULT_COMMAND_INT_ONLY,
+        CommandResult::UnsupportedFrame => R::MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME,
+        CommandResult::NotInControl => R::MAV_RESULT_NOT_IN_CONTROL,
+    };
+    MavMessage::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
+        command: num_traits::FromPrimitive::from_u32(command_id).unwrap_or_default(),
+        result,
+        progress: 0,
+        result_param2: 0,
+        target_system: to.system_id,
+        target_component: to.component_id,
     })
 }
 

@@ -8,7 +8,10 @@ use std::ops::Deref;
 use super::encode::{self, EncodeError};
 use super::tlog::TlogEntry;
 use super::transport::Received;
-use super::vocab::{Command, ExternalNavNed, OdometryFrames, Severity, SpoofingState, Target};
+use super::vocab::{
+    Command, CommandResult, CompanionCommand, ExternalNavNed, OdometryFrames, Severity,
+    SpoofingState, Target,
+};
 use super::{MavHeader, MavMessage};
 
 /// A received, parsed frame: its header and message. Implemented by what the
@@ -101,6 +104,34 @@ impl Outbox {
     pub fn command_long(&mut self, target: Target, command: &Command, confirmation: u8) {
         self.messages
             .push(encode::command_long(target, command, confirmation));
+    }
+
+    /// COMMAND_ACK answering a command addressed to us, to its sender
+    /// ([`encode::command_ack`]).
+    pub fn command_ack(&mut self, command: &CompanionCommand, result: CommandResult) {
+        self.messages.push(encode::command_ack(
+            command.sender(),
+            command.command_id,
+            result,
+        ));
+    }
+
+    /// The COMMAND_ACKs queued, as (command id, result, target system, target
+    /// component), in order (for tests that must not name MAVLink types).
+    #[must_use]
+    pub fn command_acks(&self) -> Vec<(u32, CommandResult, u8, u8)> {
+        self.messages
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::COMMAND_ACK(a) => Some((
+                    a.command as u32,
+                    CommandResult::from_mav(a.result),
+                    a.target_system,
+                    a.target_component,
+                )),
+                _ => None,
+            })
+            .collect()
     }
 
     /// STATUSTEXT frames ([`encode::statustext`]).

@@ -2,7 +2,9 @@
 //! `driftguard monitor --bench`, benches and tests that need an autopilot's side of
 //! the link without naming MAVLink types outside the link layer.
 
-use super::vocab::{AUTOPILOT_COMPONENT_ID, COMPANION_COMPONENT_ID, Command, CommandResult};
+use super::vocab::{
+    AUTOPILOT_COMPONENT_ID, COMPANION_COMPONENT_ID, Command, CommandResult, Target,
+};
 use super::{MavHeader, MavMessage, dialect};
 
 /// A synthetic autopilot (component 1) of one system.
@@ -122,6 +124,27 @@ impl SyntheticAutopilot {
             target_system: self.system_id,
             target_component: COMPANION_COMPONENT_ID,
         }))
+    }
+
+    /// A GCS's COMMAND_LONG of `command` to `target`, as this autopilot routes it on
+    /// to the companion: the GCS's header (`sender_system`, `sender_component`)
+    /// over the vehicle's link.
+    #[must_use]
+    pub fn routed_command(
+        &self,
+        sender_system: u8,
+        sender_component: u8,
+        target: Target,
+        command: &Command,
+    ) -> (MavHeader, MavMessage) {
+        (
+            MavHeader {
+                system_id: u32::from(sender_system),
+                component_id: sender_component,
+                sequence: 0,
+            },
+            super::encode::command_long(target, command, 0),
+        )
     }
 
     /// HIGHRES_IMU at `time_usec` (boot time) with specific force `f` (FRD, m/s²).

@@ -36,6 +36,13 @@
 //! components that are not the autopilot (cameras, gimbals, companions: only the
 //! autopilot's heartbeat is the vehicle's liveness) are [`Decoded::Ignored`]; every
 //! message is counted by name in [`DecodeStats`].
+//!
+//! Commands to the companion: a COMMAND_LONG or COMMAND_INT whose target is exactly
+//! the vehicle's system id and component [`COMPANION_COMPONENT_ID`] becomes
+//! [`Telemetry::CompanionCommand`] whoever sent it (a GCS's command reaches us
+//! through the autopilot's routing, with the GCS's system id; the transport pins
+//! the link to the vehicle's address, so a stranger's datagram never gets here).
+//! Commands to the autopilot, to other systems and broadcasts stay ignored.
 
 use std::collections::BTreeMap;
 
@@ -44,8 +51,8 @@ use thiserror::Error;
 
 use super::vocab::{
     AdsbVehicle, AttitudeRecord, BaroRecord, COMPANION_COMPONENT_ID, CommandAck, CommandResult,
-    EkfStatus, FixType, GlobalOrigin, GlobalPosition, GpsRaw, Heartbeat, HomePosition, ImuRecord,
-    ImuSource, SimState, SystemStatus, TargetSystem, Telemetry,
+    CompanionCommand, EkfStatus, FixType, GlobalOrigin, GlobalPosition, GpsRaw, Heartbeat,
+    HomePosition, ImuRecord, ImuSource, SimState, SystemStatus, TargetSystem, Telemetry,
 };
 use super::{MavHeader, MavMessage, dialect};
 
@@ -255,6 +262,14 @@ impl TelemetryDecoder {
                 self.locked_system = Some(system_id);
             }
         }
+        // A command addressed to the companion itself comes from any sender on the
+        // vehicle's link (a GCS's, routed by the autopilot: its system id is not
+        // the vehicle's); the addressee, not the sender, makes it ours.
+        if let Some(vehicle) = self.locked_system
+            && let Some(c) = companion_command(vehicle, system_id, header.component_id, msg)
+        {
+            return Ok(Decoded::Telemetry(Telemetry::CompanionCommand(c)));
+        }
         if self.locked_system != Some(system_id) {
             return Ok(Decoded::OtherSystem {
                 system_id: header.system_id,
@@ -361,6 +376,40 @@ impl TelemetryDecoder {
         *last = Some(time_us);
         r
     }
+}
+
+/// A COMMAND_LONG / COMMAND_INT addressed to the companion of `vehicle` (exactly
+/// its system id and component [`COMPANION_COMPONENT_ID`]; broadcasts and commands
+/// to the autopilot are not ours), unless we sent it ourselves.
+fn companion_command(
+    vehicle: u8,
+    system_id: u8,
+    component_id: u8,
+    msg: &MavMessage,
+) -> Option<CompanionCommand> {
+    let (target, command, param1, command_int) = match msg {
+        MavMessage::COMMAND_LONG(m) => (
+            (m.target_system, m.target_component),
+            m.command,
+            m.param1,
+            false,
+        ),
+        MavMessage::COMMAND_INT(m) => (
+            (m.target_system, m.target_component),
+            m.command,
+            m.param1,
+            true,
+        ),
+        _ => return None,
+    };
+    let ours = (system_id, component_id) == (vehicle, COMPANION_COMPONENT_ID);
+    (target == (vehicle, COMPANION_COMPONENT_ID) && !ours).then_some(CompanionCommand {
+        system_id,
+        component_id,
+        command_id: command as u32,
+        param1,
+        command_int,
+    })
 }
 
 fn imu_axis(v: f64, message: &'static str, field: &'static str) -> Result<f64, TelemetryError> {
@@ -718,7 +767,7 @@ impl FixType {
 }
 
 impl CommandResult {
-    fn from_mav(r: dialect::MavResult) -> Self {
+    pub(crate) fn from_mav(r: dialect::MavResult) -> Self {
         use dialect::MavResult as R;
         match r {
             R::MAV_RESULT_ACCEPTED => Self::Accepted,
@@ -1166,5 +1215,120 @@ mod tests {
         assert!(d.decode(&hdr(1, 1), &hi_next).is_ok());
         // Same stamp twice is not backwards (the daemon's clock calls it a repeat).
         assert!(d.decode(&hdr(1, 1), &hi_next).is_ok());
+    }
+
+    /// A GCS's command through the wire (MAVLink 1 and 2) as the autopilot routes it.
+    fn wire_from(
+        header: MavHeader,
+        version: crate::link::MavlinkVersion,
+        msg: &MavMessage,
+    ) -> (MavHeader, MavMessage) {
+        let bytes = crate::link::encode::frame_bytes(header, version, msg).unwrap();
+        mavlink::MavlinkReader::new(&bytes[..])
+            .read_any_message::<MavMessage>()
+            .unwrap()
+    }
+
+    #[test]
+    fn a_command_to_the_companion_decodes_from_any_sender_and_its_ack_round_trips() {
+        use crate::link::vocab::{Command, CompanionCommand, Target};
+        let gcs = hdr(255, 190);
+        let resume = Command::SetEkfSourceSet { set: 1 };
+        let to = |system_id, component_id| Target {
+            system_id,
+            component_id,
+        };
+        let long = crate::link::encode::command_long(to(1, 191), &resume, 0);
+        let int = MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+            command: MavCmd::MAV_CMD_SET_EKF_SOURCE_SET,
+            param1: 1.0,
+            target_system: 1,
+            target_component: 191,
+            ..COMMAND_INT_DATA::DEFAULT
+        });
+        for version in [
+            crate::link::MavlinkVersion::V1,
+            crate::link::MavlinkVersion::V2,
+        ] {
+            let mut d = locked();
+            for (msg, command_int) in [(&long, false), (&int, true)] {
+                let (h, m) = wire_from(gcs, version, msg);
+                let Ok(Decoded::Telemetry(Telemetry::CompanionCommand(c))) = d.decode(&h, &m)
+                else {
+                    panic!("{version:?}: not a companion command");
+                };
+                assert_eq!(
+                    c,
+                    CompanionCommand {
+                        system_id: 255,
+                        component_id: 190,
+                        command_id: 42_007,
+                        param1: 1.0,
+                        command_int,
+                    }
+                );
+                assert!(c.is_resume_gnss());
+                assert_eq!(c.sender(), to(255, 190));
+            }
+            // To the autopilot, to another system, broadcast: not ours (and the
+            // GCS is not the vehicle: another system's traffic, as before).
+            for target in [to(1, 1), to(2, 191), to(0, 0), to(1, 0)] {
+                let m = crate::link::encode::command_long(target, &resume, 0);
+                let (h, m) = wire_from(gcs, version, &m);
+                assert!(
+                    matches!(
+                        d.decode(&h, &m),
+                        Ok(Decoded::OtherSystem { system_id: 255 })
+                    ),
+                    "{target:?}"
+                );
+                let (h, m) = wire_from(hdr(1, 1), version, &m);
+                assert_eq!(d.decode(&h, &m), Ok(Decoded::Ignored), "{target:?}");
+            }
+            // Our own command (a `--record` tlog holds both directions) is not one.
+            let (h, m) = wire_from(hdr(1, 191), version, &long);
+            assert_eq!(d.decode(&h, &m), Ok(Decoded::Ignored));
+            // Another source set, another command: decoded, not a resume.
+            let set2 = crate::link::encode::command_long(
+                to(1, 191),
+                &Command::SetEkfSourceSet { set: 2 },
+                0,
+            );
+            let (h, m) = wire_from(gcs, version, &set2);
+            let Ok(Decoded::Telemetry(Telemetry::CompanionCommand(c))) = d.decode(&h, &m) else {
+                panic!("not a companion command");
+            };
+            assert!(!c.is_resume_gnss());
+            assert_eq!(d.stats().telemetry.get("companion_command"), Some(&3));
+        }
+        // Before the vehicle is known nothing is addressed to us.
+        let mut d = TelemetryDecoder::new(TargetSystem::FirstAutopilot);
+        let (h, m) = wire_from(gcs, crate::link::MavlinkVersion::V2, &long);
+        assert!(matches!(d.decode(&h, &m), Ok(Decoded::OtherSystem { .. })));
+        // The answer, to the sender, decodes as the COMMAND_ACK it is.
+        for result in [
+            CommandResult::Accepted,
+            CommandResult::Denied,
+            CommandResult::Unsupported,
+        ] {
+            let ack = crate::link::encode::command_ack(to(255, 190), 42_007, result);
+            let (h, m) = wire_from(hdr(1, 1), crate::link::MavlinkVersion::V2, &ack);
+            let Ok(Decoded::Telemetry(Telemetry::CommandAck(a))) = locked().decode(&h, &m) else {
+                panic!("not an ack");
+            };
+            assert_eq!(
+                (a.command_id, a.result, a.target_system, a.target_component),
+                (42_007, result, 255, 190)
+            );
+        }
+        let ack = crate::link::encode::command_ack(to(255, 190), 511, CommandResult::Unsupported);
+        let MavMessage::COMMAND_ACK(a) = ack else {
+            panic!("not an ack")
+        };
+        assert_eq!(
+            a.command,
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            "any id echoed"
+        );
     }
 }

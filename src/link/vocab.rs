@@ -369,6 +369,43 @@ pub struct CommandAck {
     pub target_component: u8,
 }
 
+/// A command addressed to the companion (target = the vehicle's system id,
+/// component [`COMPANION_COMPONENT_ID`]), as COMMAND_LONG or COMMAND_INT. The
+/// daemon answers it with a COMMAND_ACK to the sender.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CompanionCommand {
+    /// Sender system id (a GCS: 255; the autopilot routes it to us).
+    pub system_id: u8,
+    /// Sender component id.
+    pub component_id: u8,
+    /// MAV_CMD id.
+    pub command_id: u32,
+    /// param1 (as sent; may be NaN).
+    pub param1: f32,
+    /// Sent as COMMAND_INT (else COMMAND_LONG).
+    pub command_int: bool,
+}
+
+impl CompanionCommand {
+    /// MAV_CMD_SET_EKF_SOURCE_SET with param1 = 1: "back to source set 1 (GNSS)",
+    /// the operator's command that re-admits GNSS into the companion's filter after
+    /// the `extnav` rollback.
+    #[must_use]
+    pub fn is_resume_gnss(&self) -> bool {
+        // Only 1 itself (pymavlink sends 1.0): 0.6 or 1.4 are not "set 1"; NaN is not.
+        self.command_id == MAV_CMD_SET_EKF_SOURCE_SET && (self.param1 - 1.0).abs() < 1e-6
+    }
+
+    /// Where the answer goes: the sender.
+    #[must_use]
+    pub fn sender(&self) -> Target {
+        Target {
+            system_id: self.system_id,
+            component_id: self.component_id,
+        }
+    }
+}
+
 /// SIM_STATE: ground truth from a simulator (scores true deviation in rehearsals).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimState {
@@ -514,6 +551,11 @@ pub enum Telemetry {
     Attitude(AttitudeRecord),
     /// SCALED_PRESSURE.
     Baro(BaroRecord),
+    /// A COMMAND_LONG or COMMAND_INT addressed to the companion itself (the
+    /// vehicle's system id, component [`COMPANION_COMPONENT_ID`]), from any sender
+    /// on the vehicle's link (a GCS's command arrives through the autopilot's
+    /// routing).
+    CompanionCommand(CompanionCommand),
 }
 
 impl Telemetry {
@@ -537,6 +579,7 @@ impl Telemetry {
             },
             Self::Attitude(_) => "attitude",
             Self::Baro(_) => "scaled_pressure",
+            Self::CompanionCommand(_) => "companion_command",
         }
     }
 }

@@ -144,6 +144,17 @@ pub enum Event {
         /// Vehicle time (µs).
         t_us: u64,
     },
+    /// The operator's command (MAV_CMD_SET_EKF_SOURCE_SET(1) addressed to the
+    /// companion) re-admitted GNSS into the companion's filter after the `extnav`
+    /// rollback (`Monitor::resume_gnss`).
+    GnssResumed {
+        /// Vehicle time (µs).
+        t_us: u64,
+        /// The command's sender system id (a GCS: 255).
+        system_id: u8,
+        /// The command's sender component id.
+        component_id: u8,
+    },
     /// A COMMAND_LONG transmission (first or resend).
     CommandSent {
         /// Vehicle time (µs).

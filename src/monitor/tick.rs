@@ -390,8 +390,8 @@ impl Monitor {
     }
 
     /// Re-admit GNSS into the companion filter after an `extnav` rollback: the
-    /// only way it comes back (no timeout, no covariance inflation; the lead wires
-    /// the operator's command to it). From the next tick the fixes are applied
+    /// only way it comes back (no timeout, no covariance inflation; the daemon
+    /// calls it on the operator's command, `daemon::core`'s "Operator command"). From the next tick the fixes are applied
     /// again and the bias is released; the tick keeps navigating on the companion
     /// filter (now aided) and keeps filling [`Decision::extnav`] while the
     /// autopilot is on source set 2 — switching it back to set 1 is the operator's
