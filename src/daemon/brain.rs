@@ -662,16 +662,27 @@ mod tests {
 
         let mut cfg = config();
         cfg.mode = Mode::Fly;
-        cfg.response =
-            Policy::parse(crate::config::DEFAULT_RESPONSE).unwrap_or_else(|e| unreachable!("{e}"));
+        // The default chain (config's DEFAULT_RESPONSE; the daemon does not import
+        // the CLI's config, scripts/ci/10-layering.sh).
+        let chain = "extnav,ekf-source,mode:land";
+        cfg.response = Policy::parse(chain).unwrap_or_else(|e| unreachable!("{e}"));
         let brain = TickBrain::from_config(&cfg).unwrap_or_else(|e| unreachable!("{e}"));
         let core_cfg = CoreConfig {
             mode: Mode::Fly,
             target: TargetSystem::FirstAutopilot,
             heartbeat_timeout_us: 3_000_000,
-            streams: crate::config::MonitorConfig::default().streams,
+            streams: super::super::core::StreamIntervals {
+                gps_raw_int_us: Some(200_000),
+                global_position_int_us: Some(200_000),
+                adsb_vehicle_us: None,
+                sim_state_us: None,
+                ekf_status_report_us: None,
+                imu_us: Some(20_000),
+                attitude_us: Some(20_000),
+                scaled_pressure_us: Some(100_000),
+            },
             commands: crate::link::command::CommandConfig::default(),
-            response_text: crate::config::DEFAULT_RESPONSE.to_owned(),
+            response_text: chain.to_owned(),
             passive: false,
         };
         let log = Shared::default();
