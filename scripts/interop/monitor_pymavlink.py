@@ -84,8 +84,12 @@ def phase_pymavlink(bin_path, workdir):
                                int((home[2] + 20) * 1000), 80, 120, 500, 0, 10,
                                0, 500, 800, 100, 0, 0)
 
-        # Run until 150 fixes are ticked and the 1 Hz messages were seen.
-        while time.time() < t_end and (fixes < 150 or not seen["hb191"] or not seen["integrity"]):
+        # Run until 150 fixes are ticked and the 1 Hz messages were seen, a verdict
+        # among them: GNSS_INTEGRITY is 1 Hz and the fixes go at the monitor's pace, so
+        # the first one can be the UNKNOWN sent before the first tick (the monitor keeps
+        # its verdict for a heartbeat timeout after the last tick; t_end bounds it).
+        while time.time() < t_end and (fixes < 150 or not seen["hb191"]
+                                       or not seen["integrity"] & {1, 3}):
             if time.time() - last_hb > 0.5:
                 heartbeat()
                 last_hb = time.time()
