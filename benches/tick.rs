@@ -5,7 +5,7 @@
 //! from a manual loop (printed), since the target is a p99 (≤ 20 µs).
 //!
 //! `tick/nominal+imu`: the same nominal flight with the inertial check on — the
-//! flight's IMU samples (10 per tick, a baro sample every 5th) pushed before each
+//! flight's IMU samples (10 per tick, each with its baro sample) pushed before each
 //! tick, the model's detector set (with `ins` and `bocpd_dq|ins` when its table has
 //! them) and the check's calibrated R; the printed ratio is its p50 and mean over
 //! `tick/nominal`'s, same run.
@@ -13,7 +13,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use driftguard::agent::Model;
 use driftguard::eval::observe::{
-    BARO_DECIMATION, ObservedTelemetry, baro_from_world, imu_from_world, telemetry_from_observation,
+    ObservedTelemetry, baro_from_world, imu_from_world, telemetry_from_observation,
 };
 use driftguard::monitor::{
     InputConverter, Mode, Monitor, Policy, TickConfig, ins_config, standard_detectors,
@@ -50,13 +50,10 @@ fn record(attack: Option<AttackKind>) -> (Vec<Recorded>, InputConverter) {
     let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
     let mut out = Vec::new();
     while world.outcome().is_none() {
-        let (mut imu, mut baro) = (Vec::new(), Vec::new());
-        for (k, s) in world.imu_samples().iter().enumerate() {
-            imu.push(imu_from_world(s));
-            if (k + 1) % BARO_DECIMATION == 0 {
-                baro.push(baro_from_world(s));
-            }
-        }
+        // Every sample's IMU and pressure, as the daemon takes them at its default
+        // rates (`driftguard::eval::observe::push_world_samples`).
+        let imu = world.imu_samples().iter().map(imu_from_world).collect();
+        let baro = world.imu_samples().iter().map(baro_from_world).collect();
         let tel = telemetry_from_observation(world.observation(), world.frame());
         let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
         let v = m

@@ -214,3 +214,36 @@ fn fly_summary_json_has_the_documented_keys_in_order() {
         ]
     );
 }
+
+#[test]
+fn an_ins_table_without_a_shadow_design_loads_as_the_legacy_design() {
+    // Tables written before the design was stored (issue 13's first calibration)
+    // were measured with two 12 s shadows: that is what they mean on load.
+    use driftguard::agent::model::InsShadowDesign;
+    let shipped = Model::shipped().unwrap();
+    let ins = shipped.meta.detectors.as_ref().unwrap().ins.unwrap();
+    assert_eq!(ins.shadows, InsShadowDesign::DEFAULT);
+    assert_eq!(ins.false_alarm_flights, Some(800));
+    let dir = copy_model("legacy-ins");
+    let meta = std::fs::read_to_string(dir.join(META_FILE)).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&meta).unwrap();
+    let entry = v["detectors"]["ins"].as_object_mut().unwrap();
+    assert!(entry.remove("shadows").is_some());
+    assert!(entry.remove("false_alarm_flights").is_some());
+    std::fs::write(
+        dir.join(META_FILE),
+        serde_json::to_string_pretty(&v).unwrap(),
+    )
+    .unwrap();
+    let old = Model::load(&dir).unwrap();
+    let ins = old.meta.detectors.as_ref().unwrap().ins.unwrap();
+    assert_eq!(ins.shadows, InsShadowDesign::LEGACY);
+    assert_eq!(ins.false_alarm_flights, None);
+    // An incomplete design is refused (one line, like any bad model.json).
+    v["detectors"]["ins"]["shadows"] = serde_json::json!({"window_s": 32.0});
+    std::fs::write(dir.join(META_FILE), serde_json::to_string(&v).unwrap()).unwrap();
+    assert!(matches!(
+        Model::load(&dir).unwrap_err(),
+        ModelError::Meta { .. }
+    ));
+}

@@ -271,6 +271,80 @@ pub struct InsParams {
     pub gnss_r_horizontal_m: f64,
     /// The aided filter's GNSS vertical position 1σ, m.
     pub gnss_r_vertical_m: f64,
+    /// The shadow design the statistic (hence μ0, σ0) was measured with. Absent
+    /// in a table written before it was stored: [`InsShadowDesign::LEGACY`].
+    #[serde(default = "InsShadowDesign::legacy")]
+    pub shadows: InsShadowDesign,
+    /// Nominal calibration flights the zero-false-alarm rule was checked on
+    /// (μ0, σ0 come from the first `nominal_flights` of them). Absent in older
+    /// tables: the table's `nominal_flights`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub false_alarm_flights: Option<usize>,
+}
+
+/// The `ins` check's unaided shadows (`docs/nav.md`, "The `ins` check"): N
+/// staggered copies of lifetime W compared from age A on, against the oldest
+/// or the largest of them, with the published attitude's error considered in
+/// their covariance.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InsShadowDesign {
+    /// W, a shadow's lifetime, s.
+    pub window_s: f64,
+    /// N, the number of staggered shadows.
+    pub count: usize,
+    /// A, the age from which a shadow is compared, s.
+    pub min_age_s: f64,
+    /// Which of the shadows at least A old gives the statistic.
+    pub compare: ShadowCompare,
+    /// 1σ of the published roll/pitch error considered, degrees (0 = none).
+    pub attitude_tilt_sigma_deg: f64,
+    /// 1σ of the published yaw error considered, degrees (0 = none).
+    pub attitude_yaw_sigma_deg: f64,
+}
+
+impl InsShadowDesign {
+    /// The design before issue 13's second calibration: two 12 s shadows, the
+    /// oldest compared from 6 s, no attitude term.
+    pub const LEGACY: Self = Self {
+        window_s: 12.0,
+        count: 2,
+        min_age_s: 6.0,
+        compare: ShadowCompare::Oldest,
+        attitude_tilt_sigma_deg: 0.0,
+        attitude_yaw_sigma_deg: 0.0,
+    };
+
+    /// The default design (`docs/measurements.md`, "Longer-lived shadows"):
+    /// four 32 s shadows staggered by 8 s, the largest compared from 6 s, with
+    /// the published attitude's 0.1° roll/pitch and 1° yaw σ
+    /// (`docs/sensors.md`) in their covariance.
+    pub const DEFAULT: Self = Self {
+        window_s: 32.0,
+        count: 4,
+        min_age_s: 6.0,
+        compare: ShadowCompare::Largest,
+        attitude_tilt_sigma_deg: 0.1,
+        attitude_yaw_sigma_deg: 1.0,
+    };
+
+    /// [`Self::LEGACY`] (serde's default for a table without the field).
+    #[must_use]
+    pub fn legacy() -> Self {
+        Self::LEGACY
+    }
+}
+
+/// Which of the shadows old enough to be compared gives the `ins` statistic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShadowCompare {
+    /// The oldest (the earliest restart): with N = 2 and a minimum age of W/2,
+    /// the older of two shadows, the compared age W/2..W.
+    Oldest,
+    /// The largest s_t over them: the youngest shadow started before an onset has
+    /// the smallest covariance, so it shows a drag at the most σ.
+    Largest,
 }
 
 /// Why a model could not be loaded or saved (one line each).

@@ -648,9 +648,7 @@ mod tests {
     #[test]
     fn the_operator_command_re_admits_gnss_only_after_the_rollback() {
         use crate::daemon::{Core, CoreConfig};
-        use crate::eval::observe::{
-            BARO_DECIMATION, baro_from_world, imu_from_world, telemetry_from_observation,
-        };
+        use crate::eval::observe::{push_world_samples, telemetry_from_observation};
         use crate::link::frame::Outbox;
         use crate::link::peer::SyntheticAutopilot;
         use crate::link::vocab::{
@@ -734,12 +732,7 @@ mod tests {
         let conv =
             crate::monitor::InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
         let step = |m: &mut crate::monitor::Monitor, world: &mut World| {
-            for (k, s) in world.imu_samples().iter().enumerate() {
-                m.push_imu(imu_from_world(s));
-                if (k + 1) % BARO_DECIMATION == 0 {
-                    m.push_baro(baro_from_world(s));
-                }
-            }
+            push_world_samples(m, world.imu_samples());
             let tel = telemetry_from_observation(world.observation(), world.frame());
             let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
             let d = m.tick(tel.time_us, &inputs).clone();

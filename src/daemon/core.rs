@@ -1586,7 +1586,7 @@ mod tests {
     }
 
     #[test]
-    fn inertial_streams_are_asked_for_after_the_required_ones_and_again_after_a_link_loss() {
+    fn inertial_streams_are_asked_for_before_the_tick_clock_and_again_after_a_link_loss() {
         use crate::link::vocab::CommandResult::Accepted;
         let log = Shared::default();
         let mut c = Core::new(config(), Ticking::default(), event_log(&log))
@@ -1599,21 +1599,21 @@ mod tests {
         let mut out = Outbox::default();
         c.on_frame(0, &ap.heartbeat(4), &mut out)
             .unwrap_or_default();
-        assert!(asked(&out, gps) && asked(&out, Stream::HomePosition.request_once()));
+        assert!(asked(&out, hi) && asked(&out, Stream::HomePosition.request_once()));
+        assert!(
+            !asked(&out, gps),
+            "the inertial streams first: one SET_MESSAGE_INTERVAL at a time"
+        );
         c.on_frame(
             1,
             &ap.command_ack(&Stream::HomePosition.request_once(), Accepted),
             &mut out,
         )
         .unwrap_or_default();
-        assert!(
-            !asked(&out, hi),
-            "GPS_RAW_INT first: one SET_MESSAGE_INTERVAL at a time"
-        );
-        // Each ack lets the next SET_MESSAGE_INTERVAL go: HIGHRES_IMU, ATTITUDE,
-        // SCALED_PRESSURE, in that order.
+        // Each ack lets the next SET_MESSAGE_INTERVAL go: ATTITUDE,
+        // SCALED_PRESSURE, then GPS_RAW_INT (the tick's clock) last.
         let mut now = 0;
-        for (answered, next) in [(gps, hi), (hi, att), (att, baro)] {
+        for (answered, next) in [(hi, att), (att, baro), (baro, gps)] {
             now += 10_000;
             out.clear();
             c.on_frame(now, &ap.command_ack(&answered, Accepted), &mut out)
@@ -1621,7 +1621,7 @@ mod tests {
             assert!(asked(&out, next), "{next:?} after {answered:?}");
         }
         now += 10_000;
-        c.on_frame(now, &ap.command_ack(&baro, Accepted), &mut out)
+        c.on_frame(now, &ap.command_ack(&gps, Accepted), &mut out)
             .unwrap_or_default();
         // Link lost, then back: everything is asked for again, the IMU included.
         c.on_timer(4_000_000, &mut out).unwrap_or_default();
@@ -1629,11 +1629,20 @@ mod tests {
         out.clear();
         c.on_frame(5_000_000, &ap.heartbeat(4), &mut out)
             .unwrap_or_default();
-        assert!(asked(&out, gps), "{out:?} {}", log.text());
-        out.clear();
-        c.on_frame(5_010_000, &ap.command_ack(&gps, Accepted), &mut out)
-            .unwrap_or_default();
-        assert!(asked(&out, hi), "re-requested after the link loss");
+        assert!(
+            asked(&out, hi),
+            "re-requested after the link loss: {out:?} {}",
+            log.text()
+        );
+        for (answered, next) in [(hi, att), (att, baro), (baro, gps)] {
+            out.clear();
+            c.on_frame(5_010_000, &ap.command_ack(&answered, Accepted), &mut out)
+                .unwrap_or_default();
+            assert!(
+                asked(&out, next),
+                "{next:?} after {answered:?}, after the link loss"
+            );
+        }
     }
 
     #[test]
@@ -1652,10 +1661,10 @@ mod tests {
         let mut now = 0;
         for cmd in [
             home,
-            gps,
             hi,
             Stream::Attitude.at_interval(20_000),
             Stream::ScaledPressure.at_interval(20_000),
+            gps,
         ] {
             now += 1_000;
             c.on_frame(now, &ap.command_ack(&cmd, Accepted), &mut out)
@@ -1679,11 +1688,17 @@ mod tests {
                 .unwrap_or_default();
         }
         assert_eq!(c.stats().time_resyncs, 1);
-        assert!(asked(&out, gps), "GPS_RAW_INT asked again after the reboot");
-        out.clear();
-        c.on_frame(now + 1_000, &ap.command_ack(&gps, Accepted), &mut out)
-            .unwrap_or_default();
-        assert!(asked(&out, hi), "and then the IMU");
+        assert!(asked(&out, hi), "the IMU asked again after the reboot");
+        for cmd in [
+            hi,
+            Stream::Attitude.at_interval(20_000),
+            Stream::ScaledPressure.at_interval(20_000),
+        ] {
+            out.clear();
+            c.on_frame(now + 1_000, &ap.command_ack(&cmd, Accepted), &mut out)
+                .unwrap_or_default();
+        }
+        assert!(asked(&out, gps), "and then GPS_RAW_INT");
     }
 
     #[test]
@@ -1698,10 +1713,10 @@ mod tests {
             .unwrap_or_default();
         let gps = Stream::GpsRawInt.at_interval(200_000);
         let answers = [
-            (gps, Accepted),
             (Stream::HighresImu.at_interval(20_000), Unsupported),
             (Stream::Attitude.at_interval(20_000), Accepted),
             (Stream::ScaledPressure.at_interval(20_000), Denied),
+            (gps, Accepted),
             (Stream::ScaledImu.at_interval(20_000), Unsupported),
             (Stream::RawImu.at_interval(20_000), Unsupported),
         ];

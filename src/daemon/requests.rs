@@ -76,7 +76,8 @@ impl Requests {
     /// The requests, in the order they are first sent: the estimator, traffic,
     /// ground truth and EKF status streams as configured (`None` = not requested),
     /// HOME_POSITION once, and GPS_RAW_INT last (the tick's clock: when the ticks
-    /// start, the other inputs already stream).
+    /// start, the other inputs already stream; [`Self::with_optional`] inserts
+    /// before it).
     #[must_use]
     pub fn new(streams: &[(Stream, Option<i32>)], gps_raw_int_us: Option<i32>) -> Self {
         let mut items: Vec<Want> = streams
@@ -116,21 +117,38 @@ impl Requests {
         Self { items }
     }
 
-    /// Add the optional stream `stream` every `interval_us` (`None`: not requested)
-    /// after everything else, GPS_RAW_INT included: an autopilot that never answers
-    /// it delays nothing the tick needs.
+    /// Add the optional stream `stream` every `interval_us` (`None`: not requested),
+    /// before GPS_RAW_INT (the tick's clock) and after everything else: an optional
+    /// input of the tick (the IMU, ATTITUDE, SCALED_PRESSURE) then streams before
+    /// the ticks start, so the `ins` filter starts on the first fix exactly as
+    /// `eval` starts it in-process. Asked for after GPS_RAW_INT (the order until
+    /// 2026-12-21), the inertial streams of the lockstep SITL began one and two
+    /// ticks after the first fix, the filter started two ticks late and its
+    /// statistic differed from `eval`'s by up to 0.3 on the same seed
+    /// (`tests/e2e_rehearse.rs`). The price: an autopilot that never answers one
+    /// of these requests delays GPS_RAW_INT's by the command's attempts (the
+    /// autopilots answer SET_MESSAGE_INTERVAL, UNSUPPORTED included, and stream
+    /// GPS_RAW_INT by default anyway).
     #[must_use]
     pub fn with_optional(mut self, stream: Stream, interval_us: Option<i32>) -> Self {
         if let Some(us) = interval_us {
-            self.items.push(Want {
-                stream,
-                interval_us: Some(us),
-                required: false,
-                after: None,
-                state: State::ToSend,
-                next_us: 0,
-                backoff_us: FIRST_BACKOFF_US,
-            });
+            let at = self
+                .items
+                .iter()
+                .position(|w| w.stream == Stream::GpsRawInt)
+                .unwrap_or(self.items.len());
+            self.items.insert(
+                at,
+                Want {
+                    stream,
+                    interval_us: Some(us),
+                    required: false,
+                    after: None,
+                    state: State::ToSend,
+                    next_us: 0,
+                    backoff_us: FIRST_BACKOFF_US,
+                },
+            );
         }
         self
     }
@@ -377,10 +395,10 @@ mod tests {
             out,
             [
                 Stream::HomePosition.request_once(),
-                Stream::GpsRawInt.at_interval(200_000),
                 hi,
+                Stream::GpsRawInt.at_interval(200_000),
             ],
-            "the optional IMU after what the tick needs"
+            "the optional IMU before the tick's clock"
         );
         r.on_outcome(10, &hi, Outcome::Unsupported);
         out.clear();

@@ -21,9 +21,7 @@ use driftguard_sitl::world::{
 use nalgebra::Vector3;
 
 use crate::agent::{Model, Policy as AgentPolicy};
-use crate::eval::observe::{
-    BARO_DECIMATION, baro_from_world, imu_from_world, telemetry_from_observation,
-};
+use crate::eval::observe::{push_world_samples, telemetry_from_observation};
 use crate::link::vocab::Command;
 use crate::link::vocab::Outcome;
 use crate::monitor::{
@@ -197,12 +195,7 @@ pub fn run_episode_tuned(
         let g = obs.gnss.pos_enu_m;
         tr.perceived_enu_m.push([g.x, g.y, g.z]);
         // The inertial samples since the last fix, as the daemon pushes them.
-        for (k, s) in world.imu_samples().iter().enumerate() {
-            monitor.push_imu(imu_from_world(s));
-            if (k + 1) % BARO_DECIMATION == 0 {
-                monitor.push_baro(baro_from_world(s));
-            }
-        }
+        push_world_samples(&mut monitor, world.imu_samples());
         let tel = telemetry_from_observation(obs, world.frame());
         let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
         let d = monitor.tick(tel.time_us, &inputs);
@@ -470,7 +463,7 @@ mod measure {
     #[test]
     #[ignore]
     fn tick_cost() {
-        use crate::eval::observe::{BARO_DECIMATION, baro_from_world, imu_from_world};
+        use crate::eval::observe::push_world_samples;
         use crate::monitor::{Mode, TickConfig, standard_detectors};
         let model = Model::shipped().unwrap();
         let scenario = Scenario::paper().unwrap();
@@ -504,12 +497,7 @@ mod measure {
                 for (t, inp, imu) in &rec {
                     let t0 = std::time::Instant::now();
                     if with_imu {
-                        for (j, s) in imu.iter().enumerate() {
-                            m.push_imu(imu_from_world(s));
-                            if (j + 1) % BARO_DECIMATION == 0 {
-                                m.push_baro(baro_from_world(s));
-                            }
-                        }
+                        push_world_samples(&mut m, imu);
                     }
                     std::hint::black_box(m.tick(*t, inp));
                     ns.push(t0.elapsed().as_nanos() as u64);
@@ -569,12 +557,7 @@ mod tests {
         let mut t = 0usize;
         loop {
             let obs = world.observation();
-            for (k, s) in world.imu_samples().iter().enumerate() {
-                m.push_imu(imu_from_world(s));
-                if (k + 1) % BARO_DECIMATION == 0 {
-                    m.push_baro(baro_from_world(s));
-                }
-            }
+            push_world_samples(&mut m, world.imu_samples());
             let spoofed = obs.attack_active;
             let tel = telemetry_from_observation(obs, world.frame());
             let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
@@ -629,9 +612,7 @@ mod tests {
         // Only the explicit command re-admits GNSS.
         m.resume_gnss();
         for _ in 0..5 {
-            for s in world.imu_samples() {
-                m.push_imu(imu_from_world(s));
-            }
+            push_world_samples(&mut m, world.imu_samples());
             let tel = telemetry_from_observation(world.observation(), world.frame());
             let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
             m.tick(tel.time_us, &inputs);

@@ -12,9 +12,19 @@ use crate::link::vocab::{AdsbVehicle, FixType, GlobalPosition, GpsRaw};
 use crate::monitor::ReceiverDiagnostics;
 use crate::nav::{BaroSample, ImuSample};
 
-/// Every `BARO_DECIMATION`-th IMU sample's pressure is pushed as a baro sample
-/// (50 Hz IMU → 10 Hz baro, SCALED_PRESSURE's usual rate).
-pub const BARO_DECIMATION: usize = 5;
+/// Push one tick's world sensor samples into `monitor` as the daemon does at its
+/// default stream rates: every sample's IMU (HIGHRES_IMU) and its pressure
+/// (SCALED_PRESSURE, which the daemon requests at the IMU's rate, 50 Hz:
+/// `DEFAULT_INERTIAL_HZ` in `src/config.rs`), oldest first. Until 2026-12-21 the
+/// evaluation pushed every 5th pressure (10 Hz) while the daemon took all 50: the
+/// in-process `ins` statistic then differed from `rehearse`'s by up to 0.3 on the
+/// same seed (`tests/e2e_rehearse.rs` found it when an alarm tick parted).
+pub fn push_world_samples(monitor: &mut crate::monitor::Monitor, samples: &[WorldImu]) {
+    for s in samples {
+        monitor.push_imu(imu_from_world(s));
+        monitor.push_baro(baro_from_world(s));
+    }
+}
 
 fn f32q(x: f64) -> f64 {
     f64::from(x as f32)

@@ -185,6 +185,13 @@ fn fly_one(
     .map_err(EvalError::CalibrationFlight)
 }
 
+/// The nominal calibration flights `ins`'s zero-false-alarm rule is checked on
+/// (at least; ≈ 10 flight hours, like the test's nominal set): zero false alarms
+/// in 200 flights bounded the per-flight rate only to ≈ 1.5 % (95 %), and a
+/// design with none there raised 8 in the 800 nominal test flights
+/// (`docs/measurements.md`, "Longer-lived shadows"); 800 bound it to ≈ 0.4 %.
+pub const INS_FALSE_ALARM_FLIGHTS: usize = 800;
+
 /// The speed of the slow drag `ins` is also calibrated on, m/s.
 pub const INS_SLOW_DRAG_M_S: f64 = 1.0;
 
@@ -263,9 +270,11 @@ pub fn ins_stats(nominal: &[Vec<f64>]) -> (f64, f64) {
 
 /// `ins`'s parameters: for every R of [`calibrate::INS_R_HORIZONTAL_M`] (vertical
 /// [`calibrate::INS_R_VERTICAL_RATIO`] × it), the calibration flights of
-/// [`fly_ins_calibration`] flown with that R (one thread per R; the result does not
-/// depend on the threads), μ0, σ0 of its nominal statistic and [`calibrate::INS_GRID`]
-/// searched on them; the R whose choice wins ([`calibrate::InsTuning`]).
+/// [`fly_ins_calibration`] flown with that R and the default shadow design
+/// (max(`nominal`, [`INS_FALSE_ALARM_FLIGHTS`]) nominal flights; one thread per R,
+/// the result does not depend on the threads), μ0, σ0 of the statistic of the
+/// first `nominal` nominal flights and [`calibrate::INS_GRID`] searched on all of
+/// them; the R whose choice wins ([`calibrate::InsTuning`]).
 ///
 /// # Errors
 /// As [`fly_ins_calibration`]; [`EvalError::CalibrationDetector`] from the tuning.
@@ -276,6 +285,7 @@ pub fn ins_params(
     nominal: usize,
     attacked: usize,
 ) -> Result<(InsParams, calibrate::InsTuning), EvalError> {
+    let false_alarm_nominal = nominal.max(INS_FALSE_ALARM_FLIGHTS);
     let rs: Vec<(f64, f64)> = calibrate::INS_R_HORIZONTAL_M
         .iter()
         .map(|&h| (h, h * calibrate::INS_R_VERTICAL_RATIO))
@@ -289,11 +299,13 @@ pub fn ins_params(
                         scenario,
                         model,
                         attack,
-                        nominal,
+                        false_alarm_nominal,
                         attacked,
                         ins_with_r(h, v),
                     )?;
-                    let (mu0, sigma0) = ins_stats(&series.nominal);
+                    // μ0, σ0 on the first `nominal` flights (the ones the q-based
+                    // calibration flies too), the zero-false-alarm rule on all.
+                    let (mu0, sigma0) = ins_stats(&series.nominal[..nominal]);
                     let t = calibrate::grid_search(
                         &calibrate::INS_GRID,
                         mu0,
@@ -339,6 +351,8 @@ pub fn ins_params(
         warmup: cfg.warmup,
         gnss_r_horizontal_m: h,
         gnss_r_vertical_m: v,
+        shadows: crate::monitor::ins::InsShadowDesign::DEFAULT,
+        false_alarm_flights: Some(false_alarm_nominal),
     };
     Ok((params, tuning))
 }
@@ -599,15 +613,15 @@ mod measure {
     #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
     use super::*;
 
-    /// `cargo test --release --lib eval::pipeline::measure -- --ignored --nocapture`:
-    /// candidate shadow designs (lifetime W, count N, minimum compared age; the
-    /// largest statistic over the shadows that old; 12 / 2 / 6 is then the default
-    /// design up to the ticks where both shadows are old enough) on
+    /// `cargo test --release --lib eval::pipeline::measure -- --ignored --nocapture`
+    /// (`INS_DESIGN_NOMINAL=800` for the nominal count `calibrate` now uses):
+    /// candidate shadow designs (lifetime W, count N, minimum compared age, the
+    /// attitude σ's considered; the largest statistic over the shadows that old) on
     /// CALIBRATION seeds only (a design aid, not a test): each design's `ins` grid
     /// search as `calibrate` runs it (R = 1 m / 4 m), then, at its chosen point, the
-    /// fraction of 1 and 2 m/s drags and altitude drifts (50 flights each, seeds
-    /// from the calibration base) detected within 50 ticks of the onset, and the
-    /// nominal statistic's largest value.
+    /// fraction of 1, 2 and 0.5 m/s drags and altitude drifts (50 flights each, seeds
+    /// from the calibration base) detected within 50 and 100 ticks of the onset, and
+    /// the nominal statistic's largest value (`docs/measurements.md`).
     #[test]
     #[ignore]
     fn ins_shadow_designs_on_calibration_seeds() {
@@ -616,19 +630,25 @@ mod measure {
         let base = model.meta.seeds.calibration_base;
         assert!(base >= 900_000_000);
         let r = ins_with_r(1.0, 4.0);
-        let designs: [(u64, usize, u64); 6] = [
-            (12, 2, 6),
-            (32, 4, 6),
-            (40, 4, 6),
-            (48, 4, 6),
-            (40, 5, 6),
-            (48, 6, 6),
+        // (W s, N, A s, tilt σ deg, yaw σ deg): the attitude σ's are the
+        // consider term of `InsConfig::attitude_*_sigma_rad` (0 = off).
+        let designs: [(u64, usize, u64, f64, f64); 6] = [
+            (12, 2, 6, 0.0, 0.0),
+            (32, 4, 6, 0.0, 0.0),
+            (32, 4, 6, 0.1, 1.0),
+            (32, 4, 6, 0.2, 2.0),
+            (40, 5, 6, 0.1, 1.0),
+            (24, 3, 6, 0.1, 1.0),
         ];
+        let n_nominal: usize = std::env::var("INS_DESIGN_NOMINAL")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(200);
         let n_eval = 50;
         std::thread::scope(|sc| {
             let hs: Vec<_> = designs
                 .iter()
-                .map(|&(w, n, a)| {
+                .map(|&(w, n, a, tilt_deg, yaw_deg)| {
                     let (scenario, model) = (&scenario, &model);
                     sc.spawn(move || {
                         let cfg = InsConfig {
@@ -636,10 +656,13 @@ mod measure {
                             shadow_count: n,
                             min_age_us: a * 1_000_000,
                             compare: crate::monitor::ins::ShadowCompare::Largest,
+                            attitude_tilt_sigma_rad: tilt_deg.to_radians(),
+                            attitude_yaw_sigma_rad: yaw_deg.to_radians(),
                             ..r
                         };
                         let series =
-                            fly_ins_calibration(scenario, model, "drift", 200, 50, cfg).unwrap();
+                            fly_ins_calibration(scenario, model, "drift", n_nominal, 50, cfg)
+                                .unwrap();
                         let (mu0, sigma0) = ins_stats(&series.nominal);
                         let t = calibrate::grid_search(
                             &calibrate::INS_GRID,
@@ -667,7 +690,7 @@ mod measure {
                             .fold(0.0, f64::max);
                         let specs = [DetectorSpec::AnyOf];
                         let mut line = format!(
-                            "W {w} N {n} min_age {a}: mu0 {mu0:.3} sigma0 {sigma0:.3} nominal max {nom_max:.2} | chosen H {} c {} k {} false {}+{} detected {}/{} median {:?}",
+                            "W {w} N {n} min_age {a} att {tilt_deg}/{yaw_deg} deg, {n_nominal} nominal: mu0 {mu0:.3} sigma0 {sigma0:.3} nominal max {nom_max:.2} | chosen H {} c {} k {} false {}+{} detected {}/{} median {:?}",
                             c.hazard,
                             c.obs_var_scale,
                             c.prior_var_scale,
@@ -689,7 +712,7 @@ mod measure {
                                 let nv = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
                                 s.attack.velocity_enu_m_s = v.map(|x| x / nv * sp);
                             }
-                            let (mut within, mut det, mut early) = (0, 0, 0);
+                            let (mut within, mut within100, mut det, mut early) = (0, 0, 0, 0);
                             for j in 0..n_eval {
                                 let tr =
                                     fly_one(&s, model, &specs, Some(attack), base + j as u64, cfg)
@@ -706,13 +729,16 @@ mod measure {
                                         if a - o <= 50 {
                                             within += 1;
                                         }
+                                        if a - o <= 100 {
+                                            within100 += 1;
+                                        }
                                     }
                                     (Some(_), _) => early += 1,
                                     _ => {}
                                 }
                             }
                             line.push_str(&format!(
-                                " | {name}: det {det} <=50 {within} early {early}"
+                                " | {name}: det {det} <=50 {within} <=100 {within100} early {early}"
                             ));
                         }
                         line

@@ -504,7 +504,9 @@ pub fn monitor_specs(
 pub const INS_CALIBRATED_IMU_RATE_HZ: u32 = 50;
 
 /// The `ins` check's settings for a model: the defaults with the aided filter's
-/// GNSS R from the table's `ins` entry (the defaults when it has none), and — when
+/// GNSS R and the shadow design from the table's `ins` entry (the defaults when
+/// it has none; a table without a design was measured with
+/// [`super::ins::InsShadowDesign::LEGACY`]), and — when
 /// the table has it — the check available only at ≥ 80 % of the IMU rate the
 /// statistic's μ0, σ0 were measured at ([`INS_CALIBRATED_IMU_RATE_HZ`]): a stream
 /// losing more samples integrates over gaps the calibration never saw (30 % link
@@ -514,7 +516,7 @@ pub fn ins_config(table: Option<&DetectorCalibration>) -> super::ins::InsConfig 
     table
         .and_then(|t| t.ins.as_ref())
         .map_or_else(super::ins::InsConfig::default, |p| {
-            ins_with_r(p.gnss_r_horizontal_m, p.gnss_r_vertical_m)
+            ins_with_r(p.gnss_r_horizontal_m, p.gnss_r_vertical_m).with_shadows(&p.shadows)
         })
 }
 
@@ -637,6 +639,8 @@ mod tests {
             warmup: 20,
             gnss_r_horizontal_m: 2.0,
             gnss_r_vertical_m: 8.0,
+            shadows: crate::agent::model::InsShadowDesign::LEGACY,
+            false_alarm_flights: None,
         }
     }
 
@@ -666,6 +670,18 @@ mod tests {
         let c = ins_config(Some(&t));
         assert_eq!((c.aiding_sigma_h_m, c.aiding_sigma_v_m), (2.0, 8.0));
         assert_eq!(c.min_rate_hz, 40);
+        // The table's shadow design is the one the check runs.
+        assert_eq!(
+            (c.window_us, c.shadow_count, c.compare),
+            (12_000_000, 2, super::super::ins::ShadowCompare::Oldest)
+        );
+        assert_eq!(c.attitude_yaw_sigma_rad, 0.0);
+        let mut p = ins_params();
+        p.shadows = crate::agent::model::InsShadowDesign::DEFAULT;
+        t.ins = Some(p);
+        let c = ins_config(Some(&t));
+        assert_eq!((c.window_us, c.shadow_count), (32_000_000, 4));
+        assert!((c.attitude_yaw_sigma_rad - 1f64.to_radians()).abs() < 1e-15);
         assert_eq!(
             ins_config(Some(&table())),
             super::super::ins::InsConfig::default()

@@ -99,21 +99,19 @@ pub struct InsConfig {
     /// restarts from the aided filter every W, staggered by W/N, so at any time
     /// one of them started at least W·(N−1)/N before and still holds the evidence
     /// of an onset after it (a restart hands the shadow the aided filter's state,
-    /// which has absorbed a drag into its velocity). Default 12 s: an accelerometer
-    /// bias error of its 0.01 m/s² σ gives ½σ_b W² ≈ 0.7 m at most, under the GNSS
-    /// noise, while a 0.5 m/s drag moves 3–6 m (`docs/measurements.md`). The
-    /// longer-lived candidate (W 32 s, N 4, [`ShadowCompare::Largest`]) is
-    /// measured in `docs/measurements.md`, "Longer-lived shadows (designed on
-    /// calibration seeds)".
+    /// which has absorbed a drag into its velocity). Default 32 s
+    /// ([`InsShadowDesign::DEFAULT`], chosen on calibration seeds:
+    /// `docs/measurements.md`, "Longer-lived shadows"; the former 12 s is
+    /// [`InsShadowDesign::LEGACY`]).
     pub window_us: u64,
-    /// N: the number of staggered shadows (1..=[`MAX_SHADOWS`]). Default 2.
+    /// N: the number of staggered shadows (1..=[`MAX_SHADOWS`]). Default 4.
     pub shadow_count: usize,
     /// A shadow is compared only from this age on, µs (younger ones carry too
-    /// little inertial evidence). Default 6 s = W/2 (the statistic is then
-    /// available from 12 s).
+    /// little inertial evidence). Default 6 s (the statistic is then available
+    /// from `align_us` + 6 s = 12 s).
     pub min_age_us: u64,
     /// Which of the shadows at least `min_age_us` old the statistic is taken
-    /// against. Default [`ShadowCompare::Oldest`].
+    /// against. Default [`ShadowCompare::Largest`].
     pub compare: ShadowCompare,
     /// IMU older than this at a tick makes the check unavailable, µs. Default 0.5 s.
     pub stale_us: u64,
@@ -132,15 +130,30 @@ pub struct InsConfig {
     pub aiding_sigma_h_m: f64,
     /// 1σ the aided filter gives each fix (vertical), m. Default 4.0.
     pub aiding_sigma_v_m: f64,
+    /// 1σ of the published roll and pitch error the shadows' covariance
+    /// considers, rad (0 = not considered). A constant attitude error δθ
+    /// turns the specific force into an acceleration error δθ × f; the level
+    /// part (δθ × g) is learnt by the aided filter's bias before a restart, so
+    /// the shadow's position error is δθ × G with G = ∬ (f − g_up) dt², the
+    /// manoeuvre's double-integrated specific force since the restart
+    /// (Groves, *Principles of GNSS, Inertial, and Multisensor Integrated
+    /// Navigation Systems*, 2nd ed., §14.2.4, the attitude-error coupling of
+    /// the navigation-frame error equations; held here as a consider state).
+    pub attitude_tilt_sigma_rad: f64,
+    /// 1σ of the published yaw error considered likewise, rad (0 = not
+    /// considered): the heading error turns a horizontal manoeuvre's f_h into
+    /// an error |f_h|·δψ across it.
+    pub attitude_yaw_sigma_rad: f64,
 }
 
 impl Default for InsConfig {
+    /// The documented defaults with [`InsShadowDesign::DEFAULT`].
     fn default() -> Self {
         Self {
-            window_us: 12_000_000,
-            shadow_count: 2,
-            min_age_us: 6_000_000,
-            compare: ShadowCompare::Oldest,
+            window_us: 0,
+            shadow_count: 0,
+            min_age_us: 0,
+            compare: ShadowCompare::Largest,
             stale_us: 500_000,
             min_rate_hz: 10,
             align_us: 6_000_000,
@@ -148,20 +161,44 @@ impl Default for InsConfig {
             gnss_sigma_v_m: 2.0,
             aiding_sigma_h_m: 1.0,
             aiding_sigma_v_m: 4.0,
+            attitude_tilt_sigma_rad: 0.0,
+            attitude_yaw_sigma_rad: 0.0,
+        }
+        .with_shadows(&InsShadowDesign::DEFAULT)
+    }
+}
+
+impl InsConfig {
+    /// These settings with the shadows of `d`.
+    #[must_use]
+    pub fn with_shadows(self, d: &InsShadowDesign) -> Self {
+        let us = |s: f64| (s * 1e6).round().max(0.0) as u64;
+        Self {
+            window_us: us(d.window_s),
+            shadow_count: d.count,
+            min_age_us: us(d.min_age_s),
+            compare: d.compare,
+            attitude_tilt_sigma_rad: d.attitude_tilt_sigma_deg.to_radians(),
+            attitude_yaw_sigma_rad: d.attitude_yaw_sigma_deg.to_radians(),
+            ..self
+        }
+    }
+
+    /// The shadow design of these settings.
+    #[must_use]
+    pub fn shadows(&self) -> InsShadowDesign {
+        InsShadowDesign {
+            window_s: self.window_us as f64 * 1e-6,
+            count: self.shadow_count,
+            min_age_s: self.min_age_us as f64 * 1e-6,
+            compare: self.compare,
+            attitude_tilt_sigma_deg: self.attitude_tilt_sigma_rad.to_degrees(),
+            attitude_yaw_sigma_deg: self.attitude_yaw_sigma_rad.to_degrees(),
         }
     }
 }
 
-/// Which of the shadows old enough to be compared gives the statistic.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ShadowCompare {
-    /// The oldest (the earliest restart): with N = 2 and a minimum age of W/2,
-    /// the older of two shadows, the compared age W/2..W.
-    Oldest,
-    /// The largest s_t over them: the youngest shadow started before an onset has
-    /// the smallest covariance, so it shows a drag at the most σ.
-    Largest,
-}
+pub use crate::agent::model::{InsShadowDesign, ShadowCompare};
 
 /// The most shadows [`InsConfig::shadow_count`] may ask for (a fixed array: no
 /// allocation on the tick).
@@ -181,6 +218,20 @@ struct Shadow {
     baro_bias_var_m2: f64,
     /// Per ENU axis: the 3×3 covariance of (δp, δv, δb).
     cov: [Matrix3<f64>; 3],
+    /// ∫ (f − g_up) dt since the restart, ENU, m/s.
+    manoeuvre_v_m_s: Vector3<f64>,
+    /// G = ∬ (f − g_up) dt² since the restart, ENU, m: the lever of a
+    /// constant attitude error on the shadow's position (δp = δθ × G).
+    manoeuvre_p_m: Vector3<f64>,
+    /// The heading (ENU, counter-clockwise from east) of the first sample
+    /// since the restart: (cos, sin); None before it.
+    heading0: Option<(f64, f64)>,
+    /// ∫ (R(θ) − R(θ0)) dt and ∬ (R(θ) − R(θ0)) dt², each as (c, s) of the
+    /// rotation-difference matrix [[c, −s], [s, c]]: the lever of a
+    /// body-level acceleration error e (the published roll/pitch error times g)
+    /// on the shadow's horizontal position, δp_h = M e.
+    turn_v: (f64, f64),
+    turn_p: (f64, f64),
     live: bool,
 }
 
@@ -194,6 +245,11 @@ impl Shadow {
         baro_bias_m: 0.0,
         baro_bias_var_m2: 0.0,
         cov: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); 3],
+        manoeuvre_v_m_s: Vector3::new(0.0, 0.0, 0.0),
+        manoeuvre_p_m: Vector3::new(0.0, 0.0, 0.0),
+        heading0: None,
+        turn_v: (0.0, 0.0),
+        turn_p: (0.0, 0.0),
         live: false,
     };
 
@@ -218,15 +274,22 @@ impl Shadow {
             baro_bias_m: x.baro_bias_m,
             baro_bias_var_m2: x.cov[(9, 9)],
             cov,
+            manoeuvre_v_m_s: Vector3::zeros(),
+            manoeuvre_p_m: Vector3::zeros(),
+            heading0: None,
+            turn_v: (0.0, 0.0),
+            turn_p: (0.0, 0.0),
             live: true,
         }
     }
 
     /// The filter's mechanisation with the frozen bias (Groves §5.4, flat frame).
-    fn predict(&mut self, s: &ImuSample, cfg: &NavConfig) {
+    /// `heading` = (cos θ, sin θ) of the sample's yaw in ENU.
+    fn predict(&mut self, s: &ImuSample, heading: (f64, f64), cfg: &NavConfig) {
         if !self.live || s.t_us <= self.t_us {
             return;
         }
+        let h0 = *self.heading0.get_or_insert(heading);
         let dt = (s.t_us - self.t_us) as f64 * 1e-6;
         if dt > cfg.max_imu_dt_s {
             // A gap the filter would coast over: this copy is no longer a reference.
@@ -234,9 +297,17 @@ impl Shadow {
             return;
         }
         let f_ned = dcm_ned_frd(s.roll_rad, s.pitch_rad, s.yaw_rad) * s.specific_force_frd_m_s2;
-        let a = ned_to_enu(&f_ned) - self.bias_enu_m_s2 + Vector3::new(0.0, 0.0, -G0_M_S2);
+        let m = ned_to_enu(&f_ned) + Vector3::new(0.0, 0.0, -G0_M_S2);
+        let a = m - self.bias_enu_m_s2;
         self.pos_enu_m += self.vel_enu_m_s * dt + a * (0.5 * dt * dt);
         self.vel_enu_m_s += a * dt;
+        self.manoeuvre_p_m += self.manoeuvre_v_m_s * dt + m * (0.5 * dt * dt);
+        self.manoeuvre_v_m_s += m * dt;
+        let d = (heading.0 - h0.0, heading.1 - h0.1);
+        self.turn_p.0 += self.turn_v.0 * dt + d.0 * 0.5 * dt * dt;
+        self.turn_p.1 += self.turn_v.1 * dt + d.1 * 0.5 * dt * dt;
+        self.turn_v.0 += d.0 * dt;
+        self.turn_v.1 += d.1 * dt;
         let phi = Matrix3::new(1.0, dt, -0.5 * dt * dt, 0.0, 1.0, -dt, 0.0, 0.0, 1.0);
         let qv = cfg.velocity_random_walk_m_s_sqrt_s.powi(2);
         let qb = cfg.accel_bias_random_walk_m_s2_sqrt_s.powi(2);
@@ -256,6 +327,31 @@ impl Shadow {
         }
         self.baro_bias_var_m2 += cfg.baro_bias_random_walk_m_sqrt_s.powi(2) * dt;
         self.t_us = s.t_us;
+    }
+
+    /// The per-axis diagonal of the position covariance a constant published
+    /// attitude error adds, m². Two parts (Groves §14.2.4's δψ × f coupling):
+    /// - the manoeuvre: Cov(δθ × G) = [G]× Σ_θ [G]×ᵀ, Σ_θ = diag(σ_tilt²,
+    ///   σ_tilt², σ_yaw²), G = ∬ (f − g_up) dt²;
+    /// - the turn: the roll/pitch error is fixed in the body's level axes, so
+    ///   its g·δθ (which the aided filter's level-frame bias learnt at the
+    ///   restart heading θ0) turns with the heading: δp_h = M e,
+    ///   M = ∬ (R(θ) − R(θ0)) dt², e ~ N(0, (g σ_tilt)² I), Cov = (g σ_tilt)² M Mᵀ
+    ///   with M Mᵀ = (c² + s²) I for M = [[c, −s], [s, c]]. A body-fixed
+    ///   accelerometer bias acts the same way (the simulator's is level-fixed).
+    fn attitude_position_var_m2(&self, cfg: &InsConfig) -> [f64; 3] {
+        let g = self.manoeuvre_p_m;
+        let (t2, y2) = (
+            cfg.attitude_tilt_sigma_rad.powi(2),
+            cfg.attitude_yaw_sigma_rad.powi(2),
+        );
+        let (c, s) = self.turn_p;
+        let turn = (c * c + s * s) * t2 * G0_M_S2 * G0_M_S2;
+        [
+            g.y * g.y * y2 + g.z * g.z * t2 + turn,
+            g.x * g.x * y2 + g.z * g.z * t2 + turn,
+            (g.x * g.x + g.y * g.y) * t2,
+        ]
     }
 }
 
@@ -495,8 +591,10 @@ impl InsCheck {
                     self.errors += 1;
                     continue;
                 }
+                // The heading in ENU (θ = π/2 − ψ): cos θ = sin ψ, sin θ = cos ψ.
+                let (sy, cy) = s.yaw_rad.sin_cos();
                 for sh in &mut self.shadows[..n_shadows] {
-                    sh.predict(&s, &nav);
+                    sh.predict(&s, (sy, cy), &nav);
                 }
             }
         }
@@ -609,7 +707,8 @@ impl InsCheck {
             self.cfg.gnss_sigma_h_m.powi(2),
             self.cfg.gnss_sigma_v_m.powi(2),
         ];
-        let norm = |i: usize| r[i] * r[i] / (sh.cov[i][(0, 0)] + g[i]);
+        let att = sh.attitude_position_var_m2(&self.cfg);
+        let norm = |i: usize| r[i] * r[i] / (sh.cov[i][(0, 0)] + att[i] + g[i]);
         let horizontal = 0.5 * (norm(0) + norm(1));
         let mut sum = norm(2);
         let mut n = 1.0;
@@ -653,14 +752,9 @@ mod tests {
         )
     }
 
-    /// The longer-lived candidate of `docs/measurements.md`.
-    fn long_lived() -> InsConfig {
-        InsConfig {
-            window_us: 32_000_000,
-            shadow_count: 4,
-            compare: ShadowCompare::Largest,
-            ..InsConfig::default()
-        }
+    /// The former design (two 12 s shadows, the oldest compared).
+    fn legacy() -> InsConfig {
+        InsConfig::default().with_shadows(&InsShadowDesign::LEGACY)
     }
 
     fn fly_with(
@@ -755,18 +849,62 @@ mod tests {
         // A 1 m/s drag from 30 s: with 12 s shadows the compared shadow 10–20 s
         // after the onset started after it; with four 32 s shadows one started
         // before it (a larger normalised residual), and nominal stays near 1.
-        let (nom, st) = fly_with(long_lived(), 120.0, 50, 0.0, 1e9, 1e9);
+        let (nom, st) = fly(120.0, 50, 0.0, 1e9, 1e9);
         assert!(!st[50].is_available());
         assert!(st[70].is_available(), "{:?}", st[70]);
         let n = mean(&nom[70..]);
         assert!(n < 2.0, "{n}");
-        let (short, _) = fly(60.0, 50, 1.0, 30.0, 1e9);
-        let (long, _) = fly_with(long_lived(), 60.0, 50, 1.0, 30.0, 1e9);
+        let (short, _) = fly_with(legacy(), 60.0, 50, 1.0, 30.0, 1e9);
+        let (long, _) = fly(60.0, 50, 1.0, 30.0, 1e9);
         let (s, l) = (mean(&short[200..250]), mean(&long[200..250]));
         assert!(
             l > 1.5 * s && l > 3.0 * n,
             "short {s}, long {l}, nominal {n}"
         );
+    }
+
+    /// A live shadow at rest, and hovering samples (f = −g along body z) at 50 Hz
+    /// whose yaw follows `yaw(k)`.
+    fn turn_var(yaw: impl Fn(u64) -> f64, cfg: &InsConfig) -> [f64; 3] {
+        let mut sh = Shadow {
+            live: true,
+            ..Shadow::DEAD
+        };
+        let nav = NavConfig::default();
+        for k in 1..=1_000u64 {
+            let y = yaw(k);
+            let s = ImuSample {
+                t_us: k * 20_000,
+                specific_force_frd_m_s2: Vector3::new(0.0, 0.0, -G),
+                roll_rad: 0.0,
+                pitch_rad: 0.0,
+                yaw_rad: y,
+            };
+            let (sy, cy) = y.sin_cos();
+            sh.predict(&s, (sy, cy), &nav);
+        }
+        sh.attitude_position_var_m2(cfg)
+    }
+
+    #[test]
+    fn the_attitude_term_grows_in_a_turn_and_not_on_a_straight_line() {
+        let cfg = InsConfig::default();
+        // 20 s straight and level: no manoeuvre, no turn, nothing added.
+        let straight = turn_var(|_| 0.7, &cfg);
+        assert!(straight.iter().all(|v| v.abs() < 1e-9), "{straight:?}");
+        // The same 20 s turning at 9°/s (half a turn): the body-fixed roll/pitch
+        // error turns with the heading. M = ∬ (R(θ) − R(θ0)) dt² is of the order of
+        // t² = 400 s², so its 1σ is ≈ g·0.1°·|M| — metres, not millimetres.
+        let turning = turn_var(|k| 0.7 + (k as f64 * 0.02) * 9f64.to_radians(), &cfg);
+        assert!(turning[0] > 1.0 && turning[1] > 1.0, "{turning:?}");
+        assert_eq!(turning[2], 0.0, "level hover: no vertical part");
+        // Without the considered σ's the term is off.
+        let off = InsConfig {
+            attitude_tilt_sigma_rad: 0.0,
+            attitude_yaw_sigma_rad: 0.0,
+            ..cfg
+        };
+        assert_eq!(turn_var(|k| k as f64 * 0.003, &off), [0.0; 3]);
     }
 
     #[test]
