@@ -379,6 +379,90 @@ mod measure {
         }
     }
 
+    /// `cargo test --release --lib eval::episode::measure::ins_onset_design -- --ignored --nocapture`:
+    /// `ins`'s change point from its BOCPD run length against the hinge fitted to
+    /// its shadow's residual (`TickConfig::ins_onset_fit`), on CALIBRATION seeds
+    /// (50 per attack, the default primary and chain): goal rate and the rollback
+    /// point − onset (a design aid, not a test; `docs/fallback.md`).
+    #[test]
+    #[ignore]
+    fn ins_onset_design() {
+        use crate::monitor::{DetectorOverrides, monitor_specs, primary_index};
+        let model = Model::shipped().unwrap();
+        let base = Scenario::paper().unwrap();
+        let cal = model.meta.calibration.unwrap();
+        let specs = monitor_specs(
+            cal,
+            model.meta.detectors.as_ref(),
+            &DetectorOverrides::default(),
+        );
+        let primary = primary_index(&specs, &DetectorOverrides::default()).unwrap();
+        let with_speed = |v: f64| {
+            let mut s = base.clone();
+            let d = s.attack.velocity_enu_m_s;
+            let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            s.attack.velocity_enu_m_s = d.map(|x| x / n * v);
+            s
+        };
+        let cases = [
+            ("drift", base.clone(), AttackKind::Drift),
+            ("cv 5", with_speed(5.0), AttackKind::ConstVelocity),
+            ("cv 2", with_speed(2.0), AttackKind::ConstVelocity),
+            ("cv 1", with_speed(1.0), AttackKind::ConstVelocity),
+            ("altitude", base.clone(), AttackKind::Altitude),
+        ];
+        std::thread::scope(|sc| {
+            let hs: Vec<_> = cases
+                .iter()
+                .flat_map(|c| [(c, false), (c, true)])
+                .map(|((name, scen, attack), fit)| {
+                    let (model, specs) = (&model, &specs);
+                    sc.spawn(move || {
+                        let (mut goal, mut late) = (0, Vec::new());
+                        for seed in 900_000_000..900_000_050u64 {
+                            let tr = run_episode_tuned(
+                                scen,
+                                model,
+                                model.policy(),
+                                crate::monitor::build_all(specs).unwrap(),
+                                primary,
+                                Policy::parse(crate::config::DEFAULT_RESPONSE).unwrap(),
+                                Some(*attack),
+                                seed,
+                                crate::monitor::detectors::ins_config(model.meta.detectors.as_ref()),
+                                &|c: &mut TickConfig| c.ins_onset_fit = fit,
+                            )
+                            .unwrap();
+                            goal += usize::from(tr.outcome == "goal");
+                            if let (Some(r), Some(o)) = (tr.rollback, tr.onset_step) {
+                                // In-process the tick's clock is mission time.
+                                let onset_us = o as i64 * 200_000;
+                                late.push((r.reached_us as i64 - onset_us) as f64 * 1e-6);
+                            }
+                        }
+                        late.sort_by(f64::total_cmp);
+                        let at = |p: f64| {
+                            late.get(((late.len().max(1) - 1) as f64 * p) as usize)
+                                .copied()
+                                .unwrap_or(f64::NAN)
+                        };
+                        let after = late.iter().filter(|&&x| x > 0.0).count();
+                        format!(
+                            "{name} fit {fit}: goal {goal}/50, rollback − onset p10 / median / p90 {:.1} / {:.1} / {:.1} s, after the onset {after}/{}",
+                            at(0.1),
+                            at(0.5),
+                            at(0.9),
+                            late.len()
+                        )
+                    })
+                })
+                .collect();
+            for h in hs {
+                println!("{}", h.join().unwrap());
+            }
+        });
+    }
+
     /// `cargo test --release --lib eval::episode::measure::extnav_design -- --ignored --nocapture`:
     /// the `extnav` rollback on CALIBRATION seeds (never the test seeds): goal
     /// rate and the companion's horizontal error / 1σ after the rollback, for the

@@ -400,7 +400,18 @@ pub struct InsCheck {
     /// GNSS updates applied to the filter (the tests' witness that none is after
     /// the rollback).
     gnss_applied: u64,
+    /// Per shadow, its residuals r = p_gnss − p_shadow since its restart, each
+    /// divided by the GNSS σ of its axis, with the fix time (bounded: the
+    /// newest [`RESIDUAL_HISTORY`]); for [`InsCheck::onset_estimate_us`].
+    history: Vec<VecDeque<(u64, [f64; 3])>>,
+    /// The shadow the last statistic was taken against.
+    compared: Option<usize>,
+    /// Whether that statistic's vertical part was the larger.
+    compared_vertical: bool,
 }
+
+/// Residuals kept per shadow: 51 s at 10 Hz, 102 s at 5 Hz (a shadow lives W).
+pub const RESIDUAL_HISTORY: usize = 512;
 
 impl InsCheck {
     /// A check with these settings.
@@ -425,6 +436,11 @@ impl InsCheck {
             errors: 0,
             gnss_excluded: false,
             gnss_applied: 0,
+            history: (0..MAX_SHADOWS)
+                .map(|_| VecDeque::with_capacity(RESIDUAL_HISTORY))
+                .collect(),
+            compared: None,
+            compared_vertical: false,
         })
     }
 
@@ -467,6 +483,64 @@ impl InsCheck {
         self.statistic = None;
         self.gnss_excluded = false;
         self.gnss_applied = 0;
+        self.history.iter_mut().for_each(VecDeque::clear);
+        self.compared = None;
+        self.compared_vertical = false;
+    }
+
+    /// When the drag that the last statistic shows began, µs: the onset of a
+    /// hinge r(t) = a + v·(t − t0)⁺ fitted by least squares (over t0 at each
+    /// stored fix time, a and v per axis in closed form) to the residuals of the
+    /// shadow the statistic was taken against, each axis in units of its GNSS σ:
+    /// the horizontal axes, or the vertical one when the statistic's vertical
+    /// part was the larger (the altitude drift).
+    /// A drag at constant velocity is a hinge exactly; BOCPD's run length dates
+    /// instead the shift of the statistic, which grows gradually with the
+    /// residual (7.8 s after the onset of 1–2 m/s drags, `docs/fallback.md`).
+    /// None without a compared shadow or with fewer than 6 residuals. O(n²) in
+    /// the shadow's residuals (≤ [`RESIDUAL_HISTORY`]): call it once, at the alarm.
+    #[must_use]
+    pub fn onset_estimate_us(&self) -> Option<u64> {
+        let h = self.history.get(self.compared?)?;
+        if h.len() < 6 {
+            return None;
+        }
+        let secs = |t_us: u64| t_us as f64 * 1e-6;
+        let mut best: Option<(f64, u64)> = None;
+        let n = h.len() as f64;
+        // Candidates leave at least 3 points on the ramp (v is then determined).
+        for &(t0_us, _) in h.iter().take(h.len() - 3) {
+            let t0 = secs(t0_us);
+            let (mut sx, mut sxx) = (0.0, 0.0);
+            for &(t_us, _) in h {
+                let x = (secs(t_us) - t0).max(0.0);
+                sx += x;
+                sxx += x * x;
+            }
+            let var_x = sxx - sx * sx / n;
+            if var_x <= 0.0 {
+                continue;
+            }
+            let mut ss = 0.0;
+            let axes = if self.compared_vertical { 2..3 } else { 0..2 };
+            for axis in axes {
+                let (mut sy, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+                for &(t_us, r) in h {
+                    let x = (secs(t_us) - t0).max(0.0);
+                    let y = r[axis];
+                    sy += y;
+                    syy += y * y;
+                    sxy += x * y;
+                }
+                let cov_xy = sxy - sx * sy / n;
+                // The residual sum of squares of the simple regression y ~ a + v x.
+                ss += (syy - sy * sy / n) - cov_xy * cov_xy / var_x;
+            }
+            if best.is_none_or(|(b, _)| ss < b) {
+                best = Some((ss, t0_us));
+            }
+        }
+        best.map(|(_, t0)| t0)
     }
 
     /// Roll the filter back to its state at or before `t_us` (issue 14): freeze
@@ -642,6 +716,21 @@ impl InsCheck {
                 self.status = InsStatus::Unavailable("not aligned (no inertial shadow yet)");
             }
         }
+        // Every live shadow's residual against this fix, for the onset estimate.
+        let sig = [
+            self.cfg.gnss_sigma_h_m,
+            self.cfg.gnss_sigma_h_m,
+            self.cfg.gnss_sigma_v_m,
+        ];
+        for (sh, h) in self.shadows[..n_shadows].iter().zip(&mut self.history) {
+            if sh.live {
+                if h.len() >= RESIDUAL_HISTORY {
+                    h.pop_front();
+                }
+                let r = p - sh.pos_enu_m;
+                h.push_back((now_us, [r.x / sig[0], r.y / sig[1], r.z / sig[2]]));
+            }
+        }
         // The shadows restart from the aided state before this fix is applied
         // (their reference is then the inertial prediction, never this fix).
         let w = self.cfg.window_us;
@@ -655,6 +744,7 @@ impl InsCheck {
             let start_ok = aided_for >= self.cfg.align_us + i as u64 * stagger;
             if due && start_ok {
                 *sh = Shadow::restart(&self.filter);
+                self.history[i].clear();
             }
         }
         self.filter.set_gnss_trusted(trusted && !self.gnss_excluded);
@@ -684,23 +774,35 @@ impl InsCheck {
 
     /// s_t against the live shadows of age ≥ `min_age_us` (the oldest or the
     /// largest, [`InsConfig::compare`]), None without one.
-    fn residual(&self, p: &Vector3<f64>) -> Option<f64> {
+    fn residual(&mut self, p: &Vector3<f64>) -> Option<f64> {
         let n = self.cfg.shadow_count.clamp(1, MAX_SHADOWS);
         let old_enough = self.shadows[..n]
             .iter()
-            .filter(|s| s.live && s.t_us.saturating_sub(s.start_us) >= self.cfg.min_age_us);
-        match self.cfg.compare {
+            .enumerate()
+            .filter(|(_, s)| s.live && s.t_us.saturating_sub(s.start_us) >= self.cfg.min_age_us);
+        let pick = match self.cfg.compare {
             ShadowCompare::Oldest => old_enough
-                .min_by_key(|s| s.start_us)
-                .map(|sh| self.residual_against(sh, p)),
+                .min_by_key(|(_, s)| s.start_us)
+                .map(|(i, sh)| (i, self.residual_against(sh, p))),
             ShadowCompare::Largest => old_enough
-                .map(|sh| self.residual_against(sh, p))
-                .reduce(f64::max),
-        }
+                .map(|(i, sh)| (i, self.residual_against(sh, p)))
+                .reduce(|a, b| if b.1 > a.1 || a.1.is_nan() { b } else { a }),
+        };
+        self.compared = pick.map(|(i, _)| i);
+        self.compared_vertical = self
+            .compared
+            .is_some_and(|i| self.residual_parts(&self.shadows[i], p).1);
+        pick.map(|(_, s)| s)
     }
 
     /// s_t against one shadow.
     fn residual_against(&self, sh: &Shadow, p: &Vector3<f64>) -> f64 {
+        self.residual_parts(sh, p).0
+    }
+
+    /// s_t against one shadow, and whether its vertical part (GNSS height
+    /// against the shadow and the baro) is the larger.
+    fn residual_parts(&self, sh: &Shadow, p: &Vector3<f64>) -> (f64, bool) {
         let r = p - sh.pos_enu_m;
         let g = [
             self.cfg.gnss_sigma_h_m.powi(2),
@@ -721,7 +823,8 @@ impl InsCheck {
             sum += rb * rb / sb;
             n += 1.0;
         }
-        horizontal.max(sum / n).sqrt()
+        let vertical = sum / n;
+        (horizontal.max(vertical).sqrt(), vertical > horizontal)
     }
 }
 
@@ -905,6 +1008,38 @@ mod tests {
             ..cfg
         };
         assert_eq!(turn_var(|k| k as f64 * 0.003, &off), [0.0; 3]);
+    }
+
+    #[test]
+    fn the_onset_estimate_dates_a_drag_where_it_began() {
+        // A 1 m/s drag along east from 30 s, the check run to 40 s: the hinge
+        // fitted to the compared shadow's residual puts the onset within a
+        // second of 30 s (a BOCPD run length dates the statistic's later shift).
+        let mut chk = InsCheck::new(InsConfig::default(), NavConfig::default()).unwrap();
+        let mut buf = SampleBuffer::default();
+        let v = Vector3::new(1.5, 1.0, 0.0);
+        for k in 1..=200u64 {
+            let t_us = k * 200_000;
+            for i in 1..=10u64 {
+                buf.push_imu(ImuSample {
+                    t_us: t_us - 200_000 + i * 20_000,
+                    specific_force_frd_m_s2: Vector3::new(0.0, 0.0, -G),
+                    roll_rad: 0.0,
+                    pitch_rad: 0.0,
+                    yaw_rad: 0.0,
+                });
+            }
+            let t_s = t_us as f64 * 1e-6;
+            // Deterministic ±0.3 m wobble instead of noise.
+            let wobble = 0.3 * ((k as f64) * 1.7).sin();
+            let mut p = v * t_s + Vector3::new(wobble, -wobble, 0.0);
+            if t_s > 30.0 {
+                p.x += t_s - 30.0;
+            }
+            chk.tick(t_us, Some(&p), true, &mut buf);
+        }
+        let t0 = chk.onset_estimate_us().unwrap() as f64 * 1e-6;
+        assert!((t0 - 30.0).abs() <= 1.0, "onset estimate {t0} s");
     }
 
     #[test]

@@ -161,6 +161,10 @@ pub struct TickConfig {
     /// How far before the detectors' change point the `extnav` rollback goes, µs.
     /// Default [`DEFAULT_ROLLBACK_MARGIN_US`].
     pub rollback_margin_us: u64,
+    /// `ins`'s change point from the hinge fitted to its shadow's residual
+    /// ([`super::ins::InsCheck::onset_estimate_us`]) rather than from its BOCPD
+    /// run length. Default true.
+    pub ins_onset_fit: bool,
     /// The `extnav` step's bound on the companion filter's horizontal 1σ
     /// √(P_ee + P_nn), m: past it the response escalates to its next `mode:` step.
     /// Default [`DEFAULT_EXTNAV_SIGMA_FACTOR`] × the scenario's success radius.
@@ -214,6 +218,7 @@ impl TickConfig {
             ins: super::ins::InsConfig::default(),
             nav: crate::nav::NavConfig::default(),
             rollback_margin_us: DEFAULT_ROLLBACK_MARGIN_US,
+            ins_onset_fit: true,
             extnav_max_pos_sigma_m: DEFAULT_EXTNAV_SIGMA_FACTOR * scenario.success_radius_m,
         }
     }
@@ -739,7 +744,17 @@ impl Monitor {
                 self.slot_first_alarm_us[i] = Some(now_us);
                 if let Diagnostics::Bocpd { map_run_length, .. } = verdict.diagnostics {
                     let back = map_run_length.saturating_mul(self.cfg.nominal_dt_us);
-                    self.slot_change_point[i] = Some((now_us.saturating_sub(back), map_run_length));
+                    let mut at = now_us.saturating_sub(back);
+                    // `ins` dates its own onset: the hinge fitted to the residual
+                    // of the shadow that raised it (InsCheck::onset_estimate_us),
+                    // where the run length dates the statistic's later shift.
+                    if slot.signal == Signal::Ins
+                        && self.cfg.ins_onset_fit
+                        && let Some(t0) = self.ins.onset_estimate_us()
+                    {
+                        at = t0.min(now_us);
+                    }
+                    self.slot_change_point[i] = Some((at, map_run_length));
                 }
             }
             if first && i == self.cfg.primary {
