@@ -123,13 +123,12 @@ pub fn command_long(target: Target, command: &Command, confirmation: u8) -> MavM
     })
 }
 
-/// COMMAND_ACK answering `command_id` with `result`, addressed to `to` (the sender of
-/// the command). A command id the dialect does not know cannot have been received
-/// (the codec drops it), so it is answered as the dialect's default command.
+/// MAV_RESULT of a command's `result` (the one mapping from the vocabulary's
+/// [`CommandResult`] to the dialect's enum).
 #[must_use]
-pub fn command_ack(to: Target, command_id: u32, result: CommandResult) -> MavMessage {
+pub fn mav_result(result: CommandResult) -> dialect::MavResult {
     use dialect::MavResult as R;
-    let result = match result {
+    match result {
         CommandResult::Accepted => R::MAV_RESULT_ACCEPTED,
         CommandResult::TemporarilyRejected => R::MAV_RESULT_TEMPORARILY_REJECTED,
         CommandResult::Denied => R::MAV_RESULT_DENIED,
@@ -141,10 +140,17 @@ pub fn command_ack(to: Target, command_id: u32, result: CommandResult) -> MavMes
         CommandResult::CommandIntOnly => R::MAV_RESULT_COMMAND_INT_ONLY,
         CommandResult::UnsupportedFrame => R::MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME,
         CommandResult::NotInControl => R::MAV_RESULT_NOT_IN_CONTROL,
-    };
+    }
+}
+
+/// COMMAND_ACK answering `command_id` with `result`, addressed to `to` (the sender of
+/// the command). A command id the dialect does not know cannot have been received
+/// (the codec drops it), so it is answered as the dialect's default command.
+#[must_use]
+pub fn command_ack(to: Target, command_id: u32, result: CommandResult) -> MavMessage {
     MavMessage::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
         command: num_traits::FromPrimitive::from_u32(command_id).unwrap_or_default(),
-        result,
+        result: mav_result(result),
         progress: 0,
         result_param2: 0,
         target_system: to.system_id,

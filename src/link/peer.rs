@@ -102,23 +102,9 @@ impl SyntheticAutopilot {
     /// COMMAND_ACK of `command` (sent by the companion) with `result`.
     #[must_use]
     pub fn command_ack(&self, command: &Command, result: CommandResult) -> (MavHeader, MavMessage) {
-        use dialect::MavResult as R;
-        let result = match result {
-            CommandResult::Accepted => R::MAV_RESULT_ACCEPTED,
-            CommandResult::TemporarilyRejected => R::MAV_RESULT_TEMPORARILY_REJECTED,
-            CommandResult::Denied => R::MAV_RESULT_DENIED,
-            CommandResult::Unsupported => R::MAV_RESULT_UNSUPPORTED,
-            CommandResult::Failed => R::MAV_RESULT_FAILED,
-            CommandResult::InProgress => R::MAV_RESULT_IN_PROGRESS,
-            CommandResult::Cancelled => R::MAV_RESULT_CANCELLED,
-            CommandResult::CommandLongOnly => R::MAV_RESULT_COMMAND_LONG_ONLY,
-            CommandResult::CommandIntOnly => R::MAV_RESULT_COMMAND_INT_ONLY,
-            CommandResult::UnsupportedFrame => R::MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME,
-            CommandResult::NotInControl => R::MAV_RESULT_NOT_IN_CONTROL,
-        };
         self.frame(MavMessage::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
             command: command.mav_cmd(),
-            result,
+            result: super::encode::mav_result(result),
             progress: 0,
             result_param2: 0,
             target_system: self.system_id,
