@@ -8,13 +8,14 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
-use common::Shared;
+use common::{Shared, autopilot_ack as ack};
 
 use driftguard::config::{LogLevel, Mode, MonitorConfig};
 use driftguard::daemon::{Brain, BrainOutput, Core, CoreConfig};
 use driftguard::link::MavlinkVersion;
 use driftguard::link::command::{CommandConfig, Completion};
 use driftguard::link::frame::Outbox;
+use driftguard::link::peer::SyntheticAutopilot;
 use driftguard::link::tlog::TlogWriter;
 use driftguard::link::vocab::Identity;
 use driftguard::link::vocab::{SpoofingState, TargetSystem, Telemetry, offset_lat_lon_deg};
@@ -23,6 +24,9 @@ use driftguard::monitor::ExtNavEstimate;
 use driftguard::monitor::decision_log::DecisionLog;
 use driftguard::monitor::watchdog::LinkState;
 
+/// The vehicle: system 1's autopilot (component 1).
+const VEHICLE: SyntheticAutopilot = SyntheticAutopilot { system_id: 1 };
+/// The header of the vehicle's frames.
 const AUTOPILOT: MavHeader = MavHeader {
     system_id: 1,
     component_id: 1,
@@ -99,20 +103,9 @@ fn core(extnav_ticks: Vec<u64>, log: &Shared) -> Core<ExtNavBrain> {
     .unwrap()
 }
 
-fn heartbeat(autopilot: dialect::MavAutopilot) -> MavMessage {
-    MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
-        custom_mode: 4,
-        mavtype: dialect::MavType::MAV_TYPE_QUADROTOR,
-        autopilot,
-        base_mode: dialect::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
-            | dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-        system_status: dialect::MavState::MAV_STATE_ACTIVE,
-        mavlink_version: 3,
-    })
-}
-
-fn home(local_ned_m: [f32; 3]) -> MavMessage {
-    MavMessage::HOME_POSITION(dialect::HOME_POSITION_DATA {
+/// The vehicle's HOME_POSITION at home, `local_ned_m` from its local origin.
+fn home(local_ned_m: [f32; 3]) -> (MavHeader, MavMessage) {
+    let home = MavMessage::HOME_POSITION(dialect::HOME_POSITION_DATA {
         latitude: (HOME_LAT_DEG * 1e7).round() as i32,
         longitude: (HOME_LON_DEG * 1e7).round() as i32,
         altitude: 500_000,
@@ -124,41 +117,29 @@ fn home(local_ned_m: [f32; 3]) -> MavMessage {
         approach_y: 0.0,
         approach_z: 0.0,
         time_usec: 0,
-    })
+    });
+    (AUTOPILOT, home)
 }
 
-fn gps(i: u64) -> MavMessage {
-    MavMessage::GPS_RAW_INT(dialect::GPS_RAW_INT_DATA {
-        time_usec: 1_000_000 + i * 200_000,
-        lat: (HOME_LAT_DEG * 1e7) as i32,
-        lon: (HOME_LON_DEG * 1e7) as i32,
-        alt: 500_000,
-        eph: 80,
-        epv: 120,
-        vel: 500,
-        cog: 9000,
-        fix_type: dialect::GpsFixType::GPS_FIX_TYPE_3D_FIX,
-        satellites_visible: 10,
-        ..Default::default()
-    })
+/// `ap`'s `i`-th fix (every 200 ms from 1 s), at home.
+fn gps(ap: &SyntheticAutopilot, i: u64) -> (MavHeader, MavMessage) {
+    ap.gps_fix_3d(
+        1_000_000 + i * 200_000,
+        (HOME_LAT_DEG * 1e7) as i32,
+        (HOME_LON_DEG * 1e7) as i32,
+        500_000,
+    )
 }
 
-fn ack(command: dialect::MavCmd, result: dialect::MavResult) -> MavMessage {
-    MavMessage::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
-        command,
-        result,
-        progress: 0,
-        result_param2: 0,
-        target_system: 1,
-        target_component: 191,
-    })
+/// The vehicle's COMMAND_ACK of `command` with `result`.
+fn vehicle_ack(command: dialect::MavCmd, result: dialect::MavResult) -> (MavHeader, MavMessage) {
+    (AUTOPILOT, ack(command, result))
 }
 
 /// Feed one frame at `now_us`; the outbox it produced.
-fn feed<B: Brain>(core: &mut Core<B>, now_us: u64, header: MavHeader, m: &MavMessage) -> Outbox {
+fn feed<B: Brain>(core: &mut Core<B>, now_us: u64, frame: (MavHeader, MavMessage)) -> Outbox {
     let mut out = Outbox::default();
-    core.on_frame(now_us, &(header, m.clone()), &mut out)
-        .unwrap();
+    core.on_frame(now_us, &frame, &mut out).unwrap();
     out
 }
 
@@ -185,17 +166,12 @@ fn extnav_ticks_send_one_odometry_each_and_one_position_estimate_per_stream() {
     // Ticks 3..=7 stream, 8..=9 do not, 10..=11 stream again.
     let mut core = core(vec![3, 4, 5, 6, 7, 10, 11], &log);
     let mut now = 0;
-    feed(
-        &mut core,
-        now,
-        AUTOPILOT,
-        &heartbeat(dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA),
-    );
-    feed(&mut core, now, AUTOPILOT, &home([0.0, 0.0, 0.0]));
+    feed(&mut core, now, VEHICLE.heartbeat(4));
+    feed(&mut core, now, home([0.0, 0.0, 0.0]));
     let mut all = Vec::new();
     for i in 1..=11u64 {
         now += 200_000;
-        let out = feed(&mut core, now, AUTOPILOT, &gps(i));
+        let out = feed(&mut core, now, gps(&VEHICLE, i));
         let odo = out.odometries();
         let pe = position_estimates(&out);
         let streaming = [3, 4, 5, 6, 7, 10, 11].contains(&i);
@@ -255,8 +231,7 @@ fn extnav_ticks_send_one_odometry_each_and_one_position_estimate_per_stream() {
             let out = feed(
                 &mut core,
                 now,
-                AUTOPILOT,
-                &ack(
+                vehicle_ack(
                     dialect::MavCmd::MAV_CMD_EXTERNAL_POSITION_ESTIMATE,
                     dialect::MavResult::MAV_RESULT_FAILED,
                 ),
@@ -276,8 +251,7 @@ fn extnav_ticks_send_one_odometry_each_and_one_position_estimate_per_stream() {
     let out = feed(
         &mut core,
         now,
-        AUTOPILOT,
-        &ack(
+        vehicle_ack(
             dialect::MavCmd::MAV_CMD_EXTERNAL_POSITION_ESTIMATE,
             dialect::MavResult::MAV_RESULT_ACCEPTED,
         ),
@@ -304,30 +278,21 @@ fn nothing_is_streamed_before_the_vehicle_home_is_known_nor_to_another_system() 
     let mut core = core((1..=20).collect(), &log);
     let mut now = 0;
     // No vehicle yet: another system's fixes are not ticks, nothing goes out.
-    let other = MavHeader {
-        system_id: 2,
-        component_id: 1,
-        sequence: 0,
-    };
-    feed(
-        &mut core,
-        now,
-        AUTOPILOT,
-        &heartbeat(dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA),
-    );
+    let other = SyntheticAutopilot { system_id: 2 };
+    feed(&mut core, now, VEHICLE.heartbeat(4));
     for i in 1..=3u64 {
         now += 200_000;
-        let out = feed(&mut core, now, other, &gps(i));
+        let out = feed(&mut core, now, gps(&other, i));
         assert!(out.odometries().is_empty());
         // The vehicle's fixes tick, but without HOME_POSITION there is no origin.
-        let out = feed(&mut core, now, AUTOPILOT, &gps(i));
+        let out = feed(&mut core, now, gps(&VEHICLE, i));
         assert!(out.odometries().is_empty(), "no home, no ODOMETRY");
         assert!(position_estimates(&out).is_empty());
     }
     assert_eq!(core.stats().odometry_skipped, 3);
-    feed(&mut core, now, AUTOPILOT, &home([0.0, 0.0, 0.0]));
+    feed(&mut core, now, home([0.0, 0.0, 0.0]));
     now += 200_000;
-    let out = feed(&mut core, now, AUTOPILOT, &gps(4));
+    let out = feed(&mut core, now, gps(&VEHICLE, 4));
     assert_eq!(out.odometries().len(), 1, "home known: streaming");
     assert_eq!(position_estimates(&out).len(), 1);
     assert_eq!(core.stats().odometry_sent, 1);
@@ -337,15 +302,10 @@ fn nothing_is_streamed_before_the_vehicle_home_is_known_nor_to_another_system() 
 fn a_px4_vehicle_gets_local_ned_frames_about_its_origin() {
     let log = Shared::default();
     let mut core = core(vec![1, 2], &log);
-    feed(
-        &mut core,
-        0,
-        AUTOPILOT,
-        &heartbeat(dialect::MavAutopilot::MAV_AUTOPILOT_PX4),
-    );
+    feed(&mut core, 0, VEHICLE.px4_heartbeat(4));
     // Home 5 m north, 3 m west and 1 m below the autopilot's local origin.
-    feed(&mut core, 0, AUTOPILOT, &home([5.0, -3.0, 1.0]));
-    let out = feed(&mut core, 200_000, AUTOPILOT, &gps(1));
+    feed(&mut core, 0, home([5.0, -3.0, 1.0]));
+    let out = feed(&mut core, 200_000, gps(&VEHICLE, 1));
     let MavMessage::ODOMETRY(o) = out
         .iter()
         .find(|m| matches!(m, MavMessage::ODOMETRY(_)))
@@ -377,17 +337,12 @@ fn on_ardupilot_the_estimate_is_placed_about_the_ekf_origin_once_it_is_known() {
     let log = Shared::default();
     let mut core = core(vec![1, 2, 3], &log);
     let mut sent: Vec<MavMessage> = Vec::new();
-    let out = feed(
-        &mut core,
-        0,
-        AUTOPILOT,
-        &heartbeat(dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA),
-    );
+    let out = feed(&mut core, 0, VEHICLE.heartbeat(4));
     sent.extend(out.iter().cloned());
     // ArduPilot's HOME_POSITION: x, y, z are zeros whatever the origin.
-    let out = feed(&mut core, 0, AUTOPILOT, &home([0.0, 0.0, 0.0]));
+    let out = feed(&mut core, 0, home([0.0, 0.0, 0.0]));
     sent.extend(out.iter().cloned());
-    let out = feed(&mut core, 200_000, AUTOPILOT, &gps(1));
+    let out = feed(&mut core, 200_000, gps(&VEHICLE, 1));
     sent.extend(out.iter().cloned());
     let (_, pos, _, _, reset) = out.odometries()[0];
     assert_eq!(
@@ -403,7 +358,7 @@ fn on_ardupilot_the_estimate_is_placed_about_the_ekf_origin_once_it_is_known() {
             MavMessage::COMMAND_LONG(c) => Some(c.clone()),
             _ => None,
         }) else {
-            let out = feed(&mut core, 300_000, AUTOPILOT, &home([0.0, 0.0, 0.0]));
+            let out = feed(&mut core, 300_000, home([0.0, 0.0, 0.0]));
             sent = out.iter().cloned().collect();
             if sent.is_empty() {
                 break;
@@ -414,8 +369,7 @@ fn on_ardupilot_the_estimate_is_placed_about_the_ekf_origin_once_it_is_known() {
         let out = feed(
             &mut core,
             300_000,
-            AUTOPILOT,
-            &ack(cmd.command, dialect::MavResult::MAV_RESULT_ACCEPTED),
+            vehicle_ack(cmd.command, dialect::MavResult::MAV_RESULT_ACCEPTED),
         );
         sent.retain(|m| !matches!(m, MavMessage::COMMAND_LONG(c) if *c == cmd));
         sent.extend(out.iter().cloned());
@@ -426,15 +380,17 @@ fn on_ardupilot_the_estimate_is_placed_about_the_ekf_origin_once_it_is_known() {
     feed(
         &mut core,
         350_000,
-        AUTOPILOT,
-        &MavMessage::GPS_GLOBAL_ORIGIN(dialect::GPS_GLOBAL_ORIGIN_DATA {
-            latitude: (lat * 1e7).round() as i32,
-            longitude: (lon * 1e7).round() as i32,
-            altitude: 498_000,
-            time_usec: 0,
-        }),
+        (
+            AUTOPILOT,
+            MavMessage::GPS_GLOBAL_ORIGIN(dialect::GPS_GLOBAL_ORIGIN_DATA {
+                latitude: (lat * 1e7).round() as i32,
+                longitude: (lon * 1e7).round() as i32,
+                altitude: 498_000,
+                time_usec: 0,
+            }),
+        ),
     );
-    let out = feed(&mut core, 400_000, AUTOPILOT, &gps(2));
+    let out = feed(&mut core, 400_000, gps(&VEHICLE, 2));
     let (_, pos, _, _, reset) = out.odometries()[0];
     // NED (200, 102, −30) about home + home (10, −20, −2) about the origin.
     let want = [210.0f32, 82.0, -32.0];
@@ -442,6 +398,6 @@ fn on_ardupilot_the_estimate_is_placed_about_the_ekf_origin_once_it_is_known() {
         assert!((got - want).abs() < 0.05, "{pos:?} vs {want:?}");
     }
     assert_eq!(reset, 2, "the placement moved: a reset for the autopilot");
-    let out = feed(&mut core, 600_000, AUTOPILOT, &gps(3));
+    let out = feed(&mut core, 600_000, gps(&VEHICLE, 3));
     assert_eq!(out.odometries()[0].4, 2, "no further reset");
 }

@@ -11,7 +11,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
-use common::{Shared, link_options, text_of, udpin, udpout, within};
+use common::{Shared, autopilot_ack as ack, link_options, text_of, udpin, udpout, within};
 
 use std::future::Future;
 use std::net::UdpSocket;
@@ -25,6 +25,7 @@ use driftguard::daemon::{
 use driftguard::link::command::{CommandConfig, Completion};
 use driftguard::link::encode;
 use driftguard::link::frame::Outbox;
+use driftguard::link::peer::SyntheticAutopilot;
 use driftguard::link::tlog::{TlogReader, TlogWriter};
 use driftguard::link::transport::{Link, SigningKey};
 use driftguard::link::vocab::Outcome;
@@ -151,43 +152,23 @@ async fn links(
     (monitor, peer, addr)
 }
 
+/// The vehicle: system 1's autopilot (component 1).
+const VEHICLE: SyntheticAutopilot = SyntheticAutopilot { system_id: 1 };
+
 fn autopilot_heartbeat() -> MavMessage {
-    MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
-        custom_mode: 4,
-        mavtype: dialect::MavType::MAV_TYPE_QUADROTOR,
-        autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-        base_mode: dialect::MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
-            | dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-        system_status: dialect::MavState::MAV_STATE_ACTIVE,
-        mavlink_version: 3,
-    })
+    VEHICLE.heartbeat(4).1
 }
 
+/// The `i`-th fix (every 200 ms from 1 s) at `lat_deg`, 8.5°E.
 fn gps(i: u64, lat_deg: f64) -> MavMessage {
-    MavMessage::GPS_RAW_INT(dialect::GPS_RAW_INT_DATA {
-        time_usec: 1_000_000 + i * 200_000,
-        lat: (lat_deg * 1e7) as i32,
-        lon: (8.5 * 1e7) as i32,
-        alt: 500_000,
-        eph: 80,
-        epv: 120,
-        vel: 500,
-        cog: 9000,
-        fix_type: dialect::GpsFixType::GPS_FIX_TYPE_3D_FIX,
-        satellites_visible: 10,
-        ..Default::default()
-    })
-}
-
-fn ack(command: dialect::MavCmd, result: dialect::MavResult) -> MavMessage {
-    MavMessage::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
-        command,
-        result,
-        progress: 0,
-        result_param2: 0,
-        target_system: 1,
-        target_component: 191,
-    })
+    VEHICLE
+        .gps_fix_3d(
+            1_000_000 + i * 200_000,
+            (lat_deg * 1e7) as i32,
+            (8.5 * 1e7) as i32,
+            500_000,
+        )
+        .1
 }
 
 /// What the scripted autopilot saw.

@@ -29,10 +29,28 @@ impl SyntheticAutopilot {
     /// HEARTBEAT of an active ArduPilot quadrotor in ArduCopter mode `custom_mode`.
     #[must_use]
     pub fn heartbeat(&self, custom_mode: u32) -> (MavHeader, MavMessage) {
+        self.heartbeat_of(
+            dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            custom_mode,
+        )
+    }
+
+    /// HEARTBEAT of an active PX4 quadrotor with custom mode `custom_mode`, otherwise
+    /// as [`Self::heartbeat`]: for code that tells the flight stacks apart.
+    #[must_use]
+    pub fn px4_heartbeat(&self, custom_mode: u32) -> (MavHeader, MavMessage) {
+        self.heartbeat_of(dialect::MavAutopilot::MAV_AUTOPILOT_PX4, custom_mode)
+    }
+
+    fn heartbeat_of(
+        &self,
+        autopilot: dialect::MavAutopilot,
+        custom_mode: u32,
+    ) -> (MavHeader, MavMessage) {
         self.frame(MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
             custom_mode,
             mavtype: dialect::MavType::MAV_TYPE_QUADROTOR,
-            autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            autopilot,
             base_mode: dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
             system_status: dialect::MavState::MAV_STATE_ACTIVE,
             mavlink_version: 3,

@@ -20,9 +20,9 @@ use std::process::{Child, ChildStdout, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use driftguard::link::MavMessage;
 use driftguard::link::transport::{Link, LinkOptions, SigningKey};
 use driftguard::link::vocab::Identity;
+use driftguard::link::{MavMessage, dialect};
 
 #[allow(unused_imports)]
 pub use process::{Out, output, output_with_stdin, output_within};
@@ -144,6 +144,22 @@ pub async fn udpout(addr: SocketAddr, options: LinkOptions) -> Link {
 #[track_caller]
 pub fn expect_text(m: &MavMessage) -> String {
     text_of(m).unwrap_or_else(|| panic!("expected STATUSTEXT, got {m:?}"))
+}
+
+/// The vehicle's (system 1's) COMMAND_ACK of `command` with `result`, addressed to
+/// the companion (1, 191): for any MAV_CMD the monitor sends, where
+/// [`driftguard::link::peer::SyntheticAutopilot::command_ack`] knows only the
+/// vocabulary's commands.
+#[allow(dead_code)]
+pub fn autopilot_ack(command: dialect::MavCmd, result: dialect::MavResult) -> MavMessage {
+    MavMessage::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
+        command,
+        result,
+        progress: 0,
+        result_param2: 0,
+        target_system: 1,
+        target_component: 191,
+    })
 }
 
 /// Two pseudo-terminals bridged back to back by `tests/support/pty_pair.py`
