@@ -647,7 +647,8 @@ mod tests {
     /// answer from us.
     #[test]
     fn the_operator_command_re_admits_gnss_only_after_the_rollback() {
-        use crate::daemon::{Core, CoreConfig};
+        use crate::daemon::Core;
+        use crate::daemon::core::test_core;
         use crate::eval::observe::{
             BARO_DECIMATION, baro_from_world, imu_from_world, telemetry_from_observation,
         };
@@ -657,7 +658,7 @@ mod tests {
             COMPANION_COMPONENT_ID, Command, CommandResult, Outcome, Target, TargetSystem,
         };
         use crate::monitor::ResponseAction;
-        use crate::monitor::decision_log::{DecisionLog, LogLevel, Shared};
+        use crate::monitor::decision_log::Shared;
         use driftguard_sitl::world::{Command as WorldCommand, World};
 
         let mut cfg = config();
@@ -667,31 +668,12 @@ mod tests {
         let chain = "extnav,ekf-source,mode:land";
         cfg.response = Policy::parse(chain).unwrap_or_else(|e| unreachable!("{e}"));
         let brain = TickBrain::from_config(&cfg).unwrap_or_else(|e| unreachable!("{e}"));
-        let core_cfg = CoreConfig {
-            mode: Mode::Fly,
-            target: TargetSystem::FirstAutopilot,
-            heartbeat_timeout_us: 3_000_000,
-            streams: super::super::core::StreamIntervals {
-                gps_raw_int_us: Some(200_000),
-                global_position_int_us: Some(200_000),
-                adsb_vehicle_us: None,
-                sim_state_us: None,
-                ekf_status_report_us: None,
-                imu_us: Some(20_000),
-                attitude_us: Some(20_000),
-                scaled_pressure_us: Some(100_000),
-            },
-            commands: crate::link::command::CommandConfig::default(),
-            response_text: chain.to_owned(),
-            passive: false,
-        };
         let log = Shared::default();
-        let mut c = Core::new(
-            core_cfg,
-            brain,
-            DecisionLog::new(Box::new(log.clone()), LogLevel::Event),
-        )
-        .unwrap_or_else(|e| unreachable!("{e}"));
+        let mut c = test_core(brain, &log, |core| {
+            core.mode = Mode::Fly;
+            core.target = TargetSystem::FirstAutopilot;
+            core.response_text = chain.to_owned();
+        });
         let ap = SyntheticAutopilot { system_id: 1 };
         let mut out = Outbox::default();
         c.on_frame(0, &ap.heartbeat(4), &mut out)

@@ -1309,6 +1309,44 @@ pub fn replay_into<R: std::io::Read, B: Brain>(
     Ok(counts)
 }
 
+/// Test support for the daemon's unit tests (here and in the brain): a core around
+/// `brain` that logs events to `log`, on the tests' config as `adjust` leaves it.
+/// Before `adjust`: watch mode for vehicle system 1 ([`TargetSystem::Fixed`]),
+/// 3 s heartbeat timeout, GPS_RAW_INT every 200 ms, HIGHRES_IMU, ATTITUDE and
+/// SCALED_PRESSURE every 20 ms, no other stream, default command timing, the
+/// `alarm` response, not passive.
+#[cfg(test)]
+pub(crate) fn test_core<B: Brain>(
+    brain: B,
+    log: &crate::monitor::decision_log::Shared,
+    adjust: impl FnOnce(&mut CoreConfig),
+) -> Core<B> {
+    let mut cfg = CoreConfig {
+        mode: Mode::Watch,
+        target: TargetSystem::Fixed(1),
+        heartbeat_timeout_us: 3_000_000,
+        streams: StreamIntervals {
+            gps_raw_int_us: Some(200_000),
+            global_position_int_us: None,
+            adsb_vehicle_us: None,
+            sim_state_us: None,
+            ekf_status_report_us: None,
+            imu_us: Some(20_000),
+            attitude_us: Some(20_000),
+            scaled_pressure_us: Some(20_000),
+        },
+        commands: CommandConfig::default(),
+        response_text: "alarm".to_owned(),
+        passive: false,
+    };
+    adjust(&mut cfg);
+    let log = DecisionLog::new(
+        Box::new(log.clone()),
+        crate::monitor::decision_log::LogLevel::Event,
+    );
+    Core::new(cfg, brain, log).unwrap_or_else(|e| unreachable!("{e}"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1345,30 +1383,14 @@ mod tests {
         }
     }
 
+    /// A core around [`Counting`] for the first autopilot heard, asking for
+    /// GLOBAL_POSITION_INT too and not for SCALED_PRESSURE.
     fn core(log: &Shared) -> Core<Counting> {
-        let cfg = CoreConfig {
-            mode: Mode::Watch,
-            target: TargetSystem::FirstAutopilot,
-            heartbeat_timeout_us: 3_000_000,
-            streams: StreamIntervals {
-                gps_raw_int_us: Some(200_000),
-                global_position_int_us: Some(200_000),
-                adsb_vehicle_us: None,
-                sim_state_us: None,
-                ekf_status_report_us: None,
-                imu_us: Some(20_000),
-                attitude_us: Some(20_000),
-                scaled_pressure_us: None,
-            },
-            commands: CommandConfig::default(),
-            response_text: "alarm".to_owned(),
-            passive: false,
-        };
-        let log = DecisionLog::new(
-            Box::new(log.clone()),
-            crate::monitor::decision_log::LogLevel::Event,
-        );
-        Core::new(cfg, Counting::default(), log).unwrap_or_else(|e| unreachable!("{e}"))
+        test_core(Counting::default(), log, |cfg| {
+            cfg.target = TargetSystem::FirstAutopilot;
+            cfg.streams.global_position_int_us = Some(200_000);
+            cfg.streams.scaled_pressure_us = None;
+        })
     }
 
     #[test]
@@ -1557,40 +1579,11 @@ mod tests {
         }
     }
 
-    fn config() -> CoreConfig {
-        CoreConfig {
-            mode: Mode::Watch,
-            target: TargetSystem::Fixed(1),
-            heartbeat_timeout_us: 3_000_000,
-            streams: StreamIntervals {
-                gps_raw_int_us: Some(200_000),
-                global_position_int_us: None,
-                adsb_vehicle_us: None,
-                sim_state_us: None,
-                ekf_status_report_us: None,
-                imu_us: Some(20_000),
-                attitude_us: Some(20_000),
-                scaled_pressure_us: Some(20_000),
-            },
-            commands: CommandConfig::default(),
-            response_text: "alarm".to_owned(),
-            passive: false,
-        }
-    }
-
-    fn event_log(log: &Shared) -> DecisionLog {
-        DecisionLog::new(
-            Box::new(log.clone()),
-            crate::monitor::decision_log::LogLevel::Event,
-        )
-    }
-
     #[test]
     fn inertial_streams_are_asked_for_after_the_required_ones_and_again_after_a_link_loss() {
         use crate::link::vocab::CommandResult::Accepted;
         let log = Shared::default();
-        let mut c = Core::new(config(), Ticking::default(), event_log(&log))
-            .unwrap_or_else(|e| unreachable!("{e}"));
+        let mut c = test_core(Ticking::default(), &log, |_| {});
         let ap = SyntheticAutopilot { system_id: 1 };
         let gps = Stream::GpsRawInt.at_interval(200_000);
         let hi = Stream::HighresImu.at_interval(20_000);
@@ -1640,8 +1633,7 @@ mod tests {
     fn inertial_streams_are_asked_for_again_after_an_autopilot_reboot() {
         use crate::link::vocab::CommandResult::Accepted;
         let log = Shared::default();
-        let mut c = Core::new(config(), Ticking::default(), event_log(&log))
-            .unwrap_or_else(|e| unreachable!("{e}"));
+        let mut c = test_core(Ticking::default(), &log, |_| {});
         let ap = SyntheticAutopilot { system_id: 1 };
         let gps = Stream::GpsRawInt.at_interval(200_000);
         let hi = Stream::HighresImu.at_interval(20_000);
@@ -1690,8 +1682,7 @@ mod tests {
     fn refused_or_silent_inertial_streams_never_stop_the_ticks() {
         use crate::link::vocab::CommandResult::{Accepted, Denied, Unsupported};
         let log = Shared::default();
-        let mut c = Core::new(config(), Ticking::default(), event_log(&log))
-            .unwrap_or_else(|e| unreachable!("{e}"));
+        let mut c = test_core(Ticking::default(), &log, |_| {});
         let ap = SyntheticAutopilot { system_id: 1 };
         let mut out = Outbox::default();
         c.on_frame(0, &ap.heartbeat(4), &mut out)
@@ -1762,9 +1753,7 @@ mod tests {
             .unwrap_or_else(|e| unreachable!("{e}"))
             .with_home_from_first_fix(true);
         let log = Shared::default();
-        let mut core = config();
-        core.passive = true;
-        let mut c = Core::new(core, brain, event_log(&log)).unwrap_or_else(|e| unreachable!("{e}"));
+        let mut c = test_core(brain, &log, |cfg| cfg.passive = true);
         let ap = SyntheticAutopilot { system_id: 1 };
         let mut out = Outbox::default();
         c.on_frame(0, &ap.heartbeat(4), &mut out)
@@ -1882,8 +1871,7 @@ mod tests {
 
     /// A connected core around `brain` (system 1); the connection's traffic dropped.
     fn connected<B: Brain>(brain: B, log: &Shared) -> Core<B> {
-        let mut c =
-            Core::new(config(), brain, event_log(log)).unwrap_or_else(|e| unreachable!("{e}"));
+        let mut c = test_core(brain, log, |_| {});
         let mut out = Outbox::default();
         c.on_frame(
             0,
