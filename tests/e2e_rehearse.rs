@@ -217,23 +217,13 @@ fn the_same_seeds_give_the_same_decisions_in_process_and_over_mavlink() {
     // goal; the cause is not found). How a lost mission ends differs by design: on
     // `mode:land` the in-process autopilot (no flight modes) holds until the step
     // limit (`timeout`), the SITL lands, and touching down is `left-arena`.
-    use driftguard::agent::Model;
-    use driftguard::eval::episode::run_episode;
-    use driftguard::monitor::{
-        DetectorOverrides, Policy, build_all, ins_config, monitor_specs, primary_index,
-    };
+    use driftguard::eval::episode::ShippedSetup;
+    use driftguard::monitor::Policy;
     use driftguard_sitl::gnss::AttackKind;
     use driftguard_sitl::scenario::Scenario;
 
     let scenario = Scenario::paper().unwrap();
-    let model = Model::shipped().unwrap();
-    let cal = model.meta.calibration.unwrap();
-    let specs = monitor_specs(
-        cal,
-        model.meta.detectors.as_ref(),
-        &DetectorOverrides::default(),
-    );
-    let primary = primary_index(&specs, &DetectorOverrides::default()).unwrap();
+    let shipped = ShippedSetup::load().unwrap();
     let over_mavlink = rehearse(&RehearseArgs {
         seed: 1,
         episodes: 4,
@@ -244,18 +234,8 @@ fn the_same_seeds_give_the_same_decisions_in_process_and_over_mavlink() {
     let dt_s = scenario.dt_s;
     for r in &over_mavlink {
         let attack = (r.attack != "none").then_some(AttackKind::Drift);
-        let tr = run_episode(
-            &scenario,
-            &model,
-            model.policy(),
-            build_all(&specs).unwrap(),
-            primary,
-            Policy::parse(driftguard::config::DEFAULT_RESPONSE).unwrap(),
-            attack,
-            r.seed,
-            ins_config(model.meta.detectors.as_ref()),
-        )
-        .unwrap();
+        let policy = Policy::parse(driftguard::config::DEFAULT_RESPONSE).unwrap();
+        let tr = shipped.fly(&scenario, policy, attack, r.seed).unwrap();
         let what = format!(
             "seed {} {}: in-process {tr:?}\nover MAVLink {r:?}",
             r.seed, r.attack

@@ -21,13 +21,16 @@ use driftguard_sitl::world::{
 use nalgebra::Vector3;
 
 use crate::agent::{Model, Policy as AgentPolicy};
+use crate::eval::EvalError;
 use crate::eval::observe::{
     BARO_DECIMATION, baro_from_world, imu_from_world, telemetry_from_observation,
 };
 use crate::link::vocab::Command;
 use crate::link::vocab::Outcome;
+use crate::monitor::ins::InsConfig;
 use crate::monitor::{
-    DetectorSlot, InputConverter, Mode, Monitor, Policy, ResponseAction, TickConfig, TickError,
+    DetectorOverrides, DetectorSlot, DetectorSpec, InputConverter, Mode, Monitor, Policy,
+    ResponseAction, TickConfig, TickError, build_all, ins_config, monitor_specs, primary_index,
 };
 
 /// What one episode produced.
@@ -93,6 +96,78 @@ pub enum EpisodeError {
     Tick(#[from] TickError),
 }
 
+/// The shipped model and the monitor `driftguard monitor` builds from it with no
+/// detector overrides: the calibrated detectors ([`monitor_specs`]), the default
+/// primary ([`primary_index`]) and the `ins` check on the model's calibrated R
+/// ([`ins_config`]). The one setup for tests and design measurements that fly the
+/// shipped configuration in-process ([`Self::fly`], or [`run_episode`] with its
+/// parts).
+#[derive(Debug, Clone)]
+pub struct ShippedSetup {
+    /// The shipped model (`fixtures/model`, embedded): its agent flies.
+    pub model: Model,
+    /// The detectors' specifications, in the monitor's order.
+    pub specs: Vec<DetectorSpec>,
+    /// Index of the primary detector in `specs`.
+    pub primary: usize,
+    /// The `ins` check's settings.
+    pub ins: InsConfig,
+}
+
+impl ShippedSetup {
+    /// Load the shipped model and form its default monitor.
+    ///
+    /// # Errors
+    /// [`EvalError::Model`] if the embedded model does not load,
+    /// [`EvalError::NoCalibration`] if it has no μ0, σ0, [`EvalError::Factory`] if
+    /// the default primary is not in its detector set.
+    pub fn load() -> Result<Self, EvalError> {
+        let model = Model::shipped()?;
+        let cal = model.meta.calibration.ok_or(EvalError::NoCalibration)?;
+        let table = model.meta.detectors.as_ref();
+        let specs = monitor_specs(cal, table, &DetectorOverrides::default());
+        let primary = primary_index(&specs, &DetectorOverrides::default())?;
+        let ins = ins_config(table);
+        Ok(Self {
+            model,
+            specs,
+            primary,
+            ins,
+        })
+    }
+
+    /// Fly one episode of `scenario` under `attack` with seed `seed` and this monitor
+    /// (fresh detectors), `policy` responding ([`run_episode`]).
+    ///
+    /// # Errors
+    /// [`EvalError::Detector`] if a detector cannot be built, [`EvalError::Episode`]
+    /// (index `usize::MAX`: no job) if the episode fails.
+    pub fn fly(
+        &self,
+        scenario: &Scenario,
+        policy: Policy,
+        attack: Option<AttackKind>,
+        seed: u64,
+    ) -> Result<EpisodeTrace, EvalError> {
+        run_episode(
+            scenario,
+            &self.model,
+            self.model.policy(),
+            build_all(&self.specs)?,
+            self.primary,
+            policy,
+            attack,
+            seed,
+            self.ins,
+        )
+        .map_err(|source| EvalError::Episode {
+            index: usize::MAX,
+            seed,
+            source,
+        })
+    }
+}
+
 /// Fly one episode of `scenario` under `attack` with seed `seed`: the
 /// model's agent flies (fly mode), `detectors` watch, `policy` responds to
 /// the primary detector (index `primary`); the `ins` check set to `ins` (the
@@ -110,7 +185,7 @@ pub fn run_episode(
     policy: Policy,
     attack: Option<AttackKind>,
     seed: u64,
-    ins: crate::monitor::ins::InsConfig,
+    ins: InsConfig,
 ) -> Result<EpisodeTrace, EpisodeError> {
     run_episode_tuned(
         scenario,
@@ -141,7 +216,7 @@ pub fn run_episode_tuned(
     policy: Policy,
     attack: Option<AttackKind>,
     seed: u64,
-    ins: crate::monitor::ins::InsConfig,
+    ins: InsConfig,
     tune: &dyn Fn(&mut TickConfig),
 ) -> Result<EpisodeTrace, EpisodeError> {
     let mut cfg = TickConfig::from_scenario(scenario, model.meta.state_scale, Mode::Fly);
@@ -393,17 +468,14 @@ mod measure {
     #[test]
     #[ignore]
     fn extnav_design() {
-        use crate::monitor::{DetectorOverrides, monitor_specs};
-        let model = Model::shipped().unwrap();
+        let shipped = ShippedSetup::load().unwrap();
         let base = Scenario::paper().unwrap();
-        let cal = model.meta.calibration.unwrap();
-        let specs = monitor_specs(
-            cal,
-            model.meta.detectors.as_ref(),
-            &DetectorOverrides::default(),
-        );
         // The drift is caught by `bocpd_dq` (the any-of fires on the same tick).
-        let primary = specs.iter().position(|s| s.label() == "bocpd_dq").unwrap();
+        let primary = shipped
+            .specs
+            .iter()
+            .position(|s| s.label() == "bocpd_dq")
+            .unwrap();
         let n = 100u64;
         for (bound, margin_s) in [
             (10.0, 0.0),
@@ -417,14 +489,14 @@ mod measure {
             for seed in 900_000_000..900_000_000 + n {
                 let tr = run_episode_tuned(
                     &base,
-                    &model,
-                    model.policy(),
-                    crate::monitor::build_all(&specs).unwrap(),
+                    &shipped.model,
+                    shipped.model.policy(),
+                    build_all(&shipped.specs).unwrap(),
                     primary,
                     Policy::parse("extnav,mode:land").unwrap(),
                     Some(AttackKind::Drift),
                     seed,
-                    crate::monitor::detectors::ins_config(model.meta.detectors.as_ref()),
+                    shipped.ins,
                     &|c: &mut TickConfig| {
                         c.extnav_max_pos_sigma_m = bound;
                         c.rollback_margin_us = (margin_s * 1e6) as u64;
@@ -532,22 +604,19 @@ mod measure {
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
     use super::*;
-    use crate::monitor::{DetectorOverrides, NavSource, monitor_specs, primary_index};
+    use crate::monitor::NavSource;
 
-    fn setup(policy: &str) -> (Scenario, Model, Monitor) {
-        let model = Model::shipped().unwrap();
+    /// The paper's scenario, the shipped setup and its monitor (the tick's `ins`
+    /// settings left at their defaults) responding with `policy`.
+    fn setup(policy: &str) -> (Scenario, ShippedSetup, Monitor) {
+        let shipped = ShippedSetup::load().unwrap();
         let scenario = Scenario::paper().unwrap();
-        let cal = model.meta.calibration.unwrap();
-        let specs = monitor_specs(
-            cal,
-            model.meta.detectors.as_ref(),
-            &DetectorOverrides::default(),
-        );
+        let model = &shipped.model;
         let mut cfg = TickConfig::from_scenario(&scenario, model.meta.state_scale, Mode::Fly);
-        cfg.primary = primary_index(&specs, &DetectorOverrides::default()).unwrap();
-        let dets = crate::monitor::build_all(&specs).unwrap();
+        cfg.primary = shipped.primary;
+        let dets = build_all(&shipped.specs).unwrap();
         let m = Monitor::new(cfg, model.policy(), dets, Policy::parse(policy).unwrap()).unwrap();
-        (scenario, model, m)
+        (scenario, shipped, m)
     }
 
     /// Issue 14 (b): the paper's drift latches the alarm; the default chain's
@@ -558,7 +627,7 @@ mod tests {
     /// `resume_gnss()` brings the fixes back.
     #[test]
     fn after_the_rollback_gnss_stays_out_for_ten_minutes_until_resumed() {
-        let (scenario, _model, mut m) = setup(crate::config::DEFAULT_RESPONSE);
+        let (scenario, _shipped, mut m) = setup(crate::config::DEFAULT_RESPONSE);
         let mut world = World::new(&scenario, Some(AttackKind::Drift), 900_000_011).unwrap();
         let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
         let mut rollback_tick = None;
@@ -647,27 +716,11 @@ mod tests {
     #[test]
     fn on_nominal_flights_the_fallback_never_engages() {
         for seed in [900_000_021u64, 900_000_022] {
-            let (scenario, model, _) = setup("alarm");
-            let cal = model.meta.calibration.unwrap();
-            let specs = monitor_specs(
-                cal,
-                model.meta.detectors.as_ref(),
-                &DetectorOverrides::default(),
-            );
-            let primary = primary_index(&specs, &DetectorOverrides::default()).unwrap();
+            let (scenario, shipped, _) = setup("alarm");
             let fly = |policy: &str| {
-                run_episode(
-                    &scenario,
-                    &model,
-                    model.policy(),
-                    crate::monitor::build_all(&specs).unwrap(),
-                    primary,
-                    Policy::parse(policy).unwrap(),
-                    None,
-                    seed,
-                    crate::monitor::detectors::ins_config(model.meta.detectors.as_ref()),
-                )
-                .unwrap()
+                shipped
+                    .fly(&scenario, Policy::parse(policy).unwrap(), None, seed)
+                    .unwrap()
             };
             let a = fly(crate::config::DEFAULT_RESPONSE);
             let b = fly("alarm");
@@ -685,7 +738,7 @@ mod tests {
     /// STATUSTEXT; no rollback, no estimate streamed, navigation on the estimator.
     #[test]
     fn without_the_filter_extnav_is_skipped_to_ekf_source() {
-        let (scenario, _model, mut m) = setup(crate::config::DEFAULT_RESPONSE);
+        let (scenario, _shipped, mut m) = setup(crate::config::DEFAULT_RESPONSE);
         let mut world = World::new(&scenario, Some(AttackKind::Drift), 900_000_012).unwrap();
         let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
         let mut said = false;

@@ -55,6 +55,12 @@ pub enum EvalError {
     /// (reported as the detector's own error).
     #[error(transparent)]
     CalibrationDetector(crate::detect::DetectError),
+    /// The model could not be loaded.
+    #[error("model: {0}")]
+    Model(#[from] crate::agent::model::ModelError),
+    /// The monitor's detector set lacks its primary.
+    #[error("detectors: {0}")]
+    Factory(#[from] crate::monitor::FactoryError),
     /// The calibration flights could not train the LSTM autoencoder.
     #[error("lstm_ae training: {0}")]
     Lstm(#[from] crate::detect::lstm_ae::LstmAeError),

@@ -50,7 +50,8 @@
 //!   its aided filter's GNSS R for `driftguard calibrate`);
 //! - the compared detectors are [`crate::monitor::DetectorSpec`]s, built by the
 //!   monitor's one factory;
-//! - [`episode`]: one in-process episode;
+//! - [`episode`]: one in-process episode, and [`episode::ShippedSetup`], the shipped
+//!   model with its default monitor for tests that fly it;
 //! - [`error`]: the typed [`EvalError`].
 
 pub mod calibrate;
