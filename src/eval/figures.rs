@@ -165,6 +165,56 @@ pub fn fly_ins_track(
     })
 }
 
+/// What [`chart`] makes: an f64 × f64 cartesian chart.
+type Chart<'a, DB> = ChartContext<
+    'a,
+    DB,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// A chart of figures 6 and 7 on `area` over `ranges` (x, y): 12 px margin, label
+/// areas of 40 px (x) and 60 px (y), the caption (text, font size) if any, and the
+/// mesh drawn with the axis descriptions `descs` (x, y) in 14 px labels.
+fn chart<'a, DB: DrawingBackend>(
+    path: &Path,
+    area: &'a DrawingArea<DB, plotters::coord::Shift>,
+    caption: Option<(&str, u32)>,
+    ranges: (std::ops::Range<f64>, std::ops::Range<f64>),
+    descs: (&str, &str),
+) -> Result<Chart<'a, DB>, PlotError> {
+    let mut builder = ChartBuilder::on(area);
+    if let Some((text, size)) = caption {
+        builder.caption(text, ("sans-serif", size));
+    }
+    let mut c = builder
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(ranges.0, ranges.1)
+        .map_err(|e| draw_err(path, e))?;
+    c.configure_mesh()
+        .x_desc(descs.0)
+        .y_desc(descs.1)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| draw_err(path, e))?;
+    Ok(c)
+}
+
+/// The upper-left legend of a [`chart`]: translucent white, grey border, 14 px.
+fn legend<'a, DB: DrawingBackend + 'a>(
+    path: &Path,
+    c: &mut Chart<'a, DB>,
+) -> Result<(), PlotError> {
+    c.configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| draw_err(path, e))
+}
+
 /// One drawn path: its points (east, north), colour and legend.
 type PathSeries<'a> = (&'a Vec<(f64, f64)>, RGBColor, &'a str);
 
@@ -185,19 +235,13 @@ fn draw_paths<DB: DrawingBackend>(
         y1 = y1.max(*y);
     }
     let pad = 5.0;
-    let mut c = ChartBuilder::on(area)
-        .caption(caption, ("sans-serif", caption_size))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d((x0 - pad)..(x1 + pad), (y0 - pad)..(y1 + pad))
-        .map_err(|e| draw_err(path, e))?;
-    c.configure_mesh()
-        .x_desc("east (m)")
-        .y_desc("north (m)")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| draw_err(path, e))?;
+    let mut c = chart(
+        path,
+        area,
+        Some((caption, caption_size)),
+        ((x0 - pad)..(x1 + pad), (y0 - pad)..(y1 + pad)),
+        ("east (m)", "north (m)"),
+    )?;
     for &(pts, colour, name) in series {
         c.draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))
             .map_err(|e| draw_err(path, e))?
@@ -206,14 +250,7 @@ fn draw_paths<DB: DrawingBackend>(
                 PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
             });
     }
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.3))
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| draw_err(path, e))?;
-    Ok(())
+    legend(path, &mut c)
 }
 
 /// Draw figure 7 (`fig7_fallback.png`, issue 14): for one test seed of the
@@ -323,18 +360,13 @@ pub fn draw_ins_track(
         ],
     )?;
     let n = tr.ins_statistic.len() as f64;
-    let mut b = ChartBuilder::on(&bottom)
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0f64..n.max(1.0), 0f64..smax)
-        .map_err(|e| draw_err(path, e))?;
-    b.configure_mesh()
-        .x_desc("step t (dt = 0.2 s)")
-        .y_desc("ins statistic s_t")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| draw_err(path, e))?;
+    let mut b = chart(
+        path,
+        &bottom,
+        None,
+        (0f64..n.max(1.0), 0f64..smax),
+        ("step t (dt = 0.2 s)", "ins statistic s_t"),
+    )?;
     b.draw_series(LineSeries::new(
         tr.ins_statistic
             .iter()
@@ -358,12 +390,6 @@ pub fn draw_ins_track(
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
         }
     }
-    b.configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.3))
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| draw_err(path, e))?;
+    legend(path, &mut b)?;
     root.present().map_err(|e| draw_err(path, e))
 }
