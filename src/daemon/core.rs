@@ -60,6 +60,21 @@
 //! command (42007 to component 1). Counted in [`CoreStats::companion_commands`]
 //! and [`CoreStats::gnss_resumes`].
 //!
+//! # TIMESYNC
+//! A TIMESYNC request of the vehicle (`tc1` = 0, broadcast or to component 191:
+//! PX4 sends them to map a companion's timestamps, its EKF2's external vision
+//! included, into its own clock) is answered at once, to the requester, with `ts1`
+//! echoed and `tc1` = our time in ns on the clock our ODOMETRY `time_usec` is on:
+//! the latest accepted fix's (mapped) time plus the monotonic time `now` has
+//! advanced since (MAVLink common.xml, TIMESYNC). So the offset PX4 estimates is
+//! the link delay while the vehicle's clock is the fixes', and it takes up a
+//! re-sync's mapping after a reboot. The shell's `now` itself (UNIX-based) would
+//! make PX4 shift every estimate by decades. Before the first stamped fix there is
+//! no such clock, and requests are counted unanswered
+//! ([`CoreStats::timesyncs_unanswered`]); PX4 asks again. Nothing else changes. A
+//! replay answers at the recorded times, and the answers are dropped like all it
+//! sends.
+//!
 //! # Link hazards
 //! Garbage, bad CRCs, unknown ids and unknown enum values are dropped by the link layer
 //! and counted ([`super::ShellStats`]); NaN/out-of-range fields and time going
@@ -249,6 +264,10 @@ pub struct CoreStats {
     /// Of which re-admitted GNSS (MAV_CMD_SET_EKF_SOURCE_SET(1) after a rollback,
     /// answered ACCEPTED).
     pub gnss_resumes: u64,
+    /// TIMESYNC requests of the vehicle answered.
+    pub timesyncs_answered: u64,
+    /// TIMESYNC requests before the first stamped fix (no clock to answer on).
+    pub timesyncs_unanswered: u64,
 }
 
 /// The ExternalNav stream's state in the core.
@@ -310,6 +329,9 @@ pub struct Core<B: Brain> {
     /// the `t_us` of every decision-log event, so that a lockstep rehearsal logs the
     /// same bytes for the same seed however fast the machine is.
     vehicle_us: u64,
+    /// The latest accepted, stamped fix: (its mapped time, `now` when it came), µs
+    /// (the clock TIMESYNC is answered on).
+    last_fix_us: Option<(u64, u64)>,
     status_id: u16,
     scratch: BrainOutput,
     events: Vec<CmdEvent>,
@@ -417,6 +439,7 @@ impl<B: Brain> Core<B> {
             stats: CoreStats::default(),
             boot_us: None,
             vehicle_us: 0,
+            last_fix_us: None,
             status_id: 0,
             scratch: BrainOutput::default(),
             events: Vec::new(),
@@ -991,6 +1014,17 @@ impl<B: Brain> Core<B> {
             Telemetry::CompanionCommand(c) => {
                 return self.companion_command(c, out);
             }
+            Telemetry::TimesyncRequest(r) => {
+                let Some((fix_us, at_us)) = self.last_fix_us else {
+                    self.stats.timesyncs_unanswered += 1;
+                    return Ok(());
+                };
+                self.stats.timesyncs_answered += 1;
+                let ours_us = fix_us.saturating_add(now_us.saturating_sub(at_us));
+                let tc1_ns = i64::try_from(ours_us.saturating_mul(1_000)).unwrap_or(i64::MAX);
+                out.timesync_response(r, tc1_ns);
+                return Ok(());
+            }
             Telemetry::CommandAck(ack) if ack.command_id == MAV_CMD_EXTERNAL_POSITION_ESTIMATE => {
                 self.position_estimate_ack(ack);
                 return Ok(());
@@ -1084,6 +1118,9 @@ impl<B: Brain> Core<B> {
                 }
             }
             self.vehicle_us = self.vehicle_us.max(fix.time_us);
+            if fix.time_us > 0 {
+                self.last_fix_us = Some((fix.time_us, now_us));
+            }
         }
         let mut bo = std::mem::take(&mut self.scratch);
         bo.clear();
@@ -1880,6 +1917,58 @@ mod tests {
         )
         .unwrap_or_default();
         c
+    }
+
+    #[test]
+    fn a_timesync_request_of_the_vehicle_is_answered_on_the_fixes_clock() {
+        fn answer<B: Brain>(
+            c: &mut Core<B>,
+            now_us: u64,
+            frame: impl Inbound,
+        ) -> Vec<(i64, i64, u8, u8)> {
+            let mut out = Outbox::default();
+            c.on_frame(now_us, &frame, &mut out).unwrap_or_default();
+            out.timesyncs()
+        }
+        let log = Shared::default();
+        let mut c = test_core(Ticking::default(), &log, |_| {});
+        let ap = SyntheticAutopilot { system_id: 1 };
+        let broadcast = Target {
+            system_id: 0,
+            component_id: 0,
+        };
+        let ts1 = 123_456_789_012;
+        answer(&mut c, 0, ap.heartbeat(4));
+        // No fix yet: no clock to answer on.
+        assert!(answer(&mut c, 100, ap.timesync(0, ts1, broadcast)).is_empty());
+        assert_eq!(c.stats().timesyncs_unanswered, 1);
+        // A fix stamped 7 s (vehicle boot time) arrives at monitor time 1 s.
+        let fix = ap.gps_fix_3d(7_000_000, 473_977_420, 85_455_940, 508_000);
+        answer(&mut c, 1_000_000, fix);
+        assert_eq!(c.brain().ticks, 1);
+        // Broadcast and to us, 0.25 s later: tc1 = 7.25 s in ns, ts1 mirrored, to
+        // the requester.
+        assert_eq!(
+            answer(&mut c, 1_250_000, ap.timesync(0, ts1, broadcast)),
+            [(7_250_000_000, ts1, 1, 1)]
+        );
+        assert_eq!(
+            answer(&mut c, 1_500_000, ap.timesync(0, ts1 + 1, companion(1))),
+            [(7_500_000_000, ts1 + 1, 1, 1)]
+        );
+        // Not requests to us: a response (tc1 ≠ 0), a request to the autopilot or
+        // to another system's companion, a request from another system.
+        let stranger = SyntheticAutopilot { system_id: 2 };
+        for frame in [
+            ap.timesync(42, ts1, broadcast),
+            ap.timesync(0, ts1, Target::autopilot(1)),
+            ap.timesync(0, ts1, companion(2)),
+            stranger.timesync(0, ts1, broadcast),
+        ] {
+            assert!(answer(&mut c, 1_600_000, frame).is_empty());
+        }
+        assert_eq!(c.stats().timesyncs_answered, 2);
+        assert_eq!(c.brain().ticks, 1, "a request is not a tick");
     }
 
     #[test]

@@ -158,6 +158,18 @@ pub fn command_ack(to: Target, command_id: u32, result: CommandResult) -> MavMes
     })
 }
 
+/// TIMESYNC answering a request of `to` (the requester): `tc1_ns` = our time (ns),
+/// `ts1_ns` = the request's own stamp, mirrored (MAVLink common.xml, TIMESYNC).
+#[must_use]
+pub fn timesync_response(to: Target, tc1_ns: i64, ts1_ns: i64) -> MavMessage {
+    MavMessage::TIMESYNC(dialect::TIMESYNC_DATA {
+        tc1: tc1_ns,
+        ts1: ts1_ns,
+        target_system: to.system_id,
+        target_component: to.component_id,
+    })
+}
+
 impl Severity {
     fn mav(self) -> dialect::MavSeverity {
         use dialect::MavSeverity as S;

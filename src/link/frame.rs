@@ -10,7 +10,7 @@ use super::tlog::TlogEntry;
 use super::transport::Received;
 use super::vocab::{
     Command, CommandResult, CompanionCommand, ExternalNavNed, OdometryFrames, Severity,
-    SpoofingState, Target,
+    SpoofingState, Target, TimesyncRequest,
 };
 use super::{MavHeader, MavMessage};
 
@@ -114,6 +114,31 @@ impl Outbox {
             command.command_id,
             result,
         ));
+    }
+
+    /// TIMESYNC answering `request` with our time `tc1_ns`
+    /// ([`encode::timesync_response`]).
+    pub fn timesync_response(&mut self, request: &TimesyncRequest, tc1_ns: i64) {
+        self.messages.push(encode::timesync_response(
+            request.sender(),
+            tc1_ns,
+            request.ts1_ns,
+        ));
+    }
+
+    /// The TIMESYNC messages queued, as (tc1, ts1, target system, target
+    /// component), in order (for tests that must not name MAVLink types).
+    #[must_use]
+    pub fn timesyncs(&self) -> Vec<(i64, i64, u8, u8)> {
+        self.messages
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::TIMESYNC(t) => {
+                    Some((t.tc1, t.ts1, t.target_system, t.target_component))
+                }
+                _ => None,
+            })
+            .collect()
     }
 
     /// The COMMAND_ACKs queued, as (command id, result, target system, target

@@ -151,6 +151,18 @@ impl SyntheticAutopilot {
         )
     }
 
+    /// TIMESYNC with `tc1` and `ts1` (ns) to `target` (0/0 = broadcast): a request
+    /// when `tc1` is 0.
+    #[must_use]
+    pub fn timesync(&self, tc1: i64, ts1: i64, target: Target) -> (MavHeader, MavMessage) {
+        self.frame(MavMessage::TIMESYNC(dialect::TIMESYNC_DATA {
+            tc1,
+            ts1,
+            target_system: target.system_id,
+            target_component: target.component_id,
+        }))
+    }
+
     /// HIGHRES_IMU at `time_usec` (boot time) with specific force `f` (FRD, m/s²).
     #[must_use]
     pub fn highres_imu(&self, time_usec: u64, f: [f32; 3]) -> (MavHeader, MavMessage) {

@@ -43,6 +43,11 @@
 //! through the autopilot's routing, with the GCS's system id; the transport pins
 //! the link to the vehicle's address, so a stranger's datagram never gets here).
 //! Commands to the autopilot, to other systems and broadcasts stay ignored.
+//!
+//! TIMESYNC from the vehicle with `tc1` = 0 (a request), broadcast (target 0/0, as
+//! MAVLink 1 carries it) or addressed to the companion, becomes
+//! [`Telemetry::TimesyncRequest`]; responses (`tc1` ≠ 0) and requests to other
+//! components stay ignored.
 
 use std::collections::BTreeMap;
 
@@ -53,6 +58,7 @@ use super::vocab::{
     AdsbVehicle, AttitudeRecord, BaroRecord, COMPANION_COMPONENT_ID, CommandAck, CommandResult,
     CompanionCommand, EkfStatus, FixType, GlobalOrigin, GlobalPosition, GpsRaw, Heartbeat,
     HomePosition, ImuRecord, ImuSource, SimState, SystemStatus, TargetSystem, Telemetry,
+    TimesyncRequest,
 };
 use super::{MavHeader, MavMessage, dialect};
 
@@ -352,6 +358,18 @@ impl TelemetryDecoder {
                 let r = scaled_pressure(m)?;
                 self.sample_time(4, r.time_us, "SCALED_PRESSURE", "time_boot_ms")?;
                 Telemetry::Baro(r)
+            }
+            MavMessage::TIMESYNC(m) => {
+                let target = (m.target_system, m.target_component);
+                let to_us = target == (0, 0) || target == (system_id, COMPANION_COMPONENT_ID);
+                if m.tc1 != 0 || !to_us {
+                    return Ok(Decoded::Ignored);
+                }
+                Telemetry::TimesyncRequest(TimesyncRequest {
+                    system_id,
+                    component_id: header.component_id,
+                    ts1_ns: m.ts1,
+                })
             }
             _ => return Ok(Decoded::Ignored),
         };

@@ -406,6 +406,30 @@ impl CompanionCommand {
     }
 }
 
+/// A TIMESYNC request from the vehicle (`tc1` = 0), broadcast or addressed to the
+/// companion: the sender aligns its clock with ours from the answer (PX4's EKF2
+/// external-vision timestamps). Answered with `tc1` = our time and `ts1` echoed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TimesyncRequest {
+    /// Sender system id (the vehicle's).
+    pub system_id: u8,
+    /// Sender component id.
+    pub component_id: u8,
+    /// The sender's timestamp `ts1` (ns, its boot or UNIX time), mirrored back.
+    pub ts1_ns: i64,
+}
+
+impl TimesyncRequest {
+    /// Where the answer goes: the sender.
+    #[must_use]
+    pub fn sender(&self) -> Target {
+        Target {
+            system_id: self.system_id,
+            component_id: self.component_id,
+        }
+    }
+}
+
 /// SIM_STATE: ground truth from a simulator (scores true deviation in rehearsals).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimState {
@@ -556,6 +580,8 @@ pub enum Telemetry {
     /// on the vehicle's link (a GCS's command arrives through the autopilot's
     /// routing).
     CompanionCommand(CompanionCommand),
+    /// A TIMESYNC request (`tc1` = 0) from the vehicle, broadcast or to the companion.
+    TimesyncRequest(TimesyncRequest),
 }
 
 impl Telemetry {
@@ -580,6 +606,7 @@ impl Telemetry {
             Self::Attitude(_) => "attitude",
             Self::Baro(_) => "scaled_pressure",
             Self::CompanionCommand(_) => "companion_command",
+            Self::TimesyncRequest(_) => "timesync_request",
         }
     }
 }
