@@ -209,31 +209,21 @@ fn the_default_attacked_rehearsal_reaches_the_goal_with_the_rollback() {
 fn the_same_seeds_give_the_same_decisions_in_process_and_over_mavlink() {
     // Issue 14: `eval`'s in-process episode and `rehearse --seed` (the SITL and the
     // monitor over loopback UDP) with the default chain, seeds 1-4. Nominal: the same
-    // outcome in the same number of steps. Drift: the same alarm tick and the same
-    // rollback point; then the flight is unaided and the two runs part. Measured on
-    // seeds 1-10 (this test's code with `episodes: 10`, 2026-12-21): reached the goal
-    // or not agrees on 8 of 10 (4/10 in-process, 6/10 over MAVLink: seeds 4 and 10
-    // reach it over MAVLink only, the in-process estimate being ~4 m worse at the
-    // goal; the cause is not found). How a lost mission ends differs by design: on
-    // `mode:land` the in-process autopilot (no flight modes) holds until the step
-    // limit (`timeout`), the SITL lands, and touching down is `left-arena`.
-    use driftguard::agent::Model;
-    use driftguard::eval::episode::run_episode;
-    use driftguard::monitor::{
-        DetectorOverrides, Policy, build_all, ins_config, monitor_specs, primary_index,
-    };
+    // outcome in the same number of steps. Drift: the same alarm tick, the same
+    // rollback point, and the same outcome: the goal reached (in the same number of
+    // steps) or not. How a lost mission ends differs by design: on `mode:land` the
+    // in-process autopilot (no flight modes) holds until the step limit (`timeout`),
+    // the SITL lands, and touching down is `left-arena`. Measured on seeds 1-10 (this
+    // test's code with `episodes: 10`, 2026-12-21): all 10 agree. Until the daemon
+    // asked for the IMU streams before GPS_RAW_INT, 8 of 10 did (its filter started
+    // two ticks after eval's; docs/measurements.md, "The test-seed looks").
+    use driftguard::eval::episode::ShippedSetup;
+    use driftguard::monitor::Policy;
     use driftguard_sitl::gnss::AttackKind;
     use driftguard_sitl::scenario::Scenario;
 
     let scenario = Scenario::paper().unwrap();
-    let model = Model::shipped().unwrap();
-    let cal = model.meta.calibration.unwrap();
-    let specs = monitor_specs(
-        cal,
-        model.meta.detectors.as_ref(),
-        &DetectorOverrides::default(),
-    );
-    let primary = primary_index(&specs, &DetectorOverrides::default()).unwrap();
+    let shipped = ShippedSetup::load().unwrap();
     let over_mavlink = rehearse(&RehearseArgs {
         seed: 1,
         episodes: 4,
@@ -244,18 +234,8 @@ fn the_same_seeds_give_the_same_decisions_in_process_and_over_mavlink() {
     let dt_s = scenario.dt_s;
     for r in &over_mavlink {
         let attack = (r.attack != "none").then_some(AttackKind::Drift);
-        let tr = run_episode(
-            &scenario,
-            &model,
-            model.policy(),
-            build_all(&specs).unwrap(),
-            primary,
-            Policy::parse(driftguard::config::DEFAULT_RESPONSE).unwrap(),
-            attack,
-            r.seed,
-            ins_config(model.meta.detectors.as_ref()),
-        )
-        .unwrap();
+        let policy = Policy::parse(driftguard::config::DEFAULT_RESPONSE).unwrap();
+        let tr = shipped.fly(&scenario, policy, attack, r.seed).unwrap();
         let what = format!(
             "seed {} {}: in-process {tr:?}\nover MAVLink {r:?}",
             r.seed, r.attack
@@ -276,5 +256,9 @@ fn the_same_seeds_give_the_same_decisions_in_process_and_over_mavlink() {
             (rolled - r.rollback_to_s.unwrap()).abs() < 1e-6,
             "rollback: {what}"
         );
+        assert_eq!(tr.outcome == "goal", r.outcome == "goal", "outcome: {what}");
+        if r.outcome == "goal" {
+            assert_eq!(tr.steps as u32, r.steps, "steps to the goal: {what}");
+        }
     }
 }

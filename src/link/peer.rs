@@ -29,10 +29,28 @@ impl SyntheticAutopilot {
     /// HEARTBEAT of an active ArduPilot quadrotor in ArduCopter mode `custom_mode`.
     #[must_use]
     pub fn heartbeat(&self, custom_mode: u32) -> (MavHeader, MavMessage) {
+        self.heartbeat_of(
+            dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            custom_mode,
+        )
+    }
+
+    /// HEARTBEAT of an active PX4 quadrotor with custom mode `custom_mode`, otherwise
+    /// as [`Self::heartbeat`]: for code that tells the flight stacks apart.
+    #[must_use]
+    pub fn px4_heartbeat(&self, custom_mode: u32) -> (MavHeader, MavMessage) {
+        self.heartbeat_of(dialect::MavAutopilot::MAV_AUTOPILOT_PX4, custom_mode)
+    }
+
+    fn heartbeat_of(
+        &self,
+        autopilot: dialect::MavAutopilot,
+        custom_mode: u32,
+    ) -> (MavHeader, MavMessage) {
         self.frame(MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
             custom_mode,
             mavtype: dialect::MavType::MAV_TYPE_QUADROTOR,
-            autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            autopilot,
             base_mode: dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
             system_status: dialect::MavState::MAV_STATE_ACTIVE,
             mavlink_version: 3,
@@ -102,23 +120,9 @@ impl SyntheticAutopilot {
     /// COMMAND_ACK of `command` (sent by the companion) with `result`.
     #[must_use]
     pub fn command_ack(&self, command: &Command, result: CommandResult) -> (MavHeader, MavMessage) {
-        use dialect::MavResult as R;
-        let result = match result {
-            CommandResult::Accepted => R::MAV_RESULT_ACCEPTED,
-            CommandResult::TemporarilyRejected => R::MAV_RESULT_TEMPORARILY_REJECTED,
-            CommandResult::Denied => R::MAV_RESULT_DENIED,
-            CommandResult::Unsupported => R::MAV_RESULT_UNSUPPORTED,
-            CommandResult::Failed => R::MAV_RESULT_FAILED,
-            CommandResult::InProgress => R::MAV_RESULT_IN_PROGRESS,
-            CommandResult::Cancelled => R::MAV_RESULT_CANCELLED,
-            CommandResult::CommandLongOnly => R::MAV_RESULT_COMMAND_LONG_ONLY,
-            CommandResult::CommandIntOnly => R::MAV_RESULT_COMMAND_INT_ONLY,
-            CommandResult::UnsupportedFrame => R::MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME,
-            CommandResult::NotInControl => R::MAV_RESULT_NOT_IN_CONTROL,
-        };
         self.frame(MavMessage::COMMAND_ACK(dialect::COMMAND_ACK_DATA {
             command: command.mav_cmd(),
-            result,
+            result: super::encode::mav_result(result),
             progress: 0,
             result_param2: 0,
             target_system: self.system_id,
@@ -145,6 +149,18 @@ impl SyntheticAutopilot {
             },
             super::encode::command_long(target, command, 0),
         )
+    }
+
+    /// TIMESYNC with `tc1` and `ts1` (ns) to `target` (0/0 = broadcast): a request
+    /// when `tc1` is 0.
+    #[must_use]
+    pub fn timesync(&self, tc1: i64, ts1: i64, target: Target) -> (MavHeader, MavMessage) {
+        self.frame(MavMessage::TIMESYNC(dialect::TIMESYNC_DATA {
+            tc1,
+            ts1,
+            target_system: target.system_id,
+            target_component: target.component_id,
+        }))
     }
 
     /// HIGHRES_IMU at `time_usec` (boot time) with specific force `f` (FRD, m/s²).
