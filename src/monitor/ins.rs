@@ -232,6 +232,8 @@ struct Shadow {
     /// on the shadow's horizontal position, δp_h = M e.
     turn_v: (f64, f64),
     turn_p: (f64, f64),
+    /// IMU samples integrated since the restart (its rate over its life).
+    samples: u32,
     live: bool,
 }
 
@@ -250,6 +252,7 @@ impl Shadow {
         heading0: None,
         turn_v: (0.0, 0.0),
         turn_p: (0.0, 0.0),
+        samples: 0,
         live: false,
     };
 
@@ -279,8 +282,17 @@ impl Shadow {
             heading0: None,
             turn_v: (0.0, 0.0),
             turn_p: (0.0, 0.0),
+            samples: 0,
             live: true,
         }
+    }
+
+    /// Whether this copy integrated at least `min_rate_hz` over its whole life
+    /// (a lossy stream's gaps hold one sample's force over several periods; the
+    /// calibration never saw them, and a 32 s copy accumulates them).
+    fn fed_at(&self, min_rate_hz: u32) -> bool {
+        let age_s = self.t_us.saturating_sub(self.start_us) as f64 * 1e-6;
+        age_s > 0.0 && f64::from(self.samples) >= f64::from(min_rate_hz) * age_s
     }
 
     /// The filter's mechanisation with the frozen bias (Groves §5.4, flat frame).
@@ -308,6 +320,7 @@ impl Shadow {
         self.turn_p.1 += self.turn_v.1 * dt + d.1 * 0.5 * dt * dt;
         self.turn_v.0 += d.0 * dt;
         self.turn_v.1 += d.1 * dt;
+        self.samples = self.samples.saturating_add(1);
         let phi = Matrix3::new(1.0, dt, -0.5 * dt * dt, 0.0, 1.0, -dt, 0.0, 0.0, 1.0);
         let qv = cfg.velocity_random_walk_m_s_sqrt_s.powi(2);
         let qb = cfg.accel_bias_random_walk_m_s2_sqrt_s.powi(2);
@@ -713,7 +726,17 @@ impl InsCheck {
         if self.status.is_available() {
             self.statistic = self.residual(p).filter(|s| s.is_finite());
             if self.statistic.is_none() {
-                self.status = InsStatus::Unavailable("not aligned (no inertial shadow yet)");
+                let n = self.cfg.shadow_count.clamp(1, MAX_SHADOWS);
+                let starved = self.shadows[..n].iter().any(|s| {
+                    s.live
+                        && s.t_us.saturating_sub(s.start_us) >= self.cfg.min_age_us
+                        && !s.fed_at(self.cfg.min_rate_hz)
+                });
+                self.status = InsStatus::Unavailable(if starved {
+                    "IMU too slow over the inertial shadows' life (a lossy stream)"
+                } else {
+                    "not aligned (no inertial shadow yet)"
+                });
             }
         }
         // Every live shadow's residual against this fix, for the onset estimate.
@@ -764,7 +787,9 @@ impl InsCheck {
             return InsStatus::Unavailable("IMU stale (> 0.5 s)");
         }
         if self.samples_in_last_second(now_us) < self.cfg.min_rate_hz {
-            return InsStatus::Unavailable("IMU too slow (< 10 Hz over the last second)");
+            return InsStatus::Unavailable(
+                "IMU too slow (below the required rate over the last second)",
+            );
         }
         match self.aided_since_us {
             Some(a) if now_us.saturating_sub(a) >= self.cfg.align_us => InsStatus::Available,
@@ -776,10 +801,10 @@ impl InsCheck {
     /// largest, [`InsConfig::compare`]), None without one.
     fn residual(&mut self, p: &Vector3<f64>) -> Option<f64> {
         let n = self.cfg.shadow_count.clamp(1, MAX_SHADOWS);
-        let old_enough = self.shadows[..n]
-            .iter()
-            .enumerate()
-            .filter(|(_, s)| s.live && s.t_us.saturating_sub(s.start_us) >= self.cfg.min_age_us);
+        let min_rate = self.cfg.min_rate_hz;
+        let old_enough = self.shadows[..n].iter().enumerate().filter(|(_, s)| {
+            s.live && s.t_us.saturating_sub(s.start_us) >= self.cfg.min_age_us && s.fed_at(min_rate)
+        });
         let pick = match self.cfg.compare {
             ShadowCompare::Oldest => old_enough
                 .min_by_key(|(_, s)| s.start_us)
@@ -1068,6 +1093,50 @@ mod tests {
             "{:?}",
             st[100]
         );
+    }
+
+    #[test]
+    fn a_bursty_lossy_imu_starves_the_shadows_and_the_check_says_so() {
+        // 50 Hz, but 60 % of the samples lost in every other 2 s window: the
+        // last second is often at 50 Hz (available by the one-second rule) while
+        // every shadow's life averaged 35 Hz, under the 40 Hz the statistic is
+        // calibrated for.
+        let cfg = InsConfig {
+            min_rate_hz: 40,
+            ..InsConfig::default()
+        };
+        let mut chk = InsCheck::new(cfg, NavConfig::default()).unwrap();
+        let mut buf = SampleBuffer::default();
+        let mut starved = 0;
+        for k in 1..=600u64 {
+            let t_us = k * 200_000;
+            for i in 1..=10u64 {
+                let ts = t_us - 200_000 + i * 20_000;
+                let lossy_window = (ts / 2_000_000) % 2 == 0;
+                if lossy_window && (ts / 20_000) % 5 < 3 {
+                    continue;
+                }
+                buf.push_imu(ImuSample {
+                    t_us: ts,
+                    specific_force_frd_m_s2: Vector3::new(0.0, 0.0, -G),
+                    roll_rad: 0.0,
+                    pitch_rad: 0.0,
+                    yaw_rad: 0.0,
+                });
+            }
+            let p = Vector3::new(1.5, 1.0, 0.0) * (t_us as f64 * 1e-6);
+            let s = chk.tick(t_us, Some(&p), true, &mut buf);
+            if k > 100 {
+                assert!(s.is_none(), "tick {k}: a statistic from starved shadows");
+                starved += usize::from(
+                    chk.status()
+                        == InsStatus::Unavailable(
+                            "IMU too slow over the inertial shadows' life (a lossy stream)",
+                        ),
+                );
+            }
+        }
+        assert!(starved > 100, "said on {starved} ticks");
     }
 
     #[test]
