@@ -89,7 +89,7 @@ impl SampleBuffer {
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::nav::{G0_M_S2, GnssFix, NavConfig, NavFilter, dcm_ned_frd, isa_height_m, ned_to_enu};
+use crate::nav::{G0_M_S2, GnssFix, NavConfig, NavFilter, specific_force_enu};
 
 /// Settings of the `ins` check. Defaults are the documented ones (`docs/nav.md`,
 /// "The `ins` check").
@@ -297,7 +297,14 @@ impl Shadow {
 
     /// The filter's mechanisation with the frozen bias (Groves §5.4, flat frame).
     /// `heading` = (cos θ, sin θ) of the sample's yaw in ENU.
-    fn predict(&mut self, s: &ImuSample, heading: (f64, f64), cfg: &NavConfig) {
+    /// `f_enu` = [`specific_force_enu`] of `s`.
+    fn predict(
+        &mut self,
+        s: &ImuSample,
+        f_enu: &Vector3<f64>,
+        heading: (f64, f64),
+        cfg: &NavConfig,
+    ) {
         if !self.live || s.t_us <= self.t_us {
             return;
         }
@@ -308,8 +315,7 @@ impl Shadow {
             self.live = false;
             return;
         }
-        let f_ned = dcm_ned_frd(s.roll_rad, s.pitch_rad, s.yaw_rad) * s.specific_force_frd_m_s2;
-        let m = ned_to_enu(&f_ned) + Vector3::new(0.0, 0.0, -G0_M_S2);
+        let m = f_enu + Vector3::new(0.0, 0.0, -G0_M_S2);
         let a = m - self.bias_enu_m_s2;
         self.pos_enu_m += self.vel_enu_m_s * dt + a * (0.5 * dt * dt);
         self.vel_enu_m_s += a * dt;
@@ -674,14 +680,15 @@ impl InsCheck {
             }
             self.note_imu(s.t_us);
             if self.filter.state().is_some() {
-                if self.filter.predict_imu(&s).is_err() {
+                let f_enu = specific_force_enu(&s);
+                if self.filter.predict_imu_enu(&s, &f_enu).is_err() {
                     self.errors += 1;
                     continue;
                 }
                 // The heading in ENU (θ = π/2 − ψ): cos θ = sin ψ, sin θ = cos ψ.
                 let (sy, cy) = s.yaw_rad.sin_cos();
                 for sh in &mut self.shadows[..n_shadows] {
-                    sh.predict(&s, (sy, cy), &nav);
+                    sh.predict(&s, &f_enu, (sy, cy), &nav);
                 }
             }
         }
@@ -691,11 +698,10 @@ impl InsCheck {
                 continue;
             }
             match self.filter.update_baro(&b) {
-                Ok(_) => {
-                    if let Some(p_ref) = self.filter.p_ref_hpa() {
-                        self.baro_sum_m += isa_height_m(b.pressure_hpa, p_ref);
-                        self.baro_n += 1;
-                    }
+                Ok(rep) => {
+                    // The ISA height against p_ref (0 on the sample that sets it).
+                    self.baro_sum_m += rep.height_m;
+                    self.baro_n += 1;
                 }
                 Err(_) => self.errors += 1,
             }
@@ -1009,7 +1015,7 @@ mod tests {
                 yaw_rad: y,
             };
             let (sy, cy) = y.sin_cos();
-            sh.predict(&s, (sy, cy), &nav);
+            sh.predict(&s, &specific_force_enu(&s), (sy, cy), &nav);
         }
         sh.attitude_position_var_m2(cfg)
     }

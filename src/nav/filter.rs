@@ -62,14 +62,6 @@ impl NavState {
     pub fn accel_bias_sigma_m_s2(&self) -> Vector3<f64> {
         Vector3::new(self.cov[(6, 6)], self.cov[(7, 7)], self.cov[(8, 8)]).map(f64::sqrt)
     }
-
-    fn is_finite(&self) -> bool {
-        self.pos_enu_m.iter().all(|x| x.is_finite())
-            && self.vel_enu_m_s.iter().all(|x| x.is_finite())
-            && self.accel_bias_enu_m_s2.iter().all(|x| x.is_finite())
-            && self.baro_bias_m.is_finite()
-            && self.cov.iter().all(|x| x.is_finite())
-    }
 }
 
 /// A restorable copy of the filter (state + what the rollback needs).
@@ -213,6 +205,12 @@ pub fn dcm_ned_frd(roll_rad: f64, pitch_rad: f64, yaw_rad: f64) -> Matrix3<f64> 
         sf * ct,
         cf * ct,
     )
+}
+
+/// The sample's specific force in ENU, C·f (rotated by its ATTITUDE), m/s²: the
+/// filter and its unaided copies share it (one DCM per sample).
+pub fn specific_force_enu(s: &ImuSample) -> Vector3<f64> {
+    ned_to_enu(&(dcm_ned_frd(s.roll_rad, s.pitch_rad, s.yaw_rad) * s.specific_force_frd_m_s2))
 }
 
 /// NED → ENU: x_e = y_n, y_e = x_n, z_e = −z_n.
@@ -408,6 +406,19 @@ impl NavFilter {
     /// [`NavError::NotInitialised`], [`NavError::NonFinite`],
     /// [`NavError::NotAfter`] (dt ≤ 0); the state is untouched on error.
     pub fn predict_imu(&mut self, s: &ImuSample) -> Result<ImuStep, NavError> {
+        self.predict_imu_enu(s, &specific_force_enu(s))
+    }
+
+    /// [`Self::predict_imu`] with the sample's C·f already computed
+    /// ([`specific_force_enu`] of `s`, which the caller shares with its shadows).
+    ///
+    /// # Errors
+    /// As [`Self::predict_imu`].
+    pub fn predict_imu_enu(
+        &mut self,
+        s: &ImuSample,
+        f_enu: &Vector3<f64>,
+    ) -> Result<ImuStep, NavError> {
         if !self.initialised {
             return Err(NavError::NotInitialised);
         }
@@ -419,17 +430,20 @@ impl NavFilter {
             });
         }
         self.record(Raw::Imu(*s));
-        Ok(self.imu_step(s))
+        Ok(self.imu_step(s, f_enu))
     }
 
     /// The acceleration a = C·f − b_a + g in ENU, m/s² (Groves §5.4.3 with
     /// the Coriolis and transport-rate terms dropped: local flat frame).
     pub fn accel_enu(&self, s: &ImuSample) -> Vector3<f64> {
-        let f_ned = dcm_ned_frd(s.roll_rad, s.pitch_rad, s.yaw_rad) * s.specific_force_frd_m_s2;
-        ned_to_enu(&f_ned) - self.x.accel_bias_enu_m_s2 + Vector3::new(0.0, 0.0, -G0_M_S2)
+        self.accel_from(&specific_force_enu(s))
     }
 
-    fn imu_step(&mut self, s: &ImuSample) -> ImuStep {
+    fn accel_from(&self, f_enu: &Vector3<f64>) -> Vector3<f64> {
+        f_enu - self.x.accel_bias_enu_m_s2 + Vector3::new(0.0, 0.0, -G0_M_S2)
+    }
+
+    fn imu_step(&mut self, s: &ImuSample, f_enu: &Vector3<f64>) -> ImuStep {
         let dt = (s.t_us - self.x.t_us) as f64 / 1e6;
         let step = if dt > self.cfg.max_imu_dt_s {
             // No integration across a gap: coast at constant velocity.
@@ -437,7 +451,7 @@ impl NavFilter {
             self.gaps += 1;
             ImuStep::Gap { dt_s: dt }
         } else {
-            let a = self.accel_enu(s);
+            let a = self.accel_from(f_enu);
             // Exact for a constant over the interval (the simulator's eq 8 ticks).
             self.x.pos_enu_m += self.x.vel_enu_m_s * dt + a * (0.5 * dt * dt);
             self.x.vel_enu_m_s += a * dt;
@@ -556,17 +570,11 @@ impl NavFilter {
             return Err(NavError::NotInitialised);
         }
         check_baro(b)?;
-        let saved = (self.x, self.p_ref_hpa);
-        match self.baro_step(b) {
-            Ok(rep) => {
-                self.record(Raw::Baro(*b));
-                Ok(rep)
-            }
-            Err(e) => {
-                (self.x, self.p_ref_hpa) = saved;
-                Err(e)
-            }
-        }
+        // Untouched on error: the update and the injection change nothing unless
+        // they succeed, and p_ref is captured only on the first, always good, step.
+        let rep = self.baro_step(b)?;
+        self.record(Raw::Baro(*b));
+        Ok(rep)
     }
 
     fn baro_step(&mut self, b: &BaroSample) -> Result<BaroReport, NavError> {
@@ -617,9 +625,20 @@ impl NavFilter {
         if self.accel_bias_frozen {
             k.fixed_rows_mut::<3>(IB).fill(0.0);
         }
-        let kc = k * c.transpose();
-        let pn = p - kc - kc.transpose() + k * k.transpose() * s;
-        self.inject(&(k * nu), pn)?;
+        // pn = P − k cᵀ − c kᵀ + s k kᵀ, symmetrised ½(pn + pnᵀ) as in `inject`, in
+        // one pass and in the same floating-point order as the matrix expression
+        // ((P − kcᵀ) − (kcᵀ)ᵀ) + (kkᵀ)s (bit for bit; no temporaries).
+        let mut sym = Cov::zeros();
+        for i in 0..N_ERR {
+            for j in i..N_ERR {
+                let pij = ((p[(i, j)] - k[i] * c[j]) - k[j] * c[i]) + (k[i] * k[j]) * s;
+                let pji = ((p[(j, i)] - k[j] * c[i]) - k[i] * c[j]) + (k[j] * k[i]) * s;
+                let v = (pij + pji) * 0.5;
+                sym[(i, j)] = v;
+                sym[(j, i)] = v;
+            }
+        }
+        self.inject_symmetric(&(k * nu), &sym)?;
         Ok(s)
     }
 
@@ -650,16 +669,29 @@ impl NavFilter {
 
     /// x ← x ⊕ δx, P ← ½(P + Pᵀ), δx reset; refused if anything is not finite.
     fn inject(&mut self, dx: &SVector<f64, N_ERR>, pn: Cov) -> Result<(), NavError> {
-        let mut x = self.x;
-        x.pos_enu_m += dx.fixed_rows::<3>(IP);
-        x.vel_enu_m_s += dx.fixed_rows::<3>(IV);
-        x.accel_bias_enu_m_s2 += dx.fixed_rows::<3>(IB);
-        x.baro_bias_m += dx[IH];
-        x.cov = (pn + pn.transpose()) * 0.5;
-        if !x.is_finite() {
+        self.inject_symmetric(dx, &((pn + pn.transpose()) * 0.5))
+    }
+
+    /// [`Self::inject`] with P already symmetric; writes the state in place once
+    /// everything new is known to be finite (no copy of the whole state).
+    fn inject_symmetric(&mut self, dx: &SVector<f64, N_ERR>, cov: &Cov) -> Result<(), NavError> {
+        let pos = self.x.pos_enu_m + dx.fixed_rows::<3>(IP);
+        let vel = self.x.vel_enu_m_s + dx.fixed_rows::<3>(IV);
+        let bias = self.x.accel_bias_enu_m_s2 + dx.fixed_rows::<3>(IB);
+        let baro_bias = self.x.baro_bias_m + dx[IH];
+        let finite = finite3(&pos)
+            && finite3(&vel)
+            && finite3(&bias)
+            && baro_bias.is_finite()
+            && cov.iter().all(|x| x.is_finite());
+        if !finite {
             return Err(NavError::Diverged);
         }
-        self.x = x;
+        self.x.pos_enu_m = pos;
+        self.x.vel_enu_m_s = vel;
+        self.x.accel_bias_enu_m_s2 = bias;
+        self.x.baro_bias_m = baro_bias;
+        self.x.cov.copy_from(cov);
         Ok(())
     }
 
@@ -720,7 +752,7 @@ impl NavFilter {
             next_state = self.rewrite_states(next_state, entry.seq, &mut out);
             match entry.raw {
                 Raw::Imu(s) => {
-                    self.imu_step(&s);
+                    self.imu_step(&s, &specific_force_enu(&s));
                     out.replayed_imu += 1;
                 }
                 Raw::Baro(b) => {
