@@ -183,19 +183,6 @@ impl InsConfig {
             ..self
         }
     }
-
-    /// The shadow design of these settings.
-    #[must_use]
-    pub fn shadows(&self) -> InsShadowDesign {
-        InsShadowDesign {
-            window_s: self.window_us as f64 * 1e-6,
-            count: self.shadow_count,
-            min_age_s: self.min_age_us as f64 * 1e-6,
-            compare: self.compare,
-            attitude_tilt_sigma_deg: self.attitude_tilt_sigma_rad.to_degrees(),
-            attitude_yaw_sigma_deg: self.attitude_yaw_sigma_rad.to_degrees(),
-        }
-    }
 }
 
 pub use crate::agent::model::{InsShadowDesign, ShadowCompare};
@@ -811,24 +798,24 @@ impl InsCheck {
         let old_enough = self.shadows[..n].iter().enumerate().filter(|(_, s)| {
             s.live && s.t_us.saturating_sub(s.start_us) >= self.cfg.min_age_us && s.fed_at(min_rate)
         });
+        // (index, (s_t, vertical part the larger)) of the compared shadow.
         let pick = match self.cfg.compare {
             ShadowCompare::Oldest => old_enough
                 .min_by_key(|(_, s)| s.start_us)
-                .map(|(i, sh)| (i, self.residual_against(sh, p))),
+                .map(|(i, sh)| (i, self.residual_parts(sh, p))),
             ShadowCompare::Largest => old_enough
-                .map(|(i, sh)| (i, self.residual_against(sh, p)))
-                .reduce(|a, b| if b.1 > a.1 || a.1.is_nan() { b } else { a }),
+                .map(|(i, sh)| (i, self.residual_parts(sh, p)))
+                .reduce(|a, b| {
+                    if b.1.0 > a.1.0 || a.1.0.is_nan() {
+                        b
+                    } else {
+                        a
+                    }
+                }),
         };
         self.compared = pick.map(|(i, _)| i);
-        self.compared_vertical = self
-            .compared
-            .is_some_and(|i| self.residual_parts(&self.shadows[i], p).1);
-        pick.map(|(_, s)| s)
-    }
-
-    /// s_t against one shadow.
-    fn residual_against(&self, sh: &Shadow, p: &Vector3<f64>) -> f64 {
-        self.residual_parts(sh, p).0
+        self.compared_vertical = pick.is_some_and(|(_, (_, vertical))| vertical);
+        pick.map(|(_, (s, _))| s)
     }
 
     /// s_t against one shadow, and whether its vertical part (GNSS height
@@ -887,6 +874,18 @@ mod tests {
     }
 
     /// The former design (two 12 s shadows, the oldest compared).
+    /// A level, hovering IMU sample (specific force −g along body z) at `t_us`
+    /// with heading `yaw_rad`.
+    fn hover_sample(t_us: u64, yaw_rad: f64) -> ImuSample {
+        ImuSample {
+            t_us,
+            specific_force_frd_m_s2: Vector3::new(0.0, 0.0, -G),
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            yaw_rad,
+        }
+    }
+
     fn legacy() -> InsConfig {
         InsConfig::default().with_shadows(&InsShadowDesign::LEGACY)
     }
@@ -918,22 +917,10 @@ mod tests {
             if imu_hz >= 5 && t_s <= imu_until_s {
                 for i in 1..=per_tick {
                     let ts = t_us - 200_000 + u64::from(i) * 200_000 / u64::from(per_tick);
-                    buf.push_imu(ImuSample {
-                        t_us: ts,
-                        specific_force_frd_m_s2: Vector3::new(0.0, 0.0, -G),
-                        roll_rad: 0.0,
-                        pitch_rad: 0.0,
-                        yaw_rad: 0.0,
-                    });
+                    buf.push_imu(hover_sample(ts, 0.0));
                 }
             } else if imu_hz < 5 && t_s <= imu_until_s && k % u64::from(5 / imu_hz.max(1)) == 0 {
-                buf.push_imu(ImuSample {
-                    t_us,
-                    specific_force_frd_m_s2: Vector3::new(0.0, 0.0, -G),
-                    roll_rad: 0.0,
-                    pitch_rad: 0.0,
-                    yaw_rad: 0.0,
-                });
+                buf.push_imu(hover_sample(t_us, 0.0));
             }
             buf.push_baro(BaroSample {
                 t_us,
@@ -1007,13 +994,7 @@ mod tests {
         let nav = NavConfig::default();
         for k in 1..=1_000u64 {
             let y = yaw(k);
-            let s = ImuSample {
-                t_us: k * 20_000,
-                specific_force_frd_m_s2: Vector3::new(0.0, 0.0, -G),
-                roll_rad: 0.0,
-                pitch_rad: 0.0,
-                yaw_rad: y,
-            };
+            let s = hover_sample(k * 20_000, y);
             let (sy, cy) = y.sin_cos();
             sh.predict(&s, &specific_force_enu(&s), (sy, cy), &nav);
         }
@@ -1052,13 +1033,7 @@ mod tests {
         for k in 1..=200u64 {
             let t_us = k * 200_000;
             for i in 1..=10u64 {
-                buf.push_imu(ImuSample {
-                    t_us: t_us - 200_000 + i * 20_000,
-                    specific_force_frd_m_s2: Vector3::new(0.0, 0.0, -G),
-                    roll_rad: 0.0,
-                    pitch_rad: 0.0,
-                    yaw_rad: 0.0,
-                });
+                buf.push_imu(hover_sample(t_us - 200_000 + i * 20_000, 0.0));
             }
             let t_s = t_us as f64 * 1e-6;
             // Deterministic ±0.3 m wobble instead of noise.
@@ -1122,13 +1097,7 @@ mod tests {
                 if lossy_window && (ts / 20_000) % 5 < 3 {
                     continue;
                 }
-                buf.push_imu(ImuSample {
-                    t_us: ts,
-                    specific_force_frd_m_s2: Vector3::new(0.0, 0.0, -G),
-                    roll_rad: 0.0,
-                    pitch_rad: 0.0,
-                    yaw_rad: 0.0,
-                });
+                buf.push_imu(hover_sample(ts, 0.0));
             }
             let p = Vector3::new(1.5, 1.0, 0.0) * (t_us as f64 * 1e-6);
             let s = chk.tick(t_us, Some(&p), true, &mut buf);
