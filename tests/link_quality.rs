@@ -41,6 +41,15 @@ fn count_events(log: &str, event: &str) -> usize {
     log.lines().filter(|l| l.contains(&needle)).count()
 }
 
+/// The vehicle time of the first tick in a tick-level decision log, s (the start-up).
+fn first_tick_s(log: &str) -> Option<f64> {
+    log.lines()
+        .find(|l| l.contains(r#""tick":0,"#))
+        .and_then(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .and_then(|v| v["t_us"].as_u64())
+        .map(|t| t as f64 * 1e-6)
+}
+
 fn read_log(dir: &Path, episode: u32, kind: &str) -> String {
     std::fs::read_to_string(dir.join(format!("episode-{episode}-{kind}.jsonl"))).unwrap()
 }
@@ -96,8 +105,9 @@ fn thirty_percent_loss_each_way_alarms_the_drift_acks_its_fallback_and_spares_no
                 },
             );
             println!(
-                "loss seed {seed}: {:<7} alarm {:>6} response {:<12} ticks {:>4} outcome {:<8} link lost {} (dropped {:.0} % / {:.0} %)",
+                "loss seed {seed}: {:<7} first tick {:>5} alarm {:>6} response {:<12} ticks {:>4} outcome {:<8} link lost {} (dropped {:.0} % / {:.0} %)",
                 r.attack,
+                first_tick_s(&log).map_or("-".to_owned(), |t| format!("{t:.1}s")),
                 r.alarm_s.map_or("-".to_owned(), |a| format!("{a:.1}s")),
                 r.response_outcome.as_deref().unwrap_or("-"),
                 r.ticks,

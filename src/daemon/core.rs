@@ -600,7 +600,12 @@ impl<B: Brain> Core<B> {
         self.log.event(&Event::CommandOutcome {
             t_us: self.vehicle_us,
             command: name.clone(),
-            outcome: c.outcome.name().to_owned(),
+            // Accepted without a MAV_RESULT: its data came, its ack did not.
+            outcome: if c.outcome == crate::link::vocab::Outcome::Accepted && c.result.is_none() {
+                "streaming".to_owned()
+            } else {
+                c.outcome.name().to_owned()
+            },
             attempts: c.attempts,
         })?;
         if c.outcome.needs_escalation() {
@@ -969,6 +974,14 @@ impl<B: Brain> Core<B> {
         };
         self.stats.telemetry += 1;
         if let Some(stream) = stream_of(&telemetry) {
+            // The data answers its request if the ack was lost: the next request
+            // goes now, not after the ack timeouts (start-up on a lossy link).
+            if let Some(cmd) = self.requests.sent(stream)
+                && let Some(done) = self.tracker.as_mut().and_then(|t| t.answered(now_us, &cmd))
+            {
+                self.completed(now_us, &done, out)?;
+                self.submit_pending(now_us, out)?;
+            }
             self.requests.on_message(stream);
         }
         match &telemetry {
@@ -1673,6 +1686,46 @@ mod tests {
                 "{next:?} after {answered:?}, after the link loss"
             );
         }
+    }
+
+    #[test]
+    fn a_stream_request_whose_ack_is_lost_is_answered_by_its_data() {
+        use crate::link::vocab::CommandResult::Accepted;
+        let log = Shared::default();
+        let mut c = test_core(Ticking::default(), &log, |_| {});
+        let ap = SyntheticAutopilot { system_id: 1 };
+        let hi = Stream::HighresImu.at_interval(20_000);
+        let att = Stream::Attitude.at_interval(20_000);
+        let mut out = Outbox::default();
+        c.on_frame(0, &ap.heartbeat(4), &mut out)
+            .unwrap_or_default();
+        assert!(asked(&out, hi));
+        // Its ack is lost, its data comes: the next request goes now, not after the
+        // ack timeout, and the log says how it was answered.
+        out.clear();
+        c.on_frame(20_000, &ap.highres_imu(20_000, [0.0, 0.0, -9.8]), &mut out)
+            .unwrap_or_default();
+        assert!(asked(&out, att), "{out:?} {}", log.text());
+        assert!(
+            log.text().contains(
+                r#""command":"SET_MESSAGE_INTERVAL(105, 20000 us)","outcome":"streaming","attempts":1"#
+            ),
+            "{}",
+            log.text()
+        );
+        // Acked first (the usual order), the data answers nothing more.
+        out.clear();
+        c.on_frame(30_000, &ap.command_ack(&att, Accepted), &mut out)
+            .unwrap_or_default();
+        c.on_frame(40_000, &ap.attitude(40, [0.0, 0.0, 0.0]), &mut out)
+            .unwrap_or_default();
+        assert_eq!(log.text().matches(r#""outcome":"streaming""#).count(), 1);
+        assert!(
+            log.text()
+                .contains(r#""command":"SET_MESSAGE_INTERVAL(30, 20000 us)","outcome":"accepted""#),
+            "{}",
+            log.text()
+        );
     }
 
     #[test]

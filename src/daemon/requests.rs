@@ -230,6 +230,15 @@ impl Requests {
         }
     }
 
+    /// The request for `stream` waiting for its answer (sent, not yet acked), if any.
+    #[must_use]
+    pub fn sent(&self, stream: Stream) -> Option<Command> {
+        self.items
+            .iter()
+            .find(|w| w.stream == stream && w.state == State::Sent)
+            .map(Want::command)
+    }
+
     /// Whether `stream` was refused since the last restart.
     #[must_use]
     pub fn refused(&self, stream: Stream) -> bool {

@@ -229,6 +229,26 @@ impl CommandTracker {
         })
     }
 
+    /// `command` is answered without its ack: the stream it asked for is arriving
+    /// (a SET_MESSAGE_INTERVAL whose ack was lost on a lossy link). Completes it as
+    /// accepted with no MAV_RESULT, so the next request of the same MAV_CMD need not
+    /// wait out the ack timeouts; `None` if it is not in flight. Safe on a link that
+    /// keeps order: an autopilot acks on receipt and streams after, so the data
+    /// comes after the ack unless the ack was lost (a reordering link could pair a
+    /// late ack with the next request of the same MAV_CMD).
+    pub fn answered(&mut self, now_us: u64, command: &Command) -> Option<Completion> {
+        let index = self.in_flight.iter().position(|f| f.command == *command)?;
+        let f = self.in_flight.remove(index);
+        Some(Completion {
+            command: f.command,
+            outcome: Outcome::Accepted,
+            result: None,
+            attempts: f.attempts,
+            first_sent_us: f.first_sent_us,
+            completed_us: now_us,
+        })
+    }
+
     /// Advance to `now_us`: resends due (confirmation incremented) and timeouts, in
     /// submission order, appended to `events`.
     pub fn poll(&mut self, now_us: u64, events: &mut Vec<Event>) {
@@ -345,6 +365,27 @@ mod tests {
                 in_progress_timeout_us: 5_000,
             },
         )
+    }
+
+    #[test]
+    fn answered_by_its_data_completes_without_a_result_and_stops_the_resends() {
+        let mut t = tracker();
+        let gps = crate::link::vocab::Stream::GpsRawInt.at_interval(200_000);
+        t.submit(0, T, gps).unwrap();
+        assert_eq!(t.answered(1_500, &EKF2), None, "not in flight");
+        let mut ev = Vec::new();
+        t.poll(1_000, &mut ev);
+        assert_eq!(ev.len(), 1, "one resend before the data: {ev:?}");
+        let done = t.answered(1_500, &gps).unwrap();
+        assert_eq!(
+            (done.outcome, done.result, done.attempts, done.completed_us),
+            (Outcome::Accepted, None, 2, 1_500)
+        );
+        assert_eq!(t.in_flight_count(), 0);
+        ev.clear();
+        t.poll(10_000, &mut ev);
+        assert!(ev.is_empty(), "{ev:?}");
+        assert_eq!(t.on_ack(10_000, &ack(&gps, CommandResult::Accepted)), None);
     }
 
     #[test]

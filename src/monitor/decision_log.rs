@@ -179,7 +179,8 @@ pub enum Event {
         t_us: u64,
         /// The command.
         command: String,
-        /// `accepted`, `denied`, `failed`, `unsupported`, `timed_out`.
+        /// `accepted`, `denied`, `failed`, `unsupported`, `timed_out`; `streaming` for a
+        /// stream request answered by its data (its ack lost).
         outcome: String,
         /// Transmissions made.
         attempts: u8,
