@@ -314,7 +314,6 @@ impl Shadow {
         self.turn_v.0 += d.0 * dt;
         self.turn_v.1 += d.1 * dt;
         self.samples = self.samples.saturating_add(1);
-        let phi = Matrix3::new(1.0, dt, -0.5 * dt * dt, 0.0, 1.0, -dt, 0.0, 0.0, 1.0);
         let qv = cfg.velocity_random_walk_m_s_sqrt_s.powi(2);
         let qb = cfg.accel_bias_random_walk_m_s2_sqrt_s.powi(2);
         let q = Matrix3::new(
@@ -329,7 +328,7 @@ impl Shadow {
             qb * dt,
         );
         for c in &mut self.cov {
-            *c = phi * *c * phi.transpose() + q;
+            *c = propagate_axis(c, dt, &q);
         }
         self.baro_bias_var_m2 += cfg.baro_bias_random_walk_m_sqrt_s.powi(2) * dt;
         self.t_us = s.t_us;
@@ -359,6 +358,27 @@ impl Shadow {
             (g.x * g.x + g.y * g.y) * t2,
         ]
     }
+}
+
+/// Φ C Φᵀ + Q for one axis's (δp, δv, δb) covariance, Φ = [[1, dt, −½dt²],
+/// [0, 1, −dt], [0, 0, 1]]: the dense product's sums with the zero and unit terms
+/// of Φ left out, in the same order, hence the same bits as `phi * c *
+/// phi.transpose() + q` (tested) at a third of its multiplications.
+fn propagate_axis(c: &Matrix3<f64>, dt: f64, q: &Matrix3<f64>) -> Matrix3<f64> {
+    let (p01, p02, p12) = (dt, -0.5 * dt * dt, -dt);
+    let mut a = Matrix3::zeros();
+    for j in 0..3 {
+        a[(0, j)] = (c[(0, j)] + p01 * c[(1, j)]) + p02 * c[(2, j)];
+        a[(1, j)] = c[(1, j)] + p12 * c[(2, j)];
+        a[(2, j)] = c[(2, j)];
+    }
+    let mut b = *q;
+    for i in 0..3 {
+        b[(i, 0)] += (a[(i, 0)] + a[(i, 1)] * p01) + a[(i, 2)] * p02;
+        b[(i, 1)] += a[(i, 1)] + a[(i, 2)] * p12;
+        b[(i, 2)] += a[(i, 2)];
+    }
+    b
 }
 
 /// The `ins` consistency check (issue 13, beyond the paper): an aided
@@ -999,6 +1019,43 @@ mod tests {
             sh.predict(&s, &specific_force_enu(&s), (sy, cy), &nav);
         }
         sh.attitude_position_var_m2(cfg)
+    }
+
+    #[test]
+    fn the_structured_propagation_is_the_dense_product_bit_for_bit() {
+        // xorshift64: deterministic, and enough for a spread of magnitudes.
+        let mut x: u64 = 0x1234_5678_9abc_def1;
+        let mut r = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for _ in 0..20_000 {
+            let dt = 0.02 * (1.0 + 0.5 * r());
+            let mut c = Matrix3::zeros();
+            for i in 0..3 {
+                for j in i..3 {
+                    let v = r() * 10f64.powi((r() * 6.0) as i32);
+                    c[(i, j)] = v;
+                    c[(j, i)] = v;
+                }
+            }
+            let (qv, qb) = (r().abs() * 1e-3, r().abs() * 1e-6);
+            let q = Matrix3::new(
+                qv * dt * dt * dt / 3.0,
+                qv * 0.5 * dt * dt,
+                0.0,
+                qv * 0.5 * dt * dt,
+                qv * dt,
+                0.0,
+                0.0,
+                0.0,
+                qb * dt,
+            );
+            let phi = Matrix3::new(1.0, dt, -0.5 * dt * dt, 0.0, 1.0, -dt, 0.0, 0.0, 1.0);
+            assert_eq!(propagate_axis(&c, dt, &q), phi * c * phi.transpose() + q);
+        }
     }
 
     #[test]

@@ -683,7 +683,7 @@ impl NavFilter {
             && finite3(&vel)
             && finite3(&bias)
             && baro_bias.is_finite()
-            && cov.iter().all(|x| x.is_finite());
+            && cov.as_slice().iter().all(|x| x.is_finite());
         if !finite {
             return Err(NavError::Diverged);
         }
@@ -691,7 +691,7 @@ impl NavFilter {
         self.x.vel_enu_m_s = vel;
         self.x.accel_bias_enu_m_s2 = bias;
         self.x.baro_bias_m = baro_bias;
-        self.x.cov.copy_from(cov);
+        self.x.cov = *cov;
         Ok(())
     }
 
