@@ -618,6 +618,39 @@ mod tests {
     }
 
     #[test]
+    fn a_restart_during_extnav_falls_to_the_autopilots_inertial_source() {
+        // The restarted companion's filter and its 60 s buffer are gone: there is no
+        // clean state to roll back to, so the restored chain skips `extnav` (its
+        // filter is not available yet) and lands on `ekf-source`: the autopilot's
+        // own dead reckoning, GNSS still out, the tick on its estimate.
+        let mut cfg = config();
+        cfg.response =
+            Policy::parse("extnav,ekf-source,mode:land").unwrap_or_else(|e| unreachable!("{e}"));
+        for (saved, state) in [
+            (
+                crate::monitor::ResponseState::Done { index: 0 },
+                crate::monitor::ResponseState::Done { index: 1 },
+            ),
+            (
+                crate::monitor::ResponseState::Waiting { index: 0 },
+                crate::monitor::ResponseState::Waiting { index: 1 },
+            ),
+        ] {
+            let mut b = TickBrain::from_config(&cfg).unwrap_or_else(|e| unreachable!("{e}"));
+            b.restore(&PersistedAlarm::new(
+                21_000_000,
+                saved,
+                "extnav,ekf-source,mode:LAND",
+            ));
+            let r = b.monitor().response();
+            assert_eq!(r.state(), state, "restored from {saved:?}");
+            assert!(!r.navigate_on_companion(), "{saved:?}");
+            assert!(r.navigate_on_estimator(), "{saved:?}");
+            assert_eq!(b.spoofing_state(), SpoofingState::Detected);
+        }
+    }
+
+    #[test]
     fn an_unknown_primary_is_refused() {
         let mut cfg = config();
         cfg.detector.primary = Some("nope".to_owned());
