@@ -12,6 +12,8 @@
 //!   (RAIM) and a position-innovation gate.
 //! - [`lstm_ae`]: the semi-supervised LSTM encoder–decoder (Malhotra et al.),
 //!   trained on nominal q windows, alarming on reconstruction error.
+//! - [`rising`]: a one-sided alarm for a statistic an attack can only raise
+//!   (beyond the paper; `ins`).
 //! - [`special`]: ln Γ, the regularized incomplete gamma and the χ² quantile,
 //!   which the detectors above need.
 //!
@@ -28,11 +30,13 @@ pub mod bocpd;
 pub mod fastmath;
 pub mod lstm_ae;
 pub mod page_hinkley;
+pub mod rising;
 pub mod special;
 pub mod threshold;
 
 pub use bocpd::{Bocpd, GaussianKnownVariance, NormalGamma};
 pub use page_hinkley::{PageHinkley, PhMode};
+pub use rising::Rising;
 pub use threshold::{SignalThreshold, ThresholdConfig};
 
 /// What the receiver reports about one GNSS fix, plus the kinematic context

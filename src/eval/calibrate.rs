@@ -12,7 +12,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::detect::bocpd::BocpdConfig;
-use crate::detect::{Bocpd, DetectError, Detector, GaussianKnownVariance, Sample};
+use crate::detect::rising::window_for_tau as rising_window;
+use crate::detect::{Bocpd, DetectError, Detector, GaussianKnownVariance, Rising, Sample};
 use crate::monitor::{PAPER_HAZARD, PAPER_TAU, PAPER_WARMUP};
 
 /// The grid of hazards.
@@ -129,6 +130,8 @@ pub struct Grid<'a> {
     pub warmup: u64,
     /// Which series the detector watches.
     pub kind: SeriesKind,
+    /// Alarm only on a rise above μ0 ([`crate::detect::Rising`]).
+    pub rising: bool,
 }
 
 /// `bocpd_dq`'s grid: [`HAZARDS`] × [`OBS_VAR_SCALES`], var0 = σ0², the paper's
@@ -139,6 +142,7 @@ pub const DQ_GRID: Grid<'static> = Grid {
     prior_var_scales: &DQ_PRIOR_VAR_SCALES,
     warmup: PAPER_WARMUP,
     kind: SeriesKind::Increments,
+    rising: false,
 };
 
 /// `ins`'s grid (for one aiding R): [`HAZARDS`] × [`INS_OBS_VAR_SCALES`] ×
@@ -149,6 +153,8 @@ pub const INS_GRID: Grid<'static> = Grid {
     prior_var_scales: &INS_PRIOR_VAR_SCALES,
     warmup: INS_WARMUP,
     kind: SeriesKind::Levels,
+    // `ins` grows under every attack; a fall is never evidence of one.
+    rising: true,
 };
 
 /// One BOCPD point: prior N(μ0, k·σ0²), observation variance c·σ0², hazard H.
@@ -166,6 +172,8 @@ pub struct Point {
     pub hazard: f64,
     /// Warm-up, ticks.
     pub warmup: u64,
+    /// Alarm only on a rise above μ0 ([`crate::detect::Rising`]).
+    pub rising: bool,
 }
 
 /// The tick index of the first alarm of BOCPD at `p` over `xs` watched as `kind`.
@@ -174,13 +182,19 @@ pub struct Point {
 /// [`DetectError`] for invalid parameters.
 pub fn first_alarm(xs: &[f64], kind: SeriesKind, p: &Point) -> Result<Option<usize>, DetectError> {
     let var = p.sigma0 * p.sigma0;
-    let mut d = Bocpd::new(
+    let cfg = BocpdConfig {
+        warmup: p.warmup,
+        ..bocpd_config(p.hazard)
+    };
+    let inner = Bocpd::new(
         GaussianKnownVariance::new(p.mu0, p.prior_var_scale * var, p.obs_var_scale * var)?,
-        BocpdConfig {
-            warmup: p.warmup,
-            ..bocpd_config(p.hazard)
-        },
+        cfg,
     )?;
+    let mut d: Box<dyn Detector> = if p.rising {
+        Box::new(Rising::new(inner, p.mu0, rising_window(cfg.tau)))
+    } else {
+        Box::new(inner)
+    };
     for t in 0..xs.len() {
         let x = match kind {
             SeriesKind::Levels => xs[t],
@@ -243,6 +257,7 @@ pub fn grid_search(
                     prior_var_scale,
                     hazard,
                     warmup: grid.warmup,
+                    rising: grid.rising,
                 };
                 let mut nominal_false = 0;
                 for xs in nominal {

@@ -645,6 +645,7 @@ mod measure {
                         obs_var_scale: 8.0,
                         prior_var_scale: 1.0,
                         cfg: crate::eval::calibrate::ins_bocpd_config(1e-3),
+                        rising: true,
                     }
                     .build()
                     .unwrap(),

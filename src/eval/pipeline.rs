@@ -189,8 +189,12 @@ fn fly_one(
 /// (at least; ≈ 10 flight hours, like the test's nominal set): zero false alarms
 /// in 200 flights bounded the per-flight rate only to ≈ 1.5 % (95 %), and a
 /// design with none there raised 8 in the 800 nominal test flights
-/// (`docs/measurements.md`, "Longer-lived shadows"); 800 bound it to ≈ 0.4 %.
-pub const INS_FALSE_ALARM_FLIGHTS: usize = 800;
+/// (`docs/measurements.md`, "Longer-lived shadows"); 800 bound it to ≈ 0.4 %. With the
+/// one-sided alarm (2026-12-21) the grid's most sensitive point without a false alarm
+/// in 800 calibration flights raised 3 in the fresh block's 800 test flights (0 in the
+/// default block's): a rate of ≈ 0.2 % per flight, which 800 flights cannot tell from
+/// zero. 3200 (≈ 40 h) bound it to ≈ 0.09 %, i.e. ≤ 0.75 expected in a 10 h block.
+pub const INS_FALSE_ALARM_FLIGHTS: usize = 3200;
 
 /// The speed of the slow drag `ins` is also calibrated on, m/s.
 pub const INS_SLOW_DRAG_M_S: f64 = 1.0;
@@ -353,6 +357,7 @@ pub fn ins_params(
         gnss_r_vertical_m: v,
         shadows: crate::monitor::ins::InsShadowDesign::DEFAULT,
         false_alarm_flights: Some(false_alarm_nominal),
+        rising: calibrate::INS_GRID.rising,
     };
     Ok((params, tuning))
 }
@@ -680,6 +685,7 @@ mod measure {
                             prior_var_scale: c.prior_var_scale,
                             hazard: c.hazard,
                             warmup: calibrate::INS_WARMUP,
+                            rising: calibrate::INS_GRID.rising,
                         };
                         let nom_max = series
                             .nominal

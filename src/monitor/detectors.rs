@@ -222,6 +222,8 @@ pub enum DetectorSpec {
         prior_var_scale: f64,
         /// BOCPD settings.
         cfg: BocpdConfig,
+        /// Alarm only on a rise above mu0 ([`crate::detect::Rising`]).
+        rising: bool,
     },
     /// BOCPD (known variance) on the innovation, calibrated on nominal
     /// calibration flights: prior N(mu0, sigma0²), observation variance sigma0².
@@ -275,6 +277,7 @@ impl DetectorSpec {
                 warmup: p.warmup,
                 ..BocpdConfig::default()
             },
+            rising: p.rising,
         }
     }
 
@@ -348,9 +351,17 @@ impl DetectorSpec {
                 obs_var_scale,
                 prior_var_scale,
                 cfg,
+                rising,
             } => format!(
-                "BEYOND THE PAPER: BOCPD on the ins statistic (RMS normalised residual of the GNSS fix against an unaided inertial shadow, and of the GNSS height against the baro), mu0 = {mu0:.4}, var0 = {prior_var_scale} x {sigma0:.4}^2, obs_var = {obs_var_scale} x {sigma0:.4}^2 (nominal calibration flights; the aided filter's GNSS R, hazard, inflation and prior width tuned on calibration seeds: the model's detectors table), hazard {}, alarm MAP run length <= {} after {} ticks; skipped while the check is unavailable",
-                cfg.hazard, cfg.tau, cfg.warmup
+                "BEYOND THE PAPER: BOCPD on the ins statistic (RMS normalised residual of the GNSS fix against an unaided inertial shadow, and of the GNSS height against the baro), mu0 = {mu0:.4}, var0 = {prior_var_scale} x {sigma0:.4}^2, obs_var = {obs_var_scale} x {sigma0:.4}^2 (nominal calibration flights; the aided filter's GNSS R, hazard, inflation and prior width tuned on calibration seeds: the model's detectors table), hazard {}, alarm MAP run length <= {} after {} ticks{}; skipped while the check is unavailable",
+                cfg.hazard,
+                cfg.tau,
+                cfg.warmup,
+                if *rising {
+                    " and the run's mean above mu0 (a rise)"
+                } else {
+                    ""
+                }
             ),
             DetectorSpec::BocpdInnovation { mu0, sigma0, cfg } => format!(
                 "BEYOND THE PAPER: BOCPD on the position innovation, mu0 = {mu0:.4} m, var0 = obs_var = {sigma0:.4}^2 m^2 (nominal calibration flights), hazard {}, alarm MAP run length <= {} after {} ticks",
@@ -411,17 +422,20 @@ impl DetectorSpec {
                 obs_var_scale,
                 prior_var_scale,
                 cfg,
-            } => DetectorSlot::new(
-                label,
-                Signal::Ins,
-                Box::new(gaussian_k(
-                    *mu0,
-                    *sigma0,
-                    *prior_var_scale,
-                    *obs_var_scale,
-                    *cfg,
-                )?),
-            ),
+                rising,
+            } => {
+                let inner = gaussian_k(*mu0, *sigma0, *prior_var_scale, *obs_var_scale, *cfg)?;
+                let d: Box<dyn crate::detect::Detector + Send> = if *rising {
+                    Box::new(crate::detect::Rising::new(
+                        inner,
+                        *mu0,
+                        crate::detect::rising::window_for_tau(cfg.tau),
+                    ))
+                } else {
+                    Box::new(inner)
+                };
+                DetectorSlot::new(label, Signal::Ins, d)
+            }
             DetectorSpec::BocpdInnovation { mu0, sigma0, cfg } => DetectorSlot::new(
                 label,
                 Signal::Innovation,
@@ -641,6 +655,7 @@ mod tests {
             gnss_r_vertical_m: 8.0,
             shadows: crate::agent::model::InsShadowDesign::LEGACY,
             false_alarm_flights: None,
+            rising: false,
         }
     }
 
