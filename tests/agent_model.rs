@@ -223,13 +223,18 @@ fn an_ins_table_without_a_shadow_design_loads_as_the_legacy_design() {
     let shipped = Model::shipped().unwrap();
     let ins = shipped.meta.detectors.as_ref().unwrap().ins.unwrap();
     assert_eq!(ins.shadows, InsShadowDesign::DEFAULT);
-    assert_eq!(ins.false_alarm_flights, Some(800));
+    assert_eq!(
+        ins.false_alarm_flights,
+        Some(driftguard::eval::pipeline::INS_FALSE_ALARM_FLIGHTS)
+    );
+    assert!(ins.rising, "the shipped table has the one-sided alarm");
     let dir = copy_model("legacy-ins");
     let meta = std::fs::read_to_string(dir.join(META_FILE)).unwrap();
     let mut v: serde_json::Value = serde_json::from_str(&meta).unwrap();
     let entry = v["detectors"]["ins"].as_object_mut().unwrap();
     assert!(entry.remove("shadows").is_some());
     assert!(entry.remove("false_alarm_flights").is_some());
+    assert!(entry.remove("rising").is_some());
     std::fs::write(
         dir.join(META_FILE),
         serde_json::to_string_pretty(&v).unwrap(),
@@ -239,6 +244,10 @@ fn an_ins_table_without_a_shadow_design_loads_as_the_legacy_design() {
     let ins = old.meta.detectors.as_ref().unwrap().ins.unwrap();
     assert_eq!(ins.shadows, InsShadowDesign::LEGACY);
     assert_eq!(ins.false_alarm_flights, None);
+    assert!(
+        !ins.rising,
+        "a table without the rule keeps BOCPD's two-sided alarm"
+    );
     // An incomplete design is refused (one line, like any bad model.json).
     v["detectors"]["ins"]["shadows"] = serde_json::json!({"window_s": 32.0});
     std::fs::write(dir.join(META_FILE), serde_json::to_string(&v).unwrap()).unwrap();
