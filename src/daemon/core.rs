@@ -722,6 +722,15 @@ impl<B: Brain> Core<B> {
         self.queue_requests(now_us);
     }
 
+    /// The link is back: [`Requests::recover`], then queue what is due.
+    fn recover_streams(&mut self, now_us: u64) {
+        if self.cfg.passive {
+            return;
+        }
+        self.requests.recover(now_us);
+        self.queue_requests(now_us);
+    }
+
     /// Apply what the brain asked for, in this order: the decision line, the
     /// commands, the texts, the setpoint, the named values (the last one is the
     /// lockstep SITL's tick message, so everything else of this tick precedes it).
@@ -1017,8 +1026,10 @@ impl<B: Brain> Core<B> {
                         self.brain.on_link_state(now_us, LinkState::Connected);
                         self.text(Severity::Notice, "driftguard: link recovered", out);
                         self.resume_commands(now_us, out)?;
-                        // The autopilot may have rebooted: ask for the streams again.
-                        self.request_streams(now_us);
+                        // What was not answered is asked for again; a stream that
+                        // stopped is asked for again if it stays away; a reboot
+                        // during the outage shows in the clock and asks for all.
+                        self.recover_streams(now_us);
                         self.submit_pending(now_us, out)?;
                     }
                     _ => {}

@@ -182,6 +182,36 @@ impl Requests {
         }
     }
 
+    /// The link is back after an outage (the autopilot did not reboot: a reboot is
+    /// [`Self::restart`]): what was not yet answered is asked for again now; a
+    /// request in flight stays with the command protocol (which resends it); a
+    /// refusal stands; a one-shot message that came is kept; a stream that had
+    /// arrived is not asked for again unless it
+    /// stays away — it waits for its data (a required one is asked for again one
+    /// back-off later if none comes). Re-asking every stream, the rule until
+    /// 2026-12-21, made a start-up link loss at 30 % loss each way (three 1 Hz
+    /// heartbeats lost in a row) queue all ten requests again behind the one
+    /// still unanswered: the first tick came at 15 s in a fresh-clone CI run.
+    pub fn recover(&mut self, now_us: u64) {
+        for w in &mut self.items {
+            match w.state {
+                // A one-shot message (HOME_POSITION) that came is known.
+                State::Satisfied if w.interval_us.is_none() => {}
+                State::Satisfied => {
+                    w.state = State::Waiting;
+                    w.next_us = now_us.saturating_add(FIRST_BACKOFF_US);
+                    w.backoff_us = FIRST_BACKOFF_US;
+                }
+                State::Waiting | State::ToSend => {
+                    w.state = State::ToSend;
+                    w.next_us = now_us;
+                    w.backoff_us = FIRST_BACKOFF_US;
+                }
+                State::Sent | State::Refused | State::Standby => {}
+            }
+        }
+    }
+
     /// The requests due at `now_us`, in order (each is then *sent*).
     pub fn due(&mut self, now_us: u64, out: &mut Vec<Command>) {
         for w in &mut self.items {
@@ -287,6 +317,39 @@ mod tests {
             ],
             Some(200_000),
         )
+    }
+
+    #[test]
+    fn a_recovery_asks_again_only_for_what_had_not_arrived() {
+        let mut r = requests();
+        let mut out = Vec::new();
+        r.due(0, &mut out);
+        for c in &out {
+            r.on_outcome(0, c, Outcome::Accepted);
+        }
+        r.on_message(Stream::GlobalPositionInt);
+        r.on_message(Stream::HomePosition);
+        out.clear();
+        r.recover(5_000_000);
+        r.due(5_000_000, &mut out);
+        assert_eq!(
+            out,
+            [
+                Stream::AdsbVehicle.at_interval(1_000_000),
+                Stream::GpsRawInt.at_interval(200_000),
+            ],
+            "the two that had not arrived, not the two streaming"
+        );
+        // A required stream that stays away after the recovery is asked for again.
+        r.on_message(Stream::GpsRawInt);
+        out.clear();
+        r.due(5_000_000 + FIRST_BACKOFF_US, &mut out);
+        assert_eq!(out, [Stream::GlobalPositionInt.at_interval(200_000)]);
+        // A restart (a reboot) asks for everything.
+        r.restart(9_000_000);
+        out.clear();
+        r.due(9_000_000, &mut out);
+        assert_eq!(out.len(), 4);
     }
 
     #[test]
