@@ -14,7 +14,7 @@
 //!
 //! [`Rising`] passes the inner detector's verdict through, but an alarm only
 //! while the mean of the values since the inner detector's change point (the MAP
-//! run, at most [`Rising::window`] of the latest values) is above both `level`
+//! run, at most the window of the latest values, τ + 1) is above both `level`
 //! (the nominal mean μ0) and the mean of the (up to `window`) values just before
 //! the run: a change down — even one that stays above the nominal level, like a
 //! fall from 3 to 1.7 — or a change that stays below the nominal level is not an
@@ -54,16 +54,6 @@ impl<D: Detector> Rising<D> {
             window,
         }
     }
-
-    /// The most values averaged (the inner detector's alarm run length τ + 1).
-    pub fn window(&self) -> usize {
-        self.window
-    }
-
-    /// The level the run's mean must exceed.
-    pub fn level(&self) -> f64 {
-        self.level
-    }
 }
 
 impl<D: Detector> Detector for Rising<D> {
@@ -85,11 +75,12 @@ impl<D: Detector> Detector for Rising<D> {
                 _ => self.window,
             }
             .clamp(1, self.window.min(self.recent.len()));
-            let mean = |xs: &mut dyn Iterator<Item = &f64>, n: usize| xs.sum::<f64>() / n as f64;
-            let run_mean = mean(&mut self.recent.iter().rev().take(run), run);
+            // Newest first: the run, then up to `window` values before it.
+            let newest = self.recent.iter().rev();
+            let run_mean = newest.clone().take(run).sum::<f64>() / run as f64;
             let before = (self.recent.len() - run).min(self.window);
             let risen = before == 0
-                || run_mean > mean(&mut self.recent.iter().rev().skip(run).take(before), before);
+                || run_mean > newest.skip(run).take(before).sum::<f64>() / before as f64;
             v.alarm = run_mean > self.level && risen;
         }
         v
@@ -140,24 +131,25 @@ mod tests {
         assert_eq!(rising, plain);
     }
 
-    #[test]
-    fn a_fall_does_not_alarm_though_the_inner_detector_does() {
-        let plain = first_alarm(&mut bocpd(), 2.2, 1.0);
+    /// BOCPD alarms on the change from `before` to `after` (the control) and
+    /// `Rising` does not.
+    fn suppressed(before: f64, after: f64) {
+        let plain = first_alarm(&mut bocpd(), before, after);
         assert!(plain.is_some_and(|t| t >= 100), "the control: {plain:?}");
         assert_eq!(
-            first_alarm(&mut Rising::new(bocpd(), 1.5, 11), 2.2, 1.0),
+            first_alarm(&mut Rising::new(bocpd(), 1.5, 11), before, after),
             None
         );
     }
 
     #[test]
+    fn a_fall_does_not_alarm_though_the_inner_detector_does() {
+        suppressed(2.2, 1.0);
+    }
+
+    #[test]
     fn a_fall_that_stays_above_the_level_does_not_alarm() {
-        let plain = first_alarm(&mut bocpd(), 3.0, 1.8);
-        assert!(plain.is_some_and(|t| t >= 100), "the control: {plain:?}");
-        assert_eq!(
-            first_alarm(&mut Rising::new(bocpd(), 1.5, 11), 3.0, 1.8),
-            None
-        );
+        suppressed(3.0, 1.8);
     }
 
     #[test]

@@ -316,17 +316,7 @@ impl Shadow {
         self.samples = self.samples.saturating_add(1);
         let qv = cfg.velocity_random_walk_m_s_sqrt_s.powi(2);
         let qb = cfg.accel_bias_random_walk_m_s2_sqrt_s.powi(2);
-        let q = Matrix3::new(
-            qv * dt * dt * dt / 3.0,
-            qv * 0.5 * dt * dt,
-            0.0,
-            qv * 0.5 * dt * dt,
-            qv * dt,
-            0.0,
-            0.0,
-            0.0,
-            qb * dt,
-        );
+        let q = axis_noise(qv, qb, dt);
         for c in &mut self.cov {
             *c = propagate_axis(c, dt, &q);
         }
@@ -358,6 +348,23 @@ impl Shadow {
             (g.x * g.x + g.y * g.y) * t2,
         ]
     }
+}
+
+/// Q for one axis's (δp, δv, δb) over `dt`: the exact discretisation of white
+/// velocity noise of density `qv` (Q_pp = qv dt³/3, Q_pv = qv dt²/2, Q_vv = qv dt)
+/// and a bias random walk of density `qb` (Q_bb = qb dt), as the filter's.
+fn axis_noise(qv: f64, qb: f64, dt: f64) -> Matrix3<f64> {
+    Matrix3::new(
+        qv * dt * dt * dt / 3.0,
+        qv * 0.5 * dt * dt,
+        0.0,
+        qv * 0.5 * dt * dt,
+        qv * dt,
+        0.0,
+        0.0,
+        0.0,
+        qb * dt,
+    )
 }
 
 /// Φ C Φᵀ + Q for one axis's (δp, δv, δb) covariance, Φ = [[1, dt, −½dt²],
@@ -1041,18 +1048,7 @@ mod tests {
                     c[(j, i)] = v;
                 }
             }
-            let (qv, qb) = (r().abs() * 1e-3, r().abs() * 1e-6);
-            let q = Matrix3::new(
-                qv * dt * dt * dt / 3.0,
-                qv * 0.5 * dt * dt,
-                0.0,
-                qv * 0.5 * dt * dt,
-                qv * dt,
-                0.0,
-                0.0,
-                0.0,
-                qb * dt,
-            );
+            let q = axis_noise(r().abs() * 1e-3, r().abs() * 1e-6, dt);
             let phi = Matrix3::new(1.0, dt, -0.5 * dt * dt, 0.0, 1.0, -dt, 0.0, 0.0, 1.0);
             assert_eq!(propagate_axis(&c, dt, &q), phi * c * phi.transpose() + q);
         }
