@@ -78,6 +78,7 @@ fn inputs(pos: [f64; 3]) -> TickInputs {
         fix: Some(FixInput {
             pos_enu_m: Vector3::from(pos),
             receiver: Some(ReceiverDiagnostics { chi2: 5.0, sats: 9 }),
+            velocity: None,
         }),
         obstacle: Some(ObstacleInput {
             pos_enu_m: Vector3::new(150.0, 40.0, 30.0),

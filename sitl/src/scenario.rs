@@ -96,6 +96,8 @@ struct RawGoal {
 #[serde(deny_unknown_fields)]
 struct RawGnss {
     code_sigma_m: f64,
+    #[serde(default = "default_doppler_sigma_m_s")]
+    doppler_sigma_m_s: f64,
     constellation: ConstellationConfig,
     clock: ClockConfig,
 }
@@ -114,11 +116,26 @@ impl Arena {
     }
 }
 
+/// The default range-rate (Doppler) noise, m/s: twice what a consumer
+/// receiver's datasheet implies (u-blox NEO-M8: velocity accuracy 0.05 m/s,
+/// 50 % at 30 m/s, i.e. ≈ 0.04 m/s 1σ per axis at HDOP ≈ 1), to leave room
+/// for the dynamics and multipath of a small airframe.
+pub const DEFAULT_DOPPLER_SIGMA_M_S: f64 = 0.1;
+
+fn default_doppler_sigma_m_s() -> f64 {
+    DEFAULT_DOPPLER_SIGMA_M_S
+}
+
 /// GNSS settings: sky, code noise, clock.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GnssSettings {
     /// Code noise σ per pseudorange, metres.
     pub code_sigma_m: f64,
+    /// Range-rate (Doppler) noise σ per satellite, m/s; the receiver solves a
+    /// velocity from them ([`crate::gnss::solve_velocity`]). 0 = the receiver
+    /// reports no velocity (GPS_RAW_INT `vel`/`cog` unknown), as before.
+    /// Default [`DEFAULT_DOPPLER_SIGMA_M_S`].
+    pub doppler_sigma_m_s: f64,
     pub constellation: ConstellationConfig,
     pub clock: ClockConfig,
 }
@@ -417,6 +434,12 @@ fn validate(raw: RawScenario, source_name: &str) -> Result<Scenario, ScenarioErr
 
     let g = &raw.gnss;
     c.positive("gnss.code_sigma_m", g.code_sigma_m)?;
+    if !(g.doppler_sigma_m_s.is_finite() && (0.0..=10.0).contains(&g.doppler_sigma_m_s)) {
+        return Err(c.fail(
+            "gnss.doppler_sigma_m_s",
+            format!("must lie in [0, 10] m/s, got {}", g.doppler_sigma_m_s),
+        ));
+    }
     g.clock.validate().map_err(|e| gnss_field(&c, "gnss.", e))?;
     // Build the sky once so a bad constellation is refused here, not at the
     // first episode (the draw from this throwaway RNG is not used).
@@ -499,6 +522,7 @@ fn validate(raw: RawScenario, source_name: &str) -> Result<Scenario, ScenarioErr
         obstacle: raw.obstacle,
         gnss: GnssSettings {
             code_sigma_m: raw.gnss.code_sigma_m,
+            doppler_sigma_m_s: raw.gnss.doppler_sigma_m_s,
             constellation: raw.gnss.constellation,
             clock: raw.gnss.clock,
         },

@@ -30,7 +30,7 @@ use crate::flow::{self, FlowInputs, FlowParams};
 use crate::geo::LocalFrame;
 use crate::gnss::{
     AttackKind, Constellation, Fix, GnssError, Measurement, Receiver, ReceiverClock, SatState,
-    SolveError, SpoofContext, Spoofer, pseudoranges,
+    SolveError, SpoofContext, Spoofer, pseudoranges, range_rates, solve_velocity,
 };
 use crate::inertial::Inertial;
 use crate::obstacle::{AdsbTrack, Obstacle};
@@ -61,6 +61,9 @@ pub mod streams {
     pub const ATTITUDE_ERROR: u64 = 8;
     /// Barometer drift rate and noise (new with the sensors).
     pub const BARO: u64 = 9;
+    /// Range-rate (Doppler) noise, the genuine and the spoofed (new with the
+    /// receiver's velocity; a stream of its own so that no earlier draw moves).
+    pub const DOPPLER: u64 = 10;
 }
 
 /// Errors building a world.
@@ -151,6 +154,19 @@ pub struct GnssReport {
     pub last_good_step: Option<u32>,
     /// Satellites above the mask this tick.
     pub sats_visible: usize,
+    /// This tick's velocity solution from the range rates (None without a
+    /// fix this tick, or with `gnss.doppler_sigma_m_s` = 0).
+    pub velocity: Option<GnssVelocity>,
+}
+
+/// The receiver's velocity solution, local ENU.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GnssVelocity {
+    /// ENU m/s (the spoofed motion's while spoofed: the spoofer's Doppler is
+    /// consistent with the position it fakes).
+    pub vel_enu_m_s: Vector3<f64>,
+    /// 1σ per horizontal component, m/s.
+    pub sigma_h_m_s: f64,
 }
 
 /// The inertial dead-reckoning estimate.
@@ -285,9 +301,12 @@ pub struct World {
     rng_clock: Rng,
     rng_noise: Rng,
     rng_spoof: Rng,
+    rng_doppler: Rng,
     rng_ins: Rng,
     sats: Vec<SatState>,
     meas: Vec<Measurement>,
+    /// This tick's range rates, one per `meas` (reused buffer).
+    rates: Vec<f64>,
     obs: Observation,
     outcome: Option<Outcome>,
     min_separation_m: f64,
@@ -367,6 +386,7 @@ impl World {
                 solve: Err(SolveError::TooFewSatellites { have: 0 }),
                 last_good_step: None,
                 sats_visible: 0,
+                velocity: None,
             },
             inertial: InertialEstimate {
                 pos_enu_m: start_enu_m,
@@ -402,9 +422,11 @@ impl World {
             rng_clock,
             rng_noise: rng::derived(seed, streams::GNSS_NOISE),
             rng_spoof: rng::derived(seed, streams::SPOOFER),
+            rng_doppler: rng::derived(seed, streams::DOPPLER),
             rng_ins,
             sats: Vec::with_capacity(64),
             meas: Vec::with_capacity(64),
+            rates: Vec::with_capacity(64),
             obs,
             outcome: None,
             min_separation_m,
@@ -580,6 +602,19 @@ impl World {
             &mut self.rng_noise,
             &mut self.meas,
         );
+        let doppler_sigma = self.scenario.gnss.doppler_sigma_m_s;
+        let truth_vel = self.vehicle.vel_enu_m_s;
+        if doppler_sigma > 0.0 {
+            range_rates(
+                &truth_ecef,
+                &self.frame.rotate_to_ecef(&truth_vel),
+                0.0,
+                &self.sats,
+                doppler_sigma,
+                &mut self.rng_doppler,
+                &mut self.rates,
+            );
+        }
         let mut attack_active = false;
         if let Some(sp) = self.spoofer.as_mut() {
             attack_active = sp.active(step);
@@ -591,9 +626,34 @@ impl World {
                 sigma_m: sigma,
             };
             sp.apply(&ctx, &mut self.meas, &mut self.rng_spoof);
+            if doppler_sigma > 0.0 {
+                sp.apply_rates(
+                    &ctx,
+                    &truth_vel,
+                    self.scenario.dt_s,
+                    0.0,
+                    doppler_sigma,
+                    &self.meas,
+                    &mut self.rates,
+                    &mut self.rng_doppler,
+                );
+            }
         }
         let solve = self.receiver.solve(&self.meas);
+        let velocity = match &solve {
+            Ok(fix) if doppler_sigma > 0.0 => {
+                solve_velocity(fix, &self.meas, &self.rates, doppler_sigma)
+                    .ok()
+                    .map(|v| GnssVelocity {
+                        vel_enu_m_s: self.frame.rotate_to_enu(&v.vel_ecef_m_s),
+                        sigma_h_m_s: v.sigma_h_m_s,
+                    })
+                    .filter(|v| v.vel_enu_m_s.iter().all(|x| x.is_finite()))
+            }
+            _ => None,
+        };
         let g = &mut self.obs.gnss;
+        g.velocity = velocity;
         if let Ok(fix) = &solve {
             let enu = self.frame.ecef_to_enu(&fix.pos_ecef_m);
             if enu.iter().all(|x| x.is_finite()) {

@@ -306,6 +306,12 @@ pub struct InsShadowDesign {
     pub attitude_tilt_sigma_deg: f64,
     /// 1σ of the published yaw error considered, degrees (0 = none).
     pub attitude_yaw_sigma_deg: f64,
+    /// The receiver's horizontal velocity (GPS_RAW_INT `vel`/`cog`) aids the
+    /// filter and is compared with the shadows' (`docs/nav.md`, "GNSS
+    /// velocity"). Absent in tables written before 2026-12-21: false (the
+    /// position-only statistic those tables were calibrated on).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub gnss_velocity: bool,
 }
 
 impl InsShadowDesign {
@@ -318,6 +324,7 @@ impl InsShadowDesign {
         compare: ShadowCompare::Oldest,
         attitude_tilt_sigma_deg: 0.0,
         attitude_yaw_sigma_deg: 0.0,
+        gnss_velocity: false,
     };
 
     /// The default design (`docs/measurements.md`, "Longer-lived shadows"):
@@ -331,6 +338,7 @@ impl InsShadowDesign {
         compare: ShadowCompare::Largest,
         attitude_tilt_sigma_deg: 0.1,
         attitude_yaw_sigma_deg: 1.0,
+        gnss_velocity: true,
     };
 
     /// [`Self::LEGACY`] (serde's default for a table without the field).

@@ -97,7 +97,7 @@ pub fn telemetry_from_observation(obs: &Observation, frame: &LocalFrame) -> Obse
         ),
         Err(_) => (FixType::NoFix, None, None),
     };
-    let gps = GpsRaw::position(
+    let mut gps = GpsRaw::position(
         time_us,
         q_deg_e7(fix_geo.lat_rad.to_degrees()),
         q_deg_e7(fix_geo.lon_rad.to_degrees()),
@@ -105,6 +105,18 @@ pub fn telemetry_from_observation(obs: &Observation, frame: &LocalFrame) -> Obse
         fix_type,
         sats,
     );
+    // The velocity solution as GPS_RAW_INT carries it (`driftguard-sitl`'s
+    // encoder and the link's decoder: cm/s, cdeg, mm/s, the same arithmetic).
+    if let (Ok(_), Some(v)) = (&obs.gnss.solve, obs.gnss.velocity) {
+        let ve = v.vel_enu_m_s;
+        let speed_cm = ((ve.x.hypot(ve.y) * 100.0).round() as u16).min(u16::MAX - 1);
+        let cog_cdeg =
+            ((ve.x.atan2(ve.y).to_degrees().rem_euclid(360.0) * 100.0).round() as u16) % 36000;
+        let acc_mm = ((v.sigma_h_m_s * 1e3).round() as u32).max(1);
+        gps.ground_speed_m_s = Some(f64::from(speed_cm) * 1e-2);
+        gps.course_deg = Some(f64::from(cog_cdeg) * 1e-2);
+        gps.vel_acc_m_s = Some(f64::from(acc_mm) * 1e-3);
+    }
     let est_geo = frame.enu_to_geodetic(&obs.estimator.pos_enu_m);
     let v = obs.estimator.vel_enu_m_s;
     let global = GlobalPosition {

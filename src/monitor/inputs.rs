@@ -47,6 +47,30 @@ pub struct FixInput {
     pub pos_enu_m: Vector3<f64>,
     /// χ² and satellites, when the source publishes them.
     pub receiver: Option<ReceiverDiagnostics>,
+    /// The receiver's horizontal velocity (GPS_RAW_INT `vel` and `cog`), when
+    /// it gives both.
+    pub velocity: Option<GroundVelocity>,
+}
+
+/// A fix's horizontal velocity, local ENU.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundVelocity {
+    /// (east, north), m/s.
+    pub en_m_s: [f64; 2],
+    /// 1σ (GPS_RAW_INT `vel_acc`), m/s, when sent.
+    pub sigma_m_s: Option<f64>,
+}
+
+impl GroundVelocity {
+    /// From ground speed and course over ground (deg clockwise from north).
+    #[must_use]
+    pub fn from_speed_course(speed_m_s: f64, course_deg: f64, sigma_m_s: Option<f64>) -> Self {
+        let (s, c) = course_deg.to_radians().sin_cos();
+        Self {
+            en_m_s: [speed_m_s * s, speed_m_s * c],
+            sigma_m_s,
+        }
+    }
 }
 
 /// The obstacle track, local ENU.
@@ -142,6 +166,10 @@ impl InputConverter {
         let fix = gps.fix_type.is_3d().then(|| FixInput {
             pos_enu_m: self.enu(gps.lat_deg, gps.lon_deg, gps.alt_msl_m),
             receiver,
+            velocity: gps
+                .ground_speed_m_s
+                .zip(gps.course_deg)
+                .map(|(v, c)| GroundVelocity::from_speed_course(v, c, gps.vel_acc_m_s)),
         });
         let estimator = estimator.map(|g| EstimatorInput {
             pos_enu_m: self.enu(g.lat_deg, g.lon_deg, g.alt_msl_m),

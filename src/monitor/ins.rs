@@ -89,6 +89,7 @@ impl SampleBuffer {
 
 use nalgebra::{Matrix3, Vector3};
 
+use super::inputs::GroundVelocity;
 use crate::nav::{G0_M_S2, GnssFix, NavConfig, NavFilter, specific_force_enu};
 
 /// Settings of the `ins` check. Defaults are the documented ones (`docs/nav.md`,
@@ -144,6 +145,13 @@ pub struct InsConfig {
     /// considered): the heading error turns a horizontal manoeuvre's f_h into
     /// an error |f_h|·δψ across it.
     pub attitude_yaw_sigma_rad: f64,
+    /// Whether the fix's horizontal velocity, when it has one, aids the filter
+    /// and enters the statistic (its own part, see [`InsCheck`]). From
+    /// [`InsShadowDesign::gnss_velocity`]; default true.
+    pub gnss_velocity: bool,
+    /// 1σ of the GNSS horizontal velocity assumed, per axis, m/s: the floor of
+    /// the fix's `vel_acc`, and its value when the fix sends none. Default 0.1.
+    pub gnss_sigma_vel_m_s: f64,
 }
 
 impl Default for InsConfig {
@@ -163,6 +171,8 @@ impl Default for InsConfig {
             aiding_sigma_v_m: 4.0,
             attitude_tilt_sigma_rad: 0.0,
             attitude_yaw_sigma_rad: 0.0,
+            gnss_velocity: false,
+            gnss_sigma_vel_m_s: 0.1,
         }
         .with_shadows(&InsShadowDesign::DEFAULT)
     }
@@ -180,6 +190,7 @@ impl InsConfig {
             compare: d.compare,
             attitude_tilt_sigma_rad: d.attitude_tilt_sigma_deg.to_radians(),
             attitude_yaw_sigma_rad: d.attitude_yaw_sigma_deg.to_radians(),
+            gnss_velocity: d.gnss_velocity,
             ..self
         }
     }
@@ -346,6 +357,24 @@ impl Shadow {
             g.y * g.y * y2 + g.z * g.z * t2 + turn,
             g.x * g.x * y2 + g.z * g.z * t2 + turn,
             (g.x * g.x + g.y * g.y) * t2,
+        ]
+    }
+
+    /// The per-axis horizontal diagonal of the velocity covariance the same
+    /// constant attitude error adds, (m/s)²: [`Self::attitude_position_var_m2`]
+    /// with the single integrals V = ∫ (f − g_up) dt and ∫ (R(θ) − R(θ0)) dt.
+    fn attitude_velocity_var_m2_s2(&self, cfg: &InsConfig) -> [f64; 2] {
+        // The first integrals of `attitude_position_var_m2`'s levers.
+        let g = self.manoeuvre_v_m_s;
+        let (t2, y2) = (
+            cfg.attitude_tilt_sigma_rad.powi(2),
+            cfg.attitude_yaw_sigma_rad.powi(2),
+        );
+        let (c, s) = self.turn_v;
+        let turn = (c * c + s * s) * t2 * G0_M_S2 * G0_M_S2;
+        [
+            g.y * g.y * y2 + g.z * g.z * t2 + turn,
+            g.x * g.x * y2 + g.z * g.z * t2 + turn,
         ]
     }
 }
@@ -678,6 +707,7 @@ impl InsCheck {
         &mut self,
         now_us: u64,
         fix_enu_m: Option<&Vector3<f64>>,
+        fix_vel: Option<&GroundVelocity>,
         trusted: bool,
         samples: &mut SampleBuffer,
     ) -> Option<f64> {
@@ -743,8 +773,21 @@ impl InsCheck {
             self.status = self.availability(now_us);
             return None;
         }
+        // The fix's velocity, with its σ floored (None when not used or not finite).
+        let vel = fix_vel
+            .filter(|_| self.cfg.gnss_velocity)
+            .filter(|v| v.en_m_s.iter().all(|x| x.is_finite()))
+            .map(|v| {
+                let s = v
+                    .sigma_m_s
+                    .filter(|s| s.is_finite())
+                    .map_or(self.cfg.gnss_sigma_vel_m_s, |s| {
+                        s.max(self.cfg.gnss_sigma_vel_m_s)
+                    });
+                (v.en_m_s, s)
+            });
         if self.status.is_available() {
-            self.statistic = self.residual(p).filter(|s| s.is_finite());
+            self.statistic = self.residual(p, vel).filter(|s| s.is_finite());
             if self.statistic.is_none() {
                 let n = self.cfg.shadow_count.clamp(1, MAX_SHADOWS);
                 let starved = self.shadows[..n].iter().any(|s| {
@@ -791,6 +834,11 @@ impl InsCheck {
             }
         }
         self.filter.set_gnss_trusted(trusted && !self.gnss_excluded);
+        if let Some((v, sigma)) = vel
+            && self.filter.update_gnss_velocity_h(v, sigma).is_err()
+        {
+            self.errors += 1;
+        }
         match self.filter.update_gnss(&fix) {
             Ok(r) if r.applied => self.gnss_applied += 1,
             Ok(_) => {}
@@ -819,7 +867,7 @@ impl InsCheck {
 
     /// s_t against the live shadows of age ≥ `min_age_us` (the oldest or the
     /// largest, [`InsConfig::compare`]), None without one.
-    fn residual(&mut self, p: &Vector3<f64>) -> Option<f64> {
+    fn residual(&mut self, p: &Vector3<f64>, vel: Option<([f64; 2], f64)>) -> Option<f64> {
         let n = self.cfg.shadow_count.clamp(1, MAX_SHADOWS);
         let min_rate = self.cfg.min_rate_hz;
         let old_enough = self.shadows[..n].iter().enumerate().filter(|(_, s)| {
@@ -829,9 +877,9 @@ impl InsCheck {
         let pick = match self.cfg.compare {
             ShadowCompare::Oldest => old_enough
                 .min_by_key(|(_, s)| s.start_us)
-                .map(|(i, sh)| (i, self.residual_parts(sh, p))),
+                .map(|(i, sh)| (i, self.residual_parts(sh, p, vel))),
             ShadowCompare::Largest => old_enough
-                .map(|(i, sh)| (i, self.residual_parts(sh, p)))
+                .map(|(i, sh)| (i, self.residual_parts(sh, p, vel)))
                 .reduce(|a, b| {
                     if b.1.0 > a.1.0 || a.1.0.is_nan() {
                         b
@@ -847,7 +895,12 @@ impl InsCheck {
 
     /// s_t against one shadow, and whether its vertical part (GNSS height
     /// against the shadow and the baro) is the larger.
-    fn residual_parts(&self, sh: &Shadow, p: &Vector3<f64>) -> (f64, bool) {
+    fn residual_parts(
+        &self,
+        sh: &Shadow,
+        p: &Vector3<f64>,
+        vel: Option<([f64; 2], f64)>,
+    ) -> (f64, bool) {
         let r = p - sh.pos_enu_m;
         let g = [
             self.cfg.gnss_sigma_h_m.powi(2),
@@ -869,7 +922,19 @@ impl InsCheck {
             n += 1.0;
         }
         let vertical = sum / n;
-        (horizontal.max(vertical).sqrt(), vertical > horizontal)
+        // The velocity part: (z_ve² + z_vn²)/2, z_vi² = (v_gnss,i − v_shadow,i)² /
+        // (P_vv,i + attitude term + σ_vel²). A drag at v m/s puts v in it at
+        // once, where the position part grows as v·t.
+        let velocity = vel.map_or(0.0, |(v, sigma)| {
+            let att = sh.attitude_velocity_var_m2_s2(&self.cfg);
+            let z2 = |i: usize| {
+                let r = v[i] - sh.vel_enu_m_s[i];
+                r * r / (sh.cov[i][(1, 1)] + att[i] + sigma * sigma)
+            };
+            0.5 * (z2(0) + z2(1))
+        });
+        let h = horizontal.max(velocity);
+        (h.max(vertical).sqrt(), vertical > h)
     }
 }
 
@@ -957,7 +1022,7 @@ mod tests {
             if t_s > onset_s {
                 p.x += drag * (t_s - onset_s);
             }
-            let s = chk.tick(t_us, Some(&p), true, &mut buf);
+            let s = chk.tick(t_us, Some(&p), None, true, &mut buf);
             assert!(s.is_none_or(f64::is_finite));
             stats.push(s);
             status.push(chk.status());
@@ -1095,7 +1160,7 @@ mod tests {
             if t_s > 30.0 {
                 p.x += t_s - 30.0;
             }
-            chk.tick(t_us, Some(&p), true, &mut buf);
+            chk.tick(t_us, Some(&p), None, true, &mut buf);
         }
         let t0 = chk.onset_estimate_us().unwrap() as f64 * 1e-6;
         assert!((t0 - 30.0).abs() <= 1.0, "onset estimate {t0} s");
@@ -1153,7 +1218,7 @@ mod tests {
                 buf.push_imu(hover_sample(ts, 0.0));
             }
             let p = Vector3::new(1.5, 1.0, 0.0) * (t_us as f64 * 1e-6);
-            let s = chk.tick(t_us, Some(&p), true, &mut buf);
+            let s = chk.tick(t_us, Some(&p), None, true, &mut buf);
             if k > 100 {
                 assert!(s.is_none(), "tick {k}: a statistic from starved shadows");
                 starved += usize::from(

@@ -32,8 +32,8 @@ pub use detectors::{
     monitor_specs, paper_config, primary_index, primary_note, standard_detectors,
 };
 pub use inputs::{
-    EstimatorInput, FixInput, InputConverter, NavSource, ObstacleInput, ReceiverDiagnostics,
-    TickInputs,
+    EstimatorInput, FixInput, GroundVelocity, InputConverter, NavSource, ObstacleInput,
+    ReceiverDiagnostics, TickInputs,
 };
 pub use ins::InsStatus;
 pub use response::{Policy, PolicyError, Response, ResponseAction, ResponseState, Step};

@@ -572,10 +572,15 @@ impl Monitor {
         // The inertial check runs on every tick in time order (it must consume the
         // samples), before the fix is applied, and applies it only until the latch.
         let ins_fix = inputs.fix.map(|f| f.pos_enu_m);
+        let ins_vel = inputs.fix.and_then(|f| f.velocity);
         let trusted = !self.latched || self.gnss_resumed;
-        let ins = self
-            .ins
-            .tick(now_us, ins_fix.as_ref(), trusted, &mut self.samples);
+        let ins = self.ins.tick(
+            now_us,
+            ins_fix.as_ref(),
+            ins_vel.as_ref(),
+            trusted,
+            &mut self.samples,
+        );
         self.decision.ins_statistic = ins;
         let status = self.ins.status();
         let ready = status.is_available() && self.ins.filter().state().is_some();

@@ -557,6 +557,50 @@ impl NavFilter {
         Ok(rep)
     }
 
+    /// Horizontal GNSS velocity update (GPS_RAW_INT carries ground speed and
+    /// course, no vertical rate): z = v_gnss,EN − v_EN, H = [0 | I₂ 0 | 0 | 0],
+    /// R = σ² I₂ with σ = `sigma_m_s` floored by the config's GNSS velocity
+    /// floor. Applied only while GNSS is trusted; no snapshot is pushed: call it
+    /// before [`Self::update_gnss`] of the same fix, whose snapshot then holds
+    /// both (a rollback drops them together). Returns the update's NIS.
+    ///
+    /// # Errors
+    /// [`NavError::NotInitialised`], [`NavError::NonFinite`],
+    /// [`NavError::InvalidAccuracy`], [`NavError::SingularInnovation`],
+    /// [`NavError::Diverged`]; the state is untouched on error.
+    pub fn update_gnss_velocity_h(
+        &mut self,
+        vel_en_m_s: [f64; 2],
+        sigma_m_s: f64,
+    ) -> Result<f64, NavError> {
+        if !self.initialised {
+            return Err(NavError::NotInitialised);
+        }
+        if !vel_en_m_s.iter().all(|v| v.is_finite()) {
+            return Err(NavError::NonFinite {
+                what: "gnss velocity",
+            });
+        }
+        if !(sigma_m_s.is_finite() && sigma_m_s >= 0.0) {
+            return Err(NavError::InvalidAccuracy {
+                what: "vel_acc_m_s",
+                value: sigma_m_s,
+            });
+        }
+        let w = sigma_m_s.max(self.cfg.gnss_vel_floor_m_s).powi(2);
+        let r = SVector::<f64, 2>::new(w, w);
+        let nu = SVector::<f64, 2>::new(
+            vel_en_m_s[0] - self.x.vel_enu_m_s.x,
+            vel_en_m_s[1] - self.x.vel_enu_m_s.y,
+        );
+        let h = select::<2>(IV);
+        let nis = innovation(&self.x.cov, &h, &nu, &r)?.nis;
+        if self.gnss_trusted {
+            self.kalman_update(&h, &nu, &r)?;
+        }
+        Ok(nis)
+    }
+
     /// Baro update: z = h_baro − (p_up + b_baro), H = [0 0 1 | 0 | 0 | 1],
     /// R = σ_baro². The first sample without p_ref captures it and sets b_baro
     /// so that its innovation is zero.

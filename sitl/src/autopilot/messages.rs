@@ -11,7 +11,8 @@
 //! - GPS_RAW_INT: the receiver (eq 2–7), spoofed or not (eq 13–14): position
 //!   of the last solve (held with NO_FIX when this tick's solve failed),
 //!   HDOP/VDOP, satellites used, h_acc = σ·HDOP, v_acc = σ·VDOP (σ the code
-//!   noise). The receiver models no Doppler, so `vel`/`cog` are "unknown".
+//!   noise). `vel`/`cog`/`vel_acc` carry the receiver's velocity solution from
+//!   its range rates ("unknown" when it has none).
 //! - NAMED_VALUE_FLOAT `GPS_CHI2` (χ² of the post-fit residuals, eq 7) and
 //!   `GPS_NSAT` (satellites used): a documented SITL extension sent right
 //!   after each GPS_RAW_INT so the conventional χ² detector runs over MAVLink.
@@ -284,6 +285,22 @@ pub fn gps_raw_int(
             0,
         ),
     };
+    // Ground speed (cm/s) and course over ground (cdeg) of the velocity
+    // solution; both "unknown" (UINT16_MAX) without one. The course is sent
+    // at any speed (as ArduPilot's GPS driver does): vel = 0 makes it moot.
+    let (vel, cog, vel_acc) = match (&g.solve, g.velocity) {
+        (Ok(_), Some(v)) => {
+            let ve = v.vel_enu_m_s;
+            let speed_cm = sat_u16(ve.x.hypot(ve.y) * 100.0).min(u16::MAX - 1);
+            let deg = ve.x.atan2(ve.y).to_degrees().rem_euclid(360.0);
+            (
+                speed_cm,
+                sat_u16(deg * 100.0) % 36000,
+                sat_u32(v.sigma_h_m_s * 1e3).max(1),
+            )
+        }
+        _ => (u16::MAX, u16::MAX, 0),
+    };
     MavMessage::GPS_RAW_INT(dialect::GPS_RAW_INT_DATA {
         time_usec: time_boot_us,
         lat,
@@ -291,14 +308,14 @@ pub fn gps_raw_int(
         alt,
         eph,
         epv,
-        vel: u16::MAX,
-        cog: u16::MAX,
+        vel,
+        cog,
         fix_type,
         satellites_visible: sats,
         alt_ellipsoid: alt,
         h_acc,
         v_acc,
-        vel_acc: 0,
+        vel_acc,
         hdg_acc: 0,
         yaw: 0,
     })

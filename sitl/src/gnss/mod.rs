@@ -38,7 +38,7 @@ pub use constellation::{
     ClockConfig, Constellation, ConstellationConfig, DEFAULT_PSEUDOLITES_ENU_M, Preset,
     ReceiverClock,
 };
-pub use receiver::{Fix, MAX_SATS, Receiver, SolveError};
+pub use receiver::{Fix, MAX_SATS, Receiver, SolveError, VelocityFix, solve_velocity};
 pub use spoofer::{
     AttackKind, AttackParamError, AttackParams, REPLAY_HISTORY, SpoofContext, Spoofer,
     UnknownAttack,
@@ -112,6 +112,55 @@ pub fn pseudoranges(
             pseudorange_m: (truth_ecef - s.pos_ecef_m).norm() + clock_bias_m + noise_m,
         });
     }
+}
+
+/// Range rates ρ̇_i = e_i · v + ḋ + ε_i with e_i = (P − S_i)/‖P − S_i‖, the
+/// line of sight from satellite i to the receiver at `pos_ecef`, v the
+/// receiver's velocity (ECEF m/s), ḋ the clock drift (m/s) and
+/// ε_i ~ N(0, σ²): the receiver's Doppler measurements (range rate = −λ·f_D),
+/// one per satellite of `sats`, in the same order, written into `out`.
+///
+/// The satellites' own motion is left out on both sides: a receiver removes it
+/// with the broadcast orbits before the velocity solve (IS-GPS-200 §20.3.3.4;
+/// Misra & Enge, *Global Positioning System*, 2nd ed., §6.2.2), and the
+/// simulator's solve ([`receiver::solve_velocity`]) models the result. Draws
+/// like [`pseudoranges`]: ⌈N/2⌉ Box–Muller pairs when `sigma_m_s > 0`.
+pub fn range_rates(
+    pos_ecef: &Vector3<f64>,
+    vel_ecef_m_s: &Vector3<f64>,
+    clock_drift_m_s: f64,
+    sats: &[SatState],
+    sigma_m_s: f64,
+    rng: &mut Rng,
+    out: &mut Vec<f64>,
+) {
+    out.clear();
+    let mut spare: Option<f64> = None;
+    for s in sats {
+        let noise = if sigma_m_s > 0.0 {
+            match spare.take() {
+                Some(z) => sigma_m_s * z,
+                None => {
+                    let (z0, z1) = gaussian_pair(rng);
+                    spare = Some(z1);
+                    sigma_m_s * z0
+                }
+            }
+        } else {
+            0.0
+        };
+        out.push(
+            line_of_sight(pos_ecef, &s.pos_ecef_m).dot(vel_ecef_m_s) + clock_drift_m_s + noise,
+        );
+    }
+}
+
+/// The unit vector from a satellite at `sat_ecef` to a receiver at `pos_ecef`
+/// (the Jacobian row of ‖P − S‖ with respect to P, eq 4–5).
+pub fn line_of_sight(pos_ecef: &Vector3<f64>, sat_ecef: &Vector3<f64>) -> Vector3<f64> {
+    let d = pos_ecef - sat_ecef;
+    let n = d.norm();
+    if n > 0.0 { d / n } else { Vector3::zeros() }
 }
 
 /// Two independent standard normal draws (Box–Muller on two

@@ -251,6 +251,75 @@ impl Receiver {
     }
 }
 
+/// A velocity solution from range rates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VelocityFix {
+    /// Velocity, ECEF m/s.
+    pub vel_ecef_m_s: Vector3<f64>,
+    /// Receiver clock drift ḃ, m/s.
+    pub clock_drift_m_s: f64,
+    /// 1σ of each horizontal velocity component, m/s: σ_ρ̇ · √((Q_ee + Q_nn)/2),
+    /// Q = (HᵀH)⁻¹ rotated to ENU (what GPS_RAW_INT's `vel_acc` carries).
+    pub sigma_h_m_s: f64,
+}
+
+/// The velocity solve: least squares on the range rates ρ̇_i = e_i · v + ḃ + ε_i
+/// ([`super::range_rates`]) with the position fix's geometry, x = [v, ḃ] =
+/// (HᵀH)⁻¹Hᵀρ̇, H_i = [e_i, 1] the rows of eq 4–5 at the fix (the problem is
+/// linear: one step, no iteration; Misra & Enge, *Global Positioning System*,
+/// 2nd ed., §6.2.2). `sigma_m_s` is the range-rate noise for `sigma_h_m_s`.
+///
+/// # Errors
+/// Fewer than 4 rates, a count that does not match `meas`, a non-finite rate,
+/// or singular geometry.
+pub fn solve_velocity(
+    fix: &Fix,
+    meas: &[Measurement],
+    rates_m_s: &[f64],
+    sigma_m_s: f64,
+) -> Result<VelocityFix, SolveError> {
+    let n = meas.len();
+    if n < 4 || rates_m_s.len() != n {
+        return Err(SolveError::TooFewSatellites {
+            have: n.min(rates_m_s.len()),
+        });
+    }
+    if let Some((m, _)) = meas.iter().zip(rates_m_s).find(|(_, r)| !r.is_finite()) {
+        return Err(SolveError::NonFinite { id: m.sat.id });
+    }
+    let p = fix.pos_ecef_m;
+    let mut hth = Matrix4::zeros();
+    let mut htz = Vector4::zeros();
+    for (m, &z) in meas.iter().zip(rates_m_s) {
+        let e = super::line_of_sight(&p, &m.sat.pos_ecef_m);
+        let h = Vector4::new(e.x, e.y, e.z, 1.0);
+        hth += h * h.transpose();
+        htz += h * z;
+    }
+    let chol = hth.cholesky().ok_or(SolveError::Singular)?;
+    let x = chol.solve(&htz);
+    let q = chol.inverse();
+    let up = Vector3::new(p.x, p.y, p.z / (1.0 - WGS84_E2));
+    let up = up.try_normalize(0.0).unwrap_or_else(Vector3::z);
+    let east = Vector3::new(-p.y, p.x, 0.0)
+        .try_normalize(0.0)
+        .unwrap_or_else(Vector3::x);
+    let north = up.cross(&east);
+    let q_pos = q.fixed_view::<3, 3>(0, 0).into_owned();
+    let qe = east.dot(&(q_pos * east));
+    let qn = north.dot(&(q_pos * north));
+    let v = VelocityFix {
+        vel_ecef_m_s: x.xyz(),
+        clock_drift_m_s: x.w,
+        sigma_h_m_s: sigma_m_s * (0.5 * (qe + qn)).max(0.0).sqrt(),
+    };
+    if v.vel_ecef_m_s.iter().all(|c| c.is_finite()) && v.sigma_h_m_s.is_finite() {
+        Ok(v)
+    } else {
+        Err(SolveError::Singular)
+    }
+}
+
 /// HᵀH and Hᵀδ at state `x` (eq 2–5), accumulated row by row; the rows H_i
 /// and residuals δ_i are kept in `rows`/`resid`.
 fn normal_equations(
@@ -314,6 +383,43 @@ mod tests {
             &mut sats,
         );
         (f, sats)
+    }
+
+    #[test]
+    fn recovers_a_known_velocity_from_noise_free_range_rates() {
+        for preset in [Preset::Gps, Preset::Pseudolites] {
+            let (f, sats) = sky(preset);
+            let truth = f.enu_to_ecef(&Vector3::new(20.0, 30.0, 50.0));
+            let mut meas = Vec::new();
+            pseudoranges(&truth, 12_345.0, &sats, 0.0, &mut rng::seeded(2), &mut meas);
+            let fix = Receiver::new(1.0).solve(&meas).unwrap();
+            let v_enu = Vector3::new(3.0, -1.5, 0.4);
+            let v = f.rotate_to_ecef(&v_enu);
+            let mut rates = Vec::new();
+            crate::gnss::range_rates(&truth, &v, 0.7, &sats, 0.0, &mut rng::seeded(3), &mut rates);
+            let sol = solve_velocity(&fix, &meas, &rates, 0.1).unwrap();
+            assert!(
+                (f.rotate_to_enu(&sol.vel_ecef_m_s) - v_enu).norm() < 1e-9,
+                "{preset:?}"
+            );
+            assert!((sol.clock_drift_m_s - 0.7).abs() < 1e-9);
+            assert!(sol.sigma_h_m_s > 0.0 && sol.sigma_h_m_s < 1.0, "{sol:?}");
+            // The noise's spread matches the reported σ (1 000 draws, ±15 %).
+            let mut rng = rng::seeded(4);
+            let (mut ss, n) = (0.0, 1000);
+            for _ in 0..n {
+                crate::gnss::range_rates(&truth, &v, 0.0, &sats, 0.1, &mut rng, &mut rates);
+                let e = f.rotate_to_enu(
+                    &solve_velocity(&fix, &meas, &rates, 0.1)
+                        .unwrap()
+                        .vel_ecef_m_s,
+                ) - v_enu;
+                ss += 0.5 * (e.x * e.x + e.y * e.y);
+            }
+            let ratio = (ss / f64::from(n)).sqrt() / sol.sigma_h_m_s;
+            assert!((ratio - 1.0).abs() < 0.15, "{preset:?}: {ratio}");
+            assert!(solve_velocity(&fix, &meas, &rates[..3], 0.1).is_err());
+        }
     }
 
     #[test]

@@ -386,14 +386,144 @@ impl Spoofer {
             return;
         }
         let horizon = ctx.t_s - self.params.replay_delay_s;
-        // Keep one sample at or before the horizon; drop the older ones.
-        while self.history.len() >= 2 && self.history.get(1).is_some_and(|(t, _)| *t <= horizon) {
+        // Keep two samples at or before the horizon (the replayed position and
+        // the one before it, for the replayed velocity); drop the older ones.
+        while self.history.len() >= 3 && self.history.get(2).is_some_and(|(t, _)| *t <= horizon) {
             self.history.pop_front();
         }
         if self.history.len() >= REPLAY_HISTORY {
             self.history.pop_front();
         }
         self.history.push_back((ctx.t_s, ctx.truth_enu_m));
+    }
+
+    /// The velocity the spoofed range rates encode (a velocity-consistent
+    /// spoofer: its Doppler is the time derivative of the position it fakes),
+    /// local ENU m/s, and the extra clock drift, m/s. `truth_vel_enu_m_s` is
+    /// the true velocity and `dt_s` the tick (α of eq 13 counts ticks, so
+    /// α̇ = 1/(T_drift·dt) while α < 1). Call after [`Spoofer::apply`] of the
+    /// same tick (it records the onset).
+    /// - drift, partial: d/dt[(1 − α)P + αP_tar] = (1 − α)v + α̇(P_tar − P);
+    /// - smooth-drift: the same with s(α), ṡ = 6α(1 − α)α̇;
+    /// - jump: v (an offset has no rate); const-velocity: v + v_d;
+    /// - ramp: v + a·(t − t_onset)·û; altitude: v + α̇·h·U;
+    /// - time-push: v, the clock drifting at ḃ; replay: the recorded true
+    ///   velocity τ ago (the difference of the two recorded positions at or
+    ///   before t − τ over their interval).
+    pub fn spoofed_velocity_enu(
+        &self,
+        ctx: &SpoofContext,
+        truth_vel_enu_m_s: &Vector3<f64>,
+        dt_s: f64,
+    ) -> (Vector3<f64>, f64) {
+        let v = *truth_vel_enu_m_s;
+        if !self.active(ctx.step) {
+            return (v, 0.0);
+        }
+        let p = ctx.truth_enu_m;
+        let tar = Vector3::from(self.params.target_enu_m);
+        let alpha = self.alpha(ctx.step);
+        let alpha_rate = if self.params.duration_steps > 0 && alpha < 1.0 && dt_s > 0.0 {
+            1.0 / (f64::from(self.params.duration_steps) * dt_s)
+        } else {
+            0.0
+        };
+        let since_s = (ctx.t_s - self.onset_t_s.unwrap_or(ctx.t_s)).max(0.0);
+        match self.kind {
+            AttackKind::Drift | AttackKind::Partial => {
+                ((1.0 - alpha) * v + alpha_rate * (tar - p), 0.0)
+            }
+            AttackKind::SmoothDrift => {
+                let s = alpha * alpha * (3.0 - 2.0 * alpha);
+                let s_rate = 6.0 * alpha * (1.0 - alpha) * alpha_rate;
+                ((1.0 - s) * v + s_rate * (tar - p), 0.0)
+            }
+            AttackKind::Jump => (v, 0.0),
+            AttackKind::ConstVelocity => (v + Vector3::from(self.params.velocity_enu_m_s), 0.0),
+            AttackKind::Ramp => (
+                v + self.params.drag_direction_enu() * (self.params.ramp_accel_m_s2 * since_s),
+                0.0,
+            ),
+            AttackKind::Altitude => (
+                v + Vector3::new(0.0, 0.0, alpha_rate * self.params.altitude_offset_m),
+                0.0,
+            ),
+            AttackKind::TimePush => (v, self.params.clock_push_m_per_s),
+            AttackKind::Replay => (
+                self.replayed_velocity_enu(ctx.t_s - self.params.replay_delay_s, v),
+                0.0,
+            ),
+        }
+    }
+
+    /// The recorded true velocity at `t_s`: the last two recorded positions at or
+    /// before it, differenced; zero while fewer than two are that old (the
+    /// replayed position is then held, [`Self::replayed_enu_m`]); `now` with no
+    /// history at all.
+    fn replayed_velocity_enu(&self, t_s: f64, now: Vector3<f64>) -> Vector3<f64> {
+        if self.history.is_empty() {
+            return now;
+        }
+        let mut at_or_before = self.history.iter().rev().filter(|(t, _)| *t <= t_s + 1e-9);
+        match (at_or_before.next(), at_or_before.next()) {
+            (Some((t1, p1)), Some((t0, p0))) if t1 > t0 => (p1 - p0) / (t1 - t0),
+            _ => Vector3::zeros(),
+        }
+    }
+
+    /// How many of `n` measurements the attack rewrites (the first ones).
+    fn spoofed_count(&self, n: usize) -> usize {
+        match self.kind {
+            AttackKind::Partial => {
+                ((self.params.partial_fraction.clamp(0.0, 1.0) * n as f64).ceil() as usize).min(n)
+            }
+            _ => n,
+        }
+    }
+
+    /// Rewrite this tick's range rates (one per measurement of `meas`, in its
+    /// order) for the satellites [`Spoofer::apply`] rewrote, along the lines of
+    /// sight to the spoofed position: ρ̇_i = e_i · v_s + ḃ_s + ε_i, with v_s and
+    /// the extra drift from [`Spoofer::spoofed_velocity_enu`] added to the
+    /// receiver's own drift `clock_drift_m_s`. Call after `apply`; draws like
+    /// [`super::range_rates`]. Does nothing while inactive.
+    #[allow(clippy::too_many_arguments)]
+    pub fn apply_rates(
+        &self,
+        ctx: &SpoofContext,
+        truth_vel_enu_m_s: &Vector3<f64>,
+        dt_s: f64,
+        clock_drift_m_s: f64,
+        sigma_m_s: f64,
+        meas: &[Measurement],
+        rates: &mut [f64],
+        rng: &mut Rng,
+    ) {
+        if !self.active(ctx.step) {
+            return;
+        }
+        let (p_enu, _) = self.spoofed_enu_m(ctx);
+        let (v_enu, extra_drift) = self.spoofed_velocity_enu(ctx, truth_vel_enu_m_s, dt_s);
+        let p = self.frame.enu_to_ecef(&p_enu);
+        let v = self.frame.rotate_to_ecef(&v_enu);
+        let drift = clock_drift_m_s + extra_drift;
+        let mut spare: Option<f64> = None;
+        let n = self.spoofed_count(meas.len());
+        for (m, r) in meas.iter().zip(rates.iter_mut()).take(n) {
+            let noise = if sigma_m_s > 0.0 {
+                match spare.take() {
+                    Some(z) => sigma_m_s * z,
+                    None => {
+                        let (z0, z1) = gaussian_pair(rng);
+                        spare = Some(z1);
+                        sigma_m_s * z0
+                    }
+                }
+            } else {
+                0.0
+            };
+            *r = super::line_of_sight(&p, &m.sat.pos_ecef_m).dot(&v) + drift + noise;
+        }
     }
 
     /// Rewrite this tick's pseudoranges in place (eq 14 plus code noise σ).
@@ -412,13 +542,7 @@ impl Spoofer {
         let (p_enu, extra_clock_m) = self.spoofed_enu_m(ctx);
         let p_ecef = self.frame.enu_to_ecef(&p_enu);
         let b = ctx.clock_bias_m + extra_clock_m;
-        let spoofed = match self.kind {
-            AttackKind::Partial => {
-                let n = meas.len() as f64;
-                ((self.params.partial_fraction.clamp(0.0, 1.0) * n).ceil() as usize).min(meas.len())
-            }
-            _ => meas.len(),
-        };
+        let spoofed = self.spoofed_count(meas.len());
         let mut spare: Option<f64> = None;
         for m in meas.iter_mut().take(spoofed) {
             let noise_m = if ctx.sigma_m > 0.0 {
@@ -510,6 +634,78 @@ mod tests {
             let p: AttackParams = toml::from_str(&format!("ramp_accel_m_s2 = {a}")).unwrap();
             assert_eq!(p.ramp_accel_m_s2, a);
             p.validate().unwrap();
+        }
+    }
+
+    /// The velocity-consistent Doppler: over each tick, the spoofed position's
+    /// displacement is the mean of the spoofed velocities at its two ends
+    /// (exactly, but for the smoothstep's curvature).
+    #[test]
+    fn the_spoofed_velocity_is_the_rate_of_the_spoofed_position() {
+        let f = LocalFrame::new(crate::geo::Geodetic::from_deg(52.0, 0.0, 0.0));
+        let v_true = Vector3::new(2.0, -1.0, 0.5);
+        let dt = 0.2;
+        for kind in [
+            AttackKind::Drift,
+            AttackKind::Jump,
+            AttackKind::ConstVelocity,
+            AttackKind::Ramp,
+            AttackKind::SmoothDrift,
+            AttackKind::Altitude,
+            AttackKind::TimePush,
+            AttackKind::Replay,
+            AttackKind::Partial,
+        ] {
+            let params = AttackParams {
+                onset_step: 5,
+                duration_steps: 50,
+                ..AttackParams::default()
+            };
+            let mut sp = Spoofer::new(kind, &params, &f);
+            let mut rng = crate::rng::seeded(1);
+            let mut meas = Vec::new();
+            let mut prev: Option<(Vector3<f64>, Vector3<f64>)> = None;
+            for step in 0..40u32 {
+                let t_s = f64::from(step) * dt;
+                let ctx = SpoofContext {
+                    step,
+                    t_s,
+                    truth_enu_m: Vector3::new(10.0, 20.0, 30.0) + v_true * t_s,
+                    clock_bias_m: 0.0,
+                    sigma_m: 1.0,
+                };
+                sp.apply(&ctx, &mut meas, &mut rng);
+                let p = sp.spoofed_enu_m(&ctx).0;
+                let (v, _) = sp.spoofed_velocity_enu(&ctx, &v_true, dt);
+                if !sp.active(step) {
+                    assert_eq!(v, v_true, "{kind:?} before the onset");
+                }
+                // From the tick after the onset (the onset tick's offset is 0 and
+                // the first step of α is a kink) and a jump's offset step aside.
+                if let Some((p0, v0)) = prev
+                    && step > params.onset_step
+                    && kind != AttackKind::Jump
+                {
+                    let mean = (p - p0) / dt;
+                    let tol = if kind == AttackKind::SmoothDrift {
+                        0.05
+                    } else {
+                        1e-9
+                    };
+                    // Replay's velocity is the recorded tick's displacement rate
+                    // (the tick ending τ ago): compare it with this tick's as is.
+                    let ends = if kind == AttackKind::Replay {
+                        v
+                    } else {
+                        0.5 * (v0 + v)
+                    };
+                    assert!(
+                        (mean - ends).norm() < tol * (1.0 + mean.norm()),
+                        "{kind:?} step {step}: displacement rate {mean:?}, spoofed velocity {ends:?}"
+                    );
+                }
+                prev = Some((p, v));
+            }
         }
     }
 
