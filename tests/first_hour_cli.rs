@@ -100,7 +100,7 @@ fn rehearse_explains_its_table() {
         output(driftguard().args(["rehearse", "--attacked-only", "--json", "--log", "warn"]));
     assert!(json.ok, "{}", json.stderr);
     let v: serde_json::Value = serde_json::from_str(json.stdout.trim()).unwrap();
-    assert_eq!(v["alarm_s"].as_f64(), Some(20.6), "{v}");
+    assert_eq!(v["alarm_s"].as_f64(), Some(20.0), "{v}");
     assert!(!json.stdout.contains("99999"), "{}", json.stdout);
 }
 

@@ -3,6 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use driftguard_sitl::flow::FlowParams;
+use driftguard_sitl::gnss::AttackKind;
 use driftguard_sitl::scenario::{PAPER_TOML, Scenario};
 use driftguard_sitl::world::{
     Aiding, Command, EXTNAV_FRESH_S, ExternalNav, Observation, Outcome, Source, World,
@@ -297,4 +298,61 @@ fn source_set_two_navigates_on_fresh_external_nav_and_dead_reckons_when_it_stops
     });
     let o = w.step(&Command::Velocity(Vector3::zeros())).clone();
     assert_eq!(o.estimator.aiding, Aiding::DeadReckoning);
+}
+
+#[test]
+fn the_receivers_velocity_is_the_truths_and_a_drag_is_in_its_doppler() {
+    let s = paper();
+    let (mut err2, mut n, mut reported) = (0.0, 0.0, 0.0);
+    for o in run(&s, 7, 150).iter().skip(1) {
+        let v = o.gnss.velocity.expect("a fix carries a velocity");
+        let e = v.vel_enu_m_s - o.truth.vel_enu_m_s;
+        err2 += 0.5 * (e.x * e.x + e.y * e.y);
+        reported += v.sigma_h_m_s;
+        n += 1.0;
+    }
+    let (rms, sigma) = ((err2 / n).sqrt(), reported / n);
+    assert!(
+        rms < 2.0 * sigma && rms > 0.5 * sigma,
+        "rms {rms}, reported σ {sigma}"
+    );
+    // A const-velocity drag: the Doppler carries the drag from the onset on.
+    let mut drag = s.clone();
+    drag.attack.velocity_enu_m_s = [1.0, 0.0, 0.0];
+    drag.attack.onset_step = 50;
+    let mut w = World::new(&drag, Some(AttackKind::ConstVelocity), 7).unwrap();
+    let mut offset = Vec::new();
+    for _ in 0..100 {
+        let o = w.step(&Command::Flow(FlowParams::nominal()));
+        if o.attack_active {
+            offset.push(o.gnss.velocity.unwrap().vel_enu_m_s.x - o.truth.vel_enu_m_s.x);
+        }
+    }
+    let mean = offset.iter().sum::<f64>() / offset.len() as f64;
+    assert!((mean - 1.0).abs() < 0.05, "mean east offset {mean}");
+    // With no Doppler noise configured, no velocity.
+    let mut none = s.clone();
+    none.gnss.doppler_sigma_m_s = 0.0;
+    assert!(run(&none, 7, 5).iter().all(|o| o.gnss.velocity.is_none()));
+}
+
+#[test]
+fn a_bad_doppler_sigma_is_refused_by_name() {
+    for bad in ["-0.1", "11.0", "nan"] {
+        let text = PAPER_TOML.replacen(
+            "code_sigma_m = 1.0",
+            &format!("code_sigma_m = 1.0\ndoppler_sigma_m_s = {bad}"),
+            1,
+        );
+        let e = Scenario::from_toml_str(&text, "edited")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("gnss.doppler_sigma_m_s"), "{bad}: {e}");
+    }
+    let ok = edited(
+        "code_sigma_m = 1.0",
+        "code_sigma_m = 1.0\ndoppler_sigma_m_s = 0.05",
+    );
+    assert_eq!(ok.gnss.doppler_sigma_m_s, 0.05);
+    assert_eq!(paper().gnss.doppler_sigma_m_s, 0.1, "the default");
 }

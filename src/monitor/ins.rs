@@ -468,8 +468,19 @@ pub struct InsCheck {
     history: Vec<VecDeque<(u64, [f64; 3])>>,
     /// The shadow the last statistic was taken against.
     compared: Option<usize>,
-    /// Whether that statistic's vertical part was the larger.
-    compared_vertical: bool,
+    /// Which of that statistic's parts was the larger.
+    compared_part: Part,
+}
+
+/// Which part of the statistic was the larger ([`InsCheck`]'s s_t).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Part {
+    /// The horizontal position residual.
+    Horizontal,
+    /// The horizontal velocity residual (GNSS velocity against the shadow's).
+    Velocity,
+    /// The GNSS height against the shadow and the baro.
+    Vertical,
 }
 
 /// Residuals kept per shadow: 51 s at 10 Hz, 102 s at 5 Hz (a shadow lives W).
@@ -502,7 +513,7 @@ impl InsCheck {
                 .map(|_| VecDeque::with_capacity(RESIDUAL_HISTORY))
                 .collect(),
             compared: None,
-            compared_vertical: false,
+            compared_part: Part::Horizontal,
         })
     }
 
@@ -547,7 +558,7 @@ impl InsCheck {
         self.gnss_applied = 0;
         self.history.iter_mut().for_each(VecDeque::clear);
         self.compared = None;
-        self.compared_vertical = false;
+        self.compared_part = Part::Horizontal;
     }
 
     /// When the drag that the last statistic shows began, µs: the onset of a
@@ -559,10 +570,18 @@ impl InsCheck {
     /// A drag at constant velocity is a hinge exactly; BOCPD's run length dates
     /// instead the shift of the statistic, which grows gradually with the
     /// residual (7.8 s after the onset of 1–2 m/s drags, `docs/fallback.md`).
-    /// None without a compared shadow or with fewer than 6 residuals. O(n²) in
-    /// the shadow's residuals (≤ [`RESIDUAL_HISTORY`]): call it once, at the alarm.
+    /// None without a compared shadow or with fewer than 6 residuals, and None
+    /// when the statistic's velocity part was the larger: a drag's Doppler steps
+    /// at the onset, so the statistic steps too and BOCPD's run length dates it
+    /// (the caller's default), where the position hinge, with no ramp yet at an
+    /// alarm that comes at the onset, would fit noise (it dated the default
+    /// rehearsal's drift 5.4 s early). O(n²) in the shadow's residuals
+    /// (≤ [`RESIDUAL_HISTORY`]): call it once, at the alarm.
     #[must_use]
     pub fn onset_estimate_us(&self) -> Option<u64> {
+        if self.compared_part == Part::Velocity {
+            return None;
+        }
         let h = self.history.get(self.compared?)?;
         if h.len() < 6 {
             return None;
@@ -584,7 +603,11 @@ impl InsCheck {
                 continue;
             }
             let mut ss = 0.0;
-            let axes = if self.compared_vertical { 2..3 } else { 0..2 };
+            let axes = if self.compared_part == Part::Vertical {
+                2..3
+            } else {
+                0..2
+            };
             for axis in axes {
                 let (mut sy, mut syy, mut sxy) = (0.0, 0.0, 0.0);
                 for &(t_us, r) in h {
@@ -889,18 +912,17 @@ impl InsCheck {
                 }),
         };
         self.compared = pick.map(|(i, _)| i);
-        self.compared_vertical = pick.is_some_and(|(_, (_, vertical))| vertical);
+        self.compared_part = pick.map_or(Part::Horizontal, |(_, (_, part))| part);
         pick.map(|(_, (s, _))| s)
     }
 
-    /// s_t against one shadow, and whether its vertical part (GNSS height
-    /// against the shadow and the baro) is the larger.
+    /// s_t against one shadow, and which of its parts is the larger.
     fn residual_parts(
         &self,
         sh: &Shadow,
         p: &Vector3<f64>,
         vel: Option<([f64; 2], f64)>,
-    ) -> (f64, bool) {
+    ) -> (f64, Part) {
         let r = p - sh.pos_enu_m;
         let g = [
             self.cfg.gnss_sigma_h_m.powi(2),
@@ -933,8 +955,14 @@ impl InsCheck {
             };
             0.5 * (z2(0) + z2(1))
         });
-        let h = horizontal.max(velocity);
-        (h.max(vertical).sqrt(), vertical > h)
+        let part = if vertical > horizontal.max(velocity) {
+            Part::Vertical
+        } else if velocity > horizontal {
+            Part::Velocity
+        } else {
+            Part::Horizontal
+        };
+        (horizontal.max(velocity).max(vertical).sqrt(), part)
     }
 }
 
@@ -990,6 +1018,22 @@ mod tests {
         onset_s: f64,
         imu_until_s: f64,
     ) -> (Vec<Option<f64>>, Vec<InsStatus>) {
+        let (stats, status, _) = fly_full(cfg, secs, imu_hz, drag, onset_s, imu_until_s, false);
+        (stats, status)
+    }
+
+    /// [`fly_with`], and with `doppler` each fix also carries the receiver's
+    /// velocity (consistent with the drag, as the simulator's spoofer makes it,
+    /// with a deterministic ±0.05 m/s noise); the check is returned too.
+    fn fly_full(
+        cfg: InsConfig,
+        secs: f64,
+        imu_hz: u32,
+        drag: f64,
+        onset_s: f64,
+        imu_until_s: f64,
+        doppler: bool,
+    ) -> (Vec<Option<f64>>, Vec<InsStatus>, InsCheck) {
         let mut chk = InsCheck::new(cfg, NavConfig::default()).unwrap();
         let mut buf = SampleBuffer::default();
         let v = Vector3::new(1.5, 1.0, 0.0);
@@ -1019,15 +1063,55 @@ mod tests {
                 pressure_hpa: 1013.25,
             });
             let mut p = v * t_s + Vector3::new(noise(), noise(), noise());
+            let mut vel = GroundVelocity {
+                en_m_s: [v.x + 0.1 * noise(), v.y + 0.1 * noise()],
+                sigma_m_s: Some(0.1),
+            };
             if t_s > onset_s {
                 p.x += drag * (t_s - onset_s);
+                vel.en_m_s[0] += drag;
             }
-            let s = chk.tick(t_us, Some(&p), None, true, &mut buf);
+            let s = chk.tick(t_us, Some(&p), doppler.then_some(&vel), true, &mut buf);
             assert!(s.is_none_or(f64::is_finite));
             stats.push(s);
             status.push(chk.status());
         }
-        (stats, status)
+        (stats, status, chk)
+    }
+
+    #[test]
+    fn with_the_doppler_a_drag_steps_the_statistic_at_its_onset() {
+        let cfg = InsConfig::default();
+        assert!(
+            cfg.gnss_velocity,
+            "the default design reads the fix's velocity"
+        );
+        let (nom, _, _) = fly_full(cfg, 60.0, 50, 0.0, 1e9, 1e9, true);
+        let nominal_max = nom[70..].iter().flatten().fold(0.0f64, |a, &b| a.max(b));
+        assert!(nominal_max < 4.0, "nominal max {nominal_max}");
+        // 0.5 m/s from 30 s (tick 150): the first spoofed fix already shows it, where
+        // the position part needs the drag to build up.
+        let (drag, _, chk) = fly_full(cfg, 30.4, 50, 0.5, 30.0, 1e9, true);
+        let at_onset = drag[151].unwrap();
+        assert!(
+            at_onset > 2.0 * nominal_max,
+            "at the onset {at_onset}, nominal max {nominal_max}"
+        );
+        let (pos_only, _, _) = fly_full(cfg, 30.4, 50, 0.5, 30.0, 1e9, false);
+        assert!(
+            pos_only[151].unwrap() < nominal_max.max(2.0),
+            "{:?}",
+            pos_only[151]
+        );
+        // A velocity-part alarm is dated by the caller's run length, not the hinge.
+        assert_eq!(chk.onset_estimate_us(), None);
+        // Without the design's flag the velocity is ignored.
+        let off = InsConfig {
+            gnss_velocity: false,
+            ..cfg
+        };
+        let (ignored, _, _) = fly_full(off, 30.4, 50, 0.5, 30.0, 1e9, true);
+        assert_eq!(ignored, pos_only);
     }
 
     fn mean(xs: &[Option<f64>]) -> f64 {
