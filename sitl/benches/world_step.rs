@@ -1,6 +1,7 @@
 //! World::step throughput, receiver solve included: one tick of the default
 //! scene (flow command from the perceived position, kinematics, clock,
-//! inertial, satellites, eq 1 pseudoranges, Gauss–Newton solve, ADS-B track).
+//! inertial, satellites, eq 1 pseudoranges, Gauss–Newton solve, range rates and
+//! the velocity solve, ADS-B track).
 //! Target ≥ 200,000 steps/s on one core. Run: `cargo bench --bench world_step`.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -36,6 +37,23 @@ fn bench(c: &mut Criterion) {
     }
     let mut world = onset.clone();
     group.bench_function("step_drift_attack", |b| {
+        b.iter(|| {
+            if world.observation().step >= 250 || world.outcome().is_some() {
+                world = onset.clone();
+            }
+            black_box(world.step(black_box(&cmd)).gnss.pos_enu_m)
+        })
+    });
+    // The same without the receiver's Doppler (`gnss.doppler_sigma_m_s = 0`): the
+    // baseline for what the range rates and the velocity solve cost.
+    let mut plain = scenario.clone();
+    plain.gnss.doppler_sigma_m_s = 0.0;
+    let mut onset = World::new(&plain, Some(AttackKind::Drift), 1).unwrap();
+    for _ in 0..100 {
+        onset.step(&cmd);
+    }
+    let mut world = onset.clone();
+    group.bench_function("step_drift_attack_no_doppler", |b| {
         b.iter(|| {
             if world.observation().step >= 250 || world.outcome().is_some() {
                 world = onset.clone();

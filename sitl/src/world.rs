@@ -605,12 +605,18 @@ impl World {
         let doppler_sigma = self.scenario.gnss.doppler_sigma_m_s;
         let truth_vel = self.vehicle.vel_enu_m_s;
         if doppler_sigma > 0.0 {
+            // The spoofer's rates replace these; they are not computed, only drawn.
+            let overwritten = self
+                .spoofer
+                .as_ref()
+                .map_or(0, |sp| sp.rewritten(step, self.sats.len()));
             range_rates(
                 &truth_ecef,
                 &self.frame.rotate_to_ecef(&truth_vel),
                 0.0,
                 &self.sats,
                 doppler_sigma,
+                overwritten,
                 &mut self.rng_doppler,
                 &mut self.rates,
             );

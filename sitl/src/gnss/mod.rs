@@ -125,33 +125,50 @@ pub fn pseudoranges(
 /// Misra & Enge, *Global Positioning System*, 2nd ed., §6.2.2), and the
 /// simulator's solve ([`receiver::solve_velocity`]) models the result. Draws
 /// like [`pseudoranges`]: ⌈N/2⌉ Box–Muller pairs when `sigma_m_s > 0`.
+///
+/// The first `overwritten` rates are about to be replaced (a spoofer rewrites
+/// them, [`spoofer::Spoofer::rewritten`]): they are left at 0 and a Box–Muller
+/// pair used by none of the others is skipped — its two uniforms drawn, not
+/// transformed — so the stream and every kept value are exactly as if all were
+/// computed.
+#[allow(clippy::too_many_arguments)]
 pub fn range_rates(
     pos_ecef: &Vector3<f64>,
     vel_ecef_m_s: &Vector3<f64>,
     clock_drift_m_s: f64,
     sats: &[SatState],
     sigma_m_s: f64,
+    overwritten: usize,
     rng: &mut Rng,
     out: &mut Vec<f64>,
 ) {
     out.clear();
     let mut spare: Option<f64> = None;
-    for s in sats {
+    let n = sats.len();
+    for (i, s) in sats.iter().enumerate() {
+        let skipped = i < overwritten;
+        // Sats 2j and 2j + 1 share Box–Muller pair j (as in `pseudoranges`).
         let noise = if sigma_m_s > 0.0 {
-            match spare.take() {
-                Some(z) => sigma_m_s * z,
-                None => {
-                    let (z0, z1) = gaussian_pair(rng);
-                    spare = Some(z1);
-                    sigma_m_s * z0
-                }
+            if i % 2 == 1 {
+                spare.take().map_or(0.0, |z| sigma_m_s * z)
+            } else if skipped && (i + 1 >= n || i + 1 < overwritten) {
+                // Neither of the pair's values is kept: advance the stream only.
+                rng::uniform(rng);
+                rng::uniform(rng);
+                0.0
+            } else {
+                let (z0, z1) = gaussian_pair(rng);
+                spare = Some(z1);
+                sigma_m_s * z0
             }
         } else {
             0.0
         };
-        out.push(
-            line_of_sight(pos_ecef, &s.pos_ecef_m).dot(vel_ecef_m_s) + clock_drift_m_s + noise,
-        );
+        out.push(if skipped {
+            0.0
+        } else {
+            line_of_sight(pos_ecef, &s.pos_ecef_m).dot(vel_ecef_m_s) + clock_drift_m_s + noise
+        });
     }
 }
 
@@ -176,6 +193,34 @@ pub fn gaussian_pair(rng: &mut Rng) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn overwritten_range_rates_keep_the_stream_and_every_kept_value() {
+        let sat = |id: u8, x: f64| SatState {
+            id,
+            pos_ecef_m: Vector3::new(2.0e7, x, 1.0e7),
+            elevation_rad: 1.0,
+        };
+        let p = Vector3::new(4.0e6, 1.0e5, 4.9e6);
+        let v = Vector3::new(3.0, -2.0, 1.0);
+        for n in [1usize, 4, 5, 8] {
+            let sats: Vec<SatState> = (0..n).map(|i| sat(i as u8, 1.0e6 * i as f64)).collect();
+            let mut full = Vec::new();
+            let mut r_full = rng::seeded(9);
+            range_rates(&p, &v, 0.3, &sats, 0.1, 0, &mut r_full, &mut full);
+            for k in 0..=n {
+                let mut part = Vec::new();
+                let mut r = rng::seeded(9);
+                range_rates(&p, &v, 0.3, &sats, 0.1, k, &mut r, &mut part);
+                assert_eq!(
+                    r, r_full,
+                    "n {n}, overwritten {k}: the stream moved differently"
+                );
+                assert_eq!(part[k..], full[k..], "n {n}, overwritten {k}");
+                assert!(part[..k].iter().all(|&x| x == 0.0));
+            }
+        }
+    }
 
     #[test]
     fn pseudorange_noise_has_unit_moments_and_no_pair_correlation() {

@@ -396,7 +396,16 @@ mod tests {
             let v_enu = Vector3::new(3.0, -1.5, 0.4);
             let v = f.rotate_to_ecef(&v_enu);
             let mut rates = Vec::new();
-            crate::gnss::range_rates(&truth, &v, 0.7, &sats, 0.0, &mut rng::seeded(3), &mut rates);
+            crate::gnss::range_rates(
+                &truth,
+                &v,
+                0.7,
+                &sats,
+                0.0,
+                0,
+                &mut rng::seeded(3),
+                &mut rates,
+            );
             let sol = solve_velocity(&fix, &meas, &rates, 0.1).unwrap();
             assert!(
                 (f.rotate_to_enu(&sol.vel_ecef_m_s) - v_enu).norm() < 1e-9,
@@ -408,7 +417,7 @@ mod tests {
             let mut rng = rng::seeded(4);
             let (mut ss, n) = (0.0, 1000);
             for _ in 0..n {
-                crate::gnss::range_rates(&truth, &v, 0.0, &sats, 0.1, &mut rng, &mut rates);
+                crate::gnss::range_rates(&truth, &v, 0.0, &sats, 0.1, 0, &mut rng, &mut rates);
                 let e = f.rotate_to_enu(
                     &solve_velocity(&fix, &meas, &rates, 0.1)
                         .unwrap()

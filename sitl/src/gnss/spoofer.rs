@@ -471,6 +471,16 @@ impl Spoofer {
         }
     }
 
+    /// How many of this tick's `n` measurements (the first ones) [`Spoofer::apply`]
+    /// and [`Spoofer::apply_rates`] rewrite at `step`: 0 while inactive.
+    pub fn rewritten(&self, step: u32, n: usize) -> usize {
+        if self.active(step) {
+            self.spoofed_count(n)
+        } else {
+            0
+        }
+    }
+
     /// How many of `n` measurements the attack rewrites (the first ones).
     fn spoofed_count(&self, n: usize) -> usize {
         match self.kind {
