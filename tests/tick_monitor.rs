@@ -605,3 +605,83 @@ fn the_ins_check_runs_in_the_tick_and_degrades_on_an_imu_cut() {
     );
     assert!(stat_ticks > 50, "{stat_ticks}");
 }
+
+/// In `watch` the autopilot flies and the critic's q scores a policy that is not
+/// flying: `bocpd_dq` (here a stand-in alarming on every finite Δq) counts
+/// towards the latched any-of only on ticks the IMU stream is unusable, while in
+/// `fly` it counts as soon as it alarms. Hovering in-process flights, the IMU
+/// streamed as the daemon pushes it (`imu_until` ticks; `None` = never).
+#[test]
+fn in_watch_the_dq_member_stands_in_only_without_a_usable_imu() {
+    use driftguard::eval::observe::{baro_from_world, imu_from_world};
+    use driftguard::monitor::DetectorSpec;
+    fn first_alarm_tick(mode: Mode, imu_until: Option<u32>) -> Option<u64> {
+        let scenario = Scenario::paper().unwrap();
+        let model = model();
+        let mut c = TickConfig::from_scenario(&scenario, model.meta.state_scale, mode);
+        c.primary = 2;
+        let slots = vec![
+            DetectorSlot::new(
+                "bocpd_dq",
+                Signal::DeltaQ,
+                Box::new(Below {
+                    below: f64::INFINITY,
+                    seen: 0,
+                }),
+            ),
+            DetectorSlot::new(
+                "ins",
+                Signal::Ins,
+                Box::new(Below {
+                    below: -1e9,
+                    seen: 0,
+                }),
+            ),
+            DetectorSpec::AnyOf.build().unwrap(),
+        ];
+        let mut m = Monitor::new(c, model.policy(), slots, Policy::alarm_only()).unwrap();
+        let mut world = World::new(&scenario, None, 900_000_011).unwrap();
+        let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
+        for tick in 0..80u32 {
+            if imu_until.is_some_and(|n| tick < n) {
+                for (k, s) in world.imu_samples().iter().enumerate() {
+                    m.push_imu(imu_from_world(s));
+                    if k % 5 == 4 {
+                        m.push_baro(baro_from_world(s));
+                    }
+                }
+            }
+            let tel = telemetry_from_observation(world.observation(), world.frame());
+            let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+            let d = m.tick(tel.time_us, &inp);
+            assert!(
+                d.detectors[0].verdict.alarm || tick == 0,
+                "the stand-in alarms on every Δq (tick {tick})"
+            );
+            if d.first_alarm {
+                return Some(u64::from(tick));
+            }
+            let v = d.setpoint_enu_m_s.map_or(Vector3::zeros(), Vector3::from);
+            world.step(&WorldCommand::Velocity(v));
+        }
+        None
+    }
+    assert_eq!(
+        first_alarm_tick(Mode::Fly, Some(80)),
+        Some(1),
+        "fly: both count"
+    );
+    assert_eq!(
+        first_alarm_tick(Mode::Watch, None),
+        Some(1),
+        "watch without an IMU: bocpd_dq stands in"
+    );
+    assert_eq!(
+        first_alarm_tick(Mode::Watch, Some(80)),
+        None,
+        "watch with the IMU streamed: bocpd_dq does not count"
+    );
+    // Cut at tick 40: stale once no sample is newer than 0.5 s (tick 42 or 43).
+    let cut = first_alarm_tick(Mode::Watch, Some(40)).expect("the cut makes bocpd_dq count");
+    assert!((41..=44).contains(&cut), "tick {cut}");
+}

@@ -195,6 +195,11 @@ impl TickBrain {
                 tick_cfg.ins.aiding_sigma_h_m, tick_cfg.ins.aiding_sigma_v_m
             ));
         }
+        if cfg.mode == crate::monitor::Mode::Watch
+            && labels.get(tick_cfg.primary) == Some(&crate::monitor::DEFAULT_PRIMARY)
+        {
+            description.push_str("; watch: bocpd_dq counts only while the IMU stream is unusable");
+        }
         if let Some(n) = note {
             description.push_str(&format!(" ({n})"));
         }

@@ -454,6 +454,98 @@ mod measure {
         }
     }
 
+    /// `cargo test --release --lib eval::episode::measure::ins_long_hover -- --ignored --nocapture`:
+    /// 100 s in-process hovers (`watch`, the vehicle held at its start, the
+    /// shipped monitor) on CALIBRATION-range seeds (`DG_HOVER_SEED0`, default
+    /// 900_200_000; `DG_HOVER_N`, default 180): the flights whose `ins` alarmed,
+    /// when, on which part of the statistic, and its mean per 10 s (a design aid
+    /// for flights longer than the calibration's missions, not a test).
+    #[test]
+    #[ignore]
+    fn ins_long_hover() {
+        let shipped = ShippedSetup::load().unwrap();
+        let scenario = Scenario::paper().unwrap();
+        let env = |k: &str, d: u64| {
+            std::env::var(k)
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(d)
+        };
+        let (seed0, n) = (env("DG_HOVER_SEED0", 900_200_000), env("DG_HOVER_N", 180));
+        let ins_slot = shipped
+            .specs
+            .iter()
+            .position(|s| s.label() == "ins")
+            .unwrap();
+        {
+            let run = |seeds: std::ops::Range<u64>| {
+                let mut alarms = Vec::new();
+                let mut bins = [(0.0f64, 0u32); 10];
+                for seed in seeds {
+                    let mut cfg = TickConfig::from_scenario(
+                        &scenario,
+                        shipped.model.meta.state_scale,
+                        Mode::Watch,
+                    );
+                    cfg.ins = shipped.ins;
+                    cfg.primary = shipped.primary;
+                    let mut m = Monitor::new(
+                        cfg,
+                        shipped.model.policy(),
+                        crate::monitor::build_all(&shipped.specs).unwrap(),
+                        Policy::alarm_only(),
+                    )
+                    .unwrap();
+                    let mut world = World::new(&scenario, None, seed).unwrap();
+                    let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
+                    for _ in 0..500 {
+                        push_world_samples(&mut m, world.imu_samples());
+                        let tel = telemetry_from_observation(world.observation(), world.frame());
+                        let inp = conv.convert(
+                            &tel.gps,
+                            Some(&tel.global),
+                            Some(&tel.adsb),
+                            tel.receiver,
+                        );
+                        let t_s = tel.time_us as f64 * 1e-6;
+                        let d = m.tick(tel.time_us, &inp);
+                        if let Some(x) = d.ins_statistic {
+                            let b = &mut bins[((t_s / 10.0) as usize).min(9)];
+                            b.0 += x;
+                            b.1 += 1;
+                        }
+                        if d.detectors[ins_slot].first_alarm {
+                            alarms.push((
+                                seed,
+                                (t_s * 10.0).round() / 10.0,
+                                m.ins().compared_part(),
+                            ));
+                        }
+                        world.step(&WorldCommand::Velocity(Vector3::zeros()));
+                    }
+                }
+                (alarms, bins)
+            };
+            let half = n / 2;
+            let (a, b) = std::thread::scope(|sc| {
+                let h = sc.spawn(|| run(seed0..seed0 + half));
+                let second = run(seed0 + half..seed0 + n);
+                (h.join().unwrap(), second)
+            });
+            let mut alarms = a.0;
+            alarms.extend(b.0);
+            let means: Vec<String> =
+                a.1.iter()
+                    .zip(&b.1)
+                    .map(|(x, y)| format!("{:.2}", (x.0 + y.0) / f64::from((x.1 + y.1).max(1))))
+                    .collect();
+            println!(
+                "{} of {n} hovers alarmed {alarms:?}; mean s per 10 s {means:?}",
+                alarms.len()
+            );
+        }
+    }
+
     /// `cargo test --release --lib eval::episode::measure::ins_onset_design -- --ignored --nocapture`:
     /// `ins`'s change point from its BOCPD run length against the hinge fitted to
     /// its shadow's residual (`TickConfig::ins_onset_fit`), on CALIBRATION seeds
@@ -619,7 +711,6 @@ mod measure {
     #[test]
     #[ignore]
     fn tick_cost() {
-        use crate::eval::observe::push_world_samples;
         use crate::monitor::{Mode, TickConfig, standard_detectors};
         let model = Model::shipped().unwrap();
         let scenario = Scenario::paper().unwrap();

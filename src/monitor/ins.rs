@@ -446,6 +446,8 @@ pub struct InsCheck {
     shadows: [Shadow; MAX_SHADOWS],
     aided_since_us: Option<u64>,
     last_imu_us: Option<u64>,
+    /// The stream's first sample (since the last reset).
+    first_imu_us: Option<u64>,
     /// Stamps of the last IMU samples (a ring), for the measured rate.
     recent_us: [u64; 64],
     recent_len: usize,
@@ -455,6 +457,9 @@ pub struct InsCheck {
     baro_n: u32,
     pending_baro: Option<BaroSample>,
     status: InsStatus,
+    /// The IMU stream itself is usable (present, fresh, at the rate, the shadows
+    /// fed): the status without "not aligned yet" ([`InsCheck::imu_stream_usable`]).
+    stream_usable: bool,
     statistic: Option<f64>,
     errors: u64,
     /// Set by a rollback, cleared only by [`InsCheck::resume_gnss`]: no fix is applied.
@@ -498,6 +503,7 @@ impl InsCheck {
             shadows: [Shadow::DEAD; MAX_SHADOWS],
             aided_since_us: None,
             last_imu_us: None,
+            first_imu_us: None,
             recent_us: [0; 64],
             recent_len: 0,
             recent_head: 0,
@@ -505,6 +511,7 @@ impl InsCheck {
             baro_n: 0,
             pending_baro: None,
             status: InsStatus::Unavailable("no IMU yet"),
+            stream_usable: false,
             statistic: None,
             errors: 0,
             gnss_excluded: false,
@@ -521,6 +528,15 @@ impl InsCheck {
     #[must_use]
     pub fn status(&self) -> InsStatus {
         self.status
+    }
+
+    /// Whether the last tick's IMU stream was usable: samples present, fresh and
+    /// at the calibrated rate, the shadows fed over their life. Unlike
+    /// [`InsCheck::status`] it holds while the check is only aligning (no shadow
+    /// old enough yet): the stream is there and the check will run on it.
+    #[must_use]
+    pub fn imu_stream_usable(&self) -> bool {
+        self.stream_usable
     }
 
     /// The statistic of the last tick (None while unavailable).
@@ -547,18 +563,31 @@ impl InsCheck {
         self.shadows = [Shadow::DEAD; MAX_SHADOWS];
         self.aided_since_us = None;
         self.last_imu_us = None;
+        self.first_imu_us = None;
         self.recent_len = 0;
         self.recent_head = 0;
         self.baro_sum_m = 0.0;
         self.baro_n = 0;
         self.pending_baro = None;
         self.status = InsStatus::Unavailable("no IMU yet");
+        self.stream_usable = false;
         self.statistic = None;
         self.gnss_excluded = false;
         self.gnss_applied = 0;
         self.history.iter_mut().for_each(VecDeque::clear);
         self.compared = None;
         self.compared_part = Part::Horizontal;
+    }
+
+    /// Which part of the last statistic was the larger: `horizontal`, `velocity`
+    /// or `vertical` (a witness for the design aids).
+    #[must_use]
+    pub fn compared_part(&self) -> &'static str {
+        match self.compared_part {
+            Part::Horizontal => "horizontal",
+            Part::Velocity => "velocity",
+            Part::Vertical => "vertical",
+        }
     }
 
     /// When the drag that the last statistic shows began, µs: the onset of a
@@ -714,6 +743,7 @@ impl InsCheck {
         self.recent_head = (self.recent_head + 1) % self.recent_us.len();
         self.recent_len = (self.recent_len + 1).min(self.recent_us.len());
         self.last_imu_us = Some(t_us);
+        self.first_imu_us.get_or_insert(t_us);
     }
 
     fn samples_in_last_second(&self, now_us: u64) -> u32 {
@@ -774,6 +804,7 @@ impl InsCheck {
             }
         }
         self.status = self.availability(now_us);
+        self.stream_usable = self.stream_ok(now_us);
         let p = fix_enu_m.filter(|p| p.iter().all(|x| x.is_finite()))?;
         let fix = GnssFix {
             t_us: now_us,
@@ -818,6 +849,7 @@ impl InsCheck {
                         && s.t_us.saturating_sub(s.start_us) >= self.cfg.min_age_us
                         && !s.fed_at(self.cfg.min_rate_hz)
                 });
+                self.stream_usable &= !starved;
                 self.status = InsStatus::Unavailable(if starved {
                     "IMU too slow over the inertial shadows' life (a lossy stream)"
                 } else {
@@ -853,6 +885,7 @@ impl InsCheck {
             let start_ok = aided_for >= self.cfg.align_us + i as u64 * stagger;
             if due && start_ok {
                 *sh = Shadow::restart(&self.filter);
+
                 self.history[i].clear();
             }
         }
@@ -868,6 +901,21 @@ impl InsCheck {
             Err(_) => self.errors += 1,
         }
         self.statistic
+    }
+
+    /// The stream alone: a sample within the staleness limit and the rate over
+    /// the last second (over the stream's first second, over what it has lived:
+    /// a stream that just began is not "too slow").
+    fn stream_ok(&self, now_us: u64) -> bool {
+        let (Some(first), Some(last)) = (self.first_imu_us, self.last_imu_us) else {
+            return false;
+        };
+        if now_us.saturating_sub(last) > self.cfg.stale_us {
+            return false;
+        }
+        let lived_us = now_us.saturating_sub(first).min(1_000_000);
+        let need = u64::from(self.cfg.min_rate_hz) * lived_us / 1_000_000;
+        u64::from(self.samples_in_last_second(now_us)) >= need
     }
 
     fn availability(&self, now_us: u64) -> InsStatus {

@@ -264,6 +264,9 @@ pub struct Monitor {
     latched: bool,
     first_alarm_us: Option<u64>,
     slot_first_alarm_us: Vec<Option<u64>>,
+    /// Per detector: it has counted towards the latched any-of (a member that
+    /// alarmed; in `watch` mode `bocpd_dq` only while the IMU stream is unusable).
+    slot_counted: Vec<bool>,
     /// Time of the last tick that was not going backwards.
     last_t_us: Option<u64>,
     /// Time of the last processed fix (the innovation's dt).
@@ -320,6 +323,7 @@ impl Monitor {
             latched: false,
             first_alarm_us: None,
             slot_first_alarm_us: vec![None; n],
+            slot_counted: vec![false; n],
             last_t_us: None,
             prev_t_us: None,
             prev_fix_enu_m: None,
@@ -434,6 +438,7 @@ impl Monitor {
         self.latched = false;
         self.first_alarm_us = None;
         self.slot_first_alarm_us.iter_mut().for_each(|t| *t = None);
+        self.slot_counted.iter_mut().for_each(|c| *c = false);
         self.last_t_us = None;
         self.prev_t_us = None;
         self.prev_fix_enu_m = None;
@@ -732,6 +737,14 @@ impl Monitor {
 
         let mut primary_fired = false;
         let mut member_latched = false;
+        // In `watch` the autopilot flies, not the agent: the critic's q scores a
+        // policy that is not the one flying, and bocpd_dq's Δq calibration
+        // (fly-mode missions) does not hold there (3 false alarms in 40 nominal
+        // hovers, every one bocpd_dq's; `ins` none in 2.2 h: docs/measurements.md,
+        // "Hovering"). So in `watch` bocpd_dq counts towards the any-of only on a
+        // tick the IMU stream is unusable (none, stale, too slow): it stands in
+        // for the inertial reference rather than adding to it. In `fly` both count.
+        let dq_counts = self.cfg.mode == Mode::Fly || !self.ins.imu_stream_usable();
         for (i, slot) in self.slots.iter_mut().enumerate() {
             let value = match slot.signal {
                 Signal::Q => q,
@@ -765,10 +778,14 @@ impl Monitor {
             if first && i == self.cfg.primary {
                 primary_fired = true;
             }
-            if super::detectors::ANY_OF_MEMBERS.contains(&slot.label)
-                && self.slot_first_alarm_us[i].is_some()
-            {
-                member_latched = true;
+            if super::detectors::ANY_OF_MEMBERS.contains(&slot.label) {
+                let counts = if slot.signal == Signal::DeltaQ && self.cfg.mode == Mode::Watch {
+                    verdict.alarm && dq_counts
+                } else {
+                    self.slot_first_alarm_us[i].is_some()
+                };
+                self.slot_counted[i] |= counts;
+                member_latched |= self.slot_counted[i];
             }
             self.decision.detectors.push(DetectorReport {
                 label: slot.label,
@@ -863,7 +880,7 @@ impl Monitor {
     }
 
     /// The earliest change-point estimate over the latching detectors (the
-    /// primary and, when it is the any-of, its latched members) that carried a
+    /// primary and, when it is the any-of, its members that counted) that carried a
     /// BOCPD MAP run length at their first alarm: (time, label, run length); the
     /// alarm time itself when none did. Detectors that did not latch the monitor
     /// are left out: one that false-alarmed at take-off would otherwise pull the
@@ -876,7 +893,9 @@ impl Monitor {
         let mut best = (alarm_us, "none", 0u64);
         for (i, slot) in self.slots.iter().enumerate() {
             let member = i == self.cfg.primary
-                || (primary_any_of && super::detectors::ANY_OF_MEMBERS.contains(&slot.label));
+                || (primary_any_of
+                    && super::detectors::ANY_OF_MEMBERS.contains(&slot.label)
+                    && self.slot_counted[i]);
             if !member {
                 continue;
             }
