@@ -50,10 +50,10 @@ cargo run --release -- eval --episodes 20 --nominal-flights 20 --sweep-episodes 
 cargo run --release -- eval --out docs/results ||| sub driftguard eval $TINY --out docs/results
 cargo run --release -- fly --episodes 200 --json ||| sub driftguard fly --episodes 20 --json
 cargo run --release -- train --out /tmp/driftguard/model --quiet ||| sub driftguard train --out /tmp/driftguard/model --quiet --episodes 12 --random-episodes 4 --calibration-episodes 4
-cargo run --release -- calibrate --model /tmp/driftguard/model ||| sub driftguard calibrate --model /tmp/driftguard/model --calibration-flights 4 --calibration-attacked 2
+cargo run --release -- calibrate --model /tmp/driftguard/model ||| sub driftguard calibrate --model /tmp/driftguard/model --calibration-flights 4 --calibration-attacked 2 --ins-false-alarm-flights 8
 cargo run --release -- detect --detector lstm-ae --train-lstm-ae /tmp/driftguard/lstm_ae.safetensors ||| sub driftguard detect --detector lstm-ae --train-lstm-ae /tmp/driftguard/lstm_ae.safetensors --episodes 4 --epochs 2
 cargo run --release -- train --out fixtures/model --quiet ||| sub driftguard train --out fixtures/model --quiet --episodes 12 --random-episodes 4 --calibration-episodes 4
-cargo run --release -- calibrate --model fixtures/model ||| sub driftguard calibrate --model fixtures/model --calibration-flights 4 --calibration-attacked 2
+cargo run --release -- calibrate --model fixtures/model ||| sub driftguard calibrate --model fixtures/model --calibration-flights 4 --calibration-attacked 2 --ins-false-alarm-flights 8
 cargo run --release -- fly --attack drift --episodes 50 --figures fixtures/model/figures ||| sub driftguard fly --attack drift --episodes 5 --figures fixtures/model/figures
 cargo run --release -- detect --detector lstm-ae --train-lstm-ae fixtures/lstm_ae/lstm_ae.safetensors ||| sub driftguard detect --detector lstm-ae --train-lstm-ae fixtures/lstm_ae/lstm_ae.safetensors --episodes 4 --epochs 2
 EOF

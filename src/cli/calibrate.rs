@@ -31,6 +31,11 @@ pub struct CalibrateArgs {
     /// The attack of the attacked calibration flights.
     #[arg(long, default_value = "drift")]
     pub attack: String,
+    /// Nominal flights (per R of its grid) on which `ins`'s zero-false-alarm rule is
+    /// checked, at least `--calibration-flights`. The default (≈ 40 h) is what a table
+    /// to fly with needs; fewer make a quick trial table (the README test's).
+    #[arg(long, default_value_t = pipeline::INS_FALSE_ALARM_FLIGHTS)]
+    pub ins_false_alarm_flights: usize,
 }
 
 impl CalibrateArgs {
@@ -55,6 +60,12 @@ impl CalibrateArgs {
         if self.attack != "drift" {
             c.push_str(&format!(" --attack {}", self.attack));
         }
+        if self.ins_false_alarm_flights != pipeline::INS_FALSE_ALARM_FLIGHTS {
+            c.push_str(&format!(
+                " --ins-false-alarm-flights {}",
+                self.ins_false_alarm_flights
+            ));
+        }
         c
     }
 }
@@ -76,6 +87,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
         &args.attack,
         args.calibration_flights,
         args.calibration_attacked,
+        args.ins_false_alarm_flights,
         args.command(),
     )?;
     let p = table.bocpd_dq;

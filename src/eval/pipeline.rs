@@ -275,7 +275,8 @@ pub fn ins_stats(nominal: &[Vec<f64>]) -> (f64, f64) {
 /// `ins`'s parameters: for every R of [`calibrate::INS_R_HORIZONTAL_M`] (vertical
 /// [`calibrate::INS_R_VERTICAL_RATIO`] × it), the calibration flights of
 /// [`fly_ins_calibration`] flown with that R and the default shadow design
-/// (max(`nominal`, [`INS_FALSE_ALARM_FLIGHTS`]) nominal flights; one thread per R,
+/// (max(`nominal`, `false_alarm`) nominal flights, [`INS_FALSE_ALARM_FLIGHTS`] for a table
+/// to fly with; one thread per R,
 /// the result does not depend on the threads), μ0, σ0 of the statistic of the
 /// first `nominal` nominal flights and [`calibrate::INS_GRID`] searched on all of
 /// them; the R whose choice wins ([`calibrate::InsTuning`]).
@@ -288,8 +289,9 @@ pub fn ins_params(
     attack: &str,
     nominal: usize,
     attacked: usize,
+    false_alarm: usize,
 ) -> Result<(InsParams, calibrate::InsTuning), EvalError> {
-    let false_alarm_nominal = nominal.max(INS_FALSE_ALARM_FLIGHTS);
+    let false_alarm_nominal = nominal.max(false_alarm);
     let rs: Vec<(f64, f64)> = calibrate::INS_R_HORIZONTAL_M
         .iter()
         .map(|&h| (h, h * calibrate::INS_R_VERTICAL_RATIO))
@@ -442,8 +444,9 @@ pub fn detector_calibration(
 }
 
 /// `driftguard calibrate`: fly `nominal` + `attacked` calibration flights of `model`
-/// (and, per R of `ins`'s grid, `nominal` + 2 × `attacked`: [`ins_params`]) and
-/// return its `detectors` table, recording `command`, with `ins`'s grid.
+/// (and, per R of `ins`'s grid, max(`nominal`, `ins_false_alarm`) nominal + 2 ×
+/// `attacked`: [`ins_params`]) and return its `detectors` table, recording
+/// `command`, with `ins`'s grid.
 ///
 /// # Errors
 /// As [`fly_calibration`]; [`EvalError::CalibrationDetector`] from the tuning.
@@ -453,6 +456,7 @@ pub fn calibrate_model(
     attack: &str,
     nominal: usize,
     attacked: usize,
+    ins_false_alarm: usize,
     command: String,
 ) -> Result<(DetectorCalibration, calibrate::InsTuning), EvalError> {
     let (cal, _) = model_inputs(model, None)?;
@@ -465,7 +469,7 @@ pub fn calibrate_model(
         attacked,
         InsConfig::default(),
     )?;
-    let (ins, tuning) = ins_params(scenario, model, attack, nominal, attacked)?;
+    let (ins, tuning) = ins_params(scenario, model, attack, nominal, attacked, ins_false_alarm)?;
     let table = detector_calibration(&data, Some(ins), model, attack, command)
         .map_err(EvalError::CalibrationDetector)?;
     Ok((table, tuning))
