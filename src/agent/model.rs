@@ -280,6 +280,11 @@ pub struct InsParams {
     /// tables: the table's `nominal_flights`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub false_alarm_flights: Option<usize>,
+    /// Nominal hovers (100 s, `watch`) added to those flights for the rule:
+    /// they reach the shadow generations the missions end before. Absent in
+    /// tables written before 2026-12-21 (their rule saw missions only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hover_flights: Option<usize>,
     /// Alarm only on a rise of the statistic above μ0 ([`crate::detect::Rising`]).
     /// Absent in tables written before 2026-12-21: false (BOCPD's two-sided
     /// alarm, the rule those tables were calibrated with).

@@ -92,6 +92,9 @@ pub enum EpisodeError {
     /// The monitor could not be built.
     #[error(transparent)]
     Tick(#[from] TickError),
+    /// A detector could not be built.
+    #[error(transparent)]
+    Detector(#[from] crate::detect::DetectError),
 }
 
 /// The shipped model and the monitor `driftguard monitor` builds from it with no
@@ -164,6 +167,42 @@ impl ShippedSetup {
             source,
         })
     }
+}
+
+/// The `ins` statistic, one value per tick (NaN while unavailable), of a nominal
+/// hover of `ticks` ticks with seed `seed`: the vehicle holds its start (a zero
+/// velocity command every tick, as `rehearse --mode watch` flies it), the monitor
+/// only watches (`watch`, no detector that can alarm, so the aided filter takes
+/// every fix), the samples pushed as the daemon pushes them. `driftguard
+/// calibrate` adds such hovers to `ins`'s zero-false-alarm flights: they outlive
+/// the missions, so they reach the shadow generations a mission never does.
+///
+/// # Errors
+/// [`EpisodeError`] if the world or the monitor cannot be built.
+pub fn hover_ins_statistic(
+    scenario: &Scenario,
+    model: &Model,
+    seed: u64,
+    ticks: usize,
+    ins: InsConfig,
+) -> Result<Vec<f64>, EpisodeError> {
+    let mut cfg = TickConfig::from_scenario(scenario, model.meta.state_scale, Mode::Watch);
+    cfg.ins = ins;
+    let slots = build_all(&[DetectorSpec::AnyOf])?;
+    let mut monitor = Monitor::new(cfg, model.policy(), slots, Policy::alarm_only())?;
+    let mut world =
+        World::new(scenario, None, seed).map_err(|source| EpisodeError::World { seed, source })?;
+    let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
+    let mut out = Vec::with_capacity(ticks);
+    for _ in 0..ticks {
+        push_world_samples(&mut monitor, world.imu_samples());
+        let tel = telemetry_from_observation(world.observation(), world.frame());
+        let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+        let d = monitor.tick(tel.time_us, &inputs);
+        out.push(d.ins_statistic.unwrap_or(f64::NAN));
+        world.step(&WorldCommand::Velocity(Vector3::zeros()));
+    }
+    Ok(out)
 }
 
 /// Fly one episode of `scenario` under `attack` with seed `seed`: the
@@ -865,6 +904,49 @@ mod tests {
         }
         assert!(!m.ins().gnss_excluded());
         assert!(m.ins().gnss_applied() >= applied_at_rollback + 4);
+    }
+
+    /// The calibration's hover: the vehicle holds its start for the whole hover,
+    /// the statistic is there from the check's alignment to the end (all three
+    /// shadow generations a 100 s hover reaches), finite and the same for the
+    /// same seed; and `fly_ins_calibration` puts the hovers after the missions.
+    #[test]
+    fn a_calibration_hover_holds_and_has_the_statistic_to_its_end() {
+        let shipped = ShippedSetup::load().unwrap();
+        let scenario = Scenario::paper().unwrap();
+        let ticks = scenario.max_steps as usize;
+        let s = hover_ins_statistic(&scenario, &shipped.model, 900_300_001, ticks, shipped.ins)
+            .unwrap();
+        assert_eq!(s.len(), ticks);
+        let first = s
+            .iter()
+            .position(|x| x.is_finite())
+            .expect("never available");
+        assert!((40..120).contains(&first), "available from tick {first}");
+        assert!(s[first..].iter().all(|x| x.is_finite() && *x >= 0.0));
+        let again = hover_ins_statistic(&scenario, &shipped.model, 900_300_001, ticks, shipped.ins)
+            .unwrap();
+        assert_eq!(
+            s.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            again.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        );
+        let series = crate::eval::pipeline::fly_ins_calibration(
+            &scenario,
+            &shipped.model,
+            "drift",
+            2,
+            1,
+            1,
+            shipped.ins,
+        )
+        .unwrap();
+        assert_eq!(series.nominal.len(), 3, "2 missions + 1 hover");
+        assert_eq!(series.nominal[2].len(), ticks, "the hover comes last");
+        assert!(
+            series.nominal[0].len() < ticks,
+            "a mission ends at its goal"
+        );
+        assert_eq!(series.attacked.len(), 2);
     }
 
     /// Issue 14 (d): on nominal flights the default chain never engages (no

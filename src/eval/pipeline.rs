@@ -196,14 +196,28 @@ fn fly_one(
 /// zero. 3200 (≈ 40 h) bound it to ≈ 0.09 %, i.e. ≤ 0.75 expected in a 10 h block.
 pub const INS_FALSE_ALARM_FLIGHTS: usize = 3200;
 
+/// One nominal hover per this many false-alarm missions (400 hovers of 100 s,
+/// ≈ 11 h, at the default) joins `ins`'s zero-false-alarm rule. Without them
+/// the rule saw missions of ≤ 56 s only, whose shadows never reach a second
+/// generation's later ages: the table so chosen (H 1e-2) raised 13 and 19 false
+/// alarms in two 10 h blocks of test hovers, all after 65 s (`docs/measurements.md`,
+/// "Hovering"); on 360 calibration-range hovers H 1e-2 raised 19, H 1e-3 none.
+pub const INS_MISSIONS_PER_HOVER: usize = 8;
+
+/// The hovers' seeds: the calibration base + this + j (apart from the missions'
+/// base + j and from the 900 200 000 block `ins_long_hover` explored).
+pub const INS_HOVER_SEED_OFFSET: u64 = 300_000;
+
 /// The speed of the slow drag `ins` is also calibrated on, m/s.
 pub const INS_SLOW_DRAG_M_S: f64 = 1.0;
 
 /// The `ins` statistic of calibration flights flown with the check set to `ins`:
 /// `nominal` nominal flights, and `attacked` flights of each of `attack` and a
 /// const-velocity drag at [`INS_SLOW_DRAG_M_S`] along the scenario's direction
-/// (the same calibration seeds; the test seeds are never flown here). Returns
-/// (nominal series, attacked (series, onset)).
+/// (the same calibration seeds; the test seeds are never flown here), and
+/// `hovers` nominal hovers ([`super::episode::hover_ins_statistic`], seeds from
+/// [`INS_HOVER_SEED_OFFSET`]) after the nominal missions. Returns (nominal series,
+/// attacked (series, onset)).
 ///
 /// # Errors
 /// As [`fly_calibration`].
@@ -213,6 +227,7 @@ pub fn fly_ins_calibration(
     attack: &str,
     nominal: usize,
     attacked: usize,
+    hovers: usize,
     ins: InsConfig,
 ) -> Result<InsSeries, EvalError> {
     let main_attack: AttackKind = attack.parse().map_err(|e| EvalError::Invalid {
@@ -234,6 +249,15 @@ pub fn fly_ins_calibration(
     for j in 0..nominal {
         let tr = fly_one(scenario, model, &specs, None, base + j as u64, ins)?;
         out.nominal.push(tr.ins_statistic);
+    }
+    // The hovers after the missions (μ0, σ0 are taken on the first missions only).
+    let ticks = scenario.max_steps as usize;
+    for j in 0..hovers {
+        let seed = base + INS_HOVER_SEED_OFFSET + j as u64;
+        out.nominal.push(
+            super::episode::hover_ins_statistic(scenario, model, seed, ticks, ins)
+                .map_err(EvalError::CalibrationFlight)?,
+        );
     }
     for (s, a) in [(scenario, main_attack), (&slow, AttackKind::ConstVelocity)] {
         for j in 0..attacked {
@@ -292,6 +316,7 @@ pub fn ins_params(
     false_alarm: usize,
 ) -> Result<(InsParams, calibrate::InsTuning), EvalError> {
     let false_alarm_nominal = nominal.max(false_alarm);
+    let hovers = false_alarm_nominal / INS_MISSIONS_PER_HOVER;
     let rs: Vec<(f64, f64)> = calibrate::INS_R_HORIZONTAL_M
         .iter()
         .map(|&h| (h, h * calibrate::INS_R_VERTICAL_RATIO))
@@ -307,6 +332,7 @@ pub fn ins_params(
                         attack,
                         false_alarm_nominal,
                         attacked,
+                        hovers,
                         ins_with_r(h, v),
                     )?;
                     // μ0, σ0 on the first `nominal` flights (the ones the q-based
@@ -359,6 +385,7 @@ pub fn ins_params(
         gnss_r_vertical_m: v,
         shadows: crate::monitor::ins::InsShadowDesign::DEFAULT,
         false_alarm_flights: Some(false_alarm_nominal),
+        hover_flights: Some(hovers),
         rising: calibrate::INS_GRID.rising,
     };
     Ok((params, tuning))
@@ -670,7 +697,7 @@ mod measure {
                             ..r
                         };
                         let series =
-                            fly_ins_calibration(scenario, model, "drift", n_nominal, 50, cfg)
+                            fly_ins_calibration(scenario, model, "drift", n_nominal, 50, 0, cfg)
                                 .unwrap();
                         let (mu0, sigma0) = ins_stats(&series.nominal);
                         let t = calibrate::grid_search(

@@ -655,6 +655,7 @@ mod tests {
             gnss_r_vertical_m: 8.0,
             shadows: crate::agent::model::InsShadowDesign::LEGACY,
             false_alarm_flights: None,
+            hover_flights: None,
             rising: false,
         }
     }
