@@ -31,9 +31,10 @@ pub struct CalibrateArgs {
     /// The attack of the attacked calibration flights.
     #[arg(long, default_value = "drift")]
     pub attack: String,
-    /// Nominal flights (per R of its grid) on which `ins`'s zero-false-alarm rule is
-    /// checked, at least `--calibration-flights`. The default (≈ 40 h) is what a table
-    /// to fly with needs; fewer make a quick trial table (the README test's).
+    /// Nominal missions (per R of its grid) on which `ins`'s zero-false-alarm rule is
+    /// checked, at least `--calibration-flights`, with one nominal 100 s hover per 8 of
+    /// them. The default (≈ 40 h of missions, 400 hovers) is what a table to fly with
+    /// needs; fewer make a quick trial table (the README test's).
     #[arg(long, default_value_t = pipeline::INS_FALSE_ALARM_FLIGHTS)]
     pub ins_false_alarm_flights: usize,
 }
