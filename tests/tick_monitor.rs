@@ -613,7 +613,7 @@ fn the_ins_check_runs_in_the_tick_and_degrades_on_an_imu_cut() {
 /// streamed as the daemon pushes it (`imu_until` ticks; `None` = never).
 #[test]
 fn in_watch_the_dq_member_stands_in_only_without_a_usable_imu() {
-    use driftguard::eval::observe::{baro_from_world, imu_from_world};
+    use driftguard::eval::observe::push_world_samples;
     use driftguard::monitor::DetectorSpec;
     fn first_alarm_tick(mode: Mode, imu_until: Option<u32>) -> Option<u64> {
         let scenario = Scenario::paper().unwrap();
@@ -644,12 +644,7 @@ fn in_watch_the_dq_member_stands_in_only_without_a_usable_imu() {
         let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
         for tick in 0..80u32 {
             if imu_until.is_some_and(|n| tick < n) {
-                for (k, s) in world.imu_samples().iter().enumerate() {
-                    m.push_imu(imu_from_world(s));
-                    if k % 5 == 4 {
-                        m.push_baro(baro_from_world(s));
-                    }
-                }
+                push_world_samples(&mut m, world.imu_samples());
             }
             let tel = telemetry_from_observation(world.observation(), world.frame());
             let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);

@@ -169,13 +169,44 @@ impl ShippedSetup {
     }
 }
 
+/// A nominal hover of `ticks` ticks with seed `seed`: the vehicle holds its start
+/// (a zero velocity command every tick, as `rehearse --mode watch` flies it), the
+/// monitor built from `cfg` (its mode set to `watch`) and `slots` only watches
+/// (alarm-only response), the samples pushed as the daemon pushes them; `each` sees
+/// the monitor after every tick, with the tick's mission time in seconds.
+///
+/// # Errors
+/// [`EpisodeError`] if the world or the monitor cannot be built.
+pub fn hover(
+    scenario: &Scenario,
+    model: &Model,
+    seed: u64,
+    ticks: usize,
+    mut cfg: TickConfig,
+    slots: Vec<DetectorSlot>,
+    mut each: impl FnMut(&Monitor, f64),
+) -> Result<(), EpisodeError> {
+    cfg.mode = Mode::Watch;
+    let mut monitor = Monitor::new(cfg, model.policy(), slots, Policy::alarm_only())?;
+    let mut world =
+        World::new(scenario, None, seed).map_err(|source| EpisodeError::World { seed, source })?;
+    let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
+    for _ in 0..ticks {
+        push_world_samples(&mut monitor, world.imu_samples());
+        let tel = telemetry_from_observation(world.observation(), world.frame());
+        let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
+        monitor.tick(tel.time_us, &inputs);
+        each(&monitor, tel.time_us as f64 * 1e-6);
+        world.step(&WorldCommand::Velocity(Vector3::zeros()));
+    }
+    Ok(())
+}
+
 /// The `ins` statistic, one value per tick (NaN while unavailable), of a nominal
-/// hover of `ticks` ticks with seed `seed`: the vehicle holds its start (a zero
-/// velocity command every tick, as `rehearse --mode watch` flies it), the monitor
-/// only watches (`watch`, no detector that can alarm, so the aided filter takes
-/// every fix), the samples pushed as the daemon pushes them. `driftguard
-/// calibrate` adds such hovers to `ins`'s zero-false-alarm flights: they outlive
-/// the missions, so they reach the shadow generations a mission never does.
+/// [`hover`] with the check set to `ins` and no detector that can alarm (so the
+/// aided filter takes every fix). `driftguard calibrate` adds such hovers to
+/// `ins`'s zero-false-alarm flights: they outlive the missions, so they reach the
+/// shadow generations a mission never does.
 ///
 /// # Errors
 /// [`EpisodeError`] if the world or the monitor cannot be built.
@@ -189,19 +220,10 @@ pub fn hover_ins_statistic(
     let mut cfg = TickConfig::from_scenario(scenario, model.meta.state_scale, Mode::Watch);
     cfg.ins = ins;
     let slots = build_all(&[DetectorSpec::AnyOf])?;
-    let mut monitor = Monitor::new(cfg, model.policy(), slots, Policy::alarm_only())?;
-    let mut world =
-        World::new(scenario, None, seed).map_err(|source| EpisodeError::World { seed, source })?;
-    let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
     let mut out = Vec::with_capacity(ticks);
-    for _ in 0..ticks {
-        push_world_samples(&mut monitor, world.imu_samples());
-        let tel = telemetry_from_observation(world.observation(), world.frame());
-        let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
-        let d = monitor.tick(tel.time_us, &inputs);
-        out.push(d.ins_statistic.unwrap_or(f64::NAN));
-        world.step(&WorldCommand::Velocity(Vector3::zeros()));
-    }
+    hover(scenario, model, seed, ticks, cfg, slots, |m, _| {
+        out.push(m.decision().ins_statistic.unwrap_or(f64::NAN));
+    })?;
     Ok(out)
 }
 
@@ -528,40 +550,31 @@ mod measure {
                     );
                     cfg.ins = shipped.ins;
                     cfg.primary = shipped.primary;
-                    let mut m = Monitor::new(
+                    let slots = crate::monitor::build_all(&shipped.specs).unwrap();
+                    hover(
+                        &scenario,
+                        &shipped.model,
+                        seed,
+                        500,
                         cfg,
-                        shipped.model.policy(),
-                        crate::monitor::build_all(&shipped.specs).unwrap(),
-                        Policy::alarm_only(),
+                        slots,
+                        |m, t_s| {
+                            let d = m.decision();
+                            if let Some(x) = d.ins_statistic {
+                                let b = &mut bins[((t_s / 10.0) as usize).min(9)];
+                                b.0 += x;
+                                b.1 += 1;
+                            }
+                            if d.detectors[ins_slot].first_alarm {
+                                alarms.push((
+                                    seed,
+                                    (t_s * 10.0).round() / 10.0,
+                                    m.ins().compared_part(),
+                                ));
+                            }
+                        },
                     )
                     .unwrap();
-                    let mut world = World::new(&scenario, None, seed).unwrap();
-                    let conv = InputConverter::new(world.frame().home, scenario.obstacle.radius_m);
-                    for _ in 0..500 {
-                        push_world_samples(&mut m, world.imu_samples());
-                        let tel = telemetry_from_observation(world.observation(), world.frame());
-                        let inp = conv.convert(
-                            &tel.gps,
-                            Some(&tel.global),
-                            Some(&tel.adsb),
-                            tel.receiver,
-                        );
-                        let t_s = tel.time_us as f64 * 1e-6;
-                        let d = m.tick(tel.time_us, &inp);
-                        if let Some(x) = d.ins_statistic {
-                            let b = &mut bins[((t_s / 10.0) as usize).min(9)];
-                            b.0 += x;
-                            b.1 += 1;
-                        }
-                        if d.detectors[ins_slot].first_alarm {
-                            alarms.push((
-                                seed,
-                                (t_s * 10.0).round() / 10.0,
-                                m.ins().compared_part(),
-                            ));
-                        }
-                        world.step(&WorldCommand::Velocity(Vector3::zeros()));
-                    }
                 }
                 (alarms, bins)
             };

@@ -202,6 +202,22 @@ pub use crate::agent::model::{InsShadowDesign, ShadowCompare};
 /// allocation on the tick).
 pub const MAX_SHADOWS: usize = 8;
 
+/// The per-axis diagonal a constant published attitude error adds through a
+/// shadow's lever `g` (∬ or ∫ of f − g_up) and its turn integral `(c, s)`
+/// ([`Shadow::attitude_position_var_m2`] gives the model).
+fn attitude_var(g: &Vector3<f64>, (c, s): (f64, f64), cfg: &InsConfig) -> [f64; 3] {
+    let (t2, y2) = (
+        cfg.attitude_tilt_sigma_rad.powi(2),
+        cfg.attitude_yaw_sigma_rad.powi(2),
+    );
+    let turn = (c * c + s * s) * t2 * G0_M_S2 * G0_M_S2;
+    [
+        g.y * g.y * y2 + g.z * g.z * t2 + turn,
+        g.x * g.x * y2 + g.z * g.z * t2 + turn,
+        (g.x * g.x + g.y * g.y) * t2,
+    ]
+}
+
 /// One unaided copy: position and velocity integrated from the IMU alone since its
 /// restart, with the aided filter's bias and baro bias frozen at the restart and a
 /// per-axis covariance of (δp, δv, δb) grown by the same error model as the filter.
@@ -346,36 +362,15 @@ impl Shadow {
     ///   with M Mᵀ = (c² + s²) I for M = [[c, −s], [s, c]]. A body-fixed
     ///   accelerometer bias acts the same way (the simulator's is level-fixed).
     fn attitude_position_var_m2(&self, cfg: &InsConfig) -> [f64; 3] {
-        let g = self.manoeuvre_p_m;
-        let (t2, y2) = (
-            cfg.attitude_tilt_sigma_rad.powi(2),
-            cfg.attitude_yaw_sigma_rad.powi(2),
-        );
-        let (c, s) = self.turn_p;
-        let turn = (c * c + s * s) * t2 * G0_M_S2 * G0_M_S2;
-        [
-            g.y * g.y * y2 + g.z * g.z * t2 + turn,
-            g.x * g.x * y2 + g.z * g.z * t2 + turn,
-            (g.x * g.x + g.y * g.y) * t2,
-        ]
+        attitude_var(&self.manoeuvre_p_m, self.turn_p, cfg)
     }
 
     /// The per-axis horizontal diagonal of the velocity covariance the same
     /// constant attitude error adds, (m/s)²: [`Self::attitude_position_var_m2`]
     /// with the single integrals V = ∫ (f − g_up) dt and ∫ (R(θ) − R(θ0)) dt.
     fn attitude_velocity_var_m2_s2(&self, cfg: &InsConfig) -> [f64; 2] {
-        // The first integrals of `attitude_position_var_m2`'s levers.
-        let g = self.manoeuvre_v_m_s;
-        let (t2, y2) = (
-            cfg.attitude_tilt_sigma_rad.powi(2),
-            cfg.attitude_yaw_sigma_rad.powi(2),
-        );
-        let (c, s) = self.turn_v;
-        let turn = (c * c + s * s) * t2 * G0_M_S2 * G0_M_S2;
-        [
-            g.y * g.y * y2 + g.z * g.z * t2 + turn,
-            g.x * g.x * y2 + g.z * g.z * t2 + turn,
-        ]
+        let [e, n, _] = attitude_var(&self.manoeuvre_v_m_s, self.turn_v, cfg);
+        [e, n]
     }
 }
 

@@ -385,13 +385,37 @@ mod tests {
         (f, sats)
     }
 
+    /// `preset`'s sky seen from the test's truth (ENU (20, 30, 50) m) and its
+    /// pseudoranges with clock bias `clock_m` and noise σ `sigma_m` (RNG seed `seed`).
+    fn measured(
+        preset: Preset,
+        clock_m: f64,
+        sigma_m: f64,
+        seed: u64,
+    ) -> (
+        LocalFrame,
+        Vec<SatState>,
+        Vector3<f64>,
+        Vec<crate::gnss::Measurement>,
+    ) {
+        let (f, sats) = sky(preset);
+        let truth = f.enu_to_ecef(&Vector3::new(20.0, 30.0, 50.0));
+        let mut meas = Vec::new();
+        pseudoranges(
+            &truth,
+            clock_m,
+            &sats,
+            sigma_m,
+            &mut rng::seeded(seed),
+            &mut meas,
+        );
+        (f, sats, truth, meas)
+    }
+
     #[test]
     fn recovers_a_known_velocity_from_noise_free_range_rates() {
         for preset in [Preset::Gps, Preset::Pseudolites] {
-            let (f, sats) = sky(preset);
-            let truth = f.enu_to_ecef(&Vector3::new(20.0, 30.0, 50.0));
-            let mut meas = Vec::new();
-            pseudoranges(&truth, 12_345.0, &sats, 0.0, &mut rng::seeded(2), &mut meas);
+            let (f, sats, truth, meas) = measured(preset, 12_345.0, 0.0, 2);
             let fix = Receiver::new(1.0).solve(&meas).unwrap();
             let v_enu = Vector3::new(3.0, -1.5, 0.4);
             let v = f.rotate_to_ecef(&v_enu);
@@ -477,10 +501,7 @@ mod tests {
     #[test]
     fn post_fit_residuals_are_exact_and_sum_to_chi2() {
         for preset in [Preset::Gps, Preset::Pseudolites] {
-            let (f, sats) = sky(preset);
-            let truth = f.enu_to_ecef(&Vector3::new(20.0, 30.0, 50.0));
-            let mut meas = Vec::new();
-            pseudoranges(&truth, 50.0, &sats, 2.0, &mut rng::seeded(4), &mut meas);
+            let (_, _, _, meas) = measured(preset, 50.0, 2.0, 4);
             let fix = Receiver::new(2.0).solve(&meas).unwrap();
             let mut sum = 0.0;
             for (m, r) in meas.iter().zip(fix.residuals()) {
