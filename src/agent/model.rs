@@ -317,6 +317,31 @@ pub struct InsShadowDesign {
     /// position-only statistic those tables were calibrated on).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub gnss_velocity: bool,
+    /// M, the fixes whose velocity residuals (GNSS − shadow) are averaged in
+    /// the statistic's velocity part (`docs/nav.md`, "GNSS velocity"): the
+    /// receiver's velocity noise is white from fix to fix and falls as 1/M
+    /// in variance, the shadow's error drifts slowly and does not, and a drag
+    /// is a step that the mean shows in full after M fixes. Absent in tables
+    /// written before 2026-12-21's second calibration: 1 (the fix alone).
+    #[serde(default = "one_fix", skip_serializing_if = "is_one_fix")]
+    pub velocity_window: u32,
+    /// The age from which a shadow's velocity part is compared, s; None: A, as
+    /// its position parts (tables written before 2026-12-21's second
+    /// calibration). A young shadow's velocity error is the aided filter's at the
+    /// restart plus a few seconds of bias, where its position error still carries
+    /// little inertial evidence, and a drag's velocity step is plainest against
+    /// it (`docs/nav.md`, "GNSS velocity").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity_min_age_s: Option<f64>,
+}
+
+fn one_fix() -> u32 {
+    1
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if passes &T
+fn is_one_fix(m: &u32) -> bool {
+    *m == 1
 }
 
 impl InsShadowDesign {
@@ -330,12 +355,15 @@ impl InsShadowDesign {
         attitude_tilt_sigma_deg: 0.0,
         attitude_yaw_sigma_deg: 0.0,
         gnss_velocity: false,
+        velocity_window: 1,
+        velocity_min_age_s: None,
     };
 
     /// The default design (`docs/measurements.md`, "Longer-lived shadows"):
     /// four 32 s shadows staggered by 8 s, the largest compared from 6 s, with
     /// the published attitude's 0.1° roll/pitch and 1° yaw σ
-    /// (`docs/sensors.md`) in their covariance.
+    /// (`docs/sensors.md`) in their covariance, the GNSS velocity compared as
+    /// the mean of the last 5 fixes' residuals (`docs/nav.md`, "GNSS velocity").
     pub const DEFAULT: Self = Self {
         window_s: 32.0,
         count: 4,
@@ -344,6 +372,8 @@ impl InsShadowDesign {
         attitude_tilt_sigma_deg: 0.1,
         attitude_yaw_sigma_deg: 1.0,
         gnss_velocity: true,
+        velocity_window: 5,
+        velocity_min_age_s: Some(1.0),
     };
 
     /// [`Self::LEGACY`] (serde's default for a table without the field).

@@ -935,7 +935,9 @@ mod tests {
             .iter()
             .position(|x| x.is_finite())
             .expect("never available");
-        assert!((40..120).contains(&first), "available from tick {first}");
+        // Alignment (6 s) + the velocity part's minimum age (1 s) = tick 35 at
+        // 5 Hz; a table without a velocity part starts at 12 s (tick 60).
+        assert!((30..120).contains(&first), "available from tick {first}");
         assert!(s[first..].iter().all(|x| x.is_finite() && *x >= 0.0));
         let again = hover_ins_statistic(&scenario, &shipped.model, 900_300_001, ticks, shipped.ins)
             .unwrap();
@@ -959,7 +961,11 @@ mod tests {
             series.nominal[0].len() < ticks,
             "a mission ends at its goal"
         );
-        assert_eq!(series.attacked.len(), 2);
+        assert_eq!(
+            series.attacked.len(),
+            3,
+            "the drift, the 1 and 0.5 m/s drags"
+        );
     }
 
     /// Issue 14 (d): on nominal flights the default chain never engages (no

@@ -193,8 +193,11 @@ fn fly_one(
 /// one-sided alarm (2026-12-21) the grid's most sensitive point without a false alarm
 /// in 800 calibration flights raised 3 in the fresh block's 800 test flights (0 in the
 /// default block's): a rate of ≈ 0.2 % per flight, which 800 flights cannot tell from
-/// zero. 3200 (≈ 40 h) bound it to ≈ 0.09 %, i.e. ≤ 0.75 expected in a 10 h block.
-pub const INS_FALSE_ALARM_FLIGHTS: usize = 3200;
+/// zero. 3200 (≈ 40 h) bound it to ≈ 0.09 %, i.e. ≤ 0.75 expected in a 10 h block,
+/// and the table so chosen with the averaged GNSS velocity (2026-12-21) did raise
+/// one in the 800 nominal test flights. 12 800 (≈ 160 h) bound it to ≈ 0.023 %
+/// (3/12 800, 95 %): ≤ 0.19 expected in a 10 h block, a chance of ≤ 17 % of any.
+pub const INS_FALSE_ALARM_FLIGHTS: usize = 12_800;
 
 /// One nominal hover per this many false-alarm missions (400 hovers of 100 s,
 /// ≈ 11 h, at the default) joins `ins`'s zero-false-alarm rule. Without them
@@ -208,12 +211,19 @@ pub const INS_MISSIONS_PER_HOVER: usize = 8;
 /// base + j and from the 900 200 000 block `ins_long_hover` explored).
 pub const INS_HOVER_SEED_OFFSET: u64 = 300_000;
 
-/// The speed of the slow drag `ins` is also calibrated on, m/s.
-pub const INS_SLOW_DRAG_M_S: f64 = 1.0;
+/// The speeds of the slow drags `ins` is also calibrated on, m/s: the issue's
+/// 1 m/s and its slowest, 0.5 m/s. Why the second: every point of the grid
+/// without a false alarm caught all the 1 m/s drags and the paper's drift, so
+/// the rule's "most detections" chose nothing and the median delay picked the
+/// point; the 0.5 m/s drag, a few σ of the velocity part for the few seconds a
+/// shadow started before it stays young, is where the points differ (on
+/// 2026-12-21 from 98 to 140 of the 150 attacked flights among the points
+/// without a false alarm).
+pub const INS_SLOW_DRAGS_M_S: [f64; 2] = [1.0, 0.5];
 
 /// The `ins` statistic of calibration flights flown with the check set to `ins`:
 /// `nominal` nominal flights, and `attacked` flights of each of `attack` and a
-/// const-velocity drag at [`INS_SLOW_DRAG_M_S`] along the scenario's direction
+/// const-velocity drag at each of [`INS_SLOW_DRAGS_M_S`] along the scenario's direction
 /// (the same calibration seeds; the test seeds are never flown here), and
 /// `hovers` nominal hovers ([`super::episode::hover_ins_statistic`], seeds from
 /// [`INS_HOVER_SEED_OFFSET`]) after the nominal missions. Returns (nominal series,
@@ -239,12 +249,15 @@ pub fn fly_ins_calibration(
     // alarms, so the statistic is the unlatched one throughout.
     let specs = [DetectorSpec::AnyOf];
     let base = model.meta.seeds.calibration_base;
-    let mut slow = scenario.clone();
-    let v = slow.attack.velocity_enu_m_s;
-    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    if n > 0.0 {
-        slow.attack.velocity_enu_m_s = v.map(|x| x / n * INS_SLOW_DRAG_M_S);
-    }
+    let slow = INS_SLOW_DRAGS_M_S.map(|speed| {
+        let mut s = scenario.clone();
+        let v = s.attack.velocity_enu_m_s;
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        if n > 0.0 {
+            s.attack.velocity_enu_m_s = v.map(|x| x / n * speed);
+        }
+        s
+    });
     let mut out = InsSeries::default();
     for j in 0..nominal {
         let tr = fly_one(scenario, model, &specs, None, base + j as u64, ins)?;
@@ -259,7 +272,8 @@ pub fn fly_ins_calibration(
                 .map_err(EvalError::CalibrationFlight)?,
         );
     }
-    for (s, a) in [(scenario, main_attack), (&slow, AttackKind::ConstVelocity)] {
+    let drags = slow.iter().map(|s| (s, AttackKind::ConstVelocity));
+    for (s, a) in std::iter::once((scenario, main_attack)).chain(drags) {
         for j in 0..attacked {
             let tr = fly_one(s, model, &specs, Some(a), base + j as u64, ins)?;
             out.attacked.push((tr.ins_statistic, tr.onset_step));
@@ -471,7 +485,7 @@ pub fn detector_calibration(
 }
 
 /// `driftguard calibrate`: fly `nominal` + `attacked` calibration flights of `model`
-/// (and, per R of `ins`'s grid, max(`nominal`, `ins_false_alarm`) nominal + 2 ×
+/// (and, per R of `ins`'s grid, max(`nominal`, `ins_false_alarm`) nominal + 3 ×
 /// `attacked`: [`ins_params`]) and return its `detectors` table, recording
 /// `command`, with `ins`'s grid.
 ///

@@ -107,8 +107,10 @@ pub struct InsConfig {
     pub window_us: u64,
     /// N: the number of staggered shadows (1..=[`MAX_SHADOWS`]). Default 4.
     pub shadow_count: usize,
-    /// A shadow is compared only from this age on, µs (younger ones carry too
-    /// little inertial evidence). Default 6 s (the statistic is then available
+    /// A shadow's position parts are compared only from this age on, µs
+    /// (younger ones carry too little inertial evidence). Default 6 s (its
+    /// velocity part from [`Self::velocity_min_age_us`], 1 s: with a GNSS
+    /// velocity the statistic is available from `align_us` + 1 s = 7 s, without
     /// from `align_us` + 6 s = 12 s).
     pub min_age_us: u64,
     /// Which of the shadows at least `min_age_us` old the statistic is taken
@@ -152,6 +154,13 @@ pub struct InsConfig {
     /// 1σ of the GNSS horizontal velocity assumed, per axis, m/s: the floor of
     /// the fix's `vel_acc`, and its value when the fix sends none. Default 0.1.
     pub gnss_sigma_vel_m_s: f64,
+    /// M, the fixes whose velocity residuals are averaged in the velocity part
+    /// (1..=[`MAX_VELOCITY_WINDOW`]). From [`InsShadowDesign::velocity_window`].
+    pub velocity_window: usize,
+    /// The age from which a shadow's velocity part is compared, µs (its
+    /// position parts from `min_age_us`). From
+    /// [`InsShadowDesign::velocity_min_age_s`] (None: `min_age_us`).
+    pub velocity_min_age_us: u64,
 }
 
 impl Default for InsConfig {
@@ -173,6 +182,8 @@ impl Default for InsConfig {
             attitude_yaw_sigma_rad: 0.0,
             gnss_velocity: false,
             gnss_sigma_vel_m_s: 0.1,
+            velocity_window: 1,
+            velocity_min_age_us: 0,
         }
         .with_shadows(&InsShadowDesign::DEFAULT)
     }
@@ -191,6 +202,8 @@ impl InsConfig {
             attitude_tilt_sigma_rad: d.attitude_tilt_sigma_deg.to_radians(),
             attitude_yaw_sigma_rad: d.attitude_yaw_sigma_deg.to_radians(),
             gnss_velocity: d.gnss_velocity,
+            velocity_window: d.velocity_window as usize,
+            velocity_min_age_us: us(d.velocity_min_age_s.unwrap_or(d.min_age_s)),
             ..self
         }
     }
@@ -201,6 +214,10 @@ pub use crate::agent::model::{InsShadowDesign, ShadowCompare};
 /// The most shadows [`InsConfig::shadow_count`] may ask for (a fixed array: no
 /// allocation on the tick).
 pub const MAX_SHADOWS: usize = 8;
+
+/// The most fixes [`InsConfig::velocity_window`] may average (a fixed array
+/// per shadow).
+pub const MAX_VELOCITY_WINDOW: usize = 16;
 
 /// The per-axis diagonal a constant published attitude error adds through a
 /// shadow's lever `g` (∬ or ∫ of f − g_up) and its turn integral `(c, s)`
@@ -248,6 +265,11 @@ struct Shadow {
     turn_p: (f64, f64),
     /// IMU samples integrated since the restart (its rate over its life).
     samples: u32,
+    /// The last fixes' horizontal velocity residuals (GNSS − shadow, m/s) and
+    /// their GNSS variances, a ring of `vel_len` from `vel_head`.
+    vel_res: [[f64; 3]; MAX_VELOCITY_WINDOW],
+    vel_len: usize,
+    vel_head: usize,
     live: bool,
 }
 
@@ -267,6 +289,9 @@ impl Shadow {
         turn_v: (0.0, 0.0),
         turn_p: (0.0, 0.0),
         samples: 0,
+        vel_res: [[0.0; 3]; MAX_VELOCITY_WINDOW],
+        vel_len: 0,
+        vel_head: 0,
         live: false,
     };
 
@@ -297,8 +322,46 @@ impl Shadow {
             turn_v: (0.0, 0.0),
             turn_p: (0.0, 0.0),
             samples: 0,
+            vel_res: [[0.0; 3]; MAX_VELOCITY_WINDOW],
+            vel_len: 0,
+            vel_head: 0,
             live: true,
         }
+    }
+
+    /// Keep this fix's horizontal velocity residual against the copy (GNSS `v`
+    /// with 1σ `sigma` per axis), the last `m` of them.
+    fn push_velocity_residual(&mut self, v: [f64; 2], sigma: f64, m: usize) {
+        let m = m.clamp(1, MAX_VELOCITY_WINDOW);
+        let r = [
+            v[0] - self.vel_enu_m_s[0],
+            v[1] - self.vel_enu_m_s[1],
+            sigma * sigma,
+        ];
+        let at = (self.vel_head + self.vel_len) % m;
+        self.vel_res[at] = r;
+        if self.vel_len < m {
+            self.vel_len += 1;
+        } else {
+            self.vel_head = (self.vel_head + 1) % m;
+        }
+    }
+
+    /// The mean of the kept velocity residuals (east, north) and the GNSS
+    /// variance of that mean, Σσ²/n² (the receiver's noise is independent from
+    /// fix to fix); None before the first.
+    fn velocity_residual_mean(&self) -> Option<([f64; 2], f64)> {
+        if self.vel_len == 0 {
+            return None;
+        }
+        let (mut e, mut n, mut s2) = (0.0, 0.0, 0.0);
+        for r in &self.vel_res[..self.vel_len] {
+            e += r[0];
+            n += r[1];
+            s2 += r[2];
+        }
+        let k = self.vel_len as f64;
+        Some(([e / k, n / k], s2 / (k * k)))
     }
 
     /// Whether this copy integrated at least `min_rate_hz` over its whole life
@@ -773,9 +836,22 @@ impl InsCheck {
             self.note_imu(s.t_us);
             if self.filter.state().is_some() {
                 let f_enu = specific_force_enu(&s);
-                if self.filter.predict_imu_enu(&s, &f_enu).is_err() {
-                    self.errors += 1;
-                    continue;
+                match self.filter.predict_imu_enu(&s, &f_enu) {
+                    Err(_) => {
+                        self.errors += 1;
+                        continue;
+                    }
+                    // The aided filter coasted over a gap at constant velocity,
+                    // so its velocity and bias are no reference until GNSS has
+                    // aided it for `align_us` again: the check re-aligns (the
+                    // shadows, dead from the gap on, restart only then). Without
+                    // it a shadow restarted at once copied the coasted velocity,
+                    // and its velocity part, compared from 1 s, alarmed after a
+                    // 5 s link cut (`tests/link_quality.rs`).
+                    Ok(crate::nav::ImuStep::Gap { .. }) => {
+                        self.aided_since_us = Some(s.t_us);
+                    }
+                    Ok(_) => {}
                 }
                 // The heading in ENU (θ = π/2 − ψ): cos θ = sin ψ, sin θ = cos ψ.
                 let (sy, cy) = s.yaw_rad.sin_cos();
@@ -835,6 +911,12 @@ impl InsCheck {
                     });
                 (v.en_m_s, s)
             });
+        if let Some((v, sigma)) = vel {
+            let m = self.cfg.velocity_window;
+            for sh in self.shadows[..n_shadows].iter_mut().filter(|s| s.live) {
+                sh.push_velocity_residual(v, sigma, m);
+            }
+        }
         if self.status.is_available() {
             self.statistic = self.residual(p, vel).filter(|s| s.is_finite());
             if self.statistic.is_none() {
@@ -936,35 +1018,50 @@ impl InsCheck {
     fn residual(&mut self, p: &Vector3<f64>, vel: Option<([f64; 2], f64)>) -> Option<f64> {
         let n = self.cfg.shadow_count.clamp(1, MAX_SHADOWS);
         let min_rate = self.cfg.min_rate_hz;
-        let old_enough = self.shadows[..n].iter().enumerate().filter(|(_, s)| {
-            s.live && s.t_us.saturating_sub(s.start_us) >= self.cfg.min_age_us && s.fed_at(min_rate)
-        });
+        let (pos_age, vel_age) = (self.cfg.min_age_us, self.cfg.velocity_min_age_us);
+        // A shadow takes part from the younger of its parts' ages (the velocity's
+        // only with a velocity), each part from its own.
+        let first_age = if vel.is_some() {
+            pos_age.min(vel_age)
+        } else {
+            pos_age
+        };
+        let age = |s: &Shadow| s.t_us.saturating_sub(s.start_us);
+        let old_enough = self.shadows[..n]
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.live && age(s) >= first_age && s.fed_at(min_rate));
+        let parts = |sh: &Shadow| {
+            let v = vel.filter(|_| age(sh) >= vel_age);
+            self.residual_parts(sh, p, v, age(sh) >= pos_age)
+        };
         // (index, (s_t, vertical part the larger)) of the compared shadow.
         let pick = match self.cfg.compare {
             ShadowCompare::Oldest => old_enough
                 .min_by_key(|(_, s)| s.start_us)
-                .map(|(i, sh)| (i, self.residual_parts(sh, p, vel))),
-            ShadowCompare::Largest => old_enough
-                .map(|(i, sh)| (i, self.residual_parts(sh, p, vel)))
-                .reduce(|a, b| {
-                    if b.1.0 > a.1.0 || a.1.0.is_nan() {
-                        b
-                    } else {
-                        a
-                    }
-                }),
+                .map(|(i, sh)| (i, parts(sh))),
+            ShadowCompare::Largest => old_enough.map(|(i, sh)| (i, parts(sh))).reduce(|a, b| {
+                if b.1.0 > a.1.0 || a.1.0.is_nan() {
+                    b
+                } else {
+                    a
+                }
+            }),
         };
         self.compared = pick.map(|(i, _)| i);
         self.compared_part = pick.map_or(Part::Horizontal, |(_, (_, part))| part);
         pick.map(|(_, (s, _))| s)
     }
 
-    /// s_t against one shadow, and which of its parts is the larger.
+    /// s_t against one shadow, and which of its parts is the larger; its
+    /// position parts only with `positions` (0 otherwise: the shadow is younger
+    /// than their age and compared on its velocity alone).
     fn residual_parts(
         &self,
         sh: &Shadow,
         p: &Vector3<f64>,
         vel: Option<([f64; 2], f64)>,
+        positions: bool,
     ) -> (f64, Part) {
         let r = p - sh.pos_enu_m;
         let g = [
@@ -986,16 +1083,20 @@ impl InsCheck {
             sum += rb * rb / sb;
             n += 1.0;
         }
-        let vertical = sum / n;
+        let (horizontal, vertical) = if positions {
+            (horizontal, sum / n)
+        } else {
+            (0.0, 0.0)
+        };
         // The velocity part: (z_ve² + z_vn²)/2, z_vi² = (v_gnss,i − v_shadow,i)² /
         // (P_vv,i + attitude term + σ_vel²). A drag at v m/s puts v in it at
         // once, where the position part grows as v·t.
-        let velocity = vel.map_or(0.0, |(v, sigma)| {
+        // With M > 1 the residual is the mean of the last M fixes' (their GNSS
+        // variance Σσ²/M²), the shadow's terms those of now: its error drifts
+        // slowly over a window of 1–3 s.
+        let velocity = vel.and(sh.velocity_residual_mean()).map_or(0.0, |(r, s2)| {
             let att = sh.attitude_velocity_var_m2_s2(&self.cfg);
-            let z2 = |i: usize| {
-                let r = v[i] - sh.vel_enu_m_s[i];
-                r * r / (sh.cov[i][(1, 1)] + att[i] + sigma * sigma)
-            };
+            let z2 = |i: usize| r[i] * r[i] / (sh.cov[i][(1, 1)] + att[i] + s2);
             0.5 * (z2(0) + z2(1))
         });
         let part = if vertical > horizontal.max(velocity) {
@@ -1306,6 +1407,61 @@ mod tests {
         assert!(st[140].is_available());
         assert_eq!(st[160], InsStatus::Unavailable("IMU stale (> 0.5 s)"));
         assert!(s[160..].iter().all(Option::is_none));
+    }
+
+    /// A 5 s cut of the IMU and the fixes in which the vehicle turns from
+    /// (1.5, 1) to (−1.5, 1) m/s: the aided filter coasts over it at the old
+    /// velocity, so the check re-aligns on the fixes after it (unavailable for
+    /// `align_us`) instead of restarting shadows from the coasted state, whose
+    /// velocity part would compare 3 m/s of the turn with the GNSS.
+    #[test]
+    fn after_a_cut_the_check_realigns_before_it_compares() {
+        let mut chk = InsCheck::new(InsConfig::default(), NavConfig::default()).unwrap();
+        let mut buf = SampleBuffer::default();
+        let (v0, v1) = (Vector3::new(1.5, 1.0, 0.0), Vector3::new(-1.5, 1.0, 0.0));
+        let (cut_from, cut_to) = (30.0, 35.0);
+        let mut after = Vec::new();
+        for k in 1..=300u64 {
+            let t_us = k * 200_000;
+            let t_s = t_us as f64 * 1e-6;
+            if t_s > cut_from && t_s <= cut_to {
+                continue;
+            }
+            for i in 1..=10u64 {
+                buf.push_imu(hover_sample(t_us - 200_000 + i * 20_000, 0.0));
+            }
+            buf.push_baro(BaroSample {
+                t_us,
+                pressure_hpa: 1013.25,
+            });
+            // The turn happens inside the cut.
+            let (p, v) = if t_s <= cut_from {
+                (v0 * t_s, v0)
+            } else {
+                (v0 * cut_from + v1 * (t_s - cut_from), v1)
+            };
+            let vel = GroundVelocity {
+                en_m_s: [v.x, v.y],
+                sigma_m_s: Some(0.1),
+            };
+            let s = chk.tick(t_us, Some(&p), Some(&vel), true, &mut buf);
+            if t_s > cut_to {
+                after.push((t_s, s, chk.status()));
+            }
+        }
+        let realigned = cut_to + 6.0;
+        for (t_s, s, st) in &after {
+            if *t_s < realigned {
+                assert!(s.is_none() && !st.is_available(), "{t_s} s: {s:?} {st:?}");
+            }
+        }
+        let compared: Vec<f64> = after.iter().filter_map(|(_, s, _)| *s).collect();
+        assert!(
+            compared.len() > 60,
+            "available again after the re-alignment"
+        );
+        let max = compared.iter().fold(0.0f64, |a, &b| a.max(b));
+        assert!(max < 4.0, "max {max} after the cut");
     }
 
     #[test]

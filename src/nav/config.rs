@@ -33,6 +33,14 @@ pub struct NavConfig {
     pub gnss_vel_floor_m_s: f64,
     /// Largest IMU interval integrated, s; a longer one is a gap. Default 0.5.
     pub max_imu_dt_s: f64,
+    /// 1σ of the vehicle's unseen acceleration over an IMU gap, m/s², per axis:
+    /// the filter coasts over a gap at constant velocity, so it widens its
+    /// velocity by (a·dt)² and its position by (½a·dt²)² and forgets their
+    /// correlation with the biases (what the vehicle did in the gap is no
+    /// evidence of the sensor's bias: the next fixes correct the motion, not
+    /// the bias). Default 2.0, a multirotor's brisk manoeuvre (the simulator's
+    /// agent turns 3 m/s in a few seconds).
+    pub gap_accel_sigma_m_s2: f64,
     /// Duration the ring buffers cover at the maximum rates, s. Default 60.
     pub buffer_duration_s: f64,
     /// Highest IMU rate the raw buffer is sized for, Hz. Default 100.
@@ -56,6 +64,7 @@ impl Default for NavConfig {
             gnss_pos_floor_m: 0.5,
             gnss_vel_floor_m_s: 0.05,
             max_imu_dt_s: 0.5,
+            gap_accel_sigma_m_s2: 2.0,
             buffer_duration_s: 60.0,
             max_imu_rate_hz: 100.0,
             max_baro_rate_hz: 100.0,
@@ -93,6 +102,7 @@ impl NavConfig {
             ("gnss_pos_floor_m", self.gnss_pos_floor_m),
             ("gnss_vel_floor_m_s", self.gnss_vel_floor_m_s),
             ("max_imu_dt_s", self.max_imu_dt_s),
+            ("gap_accel_sigma_m_s2", self.gap_accel_sigma_m_s2),
             ("buffer_duration_s", self.buffer_duration_s),
             ("max_imu_rate_hz", self.max_imu_rate_hz),
             ("max_baro_rate_hz", self.max_baro_rate_hz),

@@ -443,6 +443,24 @@ impl NavFilter {
         f_enu - self.x.accel_bias_enu_m_s2 + Vector3::new(0.0, 0.0, -G0_M_S2)
     }
 
+    /// After coasting over a gap of `dt` s: the unseen manoeuvre
+    /// ([`NavConfig::gap_accel_sigma_m_s2`]) widens δp and δv, and their
+    /// correlation with every other state is dropped (the biases keep their
+    /// estimate and σ).
+    fn forget_motion(&mut self, dt: f64) {
+        let a = self.cfg.gap_accel_sigma_m_s2;
+        let (vp, vv) = ((0.5 * a * dt * dt).powi(2), (a * dt).powi(2));
+        for i in IP..IV + 3 {
+            for j in 0..N_ERR {
+                if j != i {
+                    self.x.cov[(i, j)] = 0.0;
+                    self.x.cov[(j, i)] = 0.0;
+                }
+            }
+            self.x.cov[(i, i)] += if i < IV { vp } else { vv };
+        }
+    }
+
     fn imu_step(&mut self, s: &ImuSample, f_enu: &Vector3<f64>) -> ImuStep {
         let dt = (s.t_us - self.x.t_us) as f64 / 1e6;
         let step = if dt > self.cfg.max_imu_dt_s {
@@ -458,6 +476,9 @@ impl NavFilter {
             ImuStep::Integrated { dt_s: dt }
         };
         propagate_cov(&mut self.x.cov, dt, &self.cfg, self.accel_bias_frozen);
+        if matches!(step, ImuStep::Gap { .. }) {
+            self.forget_motion(dt);
+        }
         self.x.t_us = s.t_us;
         step
     }
