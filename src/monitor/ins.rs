@@ -1409,6 +1409,51 @@ mod tests {
         assert!(s[160..].iter().all(Option::is_none));
     }
 
+    /// The velocity part's residual: the mean of the last M fixes' (GNSS −
+    /// shadow), with the GNSS variance of that mean Σσ²/M²; with M = 1 the fix
+    /// alone, bit for bit (what tables without a window were calibrated on).
+    #[test]
+    fn the_velocity_residual_is_the_mean_of_the_last_m_fixes() {
+        let mut sh = Shadow::DEAD;
+        assert!(sh.velocity_residual_mean().is_none());
+        for k in 0..7 {
+            let x = f64::from(k);
+            sh.push_velocity_residual([x, -x], 0.1 * (x + 1.0), 5);
+        }
+        let (mean, s2) = sh.velocity_residual_mean().unwrap();
+        // The last five: k = 2..=6.
+        assert!((mean[0] - 4.0).abs() < 1e-12 && (mean[1] + 4.0).abs() < 1e-12);
+        let want: f64 = (2..=6)
+            .map(|k| (0.1 * f64::from(k + 1)).powi(2))
+            .sum::<f64>()
+            / 25.0;
+        assert!((s2 - want).abs() < 1e-15, "{s2} {want}");
+        let mut one = Shadow::DEAD;
+        one.push_velocity_residual([0.3, -0.7], 0.2, 1);
+        one.push_velocity_residual([0.5, 0.25], 0.1, 1);
+        let (mean, s2) = one.velocity_residual_mean().unwrap();
+        assert_eq!(mean, [0.5, 0.25]);
+        assert_eq!(s2.to_bits(), (0.1f64 * 0.1).to_bits());
+    }
+
+    /// A table written before the design stored the velocity window and its age
+    /// loads as the fix alone compared from A, and writes neither back.
+    #[test]
+    fn a_design_without_the_velocity_fields_loads_as_before() {
+        let old = r#"{"window_s": 32.0, "count": 4, "min_age_s": 6.0, "compare": "largest",
+            "attitude_tilt_sigma_deg": 0.1, "attitude_yaw_sigma_deg": 1.0, "gnss_velocity": true}"#;
+        let d: InsShadowDesign = serde_json::from_str(old).unwrap();
+        assert_eq!((d.velocity_window, d.velocity_min_age_s), (1, None));
+        let cfg = InsConfig::default().with_shadows(&d);
+        assert_eq!(cfg.velocity_window, 1);
+        assert_eq!(cfg.velocity_min_age_us, cfg.min_age_us);
+        let back = serde_json::to_string(&d).unwrap();
+        assert!(!back.contains("velocity_window") && !back.contains("velocity_min_age"));
+        let shipped = InsConfig::default();
+        assert_eq!(shipped.velocity_window, 5);
+        assert_eq!(shipped.velocity_min_age_us, 1_000_000);
+    }
+
     /// A 5 s cut of the IMU and the fixes in which the vehicle turns from
     /// (1.5, 1) to (−1.5, 1) m/s: the aided filter coasts over it at the old
     /// velocity, so the check re-aligns on the fixes after it (unavailable for

@@ -507,6 +507,27 @@ fn imu_gap_is_reported_and_not_integrated() {
     assert_eq!(x1.vel_enu_m_s, x0.vel_enu_m_s);
     assert!((x1.pos_enu_m - (x0.pos_enu_m + x0.vel_enu_m_s)).norm() < 1e-12);
     assert!(x1.cov[(0, 0)] > x0.cov[(0, 0)]);
+    // The unseen manoeuvre: δv and δp widened by at least (a·dt)² and (½a·dt²)²,
+    // uncorrelated with everything else; the biases keep their σ.
+    let a = NavConfig::default().gap_accel_sigma_m_s2;
+    for i in 0..6 {
+        let floor = if i < 3 { (0.5 * a).powi(2) } else { a * a };
+        assert!(x1.cov[(i, i)] >= floor, "{i}: {}", x1.cov[(i, i)]);
+        for j in (0..10).filter(|&j| j != i) {
+            assert_eq!(x1.cov[(i, j)], 0.0, "({i}, {j})");
+        }
+    }
+    // (Their random walks over the 1 s gap, no more.)
+    let c = NavConfig::default();
+    for i in 6..10 {
+        let rw = if i < 9 {
+            c.accel_bias_random_walk_m_s2_sqrt_s
+        } else {
+            c.baro_bias_random_walk_m_sqrt_s
+        };
+        let grew = x1.cov[(i, i)] - x0.cov[(i, i)];
+        assert!((grew - rw * rw).abs() < 1e-12, "{i}: grew {grew}");
+    }
     let mut s2 = s;
     s2.t_us += 20_000;
     assert!(matches!(f.predict_imu(&s2), Ok(ImuStep::Integrated { .. })));
