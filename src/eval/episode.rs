@@ -602,7 +602,8 @@ mod measure {
     /// `ins`'s change point from its BOCPD run length against the hinge fitted to
     /// its shadow's residual (`TickConfig::ins_onset_fit`), on CALIBRATION seeds
     /// (50 per attack, the default primary and chain): goal rate and the rollback
-    /// point − onset (a design aid, not a test; `docs/fallback.md`).
+    /// point − onset (a design aid, not a test; `docs/fallback.md`). With
+    /// `DG_MARGINS_US=400000,600000,800000` it varies the rollback margin instead.
     #[test]
     #[ignore]
     fn ins_onset_design() {
@@ -628,13 +629,27 @@ mod measure {
             ("cv 5", with_speed(5.0), AttackKind::ConstVelocity),
             ("cv 2", with_speed(2.0), AttackKind::ConstVelocity),
             ("cv 1", with_speed(1.0), AttackKind::ConstVelocity),
+            ("cv 0.5", with_speed(0.5), AttackKind::ConstVelocity),
             ("altitude", base.clone(), AttackKind::Altitude),
         ];
+        // The variants: the hinge off / on at the default margin, or with
+        // `DG_MARGINS_US` (e.g. 400000,600000,800000) the default dating at each
+        // of those rollback margins.
+        let margins: Option<Vec<u64>> = std::env::var("DG_MARGINS_US")
+            .ok()
+            .map(|v| v.split(',').filter_map(|m| m.trim().parse().ok()).collect());
+        let variants: Vec<(bool, u64)> = margins.map_or_else(
+            || {
+                let m = crate::monitor::tick::DEFAULT_ROLLBACK_MARGIN_US;
+                vec![(false, m), (true, m)]
+            },
+            |ms| ms.into_iter().map(|m| (true, m)).collect(),
+        );
         std::thread::scope(|sc| {
             let hs: Vec<_> = cases
                 .iter()
-                .flat_map(|c| [(c, false), (c, true)])
-                .map(|((name, scen, attack), fit)| {
+                .flat_map(|c| variants.iter().map(move |v| (c, *v)))
+                .map(|((name, scen, attack), (fit, margin))| {
                     let (model, specs) = (&model, &specs);
                     sc.spawn(move || {
                         let (mut goal, mut late) = (0, Vec::new());
@@ -649,7 +664,10 @@ mod measure {
                                 Some(*attack),
                                 seed,
                                 crate::monitor::detectors::ins_config(model.meta.detectors.as_ref()),
-                                &|c: &mut TickConfig| c.ins_onset_fit = fit,
+                                &|c: &mut TickConfig| {
+                                    c.ins_onset_fit = fit;
+                                    c.rollback_margin_us = margin;
+                                },
                             )
                             .unwrap();
                             goal += usize::from(tr.outcome == "goal");
@@ -667,7 +685,7 @@ mod measure {
                         };
                         let after = late.iter().filter(|&&x| x > 0.0).count();
                         format!(
-                            "{name} fit {fit}: goal {goal}/50, rollback − onset p10 / median / p90 {:.1} / {:.1} / {:.1} s, after the onset {after}/{}",
+                            "{name} fit {fit} margin {margin} us: goal {goal}/50, rollback − onset p10 / median / p90 {:.1} / {:.1} / {:.1} s, after the onset {after}/{}",
                             at(0.1),
                             at(0.5),
                             at(0.9),
