@@ -266,10 +266,11 @@ struct Shadow {
     /// IMU samples integrated since the restart (its rate over its life).
     samples: u32,
     /// The last fixes' horizontal velocity residuals (GNSS − shadow, m/s) and
-    /// their GNSS variances, a ring of `vel_len` from `vel_head`.
+    /// their GNSS variances: `vel_len` of them, the next written at `vel_next`
+    /// (the ring of `InsCheck::recent_us`).
     vel_res: [[f64; 3]; MAX_VELOCITY_WINDOW],
     vel_len: usize,
-    vel_head: usize,
+    vel_next: usize,
     live: bool,
 }
 
@@ -291,7 +292,7 @@ impl Shadow {
         samples: 0,
         vel_res: [[0.0; 3]; MAX_VELOCITY_WINDOW],
         vel_len: 0,
-        vel_head: 0,
+        vel_next: 0,
         live: false,
     };
 
@@ -324,7 +325,7 @@ impl Shadow {
             samples: 0,
             vel_res: [[0.0; 3]; MAX_VELOCITY_WINDOW],
             vel_len: 0,
-            vel_head: 0,
+            vel_next: 0,
             live: true,
         }
     }
@@ -338,13 +339,9 @@ impl Shadow {
             v[1] - self.vel_enu_m_s[1],
             sigma * sigma,
         ];
-        let at = (self.vel_head + self.vel_len) % m;
-        self.vel_res[at] = r;
-        if self.vel_len < m {
-            self.vel_len += 1;
-        } else {
-            self.vel_head = (self.vel_head + 1) % m;
-        }
+        self.vel_res[self.vel_next] = r;
+        self.vel_next = (self.vel_next + 1) % m;
+        self.vel_len = (self.vel_len + 1).min(m);
     }
 
     /// The mean of the kept velocity residuals (east, north) and the GNSS
@@ -918,7 +915,7 @@ impl InsCheck {
             }
         }
         if self.status.is_available() {
-            self.statistic = self.residual(p, vel).filter(|s| s.is_finite());
+            self.statistic = self.residual(p, vel.is_some()).filter(|s| s.is_finite());
             if self.statistic.is_none() {
                 let n = self.cfg.shadow_count.clamp(1, MAX_SHADOWS);
                 let starved = self.shadows[..n].iter().any(|s| {
@@ -1013,15 +1010,16 @@ impl InsCheck {
         }
     }
 
-    /// s_t against the live shadows of age ≥ `min_age_us` (the oldest or the
-    /// largest, [`InsConfig::compare`]), None without one.
-    fn residual(&mut self, p: &Vector3<f64>, vel: Option<([f64; 2], f64)>) -> Option<f64> {
+    /// s_t against the live shadows of age ≥ `min_age_us` (≥ `velocity_min_age_us`
+    /// when the fix has a `velocity`; the oldest or the largest,
+    /// [`InsConfig::compare`]), None without one.
+    fn residual(&mut self, p: &Vector3<f64>, velocity: bool) -> Option<f64> {
         let n = self.cfg.shadow_count.clamp(1, MAX_SHADOWS);
         let min_rate = self.cfg.min_rate_hz;
         let (pos_age, vel_age) = (self.cfg.min_age_us, self.cfg.velocity_min_age_us);
         // A shadow takes part from the younger of its parts' ages (the velocity's
         // only with a velocity), each part from its own.
-        let first_age = if vel.is_some() {
+        let first_age = if velocity {
             pos_age.min(vel_age)
         } else {
             pos_age
@@ -1032,8 +1030,7 @@ impl InsCheck {
             .enumerate()
             .filter(|(_, s)| s.live && age(s) >= first_age && s.fed_at(min_rate));
         let parts = |sh: &Shadow| {
-            let v = vel.filter(|_| age(sh) >= vel_age);
-            self.residual_parts(sh, p, v, age(sh) >= pos_age)
+            self.residual_parts(sh, p, age(sh) >= pos_age, velocity && age(sh) >= vel_age)
         };
         // (index, (s_t, vertical part the larger)) of the compared shadow.
         let pick = match self.cfg.compare {
@@ -1053,16 +1050,50 @@ impl InsCheck {
         pick.map(|(_, (s, _))| s)
     }
 
-    /// s_t against one shadow, and which of its parts is the larger; its
-    /// position parts only with `positions` (0 otherwise: the shadow is younger
-    /// than their age and compared on its velocity alone).
+    /// s_t against one shadow, and which of its parts is the larger: its
+    /// position parts with `positions`, its velocity part with `velocity` (each
+    /// 0 otherwise: the shadow is younger than the part's age, or the fix has no
+    /// velocity).
     fn residual_parts(
         &self,
         sh: &Shadow,
         p: &Vector3<f64>,
-        vel: Option<([f64; 2], f64)>,
         positions: bool,
+        velocity: bool,
     ) -> (f64, Part) {
+        let (horizontal, vertical) = if positions {
+            self.position_parts(sh, p)
+        } else {
+            (0.0, 0.0)
+        };
+        // The velocity part: (z_ve² + z_vn²)/2, z_vi² = (v_gnss,i − v_shadow,i)² /
+        // (P_vv,i + attitude term + σ_vel²). A drag at v m/s puts v in it at
+        // once, where the position part grows as v·t.
+        // With M > 1 the residual is the mean of the last M fixes' (their GNSS
+        // variance Σσ²/M²), the shadow's terms those of now: its error drifts
+        // slowly over a window of 1–3 s.
+        let velocity = match sh.velocity_residual_mean() {
+            Some((r, s2)) if velocity => {
+                let att = sh.attitude_velocity_var_m2_s2(&self.cfg);
+                let z2 = |i: usize| r[i] * r[i] / (sh.cov[i][(1, 1)] + att[i] + s2);
+                0.5 * (z2(0) + z2(1))
+            }
+            _ => 0.0,
+        };
+        let part = if vertical > horizontal.max(velocity) {
+            Part::Vertical
+        } else if velocity > horizontal {
+            Part::Velocity
+        } else {
+            Part::Horizontal
+        };
+        (horizontal.max(velocity).max(vertical).sqrt(), part)
+    }
+
+    /// The horizontal part of s_t² against one shadow, and its vertical part
+    /// (the GNSS height against the shadow's and, with baro samples this tick,
+    /// against the baro height less the shadow's frozen baro bias).
+    fn position_parts(&self, sh: &Shadow, p: &Vector3<f64>) -> (f64, f64) {
         let r = p - sh.pos_enu_m;
         let g = [
             self.cfg.gnss_sigma_h_m.powi(2),
@@ -1083,30 +1114,7 @@ impl InsCheck {
             sum += rb * rb / sb;
             n += 1.0;
         }
-        let (horizontal, vertical) = if positions {
-            (horizontal, sum / n)
-        } else {
-            (0.0, 0.0)
-        };
-        // The velocity part: (z_ve² + z_vn²)/2, z_vi² = (v_gnss,i − v_shadow,i)² /
-        // (P_vv,i + attitude term + σ_vel²). A drag at v m/s puts v in it at
-        // once, where the position part grows as v·t.
-        // With M > 1 the residual is the mean of the last M fixes' (their GNSS
-        // variance Σσ²/M²), the shadow's terms those of now: its error drifts
-        // slowly over a window of 1–3 s.
-        let velocity = vel.and(sh.velocity_residual_mean()).map_or(0.0, |(r, s2)| {
-            let att = sh.attitude_velocity_var_m2_s2(&self.cfg);
-            let z2 = |i: usize| r[i] * r[i] / (sh.cov[i][(1, 1)] + att[i] + s2);
-            0.5 * (z2(0) + z2(1))
-        });
-        let part = if vertical > horizontal.max(velocity) {
-            Part::Vertical
-        } else if velocity > horizontal {
-            Part::Velocity
-        } else {
-            Part::Horizontal
-        };
-        (horizontal.max(velocity).max(vertical).sqrt(), part)
+        (horizontal, sum / n)
     }
 }
 
