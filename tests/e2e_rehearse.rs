@@ -214,8 +214,9 @@ fn the_same_seeds_give_the_same_decisions_in_process_and_over_mavlink() {
     // steps) or not. How a lost mission ends differs by design: on `mode:land` the
     // in-process autopilot (no flight modes) holds until the step limit (`timeout`),
     // the SITL lands, and touching down is `left-arena`. Measured on seeds 1-10 (this
-    // test's code with `episodes: 10`, 2026-12-21): all 10 agree (9 reach the goal
-    // with the table of the velocity average, 4 with the one before). Until the daemon
+    // test's code with `episodes: 10`, 2026-12-21): all 10 agree (all 10 reach the
+    // goal since the filter's attitude-error states, 9 with the table of the velocity
+    // average, 4 with the one before). Until the daemon
     // asked for the IMU streams before GPS_RAW_INT, 8 of 10 did (its filter started
     // two ticks after eval's; docs/measurements.md, "The test-seed looks").
     use driftguard::eval::episode::ShippedSetup;

@@ -603,13 +603,24 @@ mod measure {
     /// its shadow's residual (`TickConfig::ins_onset_fit`), on CALIBRATION seeds
     /// (50 per attack, the default primary and chain): goal rate and the rollback
     /// point − onset (a design aid, not a test; `docs/fallback.md`). With
-    /// `DG_MARGINS_US=400000,600000,800000` it varies the rollback margin instead.
+    /// `DG_MARGINS_US=400000,600000,800000` it varies the rollback margin instead;
+    /// `DG_ATT_SCALE=k` scales the published attitude's error (roll, pitch and yaw
+    /// σ; 0 = the true attitude) and `DG_YAW_SCALE=k` the yaw's alone: what the
+    /// attitude error costs the fallback.
     #[test]
     #[ignore]
     fn ins_onset_design() {
         use crate::monitor::{DetectorOverrides, monitor_specs, primary_index};
         let model = Model::shipped().unwrap();
-        let base = Scenario::paper().unwrap();
+        let mut base = Scenario::paper().unwrap();
+        if let Ok(v) = std::env::var("DG_ATT_SCALE") {
+            let k: f64 = v.parse().unwrap();
+            base.sensors.attitude_roll_pitch_sigma_deg *= k;
+            base.sensors.attitude_yaw_sigma_deg *= k;
+        }
+        if let Ok(v) = std::env::var("DG_YAW_SCALE") {
+            base.sensors.attitude_yaw_sigma_deg *= v.parse::<f64>().unwrap();
+        }
         let cal = model.meta.calibration.unwrap();
         let specs = monitor_specs(
             cal,
@@ -981,8 +992,8 @@ mod tests {
         );
         assert_eq!(
             series.attacked.len(),
-            3,
-            "the drift, the 1 and 0.5 m/s drags"
+            4,
+            "the drift, the 1 and 0.5 m/s drags, the altitude drift"
         );
     }
 

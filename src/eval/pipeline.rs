@@ -221,9 +221,18 @@ pub const INS_HOVER_SEED_OFFSET: u64 = 300_000;
 /// without a false alarm).
 pub const INS_SLOW_DRAGS_M_S: [f64; 2] = [1.0, 0.5];
 
+/// Whether `ins` is also calibrated on the altitude drift (the scenario's
+/// `attack.altitude_rate`): the bars name it, and without it the rule
+/// never saw the vertical part it is caught by. Added on 2026-12-21 when the
+/// filter gained its attitude-error states: the tighter shadows moved the
+/// chosen point to a prior scale that caught the altitude drift in 86 % of the
+/// test flights against 98 % before (`docs/measurements.md`, look 14).
+pub const INS_CALIBRATES_ON_ALTITUDE: bool = true;
+
 /// The `ins` statistic of calibration flights flown with the check set to `ins`:
-/// `nominal` nominal flights, and `attacked` flights of each of `attack` and a
-/// const-velocity drag at each of [`INS_SLOW_DRAGS_M_S`] along the scenario's direction
+/// `nominal` nominal flights, and `attacked` flights of each of `attack`, a
+/// const-velocity drag at each of [`INS_SLOW_DRAGS_M_S`] along the scenario's
+/// direction and (with [`INS_CALIBRATES_ON_ALTITUDE`]) the altitude drift
 /// (the same calibration seeds; the test seeds are never flown here), and
 /// `hovers` nominal hovers ([`super::episode::hover_ins_statistic`], seeds from
 /// [`INS_HOVER_SEED_OFFSET`]) after the nominal missions. Returns (nominal series,
@@ -273,7 +282,13 @@ pub fn fly_ins_calibration(
         );
     }
     let drags = slow.iter().map(|s| (s, AttackKind::ConstVelocity));
-    for (s, a) in std::iter::once((scenario, main_attack)).chain(drags) {
+    let altitude = INS_CALIBRATES_ON_ALTITUDE
+        .then_some((scenario, AttackKind::Altitude))
+        .filter(|_| main_attack != AttackKind::Altitude);
+    for (s, a) in std::iter::once((scenario, main_attack))
+        .chain(drags)
+        .chain(altitude)
+    {
         for j in 0..attacked {
             let tr = fly_one(s, model, &specs, Some(a), base + j as u64, ins)?;
             out.attacked.push((tr.ins_statistic, tr.onset_step));

@@ -90,7 +90,7 @@ impl SampleBuffer {
 use nalgebra::{Matrix3, Vector3};
 
 use super::inputs::GroundVelocity;
-use crate::nav::{G0_M_S2, GnssFix, NavConfig, NavFilter, specific_force_enu};
+use crate::nav::{G0_M_S2, GnssFix, NavConfig, NavFilter, specific_force_and_jacobian};
 
 /// Settings of the `ins` check. Defaults are the documented ones (`docs/nav.md`,
 /// "The `ins` check").
@@ -245,6 +245,9 @@ struct Shadow {
     pos_enu_m: Vector3<f64>,
     vel_enu_m_s: Vector3<f64>,
     bias_enu_m_s2: Vector3<f64>,
+    /// The aided filter's estimate of the published attitude's error at the
+    /// restart, frozen like the bias (rad: roll, pitch, yaw).
+    attitude_error_rad: Vector3<f64>,
     baro_bias_m: f64,
     baro_bias_var_m2: f64,
     /// Per ENU axis: the 3×3 covariance of (δp, δv, δb).
@@ -281,6 +284,7 @@ impl Shadow {
         pos_enu_m: Vector3::new(0.0, 0.0, 0.0),
         vel_enu_m_s: Vector3::new(0.0, 0.0, 0.0),
         bias_enu_m_s2: Vector3::new(0.0, 0.0, 0.0),
+        attitude_error_rad: Vector3::new(0.0, 0.0, 0.0),
         baro_bias_m: 0.0,
         baro_bias_var_m2: 0.0,
         cov: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); 3],
@@ -314,6 +318,7 @@ impl Shadow {
             pos_enu_m: x.pos_enu_m,
             vel_enu_m_s: x.vel_enu_m_s,
             bias_enu_m_s2: x.accel_bias_enu_m_s2,
+            attitude_error_rad: x.attitude_error_rad,
             baro_bias_m: x.baro_bias_m,
             baro_bias_var_m2: x.cov[(9, 9)],
             cov,
@@ -369,13 +374,13 @@ impl Shadow {
         age_s > 0.0 && f64::from(self.samples) >= f64::from(min_rate_hz) * age_s
     }
 
-    /// The filter's mechanisation with the frozen bias (Groves §5.4, flat frame).
-    /// `heading` = (cos θ, sin θ) of the sample's yaw in ENU.
-    /// `f_enu` = [`specific_force_enu`] of `s`.
+    /// The filter's mechanisation with the frozen bias and attitude error
+    /// (Groves §5.4, flat frame). `heading` = (cos θ, sin θ) of the sample's yaw
+    /// in ENU. `fj` = [`specific_force_and_jacobian`] of `s`.
     fn predict(
         &mut self,
         s: &ImuSample,
-        f_enu: &Vector3<f64>,
+        (f_enu, j): &(Vector3<f64>, Matrix3<f64>),
         heading: (f64, f64),
         cfg: &NavConfig,
     ) {
@@ -390,7 +395,7 @@ impl Shadow {
             return;
         }
         let m = f_enu + Vector3::new(0.0, 0.0, -G0_M_S2);
-        let a = m - self.bias_enu_m_s2;
+        let a = m - j * self.attitude_error_rad - self.bias_enu_m_s2;
         self.pos_enu_m += self.vel_enu_m_s * dt + a * (0.5 * dt * dt);
         self.vel_enu_m_s += a * dt;
         self.manoeuvre_p_m += self.manoeuvre_v_m_s * dt + m * (0.5 * dt * dt);
@@ -832,8 +837,8 @@ impl InsCheck {
             }
             self.note_imu(s.t_us);
             if self.filter.state().is_some() {
-                let f_enu = specific_force_enu(&s);
-                match self.filter.predict_imu_enu(&s, &f_enu) {
+                let fj = specific_force_and_jacobian(&s);
+                match self.filter.predict_imu_enu(&s, &fj) {
                     Err(_) => {
                         self.errors += 1;
                         continue;
@@ -853,7 +858,7 @@ impl InsCheck {
                 // The heading in ENU (θ = π/2 − ψ): cos θ = sin ψ, sin θ = cos ψ.
                 let (sy, cy) = s.yaw_rad.sin_cos();
                 for sh in &mut self.shadows[..n_shadows] {
-                    sh.predict(&s, &f_enu, (sy, cy), &nav);
+                    sh.predict(&s, &fj, (sy, cy), &nav);
                 }
             }
         }
@@ -1324,7 +1329,7 @@ mod tests {
             let y = yaw(k);
             let s = hover_sample(k * 20_000, y);
             let (sy, cy) = y.sin_cos();
-            sh.predict(&s, &specific_force_enu(&s), (sy, cy), &nav);
+            sh.predict(&s, &specific_force_and_jacobian(&s), (sy, cy), &nav);
         }
         sh.attitude_position_var_m2(cfg)
     }

@@ -27,6 +27,19 @@ pub struct NavConfig {
     pub init_accel_bias_sigma_m_s2: f64,
     /// 1σ of the initial baro bias, m. Default 3.0.
     pub init_baro_bias_sigma_m: f64,
+    /// 1σ of the published roll and pitch error, deg (the autopilot's ATTITUDE
+    /// is the filter's attitude; its error is estimated, `docs/nav.md`,
+    /// "Attitude error"). Default 0.1, the simulator's grade (a GNSS/INS-class
+    /// AHRS, `docs/sensors.md`); take the autopilot's estimator figure otherwise.
+    pub init_attitude_roll_pitch_sigma_deg: f64,
+    /// 1σ of the published yaw error, deg. Default 1.0 (a magnetometer-aided
+    /// heading, the simulator's grade).
+    pub init_attitude_yaw_sigma_deg: f64,
+    /// Random-walk density of the published attitude's error, deg per √s.
+    /// Default 5e-4 (0.03° in an hour): the simulator's error is constant per
+    /// flight; a real estimator's wanders slowly with temperature and vibration,
+    /// and the walk keeps a long flight learning it.
+    pub attitude_error_random_walk_deg_sqrt_s: f64,
     /// Floor on the GNSS horizontal and vertical position 1σ, m. Default 0.5.
     pub gnss_pos_floor_m: f64,
     /// Floor on the GNSS velocity 1σ, m/s. Default 0.05.
@@ -61,6 +74,9 @@ impl Default for NavConfig {
             init_vel_sigma_m_s: 1.0,
             init_accel_bias_sigma_m_s2: 0.01,
             init_baro_bias_sigma_m: 3.0,
+            init_attitude_roll_pitch_sigma_deg: 0.1,
+            init_attitude_yaw_sigma_deg: 1.0,
+            attitude_error_random_walk_deg_sqrt_s: 5e-4,
             gnss_pos_floor_m: 0.5,
             gnss_vel_floor_m_s: 0.05,
             max_imu_dt_s: 0.5,
@@ -99,6 +115,18 @@ impl NavConfig {
                 self.init_accel_bias_sigma_m_s2,
             ),
             ("init_baro_bias_sigma_m", self.init_baro_bias_sigma_m),
+            (
+                "init_attitude_roll_pitch_sigma_deg",
+                self.init_attitude_roll_pitch_sigma_deg,
+            ),
+            (
+                "init_attitude_yaw_sigma_deg",
+                self.init_attitude_yaw_sigma_deg,
+            ),
+            (
+                "attitude_error_random_walk_deg_sqrt_s",
+                self.attitude_error_random_walk_deg_sqrt_s,
+            ),
             ("gnss_pos_floor_m", self.gnss_pos_floor_m),
             ("gnss_vel_floor_m_s", self.gnss_vel_floor_m_s),
             ("max_imu_dt_s", self.max_imu_dt_s),

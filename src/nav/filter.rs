@@ -7,17 +7,18 @@ use super::ring::Ring;
 use super::{BaroSample, GnssFix, ImuSample, NavError};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
-/// Dimension of the error state δx = [δp(3), δv(3), δb_a(3), δb_baro(1)].
-pub const N_ERR: usize = 10;
+/// Dimension of the error state δx = [δp(3), δv(3), δb_a(3), δb_baro(1), δε(3)].
+pub const N_ERR: usize = 13;
 /// Standard gravity, m/s² (ISO 80000-3; the MAVLink HIGHRES_IMU scale).
 pub const G0_M_S2: f64 = 9.80665;
-/// 10×10 covariance of the error state.
+/// 13×13 covariance of the error state.
 pub type Cov = SMatrix<f64, N_ERR, N_ERR>;
 
 const IP: usize = 0; // δp, ENU m
 const IV: usize = 3; // δv, ENU m/s
 const IB: usize = 6; // δb_a, ENU m/s²
 const IH: usize = 9; // δb_baro, m
+const IE: usize = 10; // δε, the published attitude's error (roll, pitch, yaw), rad
 
 /// The nominal state and its error covariance at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -32,7 +33,11 @@ pub struct NavState {
     pub accel_bias_enu_m_s2: Vector3<f64>,
     /// b_baro: baro height bias, m (h_baro = p_up + b_baro + noise).
     pub baro_bias_m: f64,
-    /// P: covariance of δx, ordered [δp, δv, δb_a, δb_baro].
+    /// ε: the error of the published attitude, (roll, pitch, yaw) published −
+    /// true, rad (subtracted through the Jacobian of C·f, see
+    /// [`specific_force_and_jacobian`]).
+    pub attitude_error_rad: Vector3<f64>,
+    /// P: covariance of δx, ordered [δp, δv, δb_a, δb_baro, δε].
     pub cov: Cov,
 }
 
@@ -44,6 +49,7 @@ impl NavState {
             vel_enu_m_s: Vector3::zeros(),
             accel_bias_enu_m_s2: Vector3::zeros(),
             baro_bias_m: 0.0,
+            attitude_error_rad: Vector3::zeros(),
             cov: Cov::zeros(),
         }
     }
@@ -61,6 +67,16 @@ impl NavState {
     /// 1σ of the accelerometer bias per ENU axis, m/s².
     pub fn accel_bias_sigma_m_s2(&self) -> Vector3<f64> {
         Vector3::new(self.cov[(6, 6)], self.cov[(7, 7)], self.cov[(8, 8)]).map(f64::sqrt)
+    }
+
+    /// 1σ of the published attitude's error (roll, pitch, yaw), rad.
+    pub fn attitude_error_sigma_rad(&self) -> Vector3<f64> {
+        Vector3::new(
+            self.cov[(IE, IE)],
+            self.cov[(IE + 1, IE + 1)],
+            self.cov[(IE + 2, IE + 2)],
+        )
+        .map(f64::sqrt)
     }
 }
 
@@ -178,8 +194,9 @@ pub struct NavFilter {
     x: NavState,
     initialised: bool,
     gnss_trusted: bool,
-    /// The accelerometer bias is a Schmidt "consider" state: kept at its value,
-    /// no random walk, never corrected, its covariance still honest (issue 14).
+    /// The accelerometer bias and the attitude error are Schmidt "consider"
+    /// states: kept at their values, no random walk, never corrected, their
+    /// covariance still honest (issue 14).
     accel_bias_frozen: bool,
     p_ref_hpa: Option<f64>,
     next_seq: u64,
@@ -207,10 +224,40 @@ pub fn dcm_ned_frd(roll_rad: f64, pitch_rad: f64, yaw_rad: f64) -> Matrix3<f64> 
     )
 }
 
-/// The sample's specific force in ENU, C·f (rotated by its ATTITUDE), m/s²: the
-/// filter and its unaided copies share it (one DCM per sample).
+/// The sample's specific force in ENU, C·f (rotated by its ATTITUDE), m/s².
 pub fn specific_force_enu(s: &ImuSample) -> Vector3<f64> {
-    ned_to_enu(&(dcm_ned_frd(s.roll_rad, s.pitch_rad, s.yaw_rad) * s.specific_force_frd_m_s2))
+    specific_force_and_jacobian(s).0
+}
+
+/// The sample's C·f in ENU (rotated by its published ATTITUDE), m/s², and its
+/// Jacobian J with respect to the published Euler angles (φ, θ, ψ), columns
+/// ∂(C·f)/∂φ, ∂/∂θ, ∂/∂ψ in ENU, m/s² per rad: the filter and its unaided copies
+/// share both (one set of sines per sample). With C = Rz(ψ)·Ry(θ)·Rx(φ) and
+/// dRx/dφ = [x̂×]·Rx, dRy/dθ = [ŷ×]·Ry, dRz/dψ = [ẑ×]·Rz (Groves §2.2.2), the
+/// columns are Rz·Ry·(x̂ × Rx f), Rz·(ŷ × Ry·Rx f) and ẑ × C f. A published
+/// attitude off by ε gives C·f + J·ε to first order (the second order is
+/// ≈ ½ε²|f|: 1.5e-3 m/s² for a 1° yaw error under 10 m/s² of horizontal force).
+pub fn specific_force_and_jacobian(s: &ImuSample) -> (Vector3<f64>, Matrix3<f64>) {
+    let (sf, cf) = s.roll_rad.sin_cos();
+    let (st, ct) = s.pitch_rad.sin_cos();
+    let (sp, cp) = s.yaw_rad.sin_cos();
+    let f = s.specific_force_frd_m_s2;
+    let ry = |v: Vector3<f64>| Vector3::new(ct * v.x + st * v.z, v.y, ct * v.z - st * v.x);
+    let rz = |v: Vector3<f64>| Vector3::new(cp * v.x - sp * v.y, sp * v.x + cp * v.y, v.z);
+    let u1 = Vector3::new(f.x, cf * f.y - sf * f.z, sf * f.y + cf * f.z);
+    let u2 = ry(u1);
+    let u3 = rz(u2);
+    let d_roll = rz(ry(Vector3::new(0.0, -u1.z, u1.y)));
+    let d_pitch = rz(Vector3::new(u2.z, 0.0, -u2.x));
+    let d_yaw = Vector3::new(-u3.y, u3.x, 0.0);
+    (
+        ned_to_enu(&u3),
+        Matrix3::from_columns(&[
+            ned_to_enu(&d_roll),
+            ned_to_enu(&d_pitch),
+            ned_to_enu(&d_yaw),
+        ]),
+    )
 }
 
 /// NED → ENU: x_e = y_n, y_e = x_n, z_e = −z_n.
@@ -348,12 +395,21 @@ impl NavFilter {
             cov[(IB + i, IB + i)] = self.cfg.init_accel_bias_sigma_m_s2.powi(2);
         }
         cov[(IH, IH)] = self.cfg.init_baro_bias_sigma_m.powi(2);
+        let tilt = self
+            .cfg
+            .init_attitude_roll_pitch_sigma_deg
+            .to_radians()
+            .powi(2);
+        cov[(IE, IE)] = tilt;
+        cov[(IE + 1, IE + 1)] = tilt;
+        cov[(IE + 2, IE + 2)] = self.cfg.init_attitude_yaw_sigma_deg.to_radians().powi(2);
         self.x = NavState {
             t_us: fix.t_us,
             pos_enu_m: fix.pos_enu_m,
             vel_enu_m_s: fix.vel_enu_m_s.unwrap_or_else(Vector3::zeros),
             accel_bias_enu_m_s2: Vector3::zeros(),
             baro_bias_m: 0.0,
+            attitude_error_rad: Vector3::zeros(),
             cov,
         };
         self.p_ref_hpa = baro.map(|b| b.pressure_hpa);
@@ -400,24 +456,26 @@ impl NavFilter {
 
     /// Strapdown prediction to `s.t_us` with the sample's specific force held
     /// over (t_prev, t]:
-    /// a = C·f − b_a + g, p ← p + v·dt + ½a·dt², v ← v + a·dt, P ← ΦPΦᵀ + Q.
+    /// a = C·f − J·ε − b_a + g, p ← p + v·dt + ½a·dt², v ← v + a·dt,
+    /// P ← ΦPΦᵀ + Q.
     ///
     /// # Errors
     /// [`NavError::NotInitialised`], [`NavError::NonFinite`],
     /// [`NavError::NotAfter`] (dt ≤ 0); the state is untouched on error.
     pub fn predict_imu(&mut self, s: &ImuSample) -> Result<ImuStep, NavError> {
-        self.predict_imu_enu(s, &specific_force_enu(s))
+        self.predict_imu_enu(s, &specific_force_and_jacobian(s))
     }
 
-    /// [`Self::predict_imu`] with the sample's C·f already computed
-    /// ([`specific_force_enu`] of `s`, which the caller shares with its shadows).
+    /// [`Self::predict_imu`] with the sample's C·f and its attitude Jacobian
+    /// already computed ([`specific_force_and_jacobian`] of `s`, which the
+    /// caller shares with its shadows).
     ///
     /// # Errors
     /// As [`Self::predict_imu`].
     pub fn predict_imu_enu(
         &mut self,
         s: &ImuSample,
-        f_enu: &Vector3<f64>,
+        fj: &(Vector3<f64>, Matrix3<f64>),
     ) -> Result<ImuStep, NavError> {
         if !self.initialised {
             return Err(NavError::NotInitialised);
@@ -430,17 +488,19 @@ impl NavFilter {
             });
         }
         self.record(Raw::Imu(*s));
-        Ok(self.imu_step(s, f_enu))
+        Ok(self.imu_step(s, fj))
     }
 
-    /// The acceleration a = C·f − b_a + g in ENU, m/s² (Groves §5.4.3 with
-    /// the Coriolis and transport-rate terms dropped: local flat frame).
+    /// The acceleration a = C·f − J·ε − b_a + g in ENU, m/s² (Groves §5.4.3
+    /// with the Coriolis and transport-rate terms dropped: local flat frame;
+    /// J·ε the estimated attitude error's share of C·f).
     pub fn accel_enu(&self, s: &ImuSample) -> Vector3<f64> {
-        self.accel_from(&specific_force_enu(s))
+        self.accel_from(&specific_force_and_jacobian(s))
     }
 
-    fn accel_from(&self, f_enu: &Vector3<f64>) -> Vector3<f64> {
-        f_enu - self.x.accel_bias_enu_m_s2 + Vector3::new(0.0, 0.0, -G0_M_S2)
+    fn accel_from(&self, (f_enu, j): &(Vector3<f64>, Matrix3<f64>)) -> Vector3<f64> {
+        f_enu - j * self.x.attitude_error_rad - self.x.accel_bias_enu_m_s2
+            + Vector3::new(0.0, 0.0, -G0_M_S2)
     }
 
     /// After coasting over a gap of `dt` s: the unseen manoeuvre
@@ -461,21 +521,22 @@ impl NavFilter {
         }
     }
 
-    fn imu_step(&mut self, s: &ImuSample, f_enu: &Vector3<f64>) -> ImuStep {
+    fn imu_step(&mut self, s: &ImuSample, fj: &(Vector3<f64>, Matrix3<f64>)) -> ImuStep {
         let dt = (s.t_us - self.x.t_us) as f64 / 1e6;
-        let step = if dt > self.cfg.max_imu_dt_s {
-            // No integration across a gap: coast at constant velocity.
+        let (step, j) = if dt > self.cfg.max_imu_dt_s {
+            // No integration across a gap: coast at constant velocity (no force
+            // integrated, so the attitude error has no lever on it).
             self.x.pos_enu_m += self.x.vel_enu_m_s * dt;
             self.gaps += 1;
-            ImuStep::Gap { dt_s: dt }
+            (ImuStep::Gap { dt_s: dt }, Matrix3::zeros())
         } else {
-            let a = self.accel_from(f_enu);
+            let a = self.accel_from(fj);
             // Exact for a constant over the interval (the simulator's eq 8 ticks).
             self.x.pos_enu_m += self.x.vel_enu_m_s * dt + a * (0.5 * dt * dt);
             self.x.vel_enu_m_s += a * dt;
-            ImuStep::Integrated { dt_s: dt }
+            (ImuStep::Integrated { dt_s: dt }, fj.1)
         };
-        propagate_cov(&mut self.x.cov, dt, &self.cfg, self.accel_bias_frozen);
+        propagate_cov(&mut self.x.cov, dt, &self.cfg, self.accel_bias_frozen, &j);
         if matches!(step, ImuStep::Gap { .. }) {
             self.forget_motion(dt);
         }
@@ -689,6 +750,7 @@ impl NavFilter {
         let mut k = c / s;
         if self.accel_bias_frozen {
             k.fixed_rows_mut::<3>(IB).fill(0.0);
+            k.fixed_rows_mut::<3>(IE).fill(0.0);
         }
         // pn = P − k cᵀ − c kᵀ + s k kᵀ, symmetrised ½(pn + pnᵀ) as in `inject`, in
         // one pass and in the same floating-point order as the matrix expression
@@ -724,6 +786,7 @@ impl NavFilter {
         let mut k = chol.solve(&(h * p)).transpose();
         if self.accel_bias_frozen {
             k.fixed_rows_mut::<3>(IB).fill(0.0);
+            k.fixed_rows_mut::<3>(IE).fill(0.0);
         }
         let dx = k * nu;
         let ikh = Cov::identity() - k * h;
@@ -744,10 +807,12 @@ impl NavFilter {
         let vel = self.x.vel_enu_m_s + dx.fixed_rows::<3>(IV);
         let bias = self.x.accel_bias_enu_m_s2 + dx.fixed_rows::<3>(IB);
         let baro_bias = self.x.baro_bias_m + dx[IH];
+        let attitude = self.x.attitude_error_rad + dx.fixed_rows::<3>(IE);
         let finite = finite3(&pos)
             && finite3(&vel)
             && finite3(&bias)
             && baro_bias.is_finite()
+            && finite3(&attitude)
             && cov.as_slice().iter().all(|x| x.is_finite());
         if !finite {
             return Err(NavError::Diverged);
@@ -756,6 +821,7 @@ impl NavFilter {
         self.x.vel_enu_m_s = vel;
         self.x.accel_bias_enu_m_s2 = bias;
         self.x.baro_bias_m = baro_bias;
+        self.x.attitude_error_rad = attitude;
         self.x.cov = *cov;
         Ok(())
     }
@@ -817,7 +883,7 @@ impl NavFilter {
             next_state = self.rewrite_states(next_state, entry.seq, &mut out);
             match entry.raw {
                 Raw::Imu(s) => {
-                    self.imu_step(&s, &specific_force_enu(&s));
+                    self.imu_step(&s, &specific_force_and_jacobian(&s));
                     out.replayed_imu += 1;
                 }
                 Raw::Baro(b) => {
@@ -878,7 +944,7 @@ fn check_baro(b: &BaroSample) -> Result<(), NavError> {
     Ok(())
 }
 
-/// H (M×10) selecting M consecutive error states from `first`.
+/// H (M×13) selecting M consecutive error states from `first`.
 fn select<const M: usize>(first: usize) -> SMatrix<f64, M, N_ERR> {
     let mut h = SMatrix::<f64, M, N_ERR>::zeros();
     for i in 0..M {
@@ -905,42 +971,52 @@ fn innovation<const M: usize>(
 }
 
 /// P ← Φ P Φᵀ + Q in place, exploiting the structure. The error dynamics
-/// δp' = δv, δv' = −δb_a + w_v, δb_a' = w_b, δb_baro' = w_h (Groves §14.2.1
-/// with attitude, Coriolis and gravity-gradient terms dropped) give, per axis,
-/// A nilpotent (A³ = 0), so the exact transition is
-/// Φ = I + A dt + ½A²dt² = [[1, dt, −½dt²], [0, 1, −dt], [0, 0, 1]] per axis.
-/// ΦP is three row operations per axis, (ΦP)Φᵀ the same on columns: ~200
-/// flops instead of the 2000 of two dense 10×10 products.
+/// δp' = δv, δv' = −δb_a − J δε + w_v, δb_a' = w_b, δb_baro' = w_h, δε' = w_ε
+/// (Groves §14.2.1 with Coriolis and gravity-gradient terms dropped; the
+/// attitude-error coupling is Groves's −[C f ×] δψ written for Euler-angle
+/// errors, J of [`specific_force_and_jacobian`], held over the sample) give a
+/// nilpotent A (A³ = 0), so the exact transition is Φ = I + A dt + ½A²dt²:
+/// per axis i, δp_i += dt δv_i − ½dt² (δb_i + J_i·δε), δv_i −= dt (δb_i + J_i·δε).
+/// ΦP is three row operations per axis, (ΦP)Φᵀ the same on columns: ~600
+/// flops instead of the 4400 of two dense 13×13 products.
 /// Q per axis: the exact discretisation of white w_v with density q_v = VRW²
 /// (Q_pp = q_v dt³/3, Q_pv = q_v dt²/2, Q_vv = q_v dt; Groves §3.2.3, Van
-/// Loan 1978), Q_bb = q_b dt; the bias noise's second-order leakage into p, v
-/// (q_b dt³/3 …) is dropped as negligible (≈ 1e-12 of Q_vv at 50 Hz).
-/// With `bias_frozen` the bias random walk is not added (a consider state).
-fn propagate_cov(p: &mut Cov, dt: f64, cfg: &NavConfig, bias_frozen: bool) {
+/// Loan 1978), Q_bb = q_b dt, Q_εε = q_ε dt; the bias and attitude noises'
+/// second-order leakage into p, v (q_b dt³/3 …) is dropped as negligible
+/// (≈ 1e-12 of Q_vv at 50 Hz). With `frozen` neither the bias nor the attitude
+/// random walk is added (consider states).
+fn propagate_cov(p: &mut Cov, dt: f64, cfg: &NavConfig, frozen: bool, j: &Matrix3<f64>) {
     let h = 0.5 * dt * dt;
     for i in 0..3 {
         let (ip, iv, ib) = (IP + i, IV + i, IB + i);
+        let (j0, j1, j2) = (j[(i, 0)], j[(i, 1)], j[(i, 2)]);
         for c in 0..N_ERR {
             let pv = p[(iv, c)];
-            let pb = p[(ib, c)];
+            let pb = p[(ib, c)] + ((j0 * p[(IE, c)] + j1 * p[(IE + 1, c)]) + j2 * p[(IE + 2, c)]);
             p[(ip, c)] += dt * pv - h * pb;
             p[(iv, c)] = pv - dt * pb;
         }
     }
     for i in 0..3 {
         let (ip, iv, ib) = (IP + i, IV + i, IB + i);
+        let (j0, j1, j2) = (j[(i, 0)], j[(i, 1)], j[(i, 2)]);
         for r in 0..N_ERR {
             let pv = p[(r, iv)];
-            let pb = p[(r, ib)];
+            let pb = p[(r, ib)] + ((j0 * p[(r, IE)] + j1 * p[(r, IE + 1)]) + j2 * p[(r, IE + 2)]);
             p[(r, ip)] += dt * pv - h * pb;
             p[(r, iv)] = pv - dt * pb;
         }
     }
     let qv = cfg.velocity_random_walk_m_s_sqrt_s.powi(2);
-    let qb = if bias_frozen {
-        0.0
+    let (qb, qe) = if frozen {
+        (0.0, 0.0)
     } else {
-        cfg.accel_bias_random_walk_m_s2_sqrt_s.powi(2)
+        (
+            cfg.accel_bias_random_walk_m_s2_sqrt_s.powi(2),
+            cfg.attitude_error_random_walk_deg_sqrt_s
+                .to_radians()
+                .powi(2),
+        )
     };
     let qh = cfg.baro_bias_random_walk_m_sqrt_s.powi(2);
     for i in 0..3 {
@@ -950,6 +1026,7 @@ fn propagate_cov(p: &mut Cov, dt: f64, cfg: &NavConfig, bias_frozen: bool) {
         p[(iv, ip)] += qv * h;
         p[(iv, iv)] += qv * dt;
         p[(ib, ib)] += qb * dt;
+        p[(IE + i, IE + i)] += qe * dt;
     }
     p[(IH, IH)] += qh * dt;
 }

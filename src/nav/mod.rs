@@ -40,7 +40,8 @@ mod tests;
 pub use config::NavConfig;
 pub use filter::{
     BaroReport, Cov, G0_M_S2, GnssReport, ImuStep, Innovation, N_ERR, NavFilter, NavState,
-    Rollback, Snapshot, dcm_ned_frd, isa_height_m, ned_to_enu, specific_force_enu,
+    Rollback, Snapshot, dcm_ned_frd, isa_height_m, ned_to_enu, specific_force_and_jacobian,
+    specific_force_enu,
 };
 pub use ring::Ring;
 

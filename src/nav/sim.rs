@@ -3,7 +3,8 @@
 //! v_{k+1} = v_k + a_k·T, p_{k+1} = p_k + v_{k+1}·T), ten IMU samples per tick
 //! that all carry the tick's mean acceleration a_k, attitude = thrust tilt + yaw
 //! along the course, FRD specific force f = Cᵀ·T_ned←enu·(a − g + b + w),
-//! GNSS at 5 Hz (tick ends) and ISA baro at 50 Hz.
+//! GNSS at 5 Hz (tick ends) and ISA baro at 50 Hz; the published attitude may
+//! carry a constant per-flight error (the simulator's model, `docs/sensors.md`).
 
 use super::{BaroSample, G0_M_S2, GnssFix, ImuSample, dcm_ned_frd};
 use driftguard_sitl::rng::{Rng, gaussian, seeded, uniform_in};
@@ -32,6 +33,9 @@ pub struct FlightCfg {
     /// Baro white noise, hPa, and drift-rate σ, m/s (0 = none).
     pub baro_noise_hpa: f64,
     pub baro_drift_sigma_m_s: f64,
+    /// σ of the published roll/pitch and yaw errors, deg, constant per flight
+    /// (drawn from their own stream, so a flight without them keeps its bytes).
+    pub attitude_sigma_deg: (f64, f64),
 }
 
 impl FlightCfg {
@@ -45,6 +49,7 @@ impl FlightCfg {
             gnss_vel_m_s: None,
             baro_noise_hpa: 0.1,
             baro_drift_sigma_m_s: 0.002,
+            attitude_sigma_deg: (0.0, 0.0),
         }
     }
 
@@ -58,6 +63,7 @@ impl FlightCfg {
             gnss_vel_m_s: None,
             baro_noise_hpa: 0.0,
             baro_drift_sigma_m_s: 0.0,
+            attitude_sigma_deg: (0.0, 0.0),
         }
     }
 }
@@ -86,6 +92,8 @@ pub struct Flight {
     /// truth[0] at t0, truth[k] at the end of tick k−1.
     pub truth: Vec<Truth>,
     pub bias: Vector3<f64>,
+    /// Published − true (roll, pitch, yaw), rad.
+    pub attitude_error: Vector3<f64>,
 }
 
 pub const T0_US: u64 = 1_000_000;
@@ -125,6 +133,16 @@ pub fn flight(seed: u64, cfg: &FlightCfg) -> Flight {
         cfg.bias_sigma_m_s2 * gaussian(&mut rng),
     );
     let drift_rate = cfg.baro_drift_sigma_m_s * gaussian(&mut rng);
+    let mut att_rng = seeded(seed ^ 0x0a77_1700_de00);
+    let (st, sy) = (
+        cfg.attitude_sigma_deg.0.to_radians(),
+        cfg.attitude_sigma_deg.1.to_radians(),
+    );
+    let attitude_error = Vector3::new(
+        st * gaussian(&mut att_rng),
+        st * gaussian(&mut att_rng),
+        sy * gaussian(&mut att_rng),
+    );
     let t_s = TICK_US as f64 * 1e-6;
     let dt_imu = t_s / IMU_PER_TICK as f64;
     let mut p = Vector3::zeros();
@@ -199,9 +217,9 @@ pub fn flight(seed: u64, cfg: &FlightCfg) -> Flight {
             events.push(Event::Imu(ImuSample {
                 t_us,
                 specific_force_frd_m_s2: c.transpose() * m_ned,
-                roll_rad: roll,
-                pitch_rad: pitch,
-                yaw_rad: yaw,
+                roll_rad: roll + attitude_error.x,
+                pitch_rad: pitch + attitude_error.y,
+                yaw_rad: yaw + attitude_error.z,
             }));
             let frac = (i + 1) as f64 / IMU_PER_TICK as f64;
             let h = p.z + frac * (p_next.z - p.z);
@@ -223,5 +241,6 @@ pub fn flight(seed: u64, cfg: &FlightCfg) -> Flight {
         events,
         truth,
         bias,
+        attitude_error,
     }
 }

@@ -240,9 +240,17 @@ fn gnss_nis_with_velocity_has_six_dof_and_is_consistent() {
 /// actual errors of 20 seeded flights are covered by it: the mean of (e/σ)²
 /// over 40 horizontal axis-draws lies within the 95 % interval of χ²(40)/40,
 /// [0.60, 1.48].
+/// The generator's attitude is exact here, so the attitude-error states are
+/// given a negligible prior (their share of σ_p is then < 1e-6 of it) and σ_p
+/// follows the bias-only formula; `attitude_error_is_learnt_from_the_turns`
+/// covers them.
 #[test]
 fn unaided_drift_grows_with_bias_and_sigma_covers_it() {
-    let cfgn = NavConfig::default();
+    let cfgn = NavConfig {
+        init_attitude_roll_pitch_sigma_deg: 1e-9,
+        init_attitude_yaw_sigma_deg: 1e-9,
+        ..NavConfig::default()
+    };
     let ticks = 300;
     let t = ticks as f64 * 0.2;
     let mut z2 = Vec::new();
@@ -646,4 +654,81 @@ fn frozen_bias_rollback_equals_a_filter_that_never_saw_the_spoofed_fixes() {
         // The position σ grew unaided.
         assert!(xa.pos_sigma_m().x > pre.pos_sigma_m().x);
     }
+}
+
+/// The published attitude's constant error (the simulator's grade: roll/pitch
+/// σ 0.1°, yaw σ 1°) on 12 seeded 5-min flights with turns every 20 s: aided
+/// for 2 min, then GNSS untrusted and the bias and attitude error frozen, as
+/// after a rollback, for 30 s. Asserted: the estimate of ε is within 3σ of the
+/// drawn error on every axis at the switch, the yaw σ shrank below half its 1°
+/// prior (accelerations make it observable: J's yaw column is ẑ × C·f), and
+/// the unaided horizontal error 30 s on is smaller with the states than with a
+/// filter that cannot estimate them (priors 1e-9°): the mean squared error at
+/// most half of it. The level-frame bias alone absorbs g·δθ along one heading
+/// only; the turns separate the two (Groves ch. 14).
+#[test]
+fn attitude_error_is_learnt_from_the_turns() {
+    let blind = NavConfig {
+        init_attitude_roll_pitch_sigma_deg: 1e-9,
+        init_attitude_yaw_sigma_deg: 1e-9,
+        ..NavConfig::default()
+    };
+    let (aided_ticks, unaided_ticks) = (600usize, 150usize);
+    let mut cfg = FlightCfg::nominal(aided_ticks + unaided_ticks);
+    cfg.gnss_vel_m_s = Some(0.1);
+    cfg.attitude_sigma_deg = (0.1, 1.0);
+    let (mut e2_with, mut e2_blind) = (0.0, 0.0);
+    for seed in 400..412u64 {
+        let fl = sim::flight(seed, &cfg);
+        for (label, nav) in [("with", NavConfig::default()), ("blind", blind)] {
+            let mut f = filter(nav);
+            init(&mut f, &fl);
+            let mut k = 0;
+            for ev in &fl.events {
+                match ev {
+                    Event::Imu(s) => {
+                        f.predict_imu(s).unwrap();
+                    }
+                    Event::Baro(b) => {
+                        f.update_baro(b).unwrap();
+                    }
+                    Event::Gnss(g) => {
+                        k += 1;
+                        f.update_gnss(g).unwrap();
+                        if k == aided_ticks {
+                            let x = f.state().unwrap();
+                            if label == "with" {
+                                let (e, s) = (
+                                    x.attitude_error_rad - fl.attitude_error,
+                                    x.attitude_error_sigma_rad(),
+                                );
+                                for i in 0..3 {
+                                    assert!(
+                                        e[i].abs() < 3.0 * s[i],
+                                        "seed {seed} axis {i}: error {} vs σ {}",
+                                        e[i],
+                                        s[i]
+                                    );
+                                }
+                                assert!(s.z < 0.5f64.to_radians(), "yaw σ {}", s.z);
+                            }
+                            f.set_gnss_trusted(false);
+                            f.set_accel_bias_frozen(true);
+                        }
+                    }
+                }
+            }
+            let x = f.state().unwrap();
+            let e = (x.pos_enu_m - fl.truth[aided_ticks + unaided_ticks].pos).xy();
+            match label {
+                "with" => e2_with += e.norm_squared(),
+                _ => e2_blind += e.norm_squared(),
+            }
+        }
+    }
+    let (rw, rb) = ((e2_with / 12.0).sqrt(), (e2_blind / 12.0).sqrt());
+    println!(
+        "unaided 30 s after 2 min aided: rms horizontal error {rw:.2} m with the attitude states, {rb:.2} m without"
+    );
+    assert!(e2_with < 0.5 * e2_blind, "{rw} m vs {rb} m");
 }
