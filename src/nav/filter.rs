@@ -626,11 +626,11 @@ impl NavFilter {
                     let nu_v = zv - self.x.vel_enu_m_s;
                     let nu =
                         SVector::<f64, 6>::from([nu_p.x, nu_p.y, nu_p.z, nu_v.x, nu_v.y, nu_v.z]);
-                    self.kalman_update(&select::<6>(IP), &nu, &r)?;
+                    self.kalman_update::<6>(IP, &nu, &r)?;
                 }
                 None => {
                     let rp = SVector::<f64, 3>::new(r[0], r[1], r[2]);
-                    self.kalman_update(&select::<3>(IP), &rep.pos.nu, &rp)?;
+                    self.kalman_update::<3>(IP, &rep.pos.nu, &rp)?;
                 }
             }
             rep.applied = true;
@@ -678,7 +678,7 @@ impl NavFilter {
         let h = select::<2>(IV);
         let nis = innovation(&self.x.cov, &h, &nu, &r)?.nis;
         if self.gnss_trusted {
-            self.kalman_update(&h, &nu, &r)?;
+            self.kalman_update::<2>(IV, &nu, &r)?;
         }
         Ok(nis)
     }
@@ -752,7 +752,7 @@ impl NavFilter {
             k.fixed_rows_mut::<3>(IB).fill(0.0);
             k.fixed_rows_mut::<3>(IE).fill(0.0);
         }
-        // pn = P − k cᵀ − c kᵀ + s k kᵀ, symmetrised ½(pn + pnᵀ) as in `inject`, in
+        // pn = P − k cᵀ − c kᵀ + s k kᵀ, symmetrised ½(pn + pnᵀ), in
         // one pass and in the same floating-point order as the matrix expression
         // ((P − kcᵀ) − (kcᵀ)ᵀ) + (kkᵀ)s (bit for bit; no temporaries).
         let mut sym = Cov::zeros();
@@ -769,38 +769,52 @@ impl NavFilter {
         Ok(s)
     }
 
+    /// The update of M consecutive error states from `first` (H selects them):
     /// K = P Hᵀ S⁻¹, δx = K ν, P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ (Joseph form,
     /// Groves §3.2.2; Solà §6.1), then injection x ← x ⊕ δx and reset δx = 0
     /// (Solà §6.2–6.3: the reset Jacobian is I for additive states, so P is
     /// unchanged by the reset). Nothing changes if the result is not finite.
+    /// The Joseph form is evaluated expanded, as [`Self::scalar_update`] does:
+    /// with C = P Hᵀ (M columns of P) and S = H P Hᵀ + R,
+    /// (I − KH) P (I − KH)ᵀ + K R Kᵀ = P − K Cᵀ − C Kᵀ + K S Kᵀ for any K (so
+    /// also with the frozen rows zeroed), the upper triangle computed and
+    /// mirrored: O(n²M) instead of the O(n³) of two dense 13×13 products
+    /// (tested against the dense expression,
+    /// `expanded_joseph_equals_the_dense_form`).
     fn kalman_update<const M: usize>(
         &mut self,
-        h: &SMatrix<f64, M, N_ERR>,
+        first: usize,
         nu: &SVector<f64, M>,
         r: &SVector<f64, M>,
     ) -> Result<(), NavError> {
         let p = &self.x.cov;
-        let s = h * p * h.transpose() + SMatrix::<f64, M, M>::from_diagonal(r);
+        let c: SMatrix<f64, N_ERR, M> = p.fixed_columns::<M>(first).into_owned();
+        let s = c.fixed_rows::<M>(first).into_owned() + SMatrix::<f64, M, M>::from_diagonal(r);
         let chol = s.cholesky().ok_or(NavError::SingularInnovation)?;
-        // Kᵀ = S⁻¹ H P (S and P symmetric).
-        let mut k = chol.solve(&(h * p)).transpose();
+        // Kᵀ = S⁻¹ Cᵀ (S symmetric).
+        let mut k = chol.solve(&c.transpose()).transpose();
         if self.accel_bias_frozen {
             k.fixed_rows_mut::<3>(IB).fill(0.0);
             k.fixed_rows_mut::<3>(IE).fill(0.0);
         }
         let dx = k * nu;
-        let ikh = Cov::identity() - k * h;
-        let pn =
-            ikh * p * ikh.transpose() + k * SMatrix::<f64, M, M>::from_diagonal(r) * k.transpose();
-        self.inject(&dx, pn)
+        let ks = k * s;
+        let mut sym = Cov::zeros();
+        for i in 0..N_ERR {
+            for j in i..N_ERR {
+                let mut v = p[(i, j)];
+                for m in 0..M {
+                    v += ks[(i, m)] * k[(j, m)] - k[(i, m)] * c[(j, m)] - c[(i, m)] * k[(j, m)];
+                }
+                sym[(i, j)] = v;
+                sym[(j, i)] = v;
+            }
+        }
+        self.inject_symmetric(&dx, &sym)
     }
 
-    /// x ← x ⊕ δx, P ← ½(P + Pᵀ), δx reset; refused if anything is not finite.
-    fn inject(&mut self, dx: &SVector<f64, N_ERR>, pn: Cov) -> Result<(), NavError> {
-        self.inject_symmetric(dx, &((pn + pn.transpose()) * 0.5))
-    }
-
-    /// [`Self::inject`] with P already symmetric; writes the state in place once
+    /// x ← x ⊕ δx with P already symmetric, δx reset; refused if anything is not
+    /// finite. Writes the state in place once
     /// everything new is known to be finite (no copy of the whole state).
     fn inject_symmetric(&mut self, dx: &SVector<f64, N_ERR>, cov: &Cov) -> Result<(), NavError> {
         let pos = self.x.pos_enu_m + dx.fixed_rows::<3>(IP);
@@ -1029,4 +1043,93 @@ fn propagate_cov(p: &mut Cov, dt: f64, cfg: &NavConfig, frozen: bool, j: &Matrix
         p[(IE + i, IE + i)] += qe * dt;
     }
     p[(IH, IH)] += qh * dt;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nav::sim::{self, Event, FlightCfg};
+
+    /// The expanded Joseph update of [`NavFilter::kalman_update`] against the
+    /// dense (I − KH) P (I − KH)ᵀ + K R Kᵀ, on the correlated P of a seeded
+    /// flight (60 s aided, GNSS with velocity), for the 3-, 2- and 6-dof
+    /// updates, with the sensor errors free and frozen: P and δx agree to
+    /// round-off (relative 1e-10 of the largest entry).
+    #[test]
+    fn expanded_joseph_equals_the_dense_form() {
+        let mut cfg = FlightCfg::nominal(300);
+        cfg.gnss_vel_m_s = Some(0.1);
+        cfg.attitude_sigma_deg = (0.1, 1.0);
+        let fl = sim::flight(5, &cfg);
+        let mut f = NavFilter::new(NavConfig::default()).unwrap();
+        f.initialise(&fl.init_fix, Some(&fl.init_baro)).unwrap();
+        for ev in &fl.events {
+            match ev {
+                Event::Imu(s) => {
+                    f.predict_imu(s).unwrap();
+                }
+                Event::Baro(b) => {
+                    f.update_baro(b).unwrap();
+                }
+                Event::Gnss(g) => {
+                    f.update_gnss(g).unwrap();
+                }
+            }
+        }
+        fn dense<const M: usize>(
+            f: &NavFilter,
+            first: usize,
+            nu: &SVector<f64, M>,
+            r: &SVector<f64, M>,
+        ) -> (SVector<f64, N_ERR>, Cov) {
+            let p = f.x.cov;
+            let h = select::<M>(first);
+            let rm = SMatrix::<f64, M, M>::from_diagonal(r);
+            let s = h * p * h.transpose() + rm;
+            let mut k = p * h.transpose() * s.try_inverse().unwrap();
+            if f.accel_bias_frozen {
+                k.fixed_rows_mut::<3>(IB).fill(0.0);
+                k.fixed_rows_mut::<3>(IE).fill(0.0);
+            }
+            let ikh = Cov::identity() - k * h;
+            (k * nu, ikh * p * ikh.transpose() + k * rm * k.transpose())
+        }
+        fn check(a: &NavFilter, b: &NavFilter, dx: &SVector<f64, N_ERR>, pn: &Cov, what: &str) {
+            let scale = pn.amax();
+            let dp = (b.x.cov - pn).amax();
+            assert!(dp <= 1e-10 * scale, "{what}: P off by {dp} (scale {scale})");
+            let moved = (b.x.pos_enu_m - a.x.pos_enu_m) - dx.fixed_rows::<3>(IP);
+            let biased =
+                (b.x.accel_bias_enu_m_s2 - a.x.accel_bias_enu_m_s2) - dx.fixed_rows::<3>(IB);
+            let tilted = (b.x.attitude_error_rad - a.x.attitude_error_rad) - dx.fixed_rows::<3>(IE);
+            for e in [moved, biased, tilted] {
+                assert!(
+                    e.amax() <= 1e-10 * dx.amax().max(1e-12),
+                    "{what}: δx off by {}",
+                    e.amax()
+                );
+            }
+        }
+        for frozen in [false, true] {
+            f.set_accel_bias_frozen(frozen);
+            let nu3 = SVector::<f64, 3>::new(1.5, -0.7, 2.0);
+            let r3 = SVector::<f64, 3>::new(1.0, 1.0, 16.0);
+            let (dx, pn) = dense::<3>(&f, IP, &nu3, &r3);
+            let mut g = f.clone();
+            g.kalman_update::<3>(IP, &nu3, &r3).unwrap();
+            check(&f, &g, &dx, &pn, "3 dof");
+            let nu2 = SVector::<f64, 2>::new(0.2, -0.1);
+            let r2 = SVector::<f64, 2>::new(0.01, 0.01);
+            let (dx, pn) = dense::<2>(&f, IV, &nu2, &r2);
+            let mut g = f.clone();
+            g.kalman_update::<2>(IV, &nu2, &r2).unwrap();
+            check(&f, &g, &dx, &pn, "2 dof");
+            let nu6 = SVector::<f64, 6>::from([1.0, -1.0, 0.5, 0.1, 0.2, -0.1]);
+            let r6 = SVector::<f64, 6>::from([1.0, 1.0, 16.0, 0.01, 0.01, 0.01]);
+            let (dx, pn) = dense::<6>(&f, IP, &nu6, &r6);
+            let mut g = f.clone();
+            g.kalman_update::<6>(IP, &nu6, &r6).unwrap();
+            check(&f, &g, &dx, &pn, "6 dof");
+        }
+    }
 }
