@@ -374,7 +374,8 @@ impl NavFilter {
 
     /// Initialises from the first fix (position, velocity if given) and, if
     /// given, a baro sample that captures p_ref (else the first later baro does).
-    /// P₀ = diag(σ_p² from the fix, σ_v², σ_b², σ_baro²); b_a = 0, b_baro = 0.
+    /// P₀ = diag(σ_p² from the fix, σ_v², σ_b², σ_baro², σ_ε²); b_a = 0, b_baro = 0,
+    /// ε = 0.
     ///
     /// # Errors
     /// [`NavError::NonFinite`], [`NavError::InvalidAccuracy`],

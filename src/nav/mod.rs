@@ -17,14 +17,18 @@
 //! Z-Y-X Euler of FRD w.r.t. NED. The mechanisation (Groves §5.4, flat local
 //! frame, no Coriolis/transport rate):
 //!
-//! - a = T_enu←ned · C_ned←frd · f − b_a + g_enu, g_enu = (0, 0, −9.80665)
+//! - a = T_enu←ned · C_ned←frd · f − J·ε − b_a + g_enu, g_enu = (0, 0, −9.80665),
+//!   J the Jacobian of the rotated force in the published Euler angles
+//!   ([`specific_force_and_jacobian`])
 //! - p ← p + v·dt + ½·a·dt², v ← v + a·dt (exact for a piecewise-constant a)
 //!
-//! Nominal state x = (p, v, b_a, b_baro) with b_a in the **level ENU frame**
+//! Nominal state x = (p, v, b_a, b_baro, ε) with b_a in the **level ENU frame**
 //! (the simulator's bias is level-fixed; a yawing real vehicle wants a body-frame
-//! bias, see `docs/nav.md`). Error state δx = [δp, δv, δb_a, δb_baro] (10),
-//! covariance P (10×10). Measurements: GNSS position (and velocity), baro height
-//! via the ISA troposphere model (ICAO Doc 7488). Invariants: the state and P are
+//! bias, see `docs/nav.md`) and ε the published attitude's constant error (roll,
+//! pitch, yaw; `docs/nav.md`, "Attitude error"). Error state
+//! δx = [δp, δv, δb_a, δb_baro, δε] (13), covariance P (13×13). Measurements:
+//! GNSS position (and velocity), baro height via the ISA troposphere model (ICAO
+//! Doc 7488). Invariants: the state and P are
 //! finite after every call (a non-finite result is refused, typed error, state
 //! untouched); rejected inputs leave the filter exactly as it was.
 
