@@ -1049,7 +1049,8 @@ fn propagate_cov(p: &mut Cov, dt: f64, cfg: &NavConfig, frozen: bool, j: &Matrix
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nav::sim::{self, Event, FlightCfg};
+    use crate::nav::sim::{self, FlightCfg};
+    use crate::nav::tests as nav_tests;
 
     /// The expanded Joseph update of [`NavFilter::kalman_update`] against the
     /// dense (I − KH) P (I − KH)ᵀ + K R Kᵀ, on the correlated P of a seeded
@@ -1063,20 +1064,8 @@ mod tests {
         cfg.attitude_sigma_deg = (0.1, 1.0);
         let fl = sim::flight(5, &cfg);
         let mut f = NavFilter::new(NavConfig::default()).unwrap();
-        f.initialise(&fl.init_fix, Some(&fl.init_baro)).unwrap();
-        for ev in &fl.events {
-            match ev {
-                Event::Imu(s) => {
-                    f.predict_imu(s).unwrap();
-                }
-                Event::Baro(b) => {
-                    f.update_baro(b).unwrap();
-                }
-                Event::Gnss(g) => {
-                    f.update_gnss(g).unwrap();
-                }
-            }
-        }
+        nav_tests::init(&mut f, &fl);
+        nav_tests::run(&mut f, &fl, true, true, |_, _, _| {});
         fn dense<const M: usize>(
             f: &NavFilter,
             first: usize,

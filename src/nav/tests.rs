@@ -13,7 +13,7 @@ fn filter(cfg: NavConfig) -> NavFilter {
 /// Feeds the flight's events; `on_gnss(filter, report, k)` after the fix that
 /// ends tick k−1 (truth index k). `baro`: feed the baro samples; `gnss`: feed
 /// the fixes (else only the IMU).
-fn run(
+pub(super) fn run(
     f: &mut NavFilter,
     fl: &Flight,
     baro: bool,
@@ -42,7 +42,7 @@ fn run(
     }
 }
 
-fn init(f: &mut NavFilter, fl: &Flight) {
+pub(super) fn init(f: &mut NavFilter, fl: &Flight) {
     f.initialise(&fl.init_fix, Some(&fl.init_baro)).unwrap();
 }
 
@@ -683,41 +683,29 @@ fn attitude_error_is_learnt_from_the_turns() {
         for (label, nav) in [("with", NavConfig::default()), ("blind", blind)] {
             let mut f = filter(nav);
             init(&mut f, &fl);
-            let mut k = 0;
-            for ev in &fl.events {
-                match ev {
-                    Event::Imu(s) => {
-                        f.predict_imu(s).unwrap();
-                    }
-                    Event::Baro(b) => {
-                        f.update_baro(b).unwrap();
-                    }
-                    Event::Gnss(g) => {
-                        k += 1;
-                        f.update_gnss(g).unwrap();
-                        if k == aided_ticks {
-                            let x = f.state().unwrap();
-                            if label == "with" {
-                                let (e, s) = (
-                                    x.attitude_error_rad - fl.attitude_error,
-                                    x.attitude_error_sigma_rad(),
-                                );
-                                for i in 0..3 {
-                                    assert!(
-                                        e[i].abs() < 3.0 * s[i],
-                                        "seed {seed} axis {i}: error {} vs σ {}",
-                                        e[i],
-                                        s[i]
-                                    );
-                                }
-                                assert!(s.z < 0.5f64.to_radians(), "yaw σ {}", s.z);
-                            }
-                            f.set_gnss_trusted(false);
-                            f.set_accel_bias_frozen(true);
-                        }
-                    }
+            run(&mut f, &fl, true, true, |f, _, k| {
+                if k != aided_ticks {
+                    return;
                 }
-            }
+                let x = f.state().unwrap();
+                if label == "with" {
+                    let (e, s) = (
+                        x.attitude_error_rad - fl.attitude_error,
+                        x.attitude_error_sigma_rad(),
+                    );
+                    for i in 0..3 {
+                        assert!(
+                            e[i].abs() < 3.0 * s[i],
+                            "seed {seed} axis {i}: error {} vs σ {}",
+                            e[i],
+                            s[i]
+                        );
+                    }
+                    assert!(s.z < 0.5f64.to_radians(), "yaw σ {}", s.z);
+                }
+                f.set_gnss_trusted(false);
+                f.set_accel_bias_frozen(true);
+            });
             let x = f.state().unwrap();
             let e = (x.pos_enu_m - fl.truth[aided_ticks + unaided_ticks].pos).xy();
             match label {
