@@ -478,9 +478,10 @@ impl EkfStatus {
     }
 }
 
-/// Which MAVLink message an inertial sample came from. The monitor uses one source at
-/// a time, the best one heard: HIGHRES_IMU, else SCALED_IMU, else RAW_IMU (the
-/// order of [`ImuSource::rank`]).
+/// Where an inertial sample came from: a MAVLink message, or an autopilot's own flight
+/// log (DataFlash IMU, ULog sensor_combined), which carries every sample the autopilot
+/// logged. The monitor uses one source at a time, the best one heard: a flight log,
+/// else HIGHRES_IMU, else SCALED_IMU, else RAW_IMU (the order of [`ImuSource::rank`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum ImuSource {
     /// RAW_IMU (27): read as mG, ArduPilot's convention (ArduPilot fills RAW_IMU with
@@ -491,26 +492,32 @@ pub enum ImuSource {
     ScaledImu,
     /// HIGHRES_IMU (105): m/s².
     HighresImu,
+    /// An autopilot's flight log (ArduPilot DataFlash `IMU`, PX4 ULog
+    /// `sensor_combined`): m/s², the log's primary IMU instance.
+    FlightLog,
 }
 
 impl ImuSource {
-    /// Preference: higher is better (HIGHRES_IMU 2, SCALED_IMU 1, RAW_IMU 0).
+    /// Preference: higher is better (flight log 3, HIGHRES_IMU 2, SCALED_IMU 1,
+    /// RAW_IMU 0).
     #[must_use]
     pub fn rank(self) -> u8 {
         match self {
             Self::RawImu => 0,
             Self::ScaledImu => 1,
             Self::HighresImu => 2,
+            Self::FlightLog => 3,
         }
     }
 
-    /// The MAVLink message name.
+    /// The MAVLink message name (`flight-log IMU` for a log's own records).
     #[must_use]
     pub fn name(self) -> &'static str {
         match self {
             Self::RawImu => "RAW_IMU",
             Self::ScaledImu => "SCALED_IMU",
             Self::HighresImu => "HIGHRES_IMU",
+            Self::FlightLog => "flight-log IMU",
         }
     }
 }
@@ -602,6 +609,7 @@ impl Telemetry {
                 ImuSource::HighresImu => "highres_imu",
                 ImuSource::ScaledImu => "scaled_imu",
                 ImuSource::RawImu => "raw_imu",
+                ImuSource::FlightLog => "log_imu",
             },
             Self::Attitude(_) => "attitude",
             Self::Baro(_) => "scaled_pressure",
