@@ -11,6 +11,8 @@
 //! - [`detect`]: BOCPD (Algorithm 1), Page-Hinkley, signal thresholds, LSTM-AE.
 //! - [`link`]: MAVLink: a mavlink-free vocabulary ([`link::vocab`]) apart from the
 //!   codec and the I/O, which are the only code that names a MAVLink type.
+//! - [`logs`]: flight logs (ArduPilot DataFlash, PX4 ULog) read into the link's
+//!   vocabulary, and the timeline an autopilot would have streamed for them.
 //! - [`monitor`]: the pure tick (telemetry → decision), the one detector factory,
 //!   the response policy, the watchdog and the decision log; no I/O.
 //! - [`daemon`]: the sans-IO daemon core, its tokio shell and the brain that loads
@@ -28,6 +30,7 @@ pub mod daemon;
 pub mod detect;
 pub mod eval;
 pub mod link;
+pub mod logs;
 pub mod monitor;
 pub mod nav;
 pub mod nn;

@@ -8,7 +8,7 @@ use common::{driftguard, fixture, output};
 use std::path::PathBuf;
 
 use driftguard::cli::replay::{ReplayArgs, replay_file, report};
-use driftguard::link::replay::{Record, RecordSink, replay};
+use driftguard::link::replay::{Item, Record, RecordSink, replay};
 use driftguard::link::telemetry::{Decoded, TelemetryDecoder};
 use driftguard::link::tlog::TlogReader;
 use driftguard::link::vocab::{TargetSystem, Telemetry};
@@ -129,8 +129,11 @@ fn the_sink_is_swappable() {
         fn on_record(&mut self, r: &Record<'_>) -> Result<(), ()> {
             assert!(r.now_us >= self.last_us, "log order");
             self.last_us = r.now_us;
+            let Item::Frame(entry) = r.item else {
+                unreachable!("a tlog holds frames")
+            };
             if let Ok(Decoded::Telemetry(Telemetry::Heartbeat(hb))) =
-                self.decoder.decode(&r.entry.header, &r.entry.message)
+                self.decoder.decode(&entry.header, &entry.message)
             {
                 self.total += 1;
                 self.armed += usize::from(hb.armed);

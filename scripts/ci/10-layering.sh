@@ -23,7 +23,7 @@ mapfile -t monitor < <(find src/monitor -name '*.rs')
 mapfile -t agent < <(find src/agent -name '*.rs')
 mapfile -t nav < <(find src/nav -name '*.rs')
 # the codec and the I/O: the only files that may name a mavlink type
-codec='^src/link/(telemetry|encode|tlog|transport|udp|frame|peer|mod)\.rs$'
+codec='^src/link/(telemetry|encode|export|tlog|transport|udp|frame|peer|mod)\.rs$'
 mapfile -t not_codec < <(find src -name '*.rs' | grep -vE "$codec" | sort)
 mavlink='mavlink::|MavMessage|MavHeader|MavlinkVersion|dialect::|link::dialect|\bdialect\b'
 
@@ -35,6 +35,10 @@ check "the navigation filter is pure: no tokio, mavlink, config, daemon, link or
   'tokio|mavlink|crate::(config|cli|daemon|link|eval)' "${nav[@]}"
 check "the runtime agent does not import train/ (or eval/)" 'crate::(train|eval)' "${agent[@]}"
 check "the link vocabulary imports nothing of the link or of MAVLink" 'super::|crate::link|mavlink::' src/link/vocab.rs
+mapfile -t logs < <(find src/logs -name '*.rs')
+check "the flight-log readers import only the link's vocabulary (and each other)" \
+  'crate::(link::(telemetry|encode|export|command|tlog|transport|udp|frame|peer|replay)|daemon|monitor|config|cli|eval|nav|agent|detect|train)|mavlink::|tokio|super::super' \
+  "${logs[@]}"
 check "monitor, daemon and link never import the CLI's config" 'crate::(config|cli)' \
   "${monitor[@]}" $(find src/daemon src/link -name '*.rs')
 check "the simulator crate never depends on the companion" 'driftguard::|use driftguard\b' $(find sitl/src -name '*.rs')

@@ -11,6 +11,7 @@ pub mod fly;
 pub mod monitor;
 pub mod rehearse;
 pub mod replay;
+pub mod replay_log;
 pub mod train;
 
 /// driftguard: catch drift-evasive GNSS spoofing from an RL critic's values.

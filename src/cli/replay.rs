@@ -1,4 +1,5 @@
-//! `driftguard replay FILE.tlog`: decode a recorded tlog through the telemetry layer
+//! `driftguard replay FILE`: a tlog here; a flight log (.bin, .ulg) in
+//! [`super::replay_log`]. Decode a recorded tlog through the telemetry layer
 //! (the same conversion as a live link) and report what it holds: decoded messages by
 //! type, skipped frames by reason, validation rejections, and the GNSS fixes seen.
 //!
@@ -25,7 +26,8 @@ use crate::link::vocab::TargetSystem;
 /// Arguments of `driftguard replay`.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ReplayArgs {
-    /// The tlog to replay (8-byte big-endian µs timestamp + raw MAVLink frame per record).
+    /// The recording to replay: a tlog (8-byte big-endian µs timestamp + raw MAVLink
+    /// frame per record), an ArduPilot DataFlash log (.bin) or a PX4 ULog (.ulg).
     pub file: PathBuf,
     /// System id of the vehicle to follow (default: the first autopilot heard for the report, system 1 for the decision log, as `monitor`).
     #[arg(long, value_name = "SYSID")]
@@ -51,6 +53,15 @@ pub struct ReplayArgs {
     /// Model directory (as `monitor --model`).
     #[arg(long, value_name = "DIR")]
     pub model: Option<PathBuf>,
+    /// A flight log (.bin, .ulg): print what the reader saw (records per channel and
+    /// instance, damage) as one JSON object, and stop.
+    #[arg(long)]
+    pub import_counts: bool,
+    /// A flight log (.bin, .ulg): write what the autopilot would have streamed for it
+    /// (HEARTBEAT, HOME_POSITION, GPS_RAW_INT, HIGHRES_IMU, ATTITUDE, SCALED_PRESSURE)
+    /// as a tlog here.
+    #[arg(long, value_name = "FILE")]
+    pub export_tlog: Option<PathBuf>,
 }
 
 /// Run `driftguard replay`.
@@ -68,6 +79,15 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
             .append(true)
             .open(path)
             .with_context(|| format!("--decision-log {}", path.display()))?;
+    }
+    if super::replay_log::is_flight_log(&args.file) {
+        return super::replay_log::run(&args);
+    }
+    if args.import_counts || args.export_tlog.is_some() {
+        anyhow::bail!(
+            "{}: --import-counts and --export-tlog read a flight log (.bin, .ulg), not a tlog",
+            args.file.display()
+        );
     }
     let (summary, fixes) = replay_file(&args)?;
     if summary.records == 0 {
@@ -92,6 +112,26 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
 /// # Errors
 /// Bad config/model (naming the key), or the files cannot be read/written.
 pub fn replay_decisions(args: &ReplayArgs, path: &std::path::Path) -> anyhow::Result<String> {
+    // A third party's log is replayed passively: its autopilot was never asked for
+    // anything, so no request can time out.
+    let ours = crate::link::replay::recorded_by_companion(&mut TlogReader::open(&args.file)?)
+        .with_context(|| format!("reading {}", args.file.display()))?;
+    let mut reader = TlogReader::open(&args.file)?;
+    replay_source_decisions(args, path, &mut reader, !ours)
+}
+
+/// The monitor's core over any record source (a tlog, a flight log's timeline),
+/// writing the decision log to `path`; `passive`: nothing is asked of the autopilot.
+/// Returns a one-line summary.
+///
+/// # Errors
+/// Bad config/model (naming the key), or the files cannot be read/written.
+pub fn replay_source_decisions<S: crate::link::replay::RecordSource>(
+    args: &ReplayArgs,
+    path: &std::path::Path,
+    source: &mut S,
+    passive: bool,
+) -> anyhow::Result<String> {
     use crate::config::{MonitorConfig, Overrides};
     use crate::daemon::{Brain, Core, TickBrain, replay_into};
     use crate::monitor::decision_log::DecisionLog;
@@ -108,17 +148,12 @@ pub fn replay_decisions(args: &ReplayArgs, path: &std::path::Path) -> anyhow::Re
     let brain =
         TickBrain::from_config(&super::monitor::brain_config(&cfg))?.with_home_from_first_fix(true);
     let log = DecisionLog::create_truncating(path, cfg.decision_log_level)?;
-    // A third party's log is replayed passively: its autopilot was never asked for
-    // anything, so no request can time out.
-    let ours = crate::link::replay::recorded_by_companion(&mut TlogReader::open(&args.file)?)
-        .with_context(|| format!("reading {}", args.file.display()))?;
     let core_cfg = crate::daemon::CoreConfig {
-        passive: !ours,
+        passive,
         ..super::monitor::core_config(&cfg)
     };
     let mut core = Core::new(core_cfg, brain, log)?;
-    let mut reader = TlogReader::open(&args.file)?;
-    let counts = replay_into(&mut reader, &mut core)
+    let counts = replay_into(source, &mut core)
         .with_context(|| format!("replaying {}", args.file.display()))?;
     let brain = core.brain();
     Ok(format!(

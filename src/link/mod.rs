@@ -14,7 +14,8 @@
 //!   skipped), [`replay`] (the one replay loop over a tlog, into a [`replay::RecordSink`]),
 //!   [`frame`] (the seams [`frame::Inbound`] and [`frame::Outbox`], so that code
 //!   above the link never names a MAVLink type) and [`peer`] (a synthetic
-//!   autopilot's frames, for benches and tests).
+//!   autopilot's frames, for benches and tests) and [`export`] (vocabulary records
+//!   written as the tlog an autopilot's stream would make: a flight log's export).
 //! - the **I/O**: [`transport`], a thin tokio wrapper over the crate's connections
 //!   (`udpin:`, `udpout:`, `tcpin:`, `tcpout:`, `serial:PORT:BAUD`) with a bounded
 //!   wait on every receive, errors sorted silent/transient/fatal, and optional
@@ -27,6 +28,7 @@
 
 pub mod command;
 pub mod encode;
+pub mod export;
 pub mod frame;
 pub mod peer;
 pub mod replay;

@@ -1,7 +1,8 @@
-//! The one replay loop: every record of a tlog, in file order, is handed to a
-//! [`RecordSink`] with two times — the record's own timestamp and the replay's
-//! monotonic time (the largest record time so far). Everything that replays a log
-//! goes through here: the report of `driftguard replay` ([`TelemetryTap`], the same
+//! The one replay loop: every record of a [`RecordSource`] — a tlog's MAVLink frames
+//! ([`TlogReader`]) or a flight log's vocabulary records ([`TimelineSource`], from
+//! `crate::logs`) — in order, is handed to a [`RecordSink`] with two times — the
+//! record's own timestamp and the replay's monotonic time (the largest record time so
+//! far). Everything that replays a recording goes through here: the report of `driftguard replay` ([`TelemetryTap`], the same
 //! telemetry conversion as a live link) and the monitor's daemon core
 //! (`daemon::replay_into`, which must never see its time go backwards).
 //!
@@ -17,7 +18,16 @@ use std::io::Read;
 
 use super::telemetry::{DecodeStats, Decoded, TelemetryDecoder, TelemetryError};
 use super::tlog::{SkipCounts, TlogEntry, TlogError, TlogReader};
-use super::vocab::{GpsRaw, TargetSystem, Telemetry};
+use super::vocab::{GpsRaw, TargetSystem, Telemetry, TimedTelemetry};
+
+/// What one record carries.
+#[derive(Debug, Clone, Copy)]
+pub enum Item<'a> {
+    /// A MAVLink frame of a recording (decoded by the sink).
+    Frame(&'a TlogEntry),
+    /// A validated vocabulary record of a source that is not MAVLink.
+    Telemetry(&'a Telemetry),
+}
 
 /// One record of a replay.
 #[derive(Debug, Clone, Copy)]
@@ -27,7 +37,74 @@ pub struct Record<'a> {
     /// The replay's time: the largest record time so far (never goes backwards).
     pub now_us: u64,
     /// The record.
-    pub entry: &'a TlogEntry,
+    pub item: Item<'a>,
+}
+
+/// An owned record, as a source yields it.
+#[derive(Debug, Clone)]
+pub enum Recorded {
+    /// A MAVLink frame with its tlog timestamp.
+    Frame(TlogEntry),
+    /// A vocabulary record with its time.
+    Telemetry(TimedTelemetry),
+}
+
+/// Where records come from, in order.
+pub trait RecordSource {
+    /// The next record, `None` at the end.
+    ///
+    /// # Errors
+    /// [`TlogError`] when reading fails (bad content is counted, never an error).
+    fn next_record(&mut self) -> Result<Option<Recorded>, TlogError>;
+    /// Records read so far.
+    fn records(&self) -> u64;
+    /// What was skipped (a tlog's bad frames; none for other sources).
+    fn skipped(&self) -> SkipCounts {
+        SkipCounts::default()
+    }
+}
+
+impl<R: Read> RecordSource for TlogReader<R> {
+    fn next_record(&mut self) -> Result<Option<Recorded>, TlogError> {
+        Ok(self.next_entry()?.map(Recorded::Frame))
+    }
+    fn records(&self) -> u64 {
+        TlogReader::records(self)
+    }
+    fn skipped(&self) -> SkipCounts {
+        TlogReader::skipped(self)
+    }
+}
+
+/// A flight log's timeline ([`crate::logs::ImportedLog::timeline`]) as a source.
+#[derive(Debug)]
+pub struct TimelineSource {
+    records: std::vec::IntoIter<TimedTelemetry>,
+    read: u64,
+}
+
+impl TimelineSource {
+    /// The records of `timeline`, in its order.
+    #[must_use]
+    pub fn new(timeline: Vec<TimedTelemetry>) -> Self {
+        Self {
+            records: timeline.into_iter(),
+            read: 0,
+        }
+    }
+}
+
+impl RecordSource for TimelineSource {
+    fn next_record(&mut self) -> Result<Option<Recorded>, TlogError> {
+        let next = self.records.next();
+        if next.is_some() {
+            self.read += 1;
+        }
+        Ok(next.map(Recorded::Telemetry))
+    }
+    fn records(&self) -> u64 {
+        self.read
+    }
 }
 
 /// Receives the records of a replay in file order.
@@ -69,16 +146,19 @@ pub enum ReplayError<E> {
 ///
 /// # Errors
 /// [`ReplayError::Read`] when reading fails, [`ReplayError::Sink`] when the sink does.
-pub fn replay<R: Read, S: RecordSink>(
-    reader: &mut TlogReader<R>,
+pub fn replay<R: RecordSource, S: RecordSink>(
+    reader: &mut R,
     sink: &mut S,
 ) -> Result<ReplayCounts, ReplayError<S::Error>> {
     let mut last_us: Option<u64> = None;
     let mut first_us: Option<u64> = None;
     let mut max_us = 0u64;
     let mut backwards = 0u64;
-    while let Some(entry) = reader.next_entry()? {
-        let time_us = entry.time_us();
+    while let Some(recorded) = reader.next_record()? {
+        let (time_us, item) = match &recorded {
+            Recorded::Frame(entry) => (entry.time_us(), Item::Frame(entry)),
+            Recorded::Telemetry(t) => (t.time_us, Item::Telemetry(&t.telemetry)),
+        };
         if last_us.is_some_and(|l| time_us < l) {
             backwards += 1;
         }
@@ -88,7 +168,7 @@ pub fn replay<R: Read, S: RecordSink>(
         let record = Record {
             time_us,
             now_us: max_us,
-            entry: &entry,
+            item,
         };
         sink.on_record(&record).map_err(ReplayError::Sink)?;
     }
@@ -194,10 +274,11 @@ impl RecordSink for TelemetryTap {
 
     fn on_record(&mut self, record: &Record<'_>) -> Result<(), Self::Error> {
         let now_us = record.time_us;
-        match self
-            .decoder
-            .decode(&record.entry.header, &record.entry.message)
-        {
+        let decoded = match record.item {
+            Item::Frame(entry) => self.decoder.decode(&entry.header, &entry.message),
+            Item::Telemetry(t) => Ok(Decoded::Telemetry(t.clone())),
+        };
+        match decoded {
             Ok(Decoded::Telemetry(Telemetry::GpsRaw(fix))) => {
                 self.fixes.push(FixRecord { now_us, fix });
                 *self.fix_types.entry(fix.fix_type.name()).or_insert(0) += 1;

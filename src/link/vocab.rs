@@ -619,6 +619,16 @@ impl Telemetry {
     }
 }
 
+/// One telemetry record with the time it comes at (µs; for a flight log, since the
+/// autopilot's boot): what a source that is not a MAVLink link yields.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimedTelemetry {
+    /// When the record comes, µs.
+    pub time_us: u64,
+    /// The record.
+    pub telemetry: Telemetry,
+}
+
 /// Which system the decoder listens to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TargetSystem {

@@ -59,9 +59,9 @@ use super::clock::{Stamp, VehicleClock};
 use super::requests::Requests;
 use crate::link::command::{CommandConfig, CommandTracker, Completion, Event as CmdEvent};
 use crate::link::frame::{Inbound, Outbox};
-use crate::link::replay::{Record, RecordSink, replay};
+use crate::link::replay::{Item, Record, RecordSink, RecordSource, replay};
 use crate::link::telemetry::{DecodeStats, Decoded, TelemetryDecoder};
-use crate::link::tlog::{TlogError, TlogReader};
+use crate::link::tlog::TlogError;
 use crate::link::transport::LinkError;
 use crate::link::vocab::{
     Command, GlobalOrigin, GpsRaw, Heartbeat, HomePosition, Identity, ImuSource,
@@ -1000,8 +1000,13 @@ impl<B: Brain> RecordSink for CoreSink<'_, B> {
     type Error = DaemonError;
 
     fn on_record(&mut self, record: &Record<'_>) -> Result<(), DaemonError> {
-        self.core
-            .on_frame(record.now_us, record.entry, &mut self.out)?;
+        match record.item {
+            Item::Frame(entry) => self.core.on_frame(record.now_us, entry, &mut self.out)?,
+            Item::Telemetry(t) => {
+                self.core
+                    .on_telemetry(record.now_us, t.clone(), &mut self.out)?
+            }
+        }
         self.out.clear();
         Ok(())
     }
@@ -1016,8 +1021,8 @@ impl<B: Brain> RecordSink for CoreSink<'_, B> {
 /// # Errors
 /// [`DaemonError::Record`] when reading fails (bad content is counted by the reader),
 /// [`DaemonError::DecisionLog`].
-pub fn replay_into<R: std::io::Read, B: Brain>(
-    reader: &mut TlogReader<R>,
+pub fn replay_into<R: RecordSource, B: Brain>(
+    reader: &mut R,
     core: &mut Core<B>,
 ) -> Result<crate::link::replay::ReplayCounts, DaemonError> {
     let mut sink = CoreSink {

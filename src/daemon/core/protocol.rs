@@ -82,7 +82,11 @@ impl<B: Brain> Core<B> {
         r
     }
 
-    pub(super) fn submit_pending(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
+    pub(super) fn submit_pending(
+        &mut self,
+        now_us: u64,
+        out: &mut Outbox,
+    ) -> Result<(), DaemonError> {
         let (Some(target), Some(tracker)) = (self.target(), self.tracker.as_mut()) else {
             return Ok(());
         };
@@ -115,7 +119,11 @@ impl<B: Brain> Core<B> {
     }
 
     /// The link is back: every command in flight goes again now.
-    pub(super) fn resume_commands(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
+    pub(super) fn resume_commands(
+        &mut self,
+        now_us: u64,
+        out: &mut Outbox,
+    ) -> Result<(), DaemonError> {
         let mut events = std::mem::take(&mut self.events);
         events.clear();
         if let Some(tracker) = self.tracker.as_mut() {

@@ -2,8 +2,8 @@
 //! autopilot.
 
 use super::*;
-use crate::link::vocab::CommandResult;
 use crate::link::peer::SyntheticAutopilot;
+use crate::link::vocab::CommandResult;
 use crate::monitor::decision_log::Shared;
 
 /// A brain that counts what it is given.
@@ -440,9 +440,7 @@ fn refused_or_silent_inertial_streams_never_stop_the_ticks() {
     let text = log.text();
     assert!(!text.contains("not_monitoring"), "{text}");
     assert!(
-        text.contains(
-            r#""command":"SET_MESSAGE_INTERVAL(105, 20000 us)","outcome":"unsupported""#
-        ),
+        text.contains(r#""command":"SET_MESSAGE_INTERVAL(105, 20000 us)","outcome":"unsupported""#),
         "{text}"
     );
 }
@@ -716,9 +714,8 @@ fn resume_gnss_after_the_rollback_is_accepted_logged_and_said() {
     );
     assert_eq!(c.brain().resumed, 1);
     assert!(
-        log.text().contains(
-            r#"{"event":"gnss_resumed","t_us":0,"system_id":255,"component_id":190}"#
-        ),
+        log.text()
+            .contains(r#"{"event":"gnss_resumed","t_us":0,"system_id":255,"component_id":190}"#),
         "{}",
         log.text()
     );

@@ -1,0 +1,229 @@
+//! Flight logs in: the autopilot's own logs (ArduPilot DataFlash `.bin`, PX4 ULog
+//! `.ulg`) read into the link's vocabulary ([`crate::link::vocab`]), the same records
+//! the MAVLink decoder produces, so that a recorded flight enters the brain through
+//! the same door as a live link (`docs/architecture.md`).
+//!
+//! A reader turns one file into an [`ImportedLog`]: time-ordered channels of
+//! vocabulary records for the primary instance of each sensor (IMU, GNSS, attitude,
+//! barometer), the flight modes and arming changes, the EKF origin when the log has
+//! one, and [`ImportCounts`] — every record of every instance counted by kind, and every
+//! byte or record that could not be read counted and named (never a panic, never a
+//! silent zero).
+//!
+//! Layering: this module imports only the vocabulary (checked by
+//! `scripts/ci/10-layering.sh`); it never names a MAVLink type.
+
+pub mod dataflash;
+pub mod timeline;
+pub mod ulog;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use crate::link::vocab::{AttitudeRecord, BaroRecord, GpsRaw, ImuRecord};
+
+pub use crate::link::vocab::TimedTelemetry;
+
+/// Why a flight log cannot be read (one line each, naming the format seen).
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    /// The file cannot be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// Read as DataFlash, and it is not a readable one.
+    #[error("ArduPilot DataFlash: {0}")]
+    DataFlash(#[from] dataflash::DataFlashError),
+    /// Read as ULog, and it is not a readable one.
+    #[error("PX4 ULog: {0}")]
+    ULog(#[from] ulog::ULogError),
+    /// Neither format.
+    #[error(
+        "not an ArduPilot DataFlash (.bin) or PX4 ULog (.ulg) log: it starts with {head} ({seen})"
+    )]
+    Unknown {
+        /// The first bytes, in hex.
+        head: String,
+        /// What they look like.
+        seen: &'static str,
+    },
+}
+
+/// The format of `bytes`, by their first bytes, if it is a flight log at all.
+#[must_use]
+pub fn sniff(bytes: &[u8]) -> Option<LogFormat> {
+    if ulog::looks_like(bytes) {
+        Some(LogFormat::ULog)
+    } else if dataflash::looks_like(bytes) {
+        Some(LogFormat::DataFlash)
+    } else {
+        None
+    }
+}
+
+/// Read a flight log from its bytes, in the format they show.
+///
+/// # Errors
+/// [`LogError`] naming the format seen when the bytes are not a readable log.
+pub fn read(bytes: &[u8]) -> Result<ImportedLog, LogError> {
+    match sniff(bytes) {
+        Some(LogFormat::ULog) => Ok(ulog::read(bytes)?),
+        Some(LogFormat::DataFlash) => Ok(dataflash::read(bytes)?),
+        // A DataFlash log whose first record is damaged still reads (the reader
+        // resynchronises); anything else is named.
+        None if bytes.starts_with(&[0xA3, 0x95]) => Ok(dataflash::read(bytes)?),
+        None if bytes.starts_with(b"ULog") => Ok(ulog::read(bytes)?),
+        None => Err(unknown(bytes)),
+    }
+}
+
+/// Read the flight log at `path`.
+///
+/// # Errors
+/// [`LogError::Io`], or as [`read`].
+pub fn open(path: &Path) -> Result<ImportedLog, LogError> {
+    let bytes = std::fs::read(path).map_err(|source| LogError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    read(&bytes)
+}
+
+fn unknown(bytes: &[u8]) -> LogError {
+    let head: Vec<String> = bytes.iter().take(8).map(|b| format!("{b:02x}")).collect();
+    let seen = if bytes.is_empty() {
+        "an empty file"
+    } else if bytes.len() >= 8 && bytes.iter().take(64).all(|b| b.is_ascii()) {
+        "text"
+    } else if matches!(bytes.get(8), Some(0xFD | 0xFE)) {
+        "perhaps a tlog: replay reads those too, by their .tlog name"
+    } else {
+        "unknown binary"
+    };
+    LogError::Unknown {
+        head: if head.is_empty() {
+            "nothing".to_owned()
+        } else {
+            head.join(" ")
+        },
+        seen,
+    }
+}
+
+/// The format a file was read as.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum LogFormat {
+    /// ArduPilot DataFlash binary log (`.bin`): self-describing FMT records.
+    DataFlash,
+    /// PX4 ULog (`.ulg`).
+    ULog,
+}
+
+impl LogFormat {
+    /// Short name for reports.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::DataFlash => "dataflash",
+            Self::ULog => "ulog",
+        }
+    }
+}
+
+/// Which autopilot family wrote the log (from its firmware string, or the format).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Autopilot {
+    /// ArduPilot (ArduCopter, ArduPlane, ...).
+    ArduPilot,
+    /// PX4.
+    Px4,
+}
+
+/// A flight-mode change as the log records it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModeChange {
+    /// Time since boot, µs.
+    pub time_us: u64,
+    /// The autopilot's custom mode number (ArduPilot's mode number; PX4's
+    /// `vehicle_status.nav_state`).
+    pub custom_mode: u32,
+    /// The mode's name when the log says it (may be empty).
+    pub name: String,
+}
+
+/// An arming-state change.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ArmedChange {
+    /// Time since boot, µs.
+    pub time_us: u64,
+    /// Armed from then on.
+    pub armed: bool,
+}
+
+/// The autopilot's EKF origin (or home) as the log records it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LogOrigin {
+    /// Time since boot, µs.
+    pub time_us: u64,
+    /// Latitude (deg).
+    pub lat_deg: f64,
+    /// Longitude (deg).
+    pub lon_deg: f64,
+    /// Altitude above mean sea level (m).
+    pub alt_msl_m: f64,
+}
+
+/// What a reader saw: records by kind (all instances), and what it could not read.
+///
+/// The kind keys are the sensor channels `imu`, `gnss`, `attitude`, `baro` (counted
+/// over every instance, as pymavlink's DFReader / pyulog count the messages) plus
+/// any other message name the reader counts; `instances` gives, per channel, the
+/// records per instance.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ImportCounts {
+    /// Records per channel, all instances.
+    pub records: BTreeMap<String, u64>,
+    /// Records per channel and instance.
+    pub instances: BTreeMap<String, BTreeMap<u8, u64>>,
+    /// Bytes skipped while looking for the next record header (corrupt data).
+    pub skipped_bytes: u64,
+    /// Records whose type has no format definition.
+    pub unknown_type: u64,
+    /// Records that failed to decode (bad length, bad field) and were dropped.
+    pub bad_records: u64,
+    /// Sensor values rejected (NaN, infinite, out of range) before the vocabulary.
+    pub rejected_values: u64,
+    /// The file ends inside a record.
+    pub truncated: bool,
+}
+
+/// One flight log, read: the vocabulary records of its primary sensors, in time order.
+#[derive(Debug, Clone)]
+pub struct ImportedLog {
+    /// The format it was read as.
+    pub format: LogFormat,
+    /// Who wrote it.
+    pub autopilot: Autopilot,
+    /// The firmware / system string if the log carries one (e.g. "ArduCopter V3.3-dev").
+    pub firmware: Option<String>,
+    /// The primary IMU's samples (source [`crate::link::vocab::ImuSource::FlightLog`]).
+    pub imu: Vec<ImuRecord>,
+    /// The primary GNSS receiver's fixes (every fix, whatever its fix type).
+    pub gnss: Vec<GpsRaw>,
+    /// The autopilot's attitude estimate.
+    pub attitude: Vec<AttitudeRecord>,
+    /// The primary barometer.
+    pub baro: Vec<BaroRecord>,
+    /// Flight-mode changes.
+    pub modes: Vec<ModeChange>,
+    /// Arming changes.
+    pub armed: Vec<ArmedChange>,
+    /// The EKF origin, when the log records one.
+    pub origin: Option<LogOrigin>,
+    /// What was read and what could not be.
+    pub counts: ImportCounts,
+}
