@@ -62,6 +62,30 @@ pub struct ReplayArgs {
     /// as a tlog here.
     #[arg(long, value_name = "FILE")]
     pub export_tlog: Option<PathBuf>,
+    /// A flight log or a folder of them: write this attack into the GNSS (drift,
+    /// const-velocity, ramp, altitude, jump, smooth-drift, replay, time-push) and
+    /// report the nominal and the attacked run; for a folder, the default set is
+    /// const-velocity 1, 2 and 5 m/s and a 50 m jump.
+    #[arg(long, value_name = "ATTACK")]
+    pub attack: Option<driftguard_sitl::gnss::spoofer::AttackKind>,
+    /// The attack's onset, seconds after the log's first 3-D fix.
+    #[arg(long, value_name = "S", default_value_t = 45.0)]
+    pub onset: f64,
+    /// const-velocity: the drag's speed (east), m/s; ramp: its direction.
+    #[arg(long, value_name = "M/S", default_value_t = 2.0)]
+    pub drag: f64,
+    /// jump: the offset (east), m.
+    #[arg(long, value_name = "M", default_value_t = 50.0)]
+    pub jump: f64,
+    /// ramp: the drag's acceleration, m/s².
+    #[arg(long, value_name = "M/S2", default_value_t = 0.05)]
+    pub ramp: f64,
+    /// Detected = alarmed within this many seconds of the onset.
+    #[arg(long, value_name = "S", default_value_t = 15.0)]
+    pub window: f64,
+    /// Write the runs and the summary as JSON here.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
 }
 
 /// Run `driftguard replay`.
@@ -79,6 +103,9 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
             .append(true)
             .open(path)
             .with_context(|| format!("--decision-log {}", path.display()))?;
+    }
+    if args.file.is_dir() {
+        return super::replay_log::run_batch(&args);
     }
     if super::replay_log::is_flight_log(&args.file) {
         return super::replay_log::run(&args);

@@ -71,6 +71,137 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         let line = decisions(args, timeline, path)?;
         println!("{line}");
     }
+    if let Some(kind) = args.attack {
+        let (brain_cfg, core_cfg) = configs(args)?;
+        let name = file_name(&args.file);
+        let attack = log_attack(args, kind);
+        let runs = [
+            run_log(&name, &log, &brain_cfg, &core_cfg, None)?,
+            run_log(
+                &name,
+                &log,
+                &brain_cfg,
+                &core_cfg,
+                Some((&attack.0, &attack.1)),
+            )?,
+        ];
+        print!("{}", crate::eval::reallogs::table(&runs));
+        if let Some(path) = &args.json {
+            write_json(path, &runs)?;
+        }
+    }
+    Ok(())
+}
+
+use crate::eval::reallogs::{BatchAttack, run_log};
+use driftguard_sitl::gnss::spoofer::{AttackKind, AttackParams};
+
+fn file_name(path: &Path) -> String {
+    path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
+}
+
+/// The brain's and the core's configuration (watch mode unless `--mode`).
+fn configs(
+    args: &ReplayArgs,
+) -> anyhow::Result<(crate::daemon::BrainConfig, crate::daemon::CoreConfig)> {
+    use crate::config::{MonitorConfig, Overrides};
+    let overrides = Overrides {
+        mode: Some(args.mode.clone().unwrap_or_else(|| "watch".to_owned())),
+        response: args.response.clone(),
+        model_dir: args.model.clone(),
+        target_system: args.target_system,
+        ..Overrides::default()
+    };
+    let cfg = MonitorConfig::load(args.config.as_deref(), &overrides)?;
+    Ok((
+        super::monitor::brain_config(&cfg),
+        super::monitor::core_config(&cfg),
+    ))
+}
+
+/// The attack `kind` with the command line's sizes, and its label.
+fn log_attack(args: &ReplayArgs, kind: AttackKind) -> BatchAttack {
+    let params = AttackParams {
+        velocity_enu_m_s: [args.drag, 0.0, 0.0],
+        jump_offset_enu_m: [args.jump, 0.0, 0.0],
+        ramp_accel_m_s2: args.ramp,
+        ..AttackParams::default()
+    };
+    let label = match kind {
+        AttackKind::ConstVelocity => format!("{} {} m/s", kind.name(), args.drag),
+        AttackKind::Jump => format!("{} {} m", kind.name(), args.jump),
+        AttackKind::Ramp => format!("{} {} m/s2", kind.name(), args.ramp),
+        k => k.name().to_owned(),
+    };
+    (
+        label,
+        crate::logs::attack::LogAttack {
+            kind,
+            onset_after_first_fix_s: args.onset,
+            params,
+        },
+    )
+}
+
+fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    std::fs::write(path, text + "\n").with_context(|| format!("--json {}", path.display()))
+}
+
+/// `driftguard replay DIR`: every flight log of the folder, nominal and under the
+/// attacks (`--attack`, or const-velocity 1, 2 and 5 m/s and a 50 m jump), as a table
+/// of runs and a summary per attack; `--json` writes both.
+///
+/// # Errors
+/// When the folder cannot be read or the configuration is bad.
+pub fn run_batch(args: &ReplayArgs) -> anyhow::Result<()> {
+    let paths = crate::eval::reallogs::logs_in(&args.file)
+        .with_context(|| args.file.display().to_string())?;
+    if paths.is_empty() {
+        anyhow::bail!(
+            "{}: no flight log (.bin, .ulg) in the folder",
+            args.file.display()
+        );
+    }
+    let (brain_cfg, core_cfg) = configs(args)?;
+    let attacks: Vec<BatchAttack> = match args.attack {
+        Some(kind) => vec![log_attack(args, kind)],
+        None => {
+            let mut v: Vec<BatchAttack> = [1.0, 2.0, 5.0]
+                .into_iter()
+                .map(|drag| {
+                    log_attack(
+                        &ReplayArgs {
+                            drag,
+                            ..args.clone()
+                        },
+                        AttackKind::ConstVelocity,
+                    )
+                })
+                .collect();
+            v.push(log_attack(
+                &ReplayArgs {
+                    jump: 50.0,
+                    ..args.clone()
+                },
+                AttackKind::Jump,
+            ));
+            v
+        }
+    };
+    let report = crate::eval::reallogs::batch(&paths, &brain_cfg, &core_cfg, &attacks, args.window);
+    print!("{}", crate::eval::reallogs::table(&report.runs));
+    println!();
+    print!("{}", crate::eval::reallogs::summary_table(&report));
+    for (what, why) in &report.skipped {
+        println!("not run: {what}: {why}");
+    }
+    if let Some(path) = &args.json {
+        write_json(path, &report)?;
+    }
     Ok(())
 }
 

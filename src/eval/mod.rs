@@ -63,6 +63,7 @@ pub mod jobs;
 pub mod metrics;
 pub mod observe;
 pub mod pipeline;
+pub mod reallogs;
 pub mod records;
 pub mod report;
 pub mod runner;

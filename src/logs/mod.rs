@@ -10,9 +10,14 @@
 //! byte or record that could not be read counted and named (never a panic, never a
 //! silent zero).
 //!
-//! Layering: this module imports only the vocabulary (checked by
-//! `scripts/ci/10-layering.sh`); it never names a MAVLink type.
+//! [`attack`] writes the SITL spoofer's attacks into a log's fixes; [`timeline`] turns
+//! a log into what its autopilot would have streamed.
+//!
+//! Layering: this module imports only the vocabulary, and [`attack`] the SITL's
+//! spoofer and frames (checked by `scripts/ci/10-layering.sh`); it never names a
+//! MAVLink type.
 
+pub mod attack;
 pub mod dataflash;
 pub mod timeline;
 pub mod ulog;

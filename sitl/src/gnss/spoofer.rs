@@ -381,6 +381,22 @@ impl Spoofer {
             .unwrap_or(now)
     }
 
+    /// The spoofer's state for this tick without touching any range: records what
+    /// `replay` needs and, at the first active tick, the onset time. True while the
+    /// attack is active. [`Spoofer::apply`] calls it; an attack written into a
+    /// recorded position (a flight log's fixes) calls it, then
+    /// [`Spoofer::spoofed_enu_m`] and [`Spoofer::spoofed_velocity_enu`].
+    pub fn observe(&mut self, ctx: &SpoofContext) -> bool {
+        self.record(ctx);
+        if !self.active(ctx.step) {
+            return false;
+        }
+        if self.onset_t_s.is_none() {
+            self.onset_t_s = Some(ctx.t_s);
+        }
+        true
+    }
+
     fn record(&mut self, ctx: &SpoofContext) {
         if self.kind != AttackKind::Replay {
             return;
@@ -542,12 +558,8 @@ impl Spoofer {
     /// attack may add or drop satellites.)
     #[allow(clippy::ptr_arg)]
     pub fn apply(&mut self, ctx: &SpoofContext, meas: &mut Vec<Measurement>, rng: &mut Rng) {
-        self.record(ctx);
-        if !self.active(ctx.step) {
+        if !self.observe(ctx) {
             return;
-        }
-        if self.onset_t_s.is_none() {
-            self.onset_t_s = Some(ctx.t_s);
         }
         let (p_enu, extra_clock_m) = self.spoofed_enu_m(ctx);
         let p_ecef = self.frame.enu_to_ecef(&p_enu);
