@@ -1,0 +1,163 @@
+//! What comes in: [`Autopilot::on_message`] sorts each received message
+//! by kind and addressee, and COMMAND_LONG / COMMAND_INT are answered with
+//! one COMMAND_ACK each, before any message the command produces.
+//!
+//! Our own frames echoed back are ignored; a command addressed to another
+//! system or component is ignored (0 is broadcast); an unknown command is
+//! acknowledged MAV_RESULT_UNSUPPORTED and counted.
+
+use super::messages::{self, MavMessage, ids};
+use super::{Autopilot, Mode};
+use crate::world::Source;
+use mavlink::MavHeader;
+use mavlink::dialects::all as dialect;
+
+impl Autopilot {
+    /// Is a message with these target ids for us (0 = broadcast)?
+    fn addressed_to_us(&self, target_system: u8, target_component: u8) -> bool {
+        (target_system == 0 || target_system == self.system_id)
+            && (target_component == 0 || target_component == self.component_id)
+    }
+
+    /// Handle one received message; replies (acks, requested messages,
+    /// status texts) are appended to `out`. `parse_errors` is reported in
+    /// SYS_STATUS when requested.
+    pub fn on_message(
+        &mut self,
+        header: &MavHeader,
+        msg: &MavMessage,
+        parse_errors: u64,
+        out: &mut Vec<MavMessage>,
+    ) {
+        self.counters.received += 1;
+        let from = (
+            u8::try_from(header.system_id).unwrap_or(u8::MAX),
+            header.component_id,
+        );
+        if from == (self.system_id, self.component_id) {
+            return; // our own frames echoed back
+        }
+        match msg {
+            MavMessage::COMMAND_LONG(c)
+                if self.addressed_to_us(c.target_system, c.target_component) =>
+            {
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                ];
+                self.command(c.command, p, from, parse_errors, out);
+            }
+            MavMessage::COMMAND_INT(c)
+                if self.addressed_to_us(c.target_system, c.target_component)
+                    && c.command == dialect::MavCmd::MAV_CMD_EXTERNAL_POSITION_ESTIMATE =>
+            {
+                // Latitude and longitude as degE7 integers (an f32 would lose metres).
+                self.counters.commands += 1;
+                let result = self.external_position_estimate(c);
+                out.push(messages::command_ack(c.command, result, from.0, from.1));
+            }
+            MavMessage::ODOMETRY(o) => self.odometry(o),
+            MavMessage::VISION_SPEED_ESTIMATE(v) => self.vision_speed(v),
+            MavMessage::VISION_POSITION_ESTIMATE(v) => self.vision_position(v),
+            MavMessage::COMMAND_INT(c)
+                if self.addressed_to_us(c.target_system, c.target_component) =>
+            {
+                // x, y are integers (degE7 or local); z a float: as param5..7.
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+                ];
+                self.command(c.command, p, from, parse_errors, out);
+            }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(s)
+                if self.addressed_to_us(s.target_system, s.target_component) =>
+            {
+                self.setpoint(s);
+            }
+            #[allow(deprecated)]
+            MavMessage::SET_MODE(m) if m.target_system == self.system_id => {
+                // The legacy message (pymavlink's and MAVProxy's `mode`):
+                // obeyed, not acknowledged (ArduPilot's ack of it names no
+                // MAV_CMD and cannot be decoded; use DO_SET_MODE).
+                if m.base_mode
+                    .contains(dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+                    && let Some(mode) = Mode::from_custom_mode(m.custom_mode)
+                {
+                    self.enter(mode);
+                }
+            }
+            #[allow(deprecated)]
+            MavMessage::REQUEST_DATA_STREAM(r)
+                if self.addressed_to_us(r.target_system, r.target_component) =>
+            {
+                self.data_stream(r, parse_errors, out);
+            }
+            _ => {}
+        }
+    }
+
+    fn command(
+        &mut self,
+        cmd: dialect::MavCmd,
+        p: [f32; 7],
+        from: (u8, u8),
+        parse_errors: u64,
+        out: &mut Vec<MavMessage>,
+    ) {
+        use dialect::MavCmd as C;
+        use dialect::MavResult as R;
+        self.counters.commands += 1;
+        let mut after = Vec::new();
+        let result = match cmd {
+            C::MAV_CMD_DO_SET_MODE => self.set_mode(p),
+            C::MAV_CMD_COMPONENT_ARM_DISARM => self.arm_disarm(p),
+            C::MAV_CMD_NAV_TAKEOFF => self.takeoff(p),
+            C::MAV_CMD_SET_MESSAGE_INTERVAL => self.set_interval(p, parse_errors, &mut after),
+            C::MAV_CMD_REQUEST_MESSAGE => match id_param(p[0]) {
+                Some(id) if id == ids::HEARTBEAT => {
+                    after.push(self.heartbeat());
+                    R::MAV_RESULT_ACCEPTED
+                }
+                Some(ids::GPS_GLOBAL_ORIGIN) => {
+                    let us = self.time_boot_us();
+                    after.push(messages::gps_global_origin(self.world.frame(), us));
+                    R::MAV_RESULT_ACCEPTED
+                }
+                Some(id) if ids::STREAMS.contains(&id) || ids::SENSOR_STREAMS.contains(&id) => {
+                    after.extend(self.message(id, parse_errors));
+                    R::MAV_RESULT_ACCEPTED
+                }
+                _ => R::MAV_RESULT_DENIED,
+            },
+            // Deprecated for REQUEST_MESSAGE(242), still sent by MAVProxy.
+            #[allow(deprecated)]
+            C::MAV_CMD_GET_HOME_POSITION => {
+                after.extend(self.message(ids::HOME_POSITION, parse_errors));
+                R::MAV_RESULT_ACCEPTED
+            }
+            // Only as COMMAND_INT (degE7 latitude and longitude), as ArduPilot takes it.
+            C::MAV_CMD_EXTERNAL_POSITION_ESTIMATE => R::MAV_RESULT_COMMAND_INT_ONLY,
+            C::MAV_CMD_SET_EKF_SOURCE_SET => match p[0] {
+                1.0 => {
+                    self.switch_source(Source::Gnss, &mut after);
+                    R::MAV_RESULT_ACCEPTED
+                }
+                2.0 => {
+                    self.switch_source(Source::Inertial, &mut after);
+                    R::MAV_RESULT_ACCEPTED
+                }
+                _ => R::MAV_RESULT_DENIED,
+            },
+            _ => {
+                self.counters.unsupported += 1;
+                R::MAV_RESULT_UNSUPPORTED
+            }
+        };
+        out.push(messages::command_ack(cmd, result, from.0, from.1));
+        out.extend(after);
+    }
+}
+
+/// A message id or mode number carried in a float parameter (exact
+/// non-negative integers only).
+pub(super) fn id_param(x: f32) -> Option<u32> {
+    ((0.0..=16_777_216.0).contains(&x) && x.fract() == 0.0).then_some(x as u32)
+}

@@ -1,0 +1,266 @@
+//! Stream scheduling and message building: SET_MESSAGE_INTERVAL and the
+//! legacy REQUEST_DATA_STREAM set the schedules, each tick sends what is due
+//! on the autopilot's clock, and [`Autopilot::message`] builds a stream's
+//! message on request.
+//!
+//! The per-tick streams ([`ids::STREAMS`]) send at most one instance per
+//! tick; the sensor streams ([`ids::SENSOR_STREAMS`]) are due per IMU
+//! sample, at the sample's own time. A stream starts with one instance at
+//! once, then one per interval; a stream that falls behind restarts its
+//! interval from now rather than sending a burst.
+
+use super::commands::id_param;
+use super::messages::{self, MavMessage, ids};
+use super::{Autopilot, BOOT_OFFSET_MS};
+use crate::sensors::ImuSample;
+use mavlink::dialects::all as dialect;
+
+/// One requested stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct Schedule {
+    interval_us: u64,
+    next_due_us: u64,
+    /// Started by the legacy REQUEST_DATA_STREAM (which then never overrides
+    /// nor stops a stream set with SET_MESSAGE_INTERVAL).
+    by_data_stream: bool,
+}
+
+impl Autopilot {
+    pub(super) fn set_interval(
+        &mut self,
+        p: [f32; 7],
+        parse_errors: u64,
+        after: &mut Vec<MavMessage>,
+    ) -> dialect::MavResult {
+        use dialect::MavResult as R;
+        let Some(id) = id_param(p[0]) else {
+            return R::MAV_RESULT_DENIED;
+        };
+        let interval = p[1];
+        if id == ids::HEARTBEAT {
+            // HEARTBEAT stays at 1 Hz; asking for it (0 or 1 Hz) is fine.
+            return if interval == 0.0 || interval == 1e6 {
+                R::MAV_RESULT_ACCEPTED
+            } else {
+                R::MAV_RESULT_DENIED
+            };
+        }
+        let Some(slot) = Slot::of(id) else {
+            return R::MAV_RESULT_DENIED;
+        };
+        if !interval.is_finite() {
+            return R::MAV_RESULT_DENIED;
+        }
+        // −1 disables; 0 is "the default rate", which is off (ArduCopter
+        // streams nothing unasked).
+        if interval <= 0.0 {
+            *self.schedule(slot) = None;
+            return R::MAV_RESULT_ACCEPTED;
+        }
+        let interval_us = interval.round() as u64;
+        let now = self.time_boot_us();
+        match self.schedule(slot) {
+            Some(s) => {
+                s.interval_us = interval_us;
+                s.next_due_us = s.next_due_us.min(now + interval_us);
+                s.by_data_stream = false;
+            }
+            None => self.start_stream(slot, interval_us, false, parse_errors, after),
+        }
+        R::MAV_RESULT_ACCEPTED
+    }
+
+    /// The schedule of `slot`.
+    fn schedule(&mut self, slot: Slot) -> &mut Option<Schedule> {
+        match slot {
+            Slot::Tick(i) => &mut self.streams[i],
+            Slot::Sensor(i) => &mut self.sensor_streams[i],
+        }
+    }
+
+    /// Start stream `slot`: the first instance goes out at once (a lockstep
+    /// companion waits for it; a sensor stream sends the tick's last
+    /// sample), then one per interval.
+    fn start_stream(
+        &mut self,
+        slot: Slot,
+        interval_us: u64,
+        by_data_stream: bool,
+        parse_errors: u64,
+        after: &mut Vec<MavMessage>,
+    ) {
+        let now = self.time_boot_us();
+        *self.schedule(slot) = Some(Schedule {
+            interval_us,
+            next_due_us: now + interval_us,
+            by_data_stream,
+        });
+        after.extend(self.message(slot.id(), parse_errors));
+    }
+
+    /// The legacy REQUEST_DATA_STREAM (MAVProxy's `--streamrate`, default 4
+    /// Hz), mapped like ArduPilot's stream groups: ALL → every per-tick
+    /// stream but HOME_POSITION; EXTENDED_STATUS → SYS_STATUS, GPS_RAW_INT; POSITION →
+    /// GLOBAL_POSITION_INT, ADSB_VEHICLE; RAW_SENSORS → RAW_IMU,
+    /// SCALED_PRESSURE; EXTRA1 → ATTITUDE, SIM_STATE; EXTRA3 →
+    /// EKF_STATUS_REPORT. ALL keeps the streams it started before the sensors
+    /// existed (MAVProxy asks for ALL by default, and its traffic must not
+    /// change): the sensor streams need RAW_SENSORS / EXTRA1 or
+    /// SET_MESSAGE_INTERVAL. A stream set with SET_MESSAGE_INTERVAL keeps its
+    /// interval (a GCS in the middle must not slow the companion's ticks).
+    #[allow(deprecated)] // superseded by SET_MESSAGE_INTERVAL, still what GCSs send
+    pub(super) fn data_stream(
+        &mut self,
+        r: &dialect::REQUEST_DATA_STREAM_DATA,
+        parse_errors: u64,
+        out: &mut Vec<MavMessage>,
+    ) {
+        use dialect::MavDataStream as D;
+        let group: &[u32] = match r.req_stream_id {
+            D::MAV_DATA_STREAM_ALL => &[
+                ids::SYS_STATUS,
+                ids::EKF_STATUS_REPORT,
+                ids::SIM_STATE,
+                ids::ADSB_VEHICLE,
+                ids::GLOBAL_POSITION_INT,
+                ids::GPS_RAW_INT,
+            ],
+            D::MAV_DATA_STREAM_EXTENDED_STATUS => &[ids::SYS_STATUS, ids::GPS_RAW_INT],
+            D::MAV_DATA_STREAM_POSITION => &[ids::ADSB_VEHICLE, ids::GLOBAL_POSITION_INT],
+            D::MAV_DATA_STREAM_RAW_SENSORS => &[ids::RAW_IMU, ids::SCALED_PRESSURE],
+            D::MAV_DATA_STREAM_EXTRA1 => &[ids::ATTITUDE, ids::SIM_STATE],
+            D::MAV_DATA_STREAM_EXTRA3 => &[ids::EKF_STATUS_REPORT],
+            _ => &[],
+        };
+        let start = r.start_stop != 0 && r.req_message_rate > 0;
+        let interval_us = 1_000_000 / u64::from(r.req_message_rate.max(1));
+        for id in group {
+            let Some(slot) = Slot::of(*id) else {
+                continue;
+            };
+            match (start, *self.schedule(slot)) {
+                (true, None) => self.start_stream(slot, interval_us, true, parse_errors, out),
+                (true, Some(s)) if s.by_data_stream => {
+                    *self.schedule(slot) = Some(Schedule { interval_us, ..s });
+                }
+                (false, Some(s)) if s.by_data_stream => *self.schedule(slot) = None,
+                _ => {}
+            }
+        }
+    }
+
+    pub(super) fn streams_due(&mut self, parse_errors: u64, out: &mut Vec<MavMessage>) {
+        if self.sensor_streams.iter().any(Option::is_some) {
+            for i in 0..self.world.imu_samples().len() {
+                let s = self.world.imu_samples()[i];
+                let t_us = BOOT_OFFSET_MS * 1_000 + (s.t_s * 1e6).round() as u64;
+                for (slot, id) in ids::SENSOR_STREAMS.iter().enumerate() {
+                    if due(&mut self.sensor_streams[slot], t_us) {
+                        out.extend(self.sensor_message(*id, &s));
+                    }
+                }
+            }
+        }
+        let now = self.time_boot_us();
+        for (slot, id) in ids::STREAMS.iter().enumerate() {
+            if due(&mut self.streams[slot], now) {
+                out.extend(self.message(*id, parse_errors));
+            }
+        }
+    }
+
+    /// The sensor message `id` of IMU sample `s` (None: not a sensor id),
+    /// stamped with the sample's time since boot.
+    pub fn sensor_message(&self, id: u32, s: &ImuSample) -> Option<MavMessage> {
+        let us = BOOT_OFFSET_MS * 1_000 + (s.t_s * 1e6).round() as u64;
+        let ms = u32::try_from(BOOT_OFFSET_MS + (s.t_s * 1e3).round() as u64).unwrap_or(u32::MAX);
+        Some(match id {
+            ids::HIGHRES_IMU => messages::highres_imu(s, us),
+            ids::SCALED_IMU => messages::scaled_imu(s, ms),
+            ids::RAW_IMU => messages::raw_imu(s, us),
+            ids::ATTITUDE => messages::attitude(s, ms),
+            ids::SCALED_PRESSURE => messages::scaled_pressure(s, ms),
+            _ => return None,
+        })
+    }
+
+    /// The message(s) with id `id` now (GPS_RAW_INT comes with its
+    /// NAMED_VALUE_FLOATs; a sensor id gives the tick's last IMU sample).
+    /// Unknown ids give nothing.
+    pub fn message(&self, id: u32, parse_errors: u64) -> Vec<MavMessage> {
+        if ids::SENSOR_STREAMS.contains(&id) {
+            return self
+                .world
+                .imu_samples()
+                .last()
+                .and_then(|s| self.sensor_message(id, s))
+                .into_iter()
+                .collect();
+        }
+        let obs = self.world.observation();
+        let frame = self.world.frame();
+        let sigma = self.world.scenario().gnss.code_sigma_m;
+        let ms = self.time_boot_ms();
+        let us = self.time_boot_us();
+        match id {
+            ids::HEARTBEAT => vec![self.heartbeat()],
+            ids::SYS_STATUS => vec![messages::sys_status(parse_errors)],
+            ids::GPS_RAW_INT => {
+                let mut v = vec![messages::gps_raw_int(obs, frame, sigma, us)];
+                v.extend(messages::gps_diagnostics(obs, ms));
+                v
+            }
+            ids::GLOBAL_POSITION_INT => vec![messages::global_position_int(obs, frame, ms)],
+            ids::SIM_STATE => vec![messages::sim_state(obs, frame)],
+            ids::EKF_STATUS_REPORT => vec![messages::ekf_status_report(obs, sigma)],
+            ids::HOME_POSITION => vec![messages::home_position(frame, us)],
+            ids::ADSB_VEHICLE => vec![messages::adsb_vehicle(obs, frame)],
+            _ => Vec::new(),
+        }
+    }
+}
+
+/// Is the stream with schedule `s` due at `now_us`? If so, advance it by one
+/// interval (or to `now_us` + interval when it fell behind).
+fn due(s: &mut Option<Schedule>, now_us: u64) -> bool {
+    match s {
+        Some(s) if now_us >= s.next_due_us => {
+            s.next_due_us += s.interval_us;
+            if s.next_due_us <= now_us {
+                s.next_due_us = now_us + s.interval_us;
+            }
+            true
+        }
+        _ => false,
+    }
+}
+
+/// Where a stream's schedule lives: a per-tick stream (index into
+/// [`ids::STREAMS`]) or a per-sample sensor stream ([`ids::SENSOR_STREAMS`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Slot {
+    Tick(usize),
+    Sensor(usize),
+}
+
+impl Slot {
+    fn of(id: u32) -> Option<Slot> {
+        ids::STREAMS
+            .iter()
+            .position(|&s| s == id)
+            .map(Slot::Tick)
+            .or_else(|| {
+                ids::SENSOR_STREAMS
+                    .iter()
+                    .position(|&s| s == id)
+                    .map(Slot::Sensor)
+            })
+    }
+
+    fn id(self) -> u32 {
+        match self {
+            Slot::Tick(i) => ids::STREAMS[i],
+            Slot::Sensor(i) => ids::SENSOR_STREAMS[i],
+        }
+    }
+}
