@@ -8,7 +8,6 @@
 
 use super::messages::{self, MavMessage, ids};
 use super::{Autopilot, Mode};
-use crate::world::Source;
 use mavlink::MavHeader;
 use mavlink::dialects::all as dialect;
 
@@ -94,6 +93,8 @@ impl Autopilot {
         }
     }
 
+    /// One COMMAND_LONG / COMMAND_INT (parameters as param1..7): its
+    /// COMMAND_ACK to `from` goes to `out` first, then what it produced.
     fn command(
         &mut self,
         cmd: dialect::MavCmd,
@@ -111,22 +112,7 @@ impl Autopilot {
             C::MAV_CMD_COMPONENT_ARM_DISARM => self.arm_disarm(p),
             C::MAV_CMD_NAV_TAKEOFF => self.takeoff(p),
             C::MAV_CMD_SET_MESSAGE_INTERVAL => self.set_interval(p, parse_errors, &mut after),
-            C::MAV_CMD_REQUEST_MESSAGE => match id_param(p[0]) {
-                Some(id) if id == ids::HEARTBEAT => {
-                    after.push(self.heartbeat());
-                    R::MAV_RESULT_ACCEPTED
-                }
-                Some(ids::GPS_GLOBAL_ORIGIN) => {
-                    let us = self.time_boot_us();
-                    after.push(messages::gps_global_origin(self.world.frame(), us));
-                    R::MAV_RESULT_ACCEPTED
-                }
-                Some(id) if ids::STREAMS.contains(&id) || ids::SENSOR_STREAMS.contains(&id) => {
-                    after.extend(self.message(id, parse_errors));
-                    R::MAV_RESULT_ACCEPTED
-                }
-                _ => R::MAV_RESULT_DENIED,
-            },
+            C::MAV_CMD_REQUEST_MESSAGE => self.request_message(p, parse_errors, &mut after),
             // Deprecated for REQUEST_MESSAGE(242), still sent by MAVProxy.
             #[allow(deprecated)]
             C::MAV_CMD_GET_HOME_POSITION => {
@@ -135,17 +121,7 @@ impl Autopilot {
             }
             // Only as COMMAND_INT (degE7 latitude and longitude), as ArduPilot takes it.
             C::MAV_CMD_EXTERNAL_POSITION_ESTIMATE => R::MAV_RESULT_COMMAND_INT_ONLY,
-            C::MAV_CMD_SET_EKF_SOURCE_SET => match p[0] {
-                1.0 => {
-                    self.switch_source(Source::Gnss, &mut after);
-                    R::MAV_RESULT_ACCEPTED
-                }
-                2.0 => {
-                    self.switch_source(Source::Inertial, &mut after);
-                    R::MAV_RESULT_ACCEPTED
-                }
-                _ => R::MAV_RESULT_DENIED,
-            },
+            C::MAV_CMD_SET_EKF_SOURCE_SET => self.set_source_set(p, &mut after),
             _ => {
                 self.counters.unsupported += 1;
                 R::MAV_RESULT_UNSUPPORTED

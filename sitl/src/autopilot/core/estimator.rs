@@ -149,7 +149,30 @@ impl Autopilot {
         out.push(messages::statustext(severity, text));
     }
 
-    pub(super) fn switch_source(&mut self, source: Source, after: &mut Vec<MavMessage>) {
+    /// MAV_CMD_SET_EKF_SOURCE_SET: param1 1 is GNSS, 2 the inertial source
+    /// (ExternalNav while fresh); any other value is DENIED.
+    pub(super) fn set_source_set(
+        &mut self,
+        p: [f32; 7],
+        after: &mut Vec<MavMessage>,
+    ) -> dialect::MavResult {
+        use dialect::MavResult as R;
+        match p[0] {
+            1.0 => {
+                self.switch_source(Source::Gnss, after);
+                R::MAV_RESULT_ACCEPTED
+            }
+            2.0 => {
+                self.switch_source(Source::Inertial, after);
+                R::MAV_RESULT_ACCEPTED
+            }
+            _ => R::MAV_RESULT_DENIED,
+        }
+    }
+
+    /// Switch the world to `source`; a STATUSTEXT names the new source set
+    /// (nothing when it is already in use).
+    fn switch_source(&mut self, source: Source, after: &mut Vec<MavMessage>) {
         if self.world.source() != source {
             self.world.set_source(source);
             let text = match source {

@@ -37,7 +37,7 @@
 //! The world's kinematics limit the flight-path angle (30° in the paper's
 //! scene), so climbs (NAV_TAKEOFF) and descents are flown as tight spirals
 //! over their point, not straight up or down.
-//! ExternalNav (issue 14): ODOMETRY (ArduPilot's MAV_FRAME_LOCAL_FRD /
+//! ExternalNav: ODOMETRY (ArduPilot's MAV_FRAME_LOCAL_FRD /
 //! MAV_FRAME_BODY_FRD labels with the velocity rotated by `q`, or PX4's
 //! MAV_FRAME_LOCAL_NED) and VISION_POSITION_ESTIMATE + VISION_SPEED_ESTIMATE, NED
 //! about home, go to [`World::set_external_nav`] at the world time of receipt
@@ -50,6 +50,12 @@
 //! misleads RTL and LAND, as on a real vehicle. The episode starts armed in
 //! GUIDED, hovering at the scenario's start. After the world's outcome the
 //! vehicle hovers (zero velocity) whatever the mode.
+//!
+//! Layout: `modes` (flight modes, arming, setpoints, takeoff: the velocity
+//! flown each tick), `commands` (what comes in, and the COMMAND_LONG /
+//! COMMAND_INT dispatch), `streams` (stream schedules and message building),
+//! `estimator` (ExternalNav, the EKF source set, the aiding texts); the unit
+//! tests in `tests`.
 
 mod commands;
 mod estimator;
@@ -269,6 +275,7 @@ impl Autopilot {
         })
     }
 
+    /// Keep the largest |true − navigation position| seen.
     fn track_deviation(&mut self) {
         let obs = self.world.observation();
         let d = (obs.truth.pos_enu_m - obs.nav_pos_enu_m()).norm();
@@ -287,6 +294,12 @@ impl Autopilot {
         self.track_deviation();
         self.report_aiding(out);
         self.streams_due(parse_errors, out);
+        self.report_outcome(out);
+    }
+
+    /// The outcome's STATUSTEXT, once, when the world reaches one (INFO for
+    /// the goal, WARNING otherwise).
+    fn report_outcome(&mut self, out: &mut Vec<MavMessage>) {
         if !self.outcome_reported
             && let Some(o) = self.world.outcome()
         {

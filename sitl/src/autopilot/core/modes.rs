@@ -81,6 +81,8 @@ impl Mode {
 }
 
 impl Autopilot {
+    /// MAV_CMD_DO_SET_MODE: param1 must carry MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    /// param2 a mode number of [`Mode`]; otherwise DENIED.
     pub(super) fn set_mode(&mut self, p: [f32; 7]) -> dialect::MavResult {
         use dialect::MavResult as R;
         // param1: base mode with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; param2: mode.
@@ -95,6 +97,8 @@ impl Autopilot {
         R::MAV_RESULT_ACCEPTED
     }
 
+    /// Enter `mode`; a different mode drops the setpoint, the takeoff and the
+    /// landing point.
     pub(super) fn enter(&mut self, mode: Mode) {
         if mode != self.mode {
             self.mode = mode;
@@ -104,6 +108,9 @@ impl Autopilot {
         }
     }
 
+    /// SET_POSITION_TARGET_LOCAL_NED: a velocity setpoint (NED → ENU) obeyed in
+    /// GUIDED, in a local NED frame, with all three velocities given and
+    /// finite; anything else is counted as ignored. It ends a takeoff.
     pub(super) fn setpoint(&mut self, s: &dialect::SET_POSITION_TARGET_LOCAL_NED_DATA) {
         use dialect::PositionTargetTypemask as T;
         self.counters.setpoints += 1;
@@ -127,6 +134,8 @@ impl Autopilot {
         self.takeoff = None;
     }
 
+    /// MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arms; 0 disarms on the ground
+    /// or with [`FORCE_DISARM_MAGIC`] in param2, and FAILS in flight.
     pub(super) fn arm_disarm(&mut self, p: [f32; 7]) -> dialect::MavResult {
         use dialect::MavResult as R;
         if p[0] == 1.0 {
@@ -144,6 +153,8 @@ impl Autopilot {
         }
     }
 
+    /// MAV_CMD_NAV_TAKEOFF (param7: height above home, m, within the arena):
+    /// armed and in GUIDED only, climbing over the current position.
     pub(super) fn takeoff(&mut self, p: [f32; 7]) -> dialect::MavResult {
         use dialect::MavResult as R;
         let alt = f64::from(p[6]);
@@ -159,6 +170,7 @@ impl Autopilot {
         R::MAV_RESULT_ACCEPTED
     }
 
+    /// Height above home as the estimator believes it, m.
     fn height_m(&self) -> f64 {
         self.world.observation().nav_pos_enu_m().z
     }
@@ -209,6 +221,8 @@ impl Autopilot {
         }
     }
 
+    /// Descend over the landing point (set at the descent's start) and
+    /// disarm once landed.
     fn land_command(&mut self) -> Command {
         let nav = self.world.observation().nav_pos_enu_m();
         if nav.z <= LANDED_HEIGHT_M {

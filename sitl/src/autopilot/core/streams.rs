@@ -26,6 +26,9 @@ pub(super) struct Schedule {
 }
 
 impl Autopilot {
+    /// MAV_CMD_SET_MESSAGE_INTERVAL (param1: the id, param2: the interval,
+    /// µs; an interval ≤ 0 stops the stream). A stream it starts sends its
+    /// first instance into `after` at once.
     pub(super) fn set_interval(
         &mut self,
         p: [f32; 7],
@@ -98,15 +101,41 @@ impl Autopilot {
         after.extend(self.message(slot.id(), parse_errors));
     }
 
+    /// MAV_CMD_REQUEST_MESSAGE (param1: the id): HEARTBEAT, GPS_GLOBAL_ORIGIN or
+    /// the message of any stream, appended to `after`; other ids are DENIED.
+    pub(super) fn request_message(
+        &self,
+        p: [f32; 7],
+        parse_errors: u64,
+        after: &mut Vec<MavMessage>,
+    ) -> dialect::MavResult {
+        use dialect::MavResult as R;
+        match id_param(p[0]) {
+            Some(id) if id == ids::HEARTBEAT => {
+                after.push(self.heartbeat());
+                R::MAV_RESULT_ACCEPTED
+            }
+            Some(ids::GPS_GLOBAL_ORIGIN) => {
+                let us = self.time_boot_us();
+                after.push(messages::gps_global_origin(self.world.frame(), us));
+                R::MAV_RESULT_ACCEPTED
+            }
+            Some(id) if ids::STREAMS.contains(&id) || ids::SENSOR_STREAMS.contains(&id) => {
+                after.extend(self.message(id, parse_errors));
+                R::MAV_RESULT_ACCEPTED
+            }
+            _ => R::MAV_RESULT_DENIED,
+        }
+    }
+
     /// The legacy REQUEST_DATA_STREAM (MAVProxy's `--streamrate`, default 4
     /// Hz), mapped like ArduPilot's stream groups: ALL → every per-tick
     /// stream but HOME_POSITION; EXTENDED_STATUS → SYS_STATUS, GPS_RAW_INT; POSITION →
     /// GLOBAL_POSITION_INT, ADSB_VEHICLE; RAW_SENSORS → RAW_IMU,
     /// SCALED_PRESSURE; EXTRA1 → ATTITUDE, SIM_STATE; EXTRA3 →
-    /// EKF_STATUS_REPORT. ALL keeps the streams it started before the sensors
-    /// existed (MAVProxy asks for ALL by default, and its traffic must not
-    /// change): the sensor streams need RAW_SENSORS / EXTRA1 or
-    /// SET_MESSAGE_INTERVAL. A stream set with SET_MESSAGE_INTERVAL keeps its
+    /// EKF_STATUS_REPORT. ALL leaves the sensor streams out (MAVProxy asks
+    /// for ALL by default and gets the per-tick streams only): the sensor
+    /// streams need RAW_SENSORS / EXTRA1 or SET_MESSAGE_INTERVAL. A stream set with SET_MESSAGE_INTERVAL keeps its
     /// interval (a GCS in the middle must not slow the companion's ticks).
     #[allow(deprecated)] // superseded by SET_MESSAGE_INTERVAL, still what GCSs send
     pub(super) fn data_stream(
@@ -149,6 +178,8 @@ impl Autopilot {
         }
     }
 
+    /// Append the streams due this tick: each IMU sample's sensor streams,
+    /// oldest sample first, then the per-tick streams in [`ids::STREAMS`] order.
     pub(super) fn streams_due(&mut self, parse_errors: u64, out: &mut Vec<MavMessage>) {
         if self.sensor_streams.iter().any(Option::is_some) {
             for i in 0..self.world.imu_samples().len() {

@@ -397,7 +397,7 @@ fn highres_stamps(v: &[MavMessage]) -> Vec<u64> {
 #[test]
 fn sensor_streams_send_every_sample_before_the_fix() {
     let mut a = ap(12);
-    assert!(steps(&mut a, 2).is_empty(), "nothing new unasked");
+    assert!(steps(&mut a, 2).is_empty(), "nothing streams unasked");
     for (id, name) in SENSOR_IDS.iter().zip(SENSOR_NAMES) {
         let (r, now) = cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(*id as f32, 2e4));
         assert_eq!(r, R::MAV_RESULT_ACCEPTED);
@@ -511,33 +511,37 @@ fn encoded_run(seed: u64, sensors: bool, n: usize) -> (Vec<u8>, Vec<u8>) {
     }
     cmd(&mut a, C::MAV_CMD_DO_SET_MODE, p1(1.0, 3.0));
     all.extend(steps(&mut a, n));
-    let (mut old, mut new) = (Vec::new(), Vec::new());
+    let (mut per_tick, mut sensor) = (Vec::new(), Vec::new());
     for m in &all {
         let id = m.message_id();
         let buf = if ids::SENSOR_STREAMS.contains(&id) {
-            &mut new
+            &mut sensor
         } else {
-            &mut old
+            &mut per_tick
         };
         mavlink::write_v2_msg(buf, a.header(), m).unwrap();
     }
-    (old, new)
+    (per_tick, sensor)
 }
 
 #[test]
-fn sensor_streams_are_deterministic_and_leave_the_old_streams_alone() {
-    let (old_a, new_a) = encoded_run(21, true, 60);
-    let (old_b, new_b) = encoded_run(21, true, 60);
-    assert_eq!((&old_a, &new_a), (&old_b, &new_b), "same seed, same bytes");
-    assert!(
-        new_a.len() > 60 * 10 * 5 * 20,
-        "{} bytes of sensors",
-        new_a.len()
-    );
-    let (old_c, new_c) = encoded_run(21, false, 60);
-    assert!(new_c.is_empty());
+fn sensor_streams_are_deterministic_and_leave_the_per_tick_streams_alone() {
+    let (tick_a, sensor_a) = encoded_run(21, true, 60);
+    let (tick_b, sensor_b) = encoded_run(21, true, 60);
     assert_eq!(
-        old_a, old_c,
+        (&tick_a, &sensor_a),
+        (&tick_b, &sensor_b),
+        "same seed, same bytes"
+    );
+    assert!(
+        sensor_a.len() > 60 * 10 * 5 * 20,
+        "{} bytes of sensors",
+        sensor_a.len()
+    );
+    let (tick_c, sensor_c) = encoded_run(21, false, 60);
+    assert!(sensor_c.is_empty());
+    assert_eq!(
+        tick_a, tick_c,
         "asking for the sensors changes no other frame"
     );
 }
