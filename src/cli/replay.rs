@@ -83,6 +83,11 @@ pub struct ReplayArgs {
     /// Detected = alarmed within this many seconds of the onset.
     #[arg(long, value_name = "S", default_value_t = 15.0)]
     pub window: f64,
+    /// A flight log: draw its run (the attacked one with `--attack`) to this PNG: the
+    /// `ins` statistic against its calibrated level, |GNSS − inertial|, the check's
+    /// availability, the onset and the alarm.
+    #[arg(long, value_name = "PNG")]
+    pub plot: Option<PathBuf>,
     /// Write the runs and the summary as JSON here.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,

@@ -71,21 +71,26 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         let line = decisions(args, timeline, path)?;
         println!("{line}");
     }
-    if let Some(kind) = args.attack {
+    if args.attack.is_some() || args.plot.is_some() || args.json.is_some() {
         let (brain_cfg, core_cfg) = configs(args)?;
         let name = file_name(&args.file);
-        let attack = log_attack(args, kind);
-        let runs = [
-            run_log(&name, &log, &brain_cfg, &core_cfg, None)?,
-            run_log(
+        let attack = args.attack.map(|kind| log_attack(args, kind));
+        let mut runs = vec![run_log_traced(&name, &log, &brain_cfg, &core_cfg, None)?];
+        if let Some((label, a)) = &attack {
+            runs.push(run_log_traced(
                 &name,
                 &log,
                 &brain_cfg,
                 &core_cfg,
-                Some((&attack.0, &attack.1)),
-            )?,
-        ];
+                Some((label, a)),
+            )?);
+        }
         print!("{}", crate::eval::reallogs::table(&runs));
+        if let (Some(path), Some(run)) = (&args.plot, runs.last()) {
+            crate::eval::flight_plot::draw(path, run, nominal_band(args))
+                .with_context(|| format!("--plot {}", path.display()))?;
+            println!("picture of the {} run: {}", run.attack, path.display());
+        }
         if let Some(path) = &args.json {
             write_json(path, &runs)?;
         }
@@ -93,7 +98,20 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-use crate::eval::reallogs::{BatchAttack, run_log};
+/// The `ins` statistic's calibrated level from the model's detectors table.
+fn nominal_band(args: &ReplayArgs) -> Option<crate::eval::flight_plot::NominalBand> {
+    let model = match &args.model {
+        Some(dir) => crate::agent::model::Model::load(dir).ok()?,
+        None => crate::agent::model::Model::shipped().ok()?,
+    };
+    let ins = model.meta.detectors.as_ref()?.ins.as_ref()?;
+    Some(crate::eval::flight_plot::NominalBand {
+        mu0: ins.mu0,
+        half_width: 3.0 * ins.obs_var_scale.sqrt() * ins.sigma0,
+    })
+}
+
+use crate::eval::reallogs::{BatchAttack, run_log_traced};
 use driftguard_sitl::gnss::spoofer::{AttackKind, AttackParams};
 
 fn file_name(path: &Path) -> String {

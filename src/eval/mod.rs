@@ -59,6 +59,7 @@ pub mod config;
 pub mod episode;
 pub mod error;
 pub mod figures;
+pub mod flight_plot;
 pub mod jobs;
 pub mod metrics;
 pub mod observe;

@@ -39,10 +39,52 @@ pub enum RealLogError {
     Log(#[from] crate::logs::LogError),
 }
 
-/// The brain, counting the ticks on which the `ins` check ran.
+/// One tick of a run, for the flight's picture.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TracePoint {
+    /// The tick's time, µs (the fix's stamp).
+    pub t_us: u64,
+    /// The `ins` check ran on this tick.
+    pub available: bool,
+    /// Its statistic s_t (None while unavailable).
+    pub statistic: Option<f64>,
+    /// Horizontal distance between the GNSS fix and the companion filter's estimate, m.
+    pub gnss_minus_inertial_m: Option<f64>,
+}
+
+/// The brain, counting the ticks on which the `ins` check ran (and keeping a trace
+/// when asked).
 struct Counting {
     brain: TickBrain,
     ticks_available: u64,
+    home: Option<(f64, f64)>,
+    trace: Option<Vec<TracePoint>>,
+}
+
+impl Counting {
+    fn record(&mut self, t: &Telemetry) {
+        let Telemetry::GpsRaw(fix) = t else {
+            return;
+        };
+        let Some(trace) = self.trace.as_mut() else {
+            return;
+        };
+        let ins = self.brain.monitor().ins();
+        let offset = match (self.home, ins.estimate(fix.time_us)) {
+            (Some((lat0, lon0)), Some(e)) => {
+                let (n, e_m) =
+                    crate::link::vocab::north_east_m(lat0, lon0, fix.lat_deg, fix.lon_deg);
+                Some((e_m - e.pos_enu_m[0]).hypot(n - e.pos_enu_m[1]))
+            }
+            _ => None,
+        };
+        trace.push(TracePoint {
+            t_us: fix.time_us,
+            available: ins.status().is_available(),
+            statistic: ins.statistic().filter(|s| s.is_finite()),
+            gnss_minus_inertial_m: offset,
+        });
+    }
 }
 
 impl Brain for Counting {
@@ -52,8 +94,11 @@ impl Brain for Counting {
     fn on_telemetry(&mut self, now_us: u64, t: &Telemetry, out: &mut BrainOutput) {
         let before = self.brain.ticks();
         self.brain.on_telemetry(now_us, t, out);
-        if self.brain.ticks() > before && self.brain.monitor().ins_status().is_available() {
-            self.ticks_available += 1;
+        if self.brain.ticks() > before {
+            if self.brain.monitor().ins_status().is_available() {
+                self.ticks_available += 1;
+            }
+            self.record(t);
         }
     }
     fn on_command_outcome(&mut self, now_us: u64, c: &Completion, out: &mut BrainOutput) {
@@ -94,6 +139,12 @@ pub struct LogRun {
     pub delay_s: Option<f64>,
     /// |attacked fix − recorded fix| (horizontal) at the alarm, m.
     pub offset_at_alarm_m: Option<f64>,
+    /// Per tick (only when asked for: [`run_log_traced`]).
+    #[serde(skip)]
+    pub trace: Vec<TracePoint>,
+    /// The first 3-D fix's time on the timeline, µs (the origin of the seconds above).
+    #[serde(skip)]
+    pub first_fix_us: u64,
 }
 
 impl LogRun {
@@ -125,6 +176,31 @@ pub fn run_log(
     core_cfg: &CoreConfig,
     attack: Option<(&str, &LogAttack)>,
 ) -> Result<LogRun, RealLogError> {
+    run(name, log, brain_cfg, core_cfg, attack, false)
+}
+
+/// As [`run_log`], keeping the per-tick trace ([`LogRun::trace`]).
+///
+/// # Errors
+/// [`RealLogError`].
+pub fn run_log_traced(
+    name: &str,
+    log: &ImportedLog,
+    brain_cfg: &BrainConfig,
+    core_cfg: &CoreConfig,
+    attack: Option<(&str, &LogAttack)>,
+) -> Result<LogRun, RealLogError> {
+    run(name, log, brain_cfg, core_cfg, attack, true)
+}
+
+fn run(
+    name: &str,
+    log: &ImportedLog,
+    brain_cfg: &BrainConfig,
+    core_cfg: &CoreConfig,
+    attack: Option<(&str, &LogAttack)>,
+    traced: bool,
+) -> Result<LogRun, RealLogError> {
     let mut log_run = log.clone();
     let injected = match attack {
         Some((_, a)) => Some(inject(&mut log_run, a)?),
@@ -144,6 +220,8 @@ pub fn run_log(
     let brain = Counting {
         brain: TickBrain::from_config(brain_cfg)?.with_home_from_first_fix(true),
         ticks_available: 0,
+        home: log.home().map(|(_, h)| (h.lat_deg, h.lon_deg)),
+        trace: traced.then(Vec::new),
     };
     let cfg = CoreConfig {
         passive: true,
@@ -175,6 +253,8 @@ pub fn run_log(
         alarm_s,
         delay_s: onset_s.zip(alarm_s).map(|(o, a)| a - o),
         offset_at_alarm_m,
+        trace: counting.trace.clone().unwrap_or_default(),
+        first_fix_us: t0,
     })
 }
 
