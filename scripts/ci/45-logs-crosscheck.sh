@@ -3,7 +3,8 @@
 # --import-counts`) against pymavlink 2.4.50's DFReader (DataFlash .bin) and
 # pyulog 1.3.0 (ULog .ulg) on the third-party logs in ../shared/data/reallogs
 # (read in place, never copied), in a throw-away virtual environment. Exits
-# non-zero on any mismatch (see scripts/logs_crosscheck.py); skips when the
+# non-zero on any mismatch (see scripts/logs_crosscheck.py); then pymavlink decodes
+# the tlog export of three logs (scripts/interop/export_pymavlink.py). Skips when the
 # logs are absent.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -27,3 +28,9 @@ bin="$(cargo metadata --format-version 1 --no-deps 2>/dev/null \
   | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')/debug/driftguard"
 
 "$tmp/venv/bin/python" scripts/logs_crosscheck.py "$bin" "$data"
+
+# The tlog export of a DataFlash and a ULog log, decoded by pymavlink.
+"$tmp/venv/bin/python" scripts/interop/export_pymavlink.py "$bin" "$tmp/export" \
+  "$data/reallogs/erle_pxf_copter_10-11-2014_104.BIN" \
+  "$data/reallogs/log_0036_mechanical_failure.bin" \
+  "$data/reallogs/sample_px4_events.ulg"

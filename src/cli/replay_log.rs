@@ -259,6 +259,12 @@ fn counts_json(path: &Path, log: &ImportedLog) -> String {
         "firmware": log.firmware,
         "records": c.records,
         "instances": instances,
+        "primary": {
+            "imu": log.imu.len(),
+            "gnss": log.gnss.len(),
+            "attitude": log.attitude.len(),
+            "baro": log.baro.len(),
+        },
         "skipped_bytes": c.skipped_bytes,
         "unknown_type": c.unknown_type,
         "bad_records": c.bad_records,
