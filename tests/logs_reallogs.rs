@@ -3,6 +3,8 @@
 //! imported directly against its exported tlog (the same decision log, byte for
 //! byte), and an injected drag seen in the log's fixes.
 
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use std::path::Path;

@@ -4,7 +4,7 @@
 //!
 //! [`Core`] owns the telemetry decoder (the one decode path,
 //! [`crate::link::telemetry`]), the heartbeat [`Watchdog`], the MAVLink command
-//! protocol ([`CommandTracker`], [`protocol`]), the stream requests, the decision log,
+//! protocol ([`CommandTracker`], `protocol.rs`), the stream requests, the decision log,
 //! and the [`Brain`] — the seam to the pure tick ([`crate::monitor`]), which turns
 //! telemetry into decisions and response actions ([`super::brain::TickBrain`] is the
 //! real one). Its entry points all take the time as an argument:
@@ -15,8 +15,8 @@
 //! - [`Core::on_telemetry`], the one door for a validated vocabulary record from any
 //!   source (a decoded frame, a flight log's record: `docs/architecture.md`, "Where a
 //!   new telemetry source plugs in"): stream bookkeeping, the link's own messages
-//!   (heartbeats, acks, operator commands and TIMESYNC: [`operator`]), the stamp
-//!   checks ([`super::clock`]), then the brain, and what it asked for ([`extnav`] streams
+//!   (heartbeats, acks, operator commands and TIMESYNC: `operator.rs`), the stamp
+//!   checks ([`super::clock`]), then the brain, and what it asked for (`extnav.rs` streams
 //!   the companion's estimate);
 //! - [`Core::on_timer`] once a second (our HEARTBEAT and GNSS_INTEGRITY).
 //!
