@@ -23,7 +23,7 @@ mapfile -t monitor < <(find src/monitor -name '*.rs')
 mapfile -t agent < <(find src/agent -name '*.rs')
 mapfile -t nav < <(find src/nav -name '*.rs')
 # the codec and the I/O: the only files that may name a mavlink type
-codec='^src/link/(telemetry|encode|export|tlog|transport|udp|frame|peer|mod)\.rs$'
+codec='^src/link/(telemetry|encode|export|tlog|transport(/[a-z_]+)?|udp|frame|peer|mod)\.rs$'
 mapfile -t not_codec < <(find src -name '*.rs' | grep -vE "$codec" | sort)
 mavlink='mavlink::|MavMessage|MavHeader|MavlinkVersion|dialect::|link::dialect|\bdialect\b'
 
