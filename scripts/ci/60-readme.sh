@@ -81,7 +81,8 @@ ln -s "$BINS/driftguard-sitl" "$WORK/bin/driftguard-sitl"
 cp -r "$REPO/fixtures" "$WORK/fixtures"
 cp -r "$REPO/docs/results" "$WORK/docs/results"
 PORT=$(python3 -c 'import socket; s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
-export REPO WORK TINY PORT
+DATA="${DRIFTGUARD_DATA:-$REPO/../shared/data}"
+export REPO WORK TINY PORT DATA
 export PATH="$WORK/bin:$PATH"
 export CARGO_TARGET_DIR="$REPO/target"
 
@@ -144,6 +145,14 @@ while IFS=$'\t' read -r lineno cmd; do
     sub*) run="${action#sub }" ;;
   esac
   run="${run//\/tmp\/driftguard/$WORK/tmp}"
+  # The third-party data is read where it lives (DRIFTGUARD_DATA, else beside the clone).
+  if [[ "$run" == *../shared/data* ]]; then
+    if [ ! -d "$DATA" ]; then
+      skipped+="  README:$lineno $key ($DATA absent)"$'\n'
+      continue
+    fi
+    run="${run//..\/shared\/data/$DATA}"
+  fi
   run="${run//14550/$PORT}"
   count=$((count + 1))
   log="$WORK/cmd-$lineno.log"
