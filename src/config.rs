@@ -69,7 +69,7 @@ pub use crate::monitor::{DetectorOverrides, Mode, Policy};
 /// Default connection: listen for the autopilot on UDP 14550 (MAVProxy's
 /// `--out udp:COMPANION:14550`, ArduPilot's companion port convention).
 pub const DEFAULT_CONNECT: &str = "udpin:0.0.0.0:14550";
-/// Default response policy (issue 14): `extnav` first — the companion's filter
+/// Default response policy: `extnav` first — the companion's filter
 /// rolls back to the change point and its unaided estimate is streamed to the
 /// autopilot's ExternalNav source set — skipped to the paper's fallback
 /// (`ekf-source`: the autopilot's own non-GNSS source set) when the filter is not
@@ -97,7 +97,7 @@ pub const DEFAULT_ACK_TIMEOUT_S: f64 = 1.0;
 /// loss each way one round trip succeeds with p = 0.49, so 3 attempts fail 13 % of the
 /// time and 8 fail 0.5 % (8 s of trying at 1 s each; measured by tests/link_quality.rs).
 pub const DEFAULT_MAX_ATTEMPTS: u8 = 8;
-/// Default IMU, ATTITUDE and SCALED_PRESSURE rate (Hz): 50 Hz, 20 ms (issue 13; the
+/// Default IMU, ATTITUDE and SCALED_PRESSURE rate (Hz): 50 Hz, 20 ms (the
 /// bundled SITL's sensor rate). These streams are optional: refused or silent, the
 /// monitor ticks on without the `ins` check.
 pub const DEFAULT_INERTIAL_HZ: f64 = 50.0;

@@ -230,7 +230,7 @@ pub struct ExternalNav {
 }
 
 /// How old an external navigation estimate may be and still be navigated on, s
-/// (issue 14: "fresh, say ≤ 0.5 s"; ArduPilot's EKF3 treats external nav as
+/// (the design's "fresh, say ≤ 0.5 s"; ArduPilot's EKF3 treats external nav as
 /// timed out after a comparable few hundred ms without data).
 pub const EXTNAV_FRESH_S: f64 = 0.5;
 

@@ -239,8 +239,8 @@ pub struct DetectorCalibration {
     /// `bocpd_dq`: BOCPD on the critic's increment Δq_t = q_t − q_{t−1}.
     pub bocpd_dq: BocpdParams,
     /// `ins`: BOCPD on the inertial statistic, with the aided filter's GNSS R it was
-    /// calibrated with (absent in tables written before issue 13's calibration: the
-    /// monitor then runs without `ins`).
+    /// calibrated with (absent in a table without the check: the monitor then
+    /// runs without `ins`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ins: Option<InsParams>,
 }
@@ -281,13 +281,13 @@ pub struct InsParams {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub false_alarm_flights: Option<usize>,
     /// Nominal hovers (100 s, `watch`) added to those flights for the rule:
-    /// they reach the shadow generations the missions end before. Absent in
-    /// tables written before 2026-12-21 (their rule saw missions only).
+    /// they reach the shadow generations the missions end before. Absent in a
+    /// table whose rule saw missions only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hover_flights: Option<usize>,
     /// Alarm only on a rise of the statistic above μ0 ([`crate::detect::Rising`]).
-    /// Absent in tables written before 2026-12-21: false (BOCPD's two-sided
-    /// alarm, the rule those tables were calibrated with).
+    /// Absent: false (BOCPD's two-sided alarm, the rule such a table was
+    /// calibrated with).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub rising: bool,
 }
@@ -313,21 +313,20 @@ pub struct InsShadowDesign {
     pub attitude_yaw_sigma_deg: f64,
     /// The receiver's horizontal velocity (GPS_RAW_INT `vel`/`cog`) aids the
     /// filter and is compared with the shadows' (`docs/nav.md`, "GNSS
-    /// velocity"). Absent in tables written before 2026-12-21: false (the
-    /// position-only statistic those tables were calibrated on).
+    /// velocity"). Absent: false (the position-only statistic, what a table
+    /// without it was calibrated on).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub gnss_velocity: bool,
     /// M, the fixes whose velocity residuals (GNSS − shadow) are averaged in
     /// the statistic's velocity part (`docs/nav.md`, "GNSS velocity"): the
     /// receiver's velocity noise is white from fix to fix and falls as 1/M
     /// in variance, the shadow's error drifts slowly and does not, and a drag
-    /// is a step that the mean shows in full after M fixes. Absent in tables
-    /// written before 2026-12-21's second calibration: 1 (the fix alone).
+    /// is a step that the mean shows in full after M fixes. Absent: 1 (the fix
+    /// alone).
     #[serde(default = "one_fix", skip_serializing_if = "is_one_fix")]
     pub velocity_window: u32,
     /// The age from which a shadow's velocity part is compared, s; None: A, as
-    /// its position parts (tables written before 2026-12-21's second
-    /// calibration). A young shadow's velocity error is the aided filter's at the
+    /// its position parts (what a table without it was calibrated on). A young shadow's velocity error is the aided filter's at the
     /// restart plus a few seconds of bias, where its position error still carries
     /// little inertial evidence, and a drag's velocity step is plainest against
     /// it (`docs/nav.md`, "GNSS velocity").
@@ -345,7 +344,7 @@ fn is_one_fix(m: &u32) -> bool {
 }
 
 impl InsShadowDesign {
-    /// The design before issue 13's second calibration: two 12 s shadows, the
+    /// The design of a table without a shadow design: two 12 s shadows, the
     /// oldest compared from 6 s, no attitude term.
     pub const LEGACY: Self = Self {
         window_s: 12.0,

@@ -394,7 +394,7 @@ fn finish(
         out,
         &m,
     )?;
-    // The `ins` figure (issue 13): one test seed of a 1 m/s drag.
+    // The `ins` figure: one test seed of a 1 m/s drag.
     if let Some(ins) = ctx.specs.iter().position(|s| s.label() == "ins") {
         let tr = eval::figures::fly_ins_track(ctx, cfg.seed)?;
         let alarm = tr.first_alarm_step.get(ins).copied().flatten();

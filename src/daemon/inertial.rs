@@ -1,4 +1,4 @@
-//! The inertial samples between the link and the tick (issue 13): which IMU message
+//! The inertial samples between the link and the tick: which IMU message
 //! is used, how each IMU sample gets its attitude, and on which time base it reaches
 //! [`crate::monitor::Monitor::push_imu`] / [`crate::monitor::Monitor::push_baro`].
 //!

@@ -8,7 +8,7 @@
 //! - [`brain`]: [`TickBrain`], the real brain: model, detectors and the pure tick
 //!   ([`crate::monitor`]).
 //! - [`inertial`]: the IMU source choice, the IMU/attitude pairing and the time base
-//!   of the samples the brain pushes to the monitor (issue 13).
+//!   of the samples the brain pushes to the monitor.
 //! - [`state`]: the persisted state file (latched alarm, response state, signing
 //!   timestamps) that survives a crash and a restart.
 //!

@@ -121,11 +121,10 @@ impl Requests {
     /// before GPS_RAW_INT (the tick's clock) and after everything else: an optional
     /// input of the tick (the IMU, ATTITUDE, SCALED_PRESSURE) then streams before
     /// the ticks start, so the `ins` filter starts on the first fix exactly as
-    /// `eval` starts it in-process. Asked for after GPS_RAW_INT (the order until
-    /// 2026-12-21), the inertial streams of the lockstep SITL began one and two
-    /// ticks after the first fix, the filter started two ticks late and its
-    /// statistic differed from `eval`'s by up to 0.3 on the same seed
-    /// (`tests/e2e_rehearse.rs`). The price: an autopilot that never answers one
+    /// `eval` starts it in-process. Asked for after GPS_RAW_INT, the inertial
+    /// streams of the lockstep SITL begin one and two ticks after the first fix,
+    /// the filter starts two ticks late and its statistic differs from `eval`'s by
+    /// up to 0.3 on the same seed (measured with `tests/e2e_rehearse.rs`). The price: an autopilot that never answers one
     /// of these requests delays GPS_RAW_INT's by the command's attempts (the
     /// autopilots answer SET_MESSAGE_INTERVAL, UNSUPPORTED included, and stream
     /// GPS_RAW_INT by default anyway).
@@ -188,10 +187,10 @@ impl Requests {
     /// refusal stands; a one-shot message that came is kept; a stream that had
     /// arrived is not asked for again unless it
     /// stays away — it waits for its data (a required one is asked for again one
-    /// back-off later if none comes). Re-asking every stream, the rule until
-    /// 2026-12-21, made a start-up link loss at 30 % loss each way (three 1 Hz
-    /// heartbeats lost in a row) queue all ten requests again behind the one
-    /// still unanswered: the first tick came at 15 s in a fresh-clone CI run.
+    /// back-off later if none comes). Re-asking every stream would make a start-up
+    /// link loss at 30 % loss each way (three 1 Hz heartbeats lost in a row) queue
+    /// all ten requests again behind the one still unanswered: measured, the first
+    /// tick then comes at 15 s.
     pub fn recover(&mut self, now_us: u64) {
         for w in &mut self.items {
             match w.state {

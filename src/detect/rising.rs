@@ -1,5 +1,5 @@
 //! A one-sided alarm for a change detector on a statistic that an attack can only
-//! raise (beyond the paper; issue 13's `ins`).
+//! raise (beyond the paper; `ins`).
 //!
 //! BOCPD flags a change of the mean in either direction: its alarm is a short MAP
 //! run length, whatever the new segment's level. The `ins` statistic (the RMS

@@ -23,7 +23,7 @@ pub const OBS_VAR_SCALES: [f64; 4] = [1.0, 2.0, 4.0, 8.0];
 /// `ins`'s grid of observation-variance inflations c: [`OBS_VAR_SCALES`], 6 and 16
 /// (on the 1 + 3 grid alone every false-alarm-free point sat at its edge, c = 8;
 /// 6 because between the false-alarm-free c = 4 and c = 8 the attacked
-/// calibration flights caught fell from 141 to 121 of 150, 2026-12-21).
+/// calibration flights caught fall from 141 to 121 of 150).
 pub const INS_OBS_VAR_SCALES: [f64; 6] = [1.0, 2.0, 4.0, 6.0, 8.0, 16.0];
 /// `bocpd_dq`'s prior width on a segment's mean: var0 = σ0² only (the paper's).
 pub const DQ_PRIOR_VAR_SCALES: [f64; 1] = [1.0];

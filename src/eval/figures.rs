@@ -127,7 +127,7 @@ pub fn detection_bars(path: &Path, title: &str, bars: &[Bars]) -> Result<(), Plo
     root.present().map_err(|e| draw_err(path, e))
 }
 
-/// The drag of the `ins` figure, m/s (issue 13: one seed of a 1 m/s drag).
+/// The drag of the `ins` figure, m/s (one seed of a 1 m/s drag).
 pub const INS_FIGURE_DRAG_M_S: f64 = 1.0;
 
 /// Fly the `ins` figure's episode: const-velocity at [`INS_FIGURE_DRAG_M_S`] along
@@ -253,7 +253,7 @@ fn draw_paths<DB: DrawingBackend>(
     legend(path, &mut c)
 }
 
-/// Draw figure 7 (`fig7_fallback.png`, issue 14): for one test seed of the
+/// Draw figure 7 (`fig7_fallback.png`): for one test seed of the
 /// paper's drift, one panel per fallback (`none`, `ekf-source`, `extnav`) with
 /// the true path, the spoofed GNSS fix and the position the tick navigated on.
 ///

@@ -29,7 +29,7 @@ pub struct Job {
     pub twin: bool,
     /// Keep q per tick (figures).
     pub keep_q: bool,
-    /// The response policy of a `mission:` job (issue 14); None: `fallback` decides.
+    /// The response policy of a `mission:` job; None: `fallback` decides.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub response: Option<String>,
     /// The primary detector of a `mission:` job; None: the run's primary.
@@ -40,11 +40,11 @@ pub struct Job {
     pub keep_paths: bool,
 }
 
-/// The fallbacks the mission comparison flies besides `none` (issue 14), by
+/// The fallbacks the mission comparison flies besides `none`, by
 /// their policy; `none` is the alarm-only group of the same seeds.
 pub const MISSION_FALLBACKS: [&str; 2] = ["ekf-source", "extnav"];
 
-/// The mission comparison's attack levels (issue 14): (level name, attack, the
+/// The mission comparison's attack levels: (level name, attack, the
 /// rate override, whether it flies the main test seeds): the paper's drift on the
 /// `episodes` test seeds, the const-velocity drags and `ramp` levels of the
 /// drift-rate sweep and `altitude` on the sweep seeds.
@@ -81,7 +81,7 @@ pub fn mission_none_group(cfg: &EvalConfig, level: &str) -> String {
 }
 
 /// The primary of the mission comparison: the latched any-of of `bocpd_dq` and
-/// `ins` when the run has it (the q-based detectors see no drag, issue 13),
+/// `ins` when the run has it (the q-based detectors see no drag),
 /// else the run's primary.
 pub fn mission_primary(cfg: &EvalConfig) -> String {
     let any_of = crate::monitor::detectors::ANY_OF_LABEL;
@@ -108,7 +108,7 @@ pub const ATTACK_LIBRARY: [AttackKind; 8] = [
     AttackKind::Replay,
 ];
 
-/// The `ramp` attack's levels in the drift-rate sweep, m/s² (issue 13).
+/// The `ramp` attack's levels in the drift-rate sweep, m/s².
 pub const RAMP_LEVELS_M_S2: [f64; 3] = [0.02, 0.05, 0.1];
 
 /// The drift-rate levels' group names (`jump`, then the speeds, then
@@ -396,7 +396,7 @@ mod tests {
         assert!(AttackKind::ALL.contains(&AttackKind::Ramp));
         assert!(!ATTACK_LIBRARY.contains(&AttackKind::Ramp));
         // Issue 13: ramp runs only in the drift-rate sweep's `ramp <a>` levels
-        // (and issue 14's mission comparison of the same levels).
+        // (and mission comparison of the same levels).
         assert!(
             all.iter()
                 .filter(|j| j.attack.as_deref() == Some("ramp"))

@@ -178,7 +178,7 @@ pub struct MissionSection {
     pub final_goal_dist_with_m: MedianP95,
 }
 
-/// One fallback at one attack level (issue 14).
+/// One fallback at one attack level.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FallbackOutcome {
     /// Outcomes.
@@ -212,7 +212,7 @@ pub struct ErrorGrowth {
     pub sigma_h_m: MedianP95,
 }
 
-/// The mission comparison of issue 14.
+/// The mission comparison.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FallbackComparison {
     /// The detector whose latch starts every fallback.
@@ -441,7 +441,7 @@ pub fn metrics(cfg: &EvalConfig, records: &[EpisodeRecord], dt_s: f64) -> Metric
         .map(|d| (d.to_string(), table(&group(&format!("duration:{d}")))))
         .collect();
     let mut offset_rate_m_s = BTreeMap::new();
-    // The mission comparison's groups (issue 14) have their own section.
+    // The mission comparison's groups have their own section.
     let mut groups: Vec<&str> = records
         .iter()
         .map(|r| r.job.group.as_str())

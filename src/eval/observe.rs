@@ -15,10 +15,10 @@ use crate::nav::{BaroSample, ImuSample};
 /// Push one tick's world sensor samples into `monitor` as the daemon does at its
 /// default stream rates: every sample's IMU (HIGHRES_IMU) and its pressure
 /// (SCALED_PRESSURE, which the daemon requests at the IMU's rate, 50 Hz:
-/// `DEFAULT_INERTIAL_HZ` in `src/config.rs`), oldest first. Until 2026-12-21 the
-/// evaluation pushed every 5th pressure (10 Hz) while the daemon took all 50: the
-/// in-process `ins` statistic then differed from `rehearse`'s by up to 0.3 on the
-/// same seed (`tests/e2e_rehearse.rs` found it when an alarm tick parted).
+/// `DEFAULT_INERTIAL_HZ` in `src/config.rs`), oldest first: every pressure, as the
+/// daemon takes them (pushing every 5th, 10 Hz, makes the in-process `ins`
+/// statistic differ from `rehearse`'s by up to 0.3 on the same seed;
+/// `tests/e2e_rehearse.rs` checks the two agree).
 pub fn push_world_samples(monitor: &mut crate::monitor::Monitor, samples: &[WorldImu]) {
     for s in samples {
         monitor.push_imu(imu_from_world(s));

@@ -190,11 +190,11 @@ fn fly_one(
 /// in 200 flights bounded the per-flight rate only to ≈ 1.5 % (95 %), and a
 /// design with none there raised 8 in the 800 nominal test flights
 /// (`docs/measurements.md`, "Longer-lived shadows"); 800 bound it to ≈ 0.4 %. With the
-/// one-sided alarm (2026-12-21) the grid's most sensitive point without a false alarm
+/// one-sided alarm the grid's most sensitive point without a false alarm
 /// in 800 calibration flights raised 3 in the fresh block's 800 test flights (0 in the
 /// default block's): a rate of ≈ 0.2 % per flight, which 800 flights cannot tell from
 /// zero. 3200 (≈ 40 h) bound it to ≈ 0.09 %, i.e. ≤ 0.75 expected in a 10 h block,
-/// and the table so chosen with the averaged GNSS velocity (2026-12-21) did raise
+/// and a table so chosen with the averaged GNSS velocity did raise
 /// one in the 800 nominal test flights. 12 800 (≈ 160 h) bound it to ≈ 0.023 %
 /// (3/12 800, 95 %): ≤ 0.19 expected in a 10 h block, a chance of ≤ 17 % of any.
 pub const INS_FALSE_ALARM_FLIGHTS: usize = 12_800;
@@ -216,17 +216,17 @@ pub const INS_HOVER_SEED_OFFSET: u64 = 300_000;
 /// without a false alarm caught all the 1 m/s drags and the paper's drift, so
 /// the rule's "most detections" chose nothing and the median delay picked the
 /// point; the 0.5 m/s drag, a few σ of the velocity part for the few seconds a
-/// shadow started before it stays young, is where the points differ (on
-/// 2026-12-21 from 98 to 140 of the 150 attacked flights among the points
-/// without a false alarm).
+/// shadow started before it stays young, is where the points differ (98 to 140
+/// of the 150 attacked flights among the points without a false alarm, in the
+/// calibration `docs/measurements.md` records).
 pub const INS_SLOW_DRAGS_M_S: [f64; 2] = [1.0, 0.5];
 
 /// Whether `ins` is also calibrated on the altitude drift (the scenario's
 /// `attack.altitude_rate`): the bars name it, and without it the rule
-/// never saw the vertical part it is caught by. Added on 2026-12-21 when the
-/// filter gained its attitude-error states: the tighter shadows moved the
-/// chosen point to a prior scale that caught the altitude drift in 86 % of the
-/// test flights against 98 % before (`docs/measurements.md`, look 14).
+/// never saw the vertical part it is caught by: with the filter's attitude-error
+/// states the tighter shadows, calibrated without it, move the chosen point to a
+/// prior scale that catches the altitude drift in 86 % of the test flights
+/// against 98 % with it (`docs/measurements.md`, look 14).
 pub const INS_CALIBRATES_ON_ALTITUDE: bool = true;
 
 /// The `ins` statistic of calibration flights flown with the check set to `ins`:

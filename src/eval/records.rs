@@ -32,7 +32,7 @@ pub struct EpisodeRecord {
     pub offset_rate_m_s: Option<f64>,
     /// q per tick (when kept; None for skipped ticks).
     pub q: Option<Vec<Option<f32>>>,
-    /// What the fallback did (issue 14's `mission:` jobs).
+    /// What the fallback did (`mission:` jobs).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fallback: Option<FallbackRecord>,
     /// The paths (figure 7's jobs).

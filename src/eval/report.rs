@@ -118,7 +118,7 @@ pub fn write_figures(
         ),
         &bars,
     )?;
-    // Figure 7 (issue 14): one seed of the paper's drift with each fallback.
+    // Figure 7: one seed of the paper's drift with each fallback.
     let panels: Vec<(&str, &super::records::Paths)> = ["none", "ekf-source", "extnav"]
         .into_iter()
         .filter_map(|fb| {

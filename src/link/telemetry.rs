@@ -19,7 +19,7 @@
 //!   against its own monotonic clock instead (`daemon::clock`), where one stray stamp
 //!   is dropped alone.
 //!
-//! Inertial samples (issue 13): HIGHRES_IMU (m/s²), SCALED_IMU and RAW_IMU (mG: RAW_IMU
+//! Inertial samples: HIGHRES_IMU (m/s²), SCALED_IMU and RAW_IMU (mG: RAW_IMU
 //! is read with ArduPilot's convention, which fills it with the same scaled values as
 //! SCALED_IMU; 1 mG = 9.80665e-3 m/s²) become [`ImuRecord`]s, ATTITUDE an
 //! [`AttitudeRecord`], SCALED_PRESSURE (hPa) a [`BaroRecord`]; every stamp becomes µs

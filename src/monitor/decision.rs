@@ -64,7 +64,7 @@ pub struct DetectorReport {
     pub first_alarm_us: Option<u64>,
 }
 
-/// The companion's navigation estimate handed to the autopilot (issue 14's
+/// The companion's navigation estimate handed to the autopilot (the
 /// ExternalNav route): local ENU about home, at the tick's time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ExtNavEstimate {
@@ -80,7 +80,7 @@ pub struct ExtNavEstimate {
     pub vel_sigma_m_s: [f64; 3],
 }
 
-/// The companion filter's rollback on the latched alarm (issue 14), logged once in
+/// The companion filter's rollback on the latched alarm, logged once in
 /// the decision line of the tick (or command outcome) that did it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RollbackRecord {
@@ -154,10 +154,10 @@ pub struct Decision {
     /// JSON line: the `ins` detector's report carries its verdict.
     pub ins_statistic: Option<f64>,
     /// The companion's estimate for the autopilot while an `extnav` response step
-    /// runs (issue 14): the daemon streams it as ODOMETRY. None otherwise. Not in the
+    /// runs: the daemon streams it as ODOMETRY. None otherwise. Not in the
     /// JSON line (the rollback and the response state are logged as events).
     pub extnav: Option<ExtNavEstimate>,
-    /// The rollback done in this call (issue 14); in the JSON line (after
+    /// The rollback done in this call; in the JSON line (after
     /// `actions`) only when present, so lines without one are unchanged.
     pub rollback: Option<RollbackRecord>,
     /// Per detector, in configuration order.

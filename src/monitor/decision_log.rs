@@ -131,7 +131,7 @@ pub enum Event {
         /// Vehicle time (µs).
         t_us: u64,
     },
-    /// The inertial check (`ins`, issue 13) stopped, or cannot start (the first tick
+    /// The inertial check (`ins`) stopped, or cannot start (the first tick
     /// says so): the q-based detectors run on.
     InsUnavailable {
         /// Vehicle time (µs).

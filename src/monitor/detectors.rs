@@ -142,7 +142,7 @@ pub const DEFAULT_PRIMARY: &str = ANY_OF_LABEL;
 /// cannot be built): `bocpd_dq`.
 pub const FALLBACK_PRIMARY: &str = "bocpd_dq";
 
-/// The members of the latched any-of (issue 13): `bocpd_dq` on Δq and `ins` on the
+/// The members of the latched any-of: `bocpd_dq` on Δq and `ins` on the
 /// inertial statistic.
 pub const ANY_OF_MEMBERS: [&str; 2] = ["bocpd_dq", "ins"];
 

@@ -16,7 +16,7 @@ pub enum NavSource {
     /// The estimator's output (GLOBAL_POSITION_INT), after an `ekf-source` fallback.
     Estimator,
     /// The companion's own filter, rolled back and unaided, after an `extnav`
-    /// fallback (issue 14); never GNSS again until [`crate::monitor::Monitor::resume_gnss`].
+    /// fallback; never GNSS again until [`crate::monitor::Monitor::resume_gnss`].
     Companion,
 }
 

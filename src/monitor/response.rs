@@ -4,7 +4,7 @@
 //! A policy is a chain of steps, written comma-separated (`ekf-source`,
 //! `mode:rtl`, `ekf-source,mode:land`, `alarm`):
 //! - `alarm`: report only (a STATUSTEXT); the chain ends there.
-//! - `extnav` (issue 14): the companion's own filter rolls back to the change
+//! - `extnav`: the companion's own filter rolls back to the change
 //!   point, drops every GNSS update after it and goes on unaided; the same
 //!   MAV_CMD_SET_EKF_SOURCE_SET 2 as `ekf-source` is sent (on a real autopilot
 //!   source set 2 is configured as ExternalNav, ArduPilot EK3_SRC2_POSXY = 6,
