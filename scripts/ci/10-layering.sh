@@ -34,7 +34,7 @@ check "no file outside the link's codec and transports names a mavlink type" "$m
 check "the navigation filter is pure: no tokio, mavlink, config, daemon, link or eval" \
   'tokio|mavlink|crate::(config|cli|daemon|link|eval)' "${nav[@]}"
 check "the runtime agent does not import train/ (or eval/)" 'crate::(train|eval)' "${agent[@]}"
-check "the link vocabulary imports nothing of the link or of MAVLink" 'super::|crate::link|mavlink::' src/link/vocab.rs
+check "the link vocabulary imports nothing of the link or of MAVLink" 'super::super|crate::link|mavlink::' $(find src/link/vocab -name '*.rs')
 mapfile -t logs < <(find src/logs -name '*.rs')
 check "the flight-log readers import only the link's vocabulary (and each other)" \
   'crate::(link::(telemetry|encode|export|command|tlog|transport|udp|frame|peer|replay)|daemon|monitor|config|cli|eval|nav|agent|detect|train)|mavlink::|tokio|super::super' \

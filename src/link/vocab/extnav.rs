@@ -1,0 +1,157 @@
+//! The companion's estimate as the autopilot's ExternalNav wants it: ODOMETRY's frame
+//! conventions, the NED record about the autopilot's origin, the ENU↔NED conversion, and
+//! the WGS-84 offsets between latitude/longitude and local metres.
+
+/// MAV_AUTOPILOT_PX4: the HEARTBEAT `autopilot` of a PX4 flight stack.
+pub const MAV_AUTOPILOT_PX4: u8 = 12;
+/// MAV_CMD_EXTERNAL_POSITION_ESTIMATE id (common.xml).
+pub const MAV_CMD_EXTERNAL_POSITION_ESTIMATE: u32 = 43003;
+
+/// Which ODOMETRY frame convention the vehicle's autopilot accepts (README,
+/// "Connecting to a real autopilot"). The numbers sent are the same (NED about the
+/// origin, velocity NED); only the frame labels and the quaternion differ.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OdometryFrames {
+    /// ArduPilot: `frame_id` MAV_FRAME_LOCAL_FRD, `child_frame_id` MAV_FRAME_BODY_FRD
+    /// (anything else is dropped by `GCS_MAVLINK::handle_odometry`), the position read
+    /// as NED about the EKF origin, the velocity rotated by `q` into NED; `q` = the
+    /// identity makes the "body" axes NED, so the NED velocity goes through unrotated.
+    ArduPilot,
+    /// PX4: `frame_id` = `child_frame_id` = MAV_FRAME_LOCAL_NED (pose and velocity
+    /// north-aligned), `q` unknown (NaN in its first element).
+    Px4,
+}
+
+impl OdometryFrames {
+    /// The convention for a vehicle whose HEARTBEAT says `mav_autopilot`: PX4's for
+    /// PX4 (12), ArduPilot's for everything else (ArduPilot, our SITL).
+    #[must_use]
+    pub fn for_autopilot(mav_autopilot: u8) -> Self {
+        if mav_autopilot == MAV_AUTOPILOT_PX4 {
+            Self::Px4
+        } else {
+            Self::ArduPilot
+        }
+    }
+}
+
+/// The companion's navigation estimate as the autopilot's ExternalNav source gets it
+/// (ODOMETRY): north-east-down about the autopilot's local origin (ArduPilot: the EKF
+/// origin; our SITL: home).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExternalNavNed {
+    /// Time of the estimate, µs (the monitor's clock: the vehicle's GPS_RAW_INT time).
+    pub time_us: u64,
+    /// Position, NED metres about the origin.
+    pub pos_ned_m: [f64; 3],
+    /// Velocity, NED m/s.
+    pub vel_ned_m_s: [f64; 3],
+    /// 1-σ position uncertainty per NED axis, metres.
+    pub pos_sigma_ned_m: [f64; 3],
+    /// 1-σ velocity uncertainty per NED axis, m/s.
+    pub vel_sigma_ned_m_s: [f64; 3],
+    /// Incremented at each reset of the estimate (each new ExternalNav stream starts
+    /// from a rollback), so the autopilot resets to it instead of fusing a jump.
+    pub reset_counter: u8,
+}
+
+/// East-north-up → north-east-down (the same axes swapped, up negated).
+#[must_use]
+pub fn enu_to_ned(v: [f64; 3]) -> [f64; 3] {
+    [v[1], v[0], -v[2]]
+}
+
+/// North-east-down → east-north-up (the inverse of [`enu_to_ned`]).
+#[must_use]
+pub fn ned_to_enu(v: [f64; 3]) -> [f64; 3] {
+    [v[1], v[0], -v[2]]
+}
+
+/// Per-axis σ (no sign): ENU order → NED order.
+fn sigma_enu_to_ned(s: [f64; 3]) -> [f64; 3] {
+    [s[1], s[0], s[2]]
+}
+
+impl ExternalNavNed {
+    /// The estimate from ENU about home, placed about the origin with home's own
+    /// position in the autopilot's local frame (`home_local_ned_m`, HOME_POSITION's
+    /// x, y, z: zero when home is the origin).
+    #[must_use]
+    pub fn from_enu_about_home(
+        time_us: u64,
+        pos_enu_m: [f64; 3],
+        vel_enu_m_s: [f64; 3],
+        pos_sigma_enu_m: [f64; 3],
+        vel_sigma_enu_m_s: [f64; 3],
+        home_local_ned_m: [f64; 3],
+        reset_counter: u8,
+    ) -> Self {
+        let p = enu_to_ned(pos_enu_m);
+        Self {
+            time_us,
+            pos_ned_m: [
+                p[0] + home_local_ned_m[0],
+                p[1] + home_local_ned_m[1],
+                p[2] + home_local_ned_m[2],
+            ],
+            vel_ned_m_s: enu_to_ned(vel_enu_m_s),
+            pos_sigma_ned_m: sigma_enu_to_ned(pos_sigma_enu_m),
+            vel_sigma_ned_m_s: sigma_enu_to_ned(vel_sigma_enu_m_s),
+            reset_counter,
+        }
+    }
+
+    /// The position back in ENU about home (the inverse of [`Self::from_enu_about_home`]).
+    #[must_use]
+    pub fn pos_enu_about_home(&self, home_local_ned_m: [f64; 3]) -> [f64; 3] {
+        ned_to_enu([
+            self.pos_ned_m[0] - home_local_ned_m[0],
+            self.pos_ned_m[1] - home_local_ned_m[1],
+            self.pos_ned_m[2] - home_local_ned_m[2],
+        ])
+    }
+
+    /// The horizontal 1-σ accuracy MAV_CMD_EXTERNAL_POSITION_ESTIMATE's param3 asks for:
+    /// the larger of the north and east σ (ArduPilot sets both horizontal variances
+    /// to its square), metres.
+    #[must_use]
+    pub fn horizontal_sigma_m(&self) -> f64 {
+        self.pos_sigma_ned_m[0].max(self.pos_sigma_ned_m[1])
+    }
+}
+
+/// WGS-84 semi-major axis (m) and first eccentricity squared.
+const WGS84_A_M: f64 = 6_378_137.0;
+const WGS84_E2: f64 = 6.694_379_990_141_3e-3;
+
+/// The latitude and longitude (degrees) `north_m`, `east_m` from (`lat_deg`,
+/// `lon_deg`) on the local tangent plane, with the WGS-84 radii of curvature at
+/// `lat_deg` (meridian M, prime vertical N): Δφ = n/M, Δλ = e/(N cos φ). Good to
+/// centimetres over the few kilometres a companion's estimate is from home.
+#[must_use]
+pub fn offset_lat_lon_deg(lat_deg: f64, lon_deg: f64, north_m: f64, east_m: f64) -> (f64, f64) {
+    let phi = lat_deg.to_radians();
+    let s2 = phi.sin().powi(2);
+    let w = (1.0 - WGS84_E2 * s2).sqrt();
+    let m = WGS84_A_M * (1.0 - WGS84_E2) / (w * w * w);
+    let n = WGS84_A_M / w;
+    let dlat = north_m / m;
+    let dlon = east_m / (n * phi.cos().max(1e-9));
+    (lat_deg + dlat.to_degrees(), lon_deg + dlon.to_degrees())
+}
+
+/// The north and east metres of (`lat_deg`, `lon_deg`) from (`lat0_deg`, `lon0_deg`)
+/// on the tangent plane at the latter (the inverse of [`offset_lat_lon_deg`], with
+/// the same WGS-84 radii of curvature).
+#[must_use]
+pub fn north_east_m(lat0_deg: f64, lon0_deg: f64, lat_deg: f64, lon_deg: f64) -> (f64, f64) {
+    let phi = lat0_deg.to_radians();
+    let s2 = phi.sin().powi(2);
+    let w = (1.0 - WGS84_E2 * s2).sqrt();
+    let m = WGS84_A_M * (1.0 - WGS84_E2) / (w * w * w);
+    let n = WGS84_A_M / w;
+    (
+        (lat_deg - lat0_deg).to_radians() * m,
+        (lon_deg - lon0_deg).to_radians() * n * phi.cos(),
+    )
+}
