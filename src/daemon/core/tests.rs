@@ -51,14 +51,14 @@ fn silent_before_the_vehicle_is_heard_then_asks_for_its_streams() {
     let log = Shared::default();
     let mut c = core(&log);
     let mut out = Outbox::default();
-    c.on_timer(0, &mut out).unwrap_or_default();
+    c.on_timer(0, &mut out).expect("the core call succeeds");
     assert!(
         out.is_empty(),
         "nothing is sent before the vehicle is known"
     );
     let ap = SyntheticAutopilot { system_id: 7 };
     c.on_frame(10, &ap.heartbeat(4), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     assert_eq!(c.system_id(), Some(7));
     assert_eq!(c.link_state(), LinkState::Connected);
     assert!(
@@ -88,9 +88,10 @@ fn a_heartbeat_timeout_is_link_lost_and_reported() {
     let mut out = Outbox::default();
     let ap = SyntheticAutopilot { system_id: 1 };
     c.on_frame(0, &ap.heartbeat(4), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     out.clear();
-    c.on_timer(4_000_000, &mut out).unwrap_or_default();
+    c.on_timer(4_000_000, &mut out)
+        .expect("the core call succeeds");
     assert_eq!(c.link_state(), LinkState::Lost);
     assert!(
         log.text().contains(r#""event":"link_lost""#),
@@ -125,10 +126,10 @@ fn other_systems_are_counted_not_served() {
     let ap = SyntheticAutopilot { system_id: 1 };
     let stranger = SyntheticAutopilot { system_id: 42 };
     c.on_frame(0, &ap.heartbeat(4), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     let before = c.brain().telemetry;
     c.on_frame(1, &stranger.home_position(1, 2, 3), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     assert_eq!(c.stats().other_system, 1);
     assert_eq!(c.brain().telemetry, before);
 }
@@ -142,7 +143,7 @@ fn one_poisoned_stamp_is_dropped_alone() {
     let mut out = Outbox::default();
     let ap = SyntheticAutopilot { system_id: 1 };
     c.on_frame(0, &ap.heartbeat(4), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     let fix = |t| ap.gps_fix_3d(t, 473_977_420, 85_455_940, 508_000);
     let mut now = 0;
     for (i, stamp) in [1_000_000, 1_200_000, 0, 1_400_000, u64::MAX, 1_600_000]
@@ -150,15 +151,16 @@ fn one_poisoned_stamp_is_dropped_alone() {
         .enumerate()
     {
         now = 1_000 * i as u64;
-        c.on_frame(now, &fix(stamp), &mut out).unwrap_or_default();
+        c.on_frame(now, &fix(stamp), &mut out)
+            .expect("the core call succeeds");
     }
     assert_eq!(
         c.brain().fix_times_us,
         [1_000_000, 1_200_000, 1_400_000, 1_600_000]
     );
     assert_eq!(c.stats().implausible_stamps, 2);
-    c.on_timer(now, &mut out).unwrap_or_default();
-    c.finish().unwrap_or_default();
+    c.on_timer(now, &mut out).expect("the core call succeeds");
+    c.finish().expect("the core call succeeds");
     assert!(
         log.text().contains(r#""event":"shutdown","t_us":1600000"#),
         "{}",
@@ -173,21 +175,21 @@ fn an_autopilot_reboot_resyncs_and_time_runs_on() {
     let mut out = Outbox::default();
     let ap = SyntheticAutopilot { system_id: 1 };
     c.on_frame(0, &ap.heartbeat(4), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     let fix = |t| ap.gps_fix_3d(t, 473_977_420, 85_455_940, 508_000);
     let mut now = 0;
     for k in 0..10 {
         now = k * 200_000;
         c.on_frame(now, &fix(100_000_000 + k * 200_000), &mut out)
-            .unwrap_or_default();
+            .expect("the core call succeeds");
     }
     // Reboot: boot time restarts at 1 s.
     for k in 0..5 {
         now += 200_000;
         c.on_frame(now, &ap.heartbeat(4), &mut out)
-            .unwrap_or_default();
+            .expect("the core call succeeds");
         c.on_frame(now, &fix(1_000_000 + k * 200_000), &mut out)
-            .unwrap_or_default();
+            .expect("the core call succeeds");
     }
     let t = &c.brain().fix_times_us;
     assert_eq!(t.len(), 10 + 3, "two stamps rejected, then the re-sync");
@@ -244,7 +246,7 @@ fn inertial_streams_are_asked_for_before_the_tick_clock_and_again_after_a_link_l
     let baro = Stream::ScaledPressure.at_interval(20_000);
     let mut out = Outbox::default();
     c.on_frame(0, &ap.heartbeat(4), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     assert!(asked(&out, hi) && asked(&out, Stream::HomePosition.request_once()));
     assert!(
         !asked(&out, gps),
@@ -255,7 +257,7 @@ fn inertial_streams_are_asked_for_before_the_tick_clock_and_again_after_a_link_l
         &ap.command_ack(&Stream::HomePosition.request_once(), Accepted),
         &mut out,
     )
-    .unwrap_or_default();
+    .expect("the core call succeeds");
     // Each ack lets the next SET_MESSAGE_INTERVAL go: ATTITUDE,
     // SCALED_PRESSURE, then GPS_RAW_INT (the tick's clock) last.
     let mut now = 0;
@@ -263,18 +265,19 @@ fn inertial_streams_are_asked_for_before_the_tick_clock_and_again_after_a_link_l
         now += 10_000;
         out.clear();
         c.on_frame(now, &ap.command_ack(&answered, Accepted), &mut out)
-            .unwrap_or_default();
+            .expect("the core call succeeds");
         assert!(asked(&out, next), "{next:?} after {answered:?}");
     }
     now += 10_000;
     c.on_frame(now, &ap.command_ack(&gps, Accepted), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     // Link lost, then back: everything is asked for again, the IMU included.
-    c.on_timer(4_000_000, &mut out).unwrap_or_default();
+    c.on_timer(4_000_000, &mut out)
+        .expect("the core call succeeds");
     assert_eq!(c.link_state(), LinkState::Lost);
     out.clear();
     c.on_frame(5_000_000, &ap.heartbeat(4), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     assert!(
         asked(&out, hi),
         "re-requested after the link loss: {out:?} {}",
@@ -283,7 +286,7 @@ fn inertial_streams_are_asked_for_before_the_tick_clock_and_again_after_a_link_l
     for (answered, next) in [(hi, att), (att, baro), (baro, gps)] {
         out.clear();
         c.on_frame(5_010_000, &ap.command_ack(&answered, Accepted), &mut out)
-            .unwrap_or_default();
+            .expect("the core call succeeds");
         assert!(
             asked(&out, next),
             "{next:?} after {answered:?}, after the link loss"
@@ -301,13 +304,13 @@ fn a_stream_request_whose_ack_is_lost_is_answered_by_its_data() {
     let att = Stream::Attitude.at_interval(20_000);
     let mut out = Outbox::default();
     c.on_frame(0, &ap.heartbeat(4), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     assert!(asked(&out, hi));
     // Its ack is lost, its data comes: the next request goes now, not after the
     // ack timeout, and the log says how it was answered.
     out.clear();
     c.on_frame(20_000, &ap.highres_imu(20_000, [0.0, 0.0, -9.8]), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     assert!(asked(&out, att), "{out:?} {}", log.text());
     assert!(
         log.text().contains(
@@ -319,9 +322,9 @@ fn a_stream_request_whose_ack_is_lost_is_answered_by_its_data() {
     // Acked first (the usual order), the data answers nothing more.
     out.clear();
     c.on_frame(30_000, &ap.command_ack(&att, Accepted), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     c.on_frame(40_000, &ap.attitude(40, [0.0, 0.0, 0.0]), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     assert_eq!(log.text().matches(r#""outcome":"streaming""#).count(), 1);
     assert!(
         log.text()
@@ -341,7 +344,7 @@ fn inertial_streams_are_asked_for_again_after_an_autopilot_reboot() {
     let hi = Stream::HighresImu.at_interval(20_000);
     let mut out = Outbox::default();
     c.on_frame(0, &ap.heartbeat(4), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     let home = Stream::HomePosition.request_once();
     let mut now = 0;
     for cmd in [
@@ -353,24 +356,24 @@ fn inertial_streams_are_asked_for_again_after_an_autopilot_reboot() {
     ] {
         now += 1_000;
         c.on_frame(now, &ap.command_ack(&cmd, Accepted), &mut out)
-            .unwrap_or_default();
+            .expect("the core call succeeds");
     }
     c.on_frame(now, &ap.home_position(1, 2, 3), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     let fix = |t| ap.gps_fix_3d(t, 473_977_420, 85_455_940, 508_000);
     for k in 0..10 {
         now = 10_000 + k * 200_000;
         c.on_frame(now, &fix(100_000_000 + k * 200_000), &mut out)
-            .unwrap_or_default();
+            .expect("the core call succeeds");
     }
     // Reboot: boot time restarts at 1 s; the third consistent stamp re-syncs.
     out.clear();
     for k in 0..3 {
         now += 200_000;
         c.on_frame(now, &ap.heartbeat(4), &mut out)
-            .unwrap_or_default();
+            .expect("the core call succeeds");
         c.on_frame(now, &fix(1_000_000 + k * 200_000), &mut out)
-            .unwrap_or_default();
+            .expect("the core call succeeds");
     }
     assert_eq!(c.stats().time_resyncs, 1);
     assert!(asked(&out, hi), "the IMU asked again after the reboot");
@@ -381,7 +384,7 @@ fn inertial_streams_are_asked_for_again_after_an_autopilot_reboot() {
     ] {
         out.clear();
         c.on_frame(now + 1_000, &ap.command_ack(&cmd, Accepted), &mut out)
-            .unwrap_or_default();
+            .expect("the core call succeeds");
     }
     assert!(asked(&out, gps), "and then GPS_RAW_INT");
 }
@@ -394,7 +397,7 @@ fn refused_or_silent_inertial_streams_never_stop_the_ticks() {
     let ap = SyntheticAutopilot { system_id: 1 };
     let mut out = Outbox::default();
     c.on_frame(0, &ap.heartbeat(4), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     let gps = Stream::GpsRawInt.at_interval(200_000);
     let answers = [
         (Stream::HighresImu.at_interval(20_000), Unsupported),
@@ -410,10 +413,10 @@ fn refused_or_silent_inertial_streams_never_stop_the_ticks() {
         assert!(asked(&out, cmd), "{cmd:?} asked");
         out.clear();
         c.on_frame(now, &ap.command_ack(&cmd, result), &mut out)
-            .unwrap_or_default();
+            .expect("the core call succeeds");
     }
     c.on_frame(now, &ap.home_position(1, 2, 3), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     let mut integrity_unknown = 0;
     for k in 0..100u64 {
         now = 100_000 + k * 200_000;
@@ -423,11 +426,11 @@ fn refused_or_silent_inertial_streams_never_stop_the_ticks() {
             &ap.gps_fix_3d(1_000_000 + k * 200_000, 1, 2, 3),
             &mut out,
         )
-        .unwrap_or_default();
+        .expect("the core call succeeds");
         if k % 5 == 0 {
             c.on_frame(now, &ap.heartbeat(4), &mut out)
-                .unwrap_or_default();
-            c.on_timer(now, &mut out).unwrap_or_default();
+                .expect("the core call succeeds");
+            c.on_timer(now, &mut out).expect("the core call succeeds");
             let mut want = Outbox::default();
             want.gnss_integrity(0, SpoofingState::Unknown);
             integrity_unknown += usize::from(out.iter().any(|m| *m == want[0]));
@@ -463,7 +466,7 @@ fn samples_reach_the_monitor_and_ins_unavailable_is_logged_once() {
     let ap = SyntheticAutopilot { system_id: 1 };
     let mut out = Outbox::default();
     c.on_frame(0, &ap.heartbeat(4), &mut out)
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     let mut names = Vec::new();
     let mut texts = Vec::new();
     for k in 1..=20u64 {
@@ -472,19 +475,19 @@ fn samples_reach_the_monitor_and_ins_unavailable_is_logged_once() {
             let t_us = fix_us - 180_000 + j * 20_000;
             let now = t_us - 1_000_000;
             c.on_frame(now, &ap.highres_imu(t_us, [0.0, 0.0, -9.81]), &mut out)
-                .unwrap_or_default();
+                .expect("the core call succeeds");
             c.on_frame(
                 now,
                 &ap.attitude((t_us / 1_000) as u32, [0.0, 0.0, 1.0]),
                 &mut out,
             )
-            .unwrap_or_default();
+            .expect("the core call succeeds");
             c.on_frame(
                 now,
                 &ap.scaled_pressure((t_us / 1_000) as u32, 1_000.0),
                 &mut out,
             )
-            .unwrap_or_default();
+            .expect("the core call succeeds");
         }
         // A stray IMU stamp is dropped by the IMU's own clock, never the fixes'.
         c.on_frame(
@@ -492,18 +495,18 @@ fn samples_reach_the_monitor_and_ins_unavailable_is_logged_once() {
             &ap.highres_imu(u64::MAX, [0.0; 3]),
             &mut out,
         )
-        .unwrap_or_default();
+        .expect("the core call succeeds");
         out.clear();
         if k % 5 == 0 {
             c.on_frame(fix_us - 1_000_000, &ap.heartbeat(4), &mut out)
-                .unwrap_or_default();
+                .expect("the core call succeeds");
         }
         c.on_frame(
             fix_us - 1_000_000,
             &ap.gps_fix_3d(fix_us, 473_977_420, 85_455_940, 508_000),
             &mut out,
         )
-        .unwrap_or_default();
+        .expect("the core call succeeds");
         names.extend(out.named_values().into_iter().map(|(n, _)| n));
         texts.extend(out.texts());
     }
@@ -584,7 +587,7 @@ fn connected<B: Brain>(brain: B, log: &Shared) -> Core<B> {
         &SyntheticAutopilot { system_id: 1 }.heartbeat(4),
         &mut out,
     )
-    .unwrap_or_default();
+    .expect("the core call succeeds");
     c
 }
 
@@ -596,7 +599,8 @@ fn a_timesync_request_of_the_vehicle_is_answered_on_the_fixes_clock() {
         frame: impl Inbound,
     ) -> Vec<(i64, i64, u8, u8)> {
         let mut out = Outbox::default();
-        c.on_frame(now_us, &frame, &mut out).unwrap_or_default();
+        c.on_frame(now_us, &frame, &mut out)
+            .expect("the core call succeeds");
         out.timesyncs()
     }
     let log = Shared::default();
@@ -652,7 +656,7 @@ fn resume_gnss_before_a_rollback_is_denied_and_changes_nothing() {
         &ap.routed_command(255, 190, companion(1), &RESUME),
         &mut out,
     )
-    .unwrap_or_default();
+    .expect("the core call succeeds");
     assert_eq!(
         out.command_acks(),
         [(42_007, CommandResult::Denied, 255, 190)],
@@ -671,14 +675,14 @@ fn resume_gnss_before_a_rollback_is_denied_and_changes_nothing() {
         &ap.routed_command(255, 190, companion(1), &set2),
         &mut out,
     )
-    .unwrap_or_default();
+    .expect("the core call succeeds");
     let rtl = Command::SetMode(crate::link::vocab::CopterMode::Rtl);
     c.on_frame(
         1_000,
         &ap.routed_command(255, 190, companion(1), &rtl),
         &mut out,
     )
-    .unwrap_or_default();
+    .expect("the core call succeeds");
     assert_eq!(
         out.command_acks(),
         [
@@ -703,7 +707,7 @@ fn resume_gnss_after_the_rollback_is_accepted_logged_and_said() {
         &ap.routed_command(255, 190, companion(1), &RESUME),
         &mut out,
     )
-    .unwrap_or_default();
+    .expect("the core call succeeds");
     assert_eq!(
         out.command_acks(),
         [(42_007, CommandResult::Accepted, 255, 190)]
@@ -727,7 +731,7 @@ fn resume_gnss_after_the_rollback_is_accepted_logged_and_said() {
         &ap.routed_command(1, 1, companion(1), &RESUME),
         &mut out,
     )
-    .unwrap_or_default();
+    .expect("the core call succeeds");
     assert_eq!(
         out.command_acks(),
         [(42_007, CommandResult::Accepted, 1, 1)]
@@ -757,7 +761,7 @@ fn resume_gnss_to_the_autopilot_or_another_system_is_not_ours() {
             &ap.routed_command(sender.0, sender.1, target, &RESUME),
             &mut out,
         )
-        .unwrap_or_default();
+        .expect("the core call succeeds");
     }
     assert!(out.command_acks().is_empty(), "{:?}", &*out);
     assert!(out.is_empty(), "{:?}", &*out);
