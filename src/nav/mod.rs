@@ -35,6 +35,8 @@
 mod config;
 mod filter;
 mod ring;
+mod state;
+mod strapdown;
 
 #[cfg(test)]
 mod sim;
@@ -42,12 +44,12 @@ mod sim;
 mod tests;
 
 pub use config::NavConfig;
-pub use filter::{
-    BaroReport, Cov, G0_M_S2, GnssReport, ImuStep, Innovation, N_ERR, NavFilter, NavState,
-    Rollback, Snapshot, dcm_ned_frd, isa_height_m, ned_to_enu, specific_force_and_jacobian,
-    specific_force_enu,
-};
+pub use filter::{NavFilter, Snapshot, isa_height_m};
 pub use ring::Ring;
+pub use state::{BaroReport, Cov, GnssReport, ImuStep, Innovation, N_ERR, NavState, Rollback};
+pub use strapdown::{
+    G0_M_S2, dcm_ned_frd, ned_to_enu, specific_force_and_jacobian, specific_force_enu,
+};
 
 use nalgebra::Vector3;
 
