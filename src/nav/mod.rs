@@ -1,9 +1,16 @@
 //! The companion's inertial reference: strapdown mechanisation of the IMU
 //! rotated by the autopilot's ATTITUDE, a loosely coupled error-state Kalman
 //! filter (ESKF) aided by GNSS and baro, a bounded ring buffer of states and raw
-//! samples, and the rollback that re-propagates the buffered IMU without the
-//! GNSS updates after a change point. Pure and synchronous: time is an argument
-//! (u64 µs), no I/O, no allocation after [`NavFilter::new`].
+//! samples, the rollback that re-propagates the buffered IMU without the
+//! GNSS updates after a change point, and the unaided copies of the filter
+//! ([`Shadow`]) the `ins` check compares the fixes with. Pure and synchronous:
+//! time is an argument (u64 µs), no I/O, no allocation after [`NavFilter::new`].
+//!
+//! Files: `state.rs` (the state, the error-state layout and the reports; the only
+//! place the offsets of δx in P are defined, read elsewhere through
+//! [`NavState`]'s accessors), `strapdown.rs` (mechanisation and process model),
+//! `filter/` (the filter: prediction, `update.rs` the measurement updates,
+//! `rollback.rs`), `shadow.rs`, `ring.rs`, `config.rs`.
 //!
 //! References (section numbers, `docs/nav.md` has the full design):
 //! Groves, *Principles of GNSS, Inertial, and Multisensor Integrated Navigation
@@ -35,6 +42,7 @@
 mod config;
 mod filter;
 mod ring;
+mod shadow;
 mod state;
 mod strapdown;
 
@@ -46,6 +54,7 @@ mod tests;
 pub use config::NavConfig;
 pub use filter::{NavFilter, Snapshot, isa_height_m};
 pub use ring::Ring;
+pub use shadow::{AttitudeSigma, Shadow};
 pub use state::{BaroReport, Cov, GnssReport, ImuStep, Innovation, N_ERR, NavState, Rollback};
 pub use strapdown::{
     G0_M_S2, dcm_ned_frd, ned_to_enu, specific_force_and_jacobian, specific_force_enu,

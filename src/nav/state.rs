@@ -93,7 +93,7 @@ impl NavState {
 
     /// Per ENU axis (east, north, up), the 3×3 block of P over that axis's
     /// (δp, δv, δb_a), in that order: the states an unaided copy of the filter
-    /// propagates per axis.
+    /// propagates per axis ([`super::Shadow`]).
     pub fn axis_pvb_covs(&self) -> [Matrix3<f64>; 3] {
         let mut blocks = [Matrix3::zeros(); 3];
         for (axis, c) in blocks.iter_mut().enumerate() {

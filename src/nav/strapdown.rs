@@ -3,7 +3,7 @@
 //! and its attitude Jacobian, the acceleration's error terms and the exact
 //! integration over one sample, the process-noise densities, and the in-place
 //! propagation of the filter's P. The filter and its unaided copies
-//! share these functions, so both integrate with the same
+//! ([`super::Shadow`]) share these functions, so both integrate with the same
 //! floating-point operations.
 
 use super::ImuSample;
@@ -21,7 +21,7 @@ pub(super) const G_ENU_M_S2: Vector3<f64> = Vector3::new(0.0, 0.0, -G0_M_S2);
 /// share (J of [`specific_force_and_jacobian`], ε the published attitude's error)
 /// and the level-frame accelerometer bias. The filter's acceleration is this of
 /// C·f, plus g ([`NavFilter`](super::NavFilter)); an unaided copy's is this of
-/// C·f + g, which it also integrates alone as its manoeuvre.
+/// C·f + g, which it also integrates alone as its manoeuvre ([`super::Shadow`]).
 /// Floating-point addition does not associate, so each keeps its own place for g.
 pub(super) fn force_less_errors(
     force: &Vector3<f64>,
