@@ -33,6 +33,14 @@ check "the pure tick imports no tokio, daemon, config, or link codec/transport" 
 check "no file outside the link's codec and transports names a mavlink type" "$mavlink" "${not_codec[@]}"
 check "the navigation filter is pure: no tokio, mavlink, config, daemon, link or eval" \
   'tokio|mavlink|crate::(config|cli|daemon|link|eval)' "${nav[@]}"
+# The filter's error-state layout (the offsets IP, IV, IB, IH, IE of src/nav/state.rs)
+# and its covariance read by index stay inside nav/: everything else reads P through
+# NavState's accessors (pos_sigma_m, axis_pvb_covs, ...), so a change of the layout
+# is a change of nav/ alone.
+mapfile -t not_nav < <(find src tests benches -name '*.rs' | grep -v '^src/nav/' | sort)
+check "no file outside nav/ names the filter's state offsets or indexes its covariance" \
+  '\b(IP|IV|IB|IH|IE)\b|\bcov\s*\[|\bcov\s*\.\s*(fixed_)?(view|slice|rows|columns|row|column|index)' \
+  "${not_nav[@]}"
 check "the runtime agent does not import train/ (or eval/)" 'crate::(train|eval)' "${agent[@]}"
 check "the link vocabulary imports nothing of the link or of MAVLink" 'super::super|crate::link|mavlink::' $(find src/link/vocab -name '*.rs')
 mapfile -t logs < <(find src/logs -name '*.rs')
@@ -49,4 +57,4 @@ if [ "$fail" -ne 0 ]; then
   echo "layering: FAILED (see docs/architecture.md for the allowed arrows)"
   exit 1
 fi
-echo "layering: ok (monitor and nav pure, mavlink only in link's codec/transports, agent without train, sitl standalone)"
+echo "layering: ok (monitor and nav pure, the filter's state layout only in nav, mavlink only in link's codec/transports, agent without train, sitl standalone)"
