@@ -3,10 +3,10 @@
 //! against them, and the rollback's filter side (`docs/nav.md`, "The `ins`
 //! check").
 //!
-//! - `samples.rs`: the IMU and baro samples between two fixes (bounded) and the
+//! - `ins/samples.rs`: the IMU and baro samples between two fixes (bounded) and the
 //!   check's status;
-//! - `config.rs`: its settings and the model's shadow design;
-//! - `statistic.rs`: s_t against the shadows, the velocity residuals' window, and
+//! - `ins/config.rs`: its settings and the model's shadow design;
+//! - `ins/statistic.rs`: s_t against the shadows, the velocity residuals' window, and
 //!   the onset estimate.
 //!
 //! Each tick consumes the samples (the filter and every shadow predict through
