@@ -10,10 +10,10 @@ use thiserror::Error;
 use super::core::{Brain, BrainOutput};
 use super::state::{PersistedAlarm, StateStore};
 use crate::link::command::Completion;
-use crate::link::vocab::{SpoofingState, Telemetry};
+use crate::link::vocab::{GpsRaw, SpoofingState, Telemetry};
 use crate::monitor::decision_log::LineWanted;
 use crate::monitor::watchdog::LinkState;
-use crate::monitor::{DetectorOverrides, Mode, Policy};
+use crate::monitor::{Decision, DetectorOverrides, Mode, Policy, TickInputs};
 
 /// Why the monitor's brain could not be built (one line each).
 #[derive(Debug, Error)]
@@ -343,14 +343,10 @@ impl TickBrain {
             }
         }
     }
-}
 
-impl Brain for TickBrain {
-    fn describe(&self) -> String {
-        self.description.clone()
-    }
-
-    fn on_telemetry(&mut self, now_us: u64, telemetry: &Telemetry, out: &mut BrainOutput) {
+    /// Once the vehicle is connected after a restart with a restored alarm: its
+    /// STATUSTEXT and the response command to send again.
+    fn say_restored(&mut self, out: &mut BrainOutput) {
         if self.connected
             && let Some((text, resend)) = self.restored.take()
         {
@@ -358,7 +354,12 @@ impl Brain for TickBrain {
                 .push((crate::link::vocab::Severity::Critical, text));
             out.commands.extend(resend);
         }
-        let fix = match telemetry {
+    }
+
+    /// Keep what the next tick reads (home, the estimator, the obstacle, the
+    /// simulator's truth, the inertial samples); returns the fix a tick is for.
+    fn keep<'t>(&mut self, now_us: u64, telemetry: &'t Telemetry) -> Option<&'t GpsRaw> {
+        match telemetry {
             Telemetry::HomePosition(h) => {
                 if self.converter.is_none() {
                     tracing::info!(
@@ -372,35 +373,40 @@ impl Brain for TickBrain {
                         self.protection_radius_m,
                     ));
                 }
-                return;
+                None
             }
             Telemetry::GlobalPosition(g) => {
                 self.last_global = Some(*g);
-                return;
+                None
             }
             Telemetry::AdsbVehicle(a) => {
                 self.last_adsb = Some(a.clone());
-                return;
+                None
             }
             Telemetry::SimState(t) => {
                 self.last_sim = Some(*t);
-                return;
+                None
             }
             Telemetry::Imu(r) => {
                 self.inertial.on_imu(now_us, *r);
-                return;
+                None
             }
             Telemetry::Attitude(r) => {
                 self.inertial.on_attitude(*r);
-                return;
+                None
             }
             Telemetry::Baro(r) => {
                 self.inertial.on_baro(*r);
-                return;
+                None
             }
-            Telemetry::GpsRaw(fix) => fix,
-            _ => return,
-        };
+            Telemetry::GpsRaw(fix) => Some(fix),
+            _ => None,
+        }
+    }
+
+    /// Without a HOME_POSITION, and when asked ([`Self::with_home_from_first_fix`]),
+    /// the first 3-D fix is home.
+    fn home_from_fix(&mut self, fix: &GpsRaw) {
         if self.converter.is_none() && self.home_from_first_fix && fix.fix_type.is_3d() {
             tracing::info!(
                 lat = fix.lat_deg,
@@ -412,18 +418,10 @@ impl Brain for TickBrain {
                 self.protection_radius_m,
             ));
         }
-        let Some(conv) = &self.converter else {
-            self.fixes_before_home += 1;
-            self.inertial.discard();
-            return;
-        };
-        let inputs = conv.convert(
-            fix,
-            self.last_global.as_ref(),
-            self.last_adsb.as_ref(),
-            None,
-        );
-        let t_us = if fix.time_us > 0 { fix.time_us } else { now_us };
+    }
+
+    /// The IMU and baro samples paired up to the fix at `t_us`, into the monitor.
+    fn push_samples(&mut self, t_us: u64) {
         let monitor = &mut self.monitor;
         let mut baro = Vec::new();
         self.inertial
@@ -431,29 +429,22 @@ impl Brain for TickBrain {
         for s in baro {
             self.monitor.push_baro(s);
         }
+    }
+
+    /// One tick on the fix, and what it asks of the core: the decision line, the
+    /// setpoint, the companion's estimate, the commands and texts, the named
+    /// values; the `ins` availability report; the persisted alarm when it changed.
+    fn tick_fix(&mut self, t_us: u64, fix: &GpsRaw, inputs: &TickInputs, out: &mut BrainOutput) {
         let before = (self.monitor.latched(), self.monitor.response().state());
-        let d = self.monitor.tick(t_us, &inputs);
+        let d = self.monitor.tick(t_us, inputs);
         self.ticks += 1;
         let changed = before != (d.alarm, d.response);
-        out.is_event = d.first_alarm || !d.actions.is_empty();
-        let want = match out.wanted {
-            LineWanted::None => false,
-            LineWanted::Events => out.is_event,
-            LineWanted::Every => true,
-        };
-        self.line.clear();
-        if want && d.write_json(&mut self.line).is_ok() {
-            out.decision_line = Some(String::from_utf8_lossy(&self.line).into_owned());
-        }
+        Self::decision_line(&mut self.line, d, out);
         if d.first_alarm {
-            let frame = conv.frame();
-            let enu = |lat: f64, lon: f64, alt: f64| {
-                frame.geodetic_to_enu(&driftguard_sitl::geo::Geodetic::from_deg(lat, lon, alt))
-            };
-            self.alarm_deviation_m = self.last_sim.map(|t| {
-                (enu(t.lat_deg, t.lon_deg, t.alt_m) - enu(fix.lat_deg, fix.lon_deg, fix.alt_msl_m))
-                    .norm()
-            });
+            self.alarm_deviation_m = self
+                .converter
+                .as_ref()
+                .and_then(|conv| Self::deviation_m(conv, self.last_sim.as_ref(), fix));
             let num = |v: Option<f64>, digits: usize| {
                 v.map_or_else(|| "-".to_owned(), |v| format!("{v:.digits$}"))
             };
@@ -463,6 +454,51 @@ impl Brain for TickBrain {
                 "GNSS spoofing alarm"
             );
         }
+        Self::log_response(d);
+        Self::report(d, out);
+        // The statistic itself (the decision carries it), reported when `ins` runs.
+        let ins_value = d.detector("ins").and(d.ins_statistic);
+        let tick = d.tick;
+        self.ins_report
+            .after_tick(t_us, self.monitor.ins_status(), ins_value, out);
+        out.values.push(("tick", tick as f32));
+        if changed {
+            self.persist();
+        }
+    }
+
+    /// The decision as one JSON line, when the log keeps it.
+    fn decision_line(line: &mut Vec<u8>, d: &Decision, out: &mut BrainOutput) {
+        out.is_event = d.first_alarm || !d.actions.is_empty();
+        let want = match out.wanted {
+            LineWanted::None => false,
+            LineWanted::Events => out.is_event,
+            LineWanted::Every => true,
+        };
+        line.clear();
+        if want && d.write_json(line).is_ok() {
+            out.decision_line = Some(String::from_utf8_lossy(line).into_owned());
+        }
+    }
+
+    /// Simulators only: |true position − GNSS fix|, m, from the latest SIM_STATE.
+    fn deviation_m(
+        conv: &crate::monitor::InputConverter,
+        sim: Option<&crate::link::vocab::SimState>,
+        fix: &GpsRaw,
+    ) -> Option<f64> {
+        let frame = conv.frame();
+        let enu = |lat: f64, lon: f64, alt: f64| {
+            frame.geodetic_to_enu(&driftguard_sitl::geo::Geodetic::from_deg(lat, lon, alt))
+        };
+        sim.map(|t| {
+            (enu(t.lat_deg, t.lon_deg, t.alt_m) - enu(fix.lat_deg, fix.lon_deg, fix.alt_msl_m))
+                .norm()
+        })
+    }
+
+    /// The rollback and the response's STATUSTEXTs, in the log.
+    fn log_response(d: &Decision) {
         if let Some(r) = &d.rollback {
             tracing::warn!(
                 change_point_us = r.change_point_us,
@@ -478,6 +514,11 @@ impl Brain for TickBrain {
                 tracing::info!(%text, "response");
             }
         }
+    }
+
+    /// What the core sends for the decision: the setpoint, the companion's
+    /// estimate, the response's commands and texts, q and BOCPD's run length.
+    fn report(d: &Decision, out: &mut BrainOutput) {
         // ENU → NED for SET_POSITION_TARGET_LOCAL_NED.
         out.setpoint_ned_m_s = d.setpoint_enu_m_s.map(|v| [v[1], v[0], -v[2]]);
         // The companion's estimate while `extnav` runs: the core streams it as ODOMETRY.
@@ -491,15 +532,34 @@ impl Brain for TickBrain {
         {
             out.values.push(("map_rl", map_run_length as f32));
         }
-        // The statistic itself (the decision carries it), reported when `ins` runs.
-        let ins_value = d.detector("ins").and(d.ins_statistic);
-        let tick = d.tick;
-        self.ins_report
-            .after_tick(t_us, self.monitor.ins_status(), ins_value, out);
-        out.values.push(("tick", tick as f32));
-        if changed {
-            self.persist();
-        }
+    }
+}
+
+impl Brain for TickBrain {
+    fn describe(&self) -> String {
+        self.description.clone()
+    }
+
+    fn on_telemetry(&mut self, now_us: u64, telemetry: &Telemetry, out: &mut BrainOutput) {
+        self.say_restored(out);
+        let Some(fix) = self.keep(now_us, telemetry) else {
+            return;
+        };
+        self.home_from_fix(fix);
+        let Some(conv) = &self.converter else {
+            self.fixes_before_home += 1;
+            self.inertial.discard();
+            return;
+        };
+        let inputs = conv.convert(
+            fix,
+            self.last_global.as_ref(),
+            self.last_adsb.as_ref(),
+            None,
+        );
+        let t_us = if fix.time_us > 0 { fix.time_us } else { now_us };
+        self.push_samples(t_us);
+        self.tick_fix(t_us, fix, &inputs, out);
     }
 
     fn on_command_outcome(&mut self, _now_us: u64, completion: &Completion, out: &mut BrainOutput) {
@@ -677,7 +737,7 @@ mod tests {
         assert_eq!(b.ticks(), 1);
     }
 
-    /// The real brain in the core (issue 14): the operator's
+    /// The real brain in the core: the operator's
     /// MAV_CMD_SET_EKF_SOURCE_SET(1) to component 191 is DENIED before the rollback
     /// and changes nothing; after the paper's drift latched the alarm and the
     /// `extnav` step rolled the companion back, it is ACCEPTED, logged and said, and
