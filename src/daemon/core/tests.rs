@@ -448,8 +448,13 @@ fn refused_or_silent_inertial_streams_never_stop_the_ticks() {
     );
 }
 
+/// A 20 s hover fed through the core: the samples reach the monitor, whose
+/// `ins` check is unavailable while its filter aligns and then available.
 #[test]
 fn samples_reach_the_monitor_and_ins_unavailable_is_logged_once() {
+    // Fixes: enough of them for the check to align (its filter 6 s, a shadow
+    // then old enough to compare).
+    const FIXES: u64 = 100;
     let cfg = crate::daemon::BrainConfig {
         mode: Mode::Watch,
         model_dir: None,
@@ -469,7 +474,9 @@ fn samples_reach_the_monitor_and_ins_unavailable_is_logged_once() {
         .expect("the core call succeeds");
     let mut names = Vec::new();
     let mut texts = Vec::new();
-    for k in 1..=20u64 {
+    // Per fix: whether its tick sent an `ins` value.
+    let mut ins_ticks = Vec::new();
+    for k in 1..=FIXES {
         let fix_us = 1_000_000 + k * 200_000;
         for j in 0..10u64 {
             let t_us = fix_us - 180_000 + j * 20_000;
@@ -507,18 +514,23 @@ fn samples_reach_the_monitor_and_ins_unavailable_is_logged_once() {
             &mut out,
         )
         .expect("the core call succeeds");
-        names.extend(out.named_values().into_iter().map(|(n, _)| n));
+        let tick_names: Vec<String> = out.named_values().into_iter().map(|(n, _)| n).collect();
+        ins_ticks.push(tick_names.iter().any(|n| n == "ins"));
+        names.extend(tick_names);
         texts.extend(out.texts());
     }
-    assert_eq!(c.brain().ticks(), 20);
-    assert_eq!(c.stats().sample_stamps_dropped, 20);
+    assert_eq!(c.brain().ticks(), FIXES);
+    assert_eq!(c.stats().sample_stamps_dropped, FIXES);
     let s = c.brain().inertial_stats();
     // The decoder reports the step back from 2^64-1 once: the good sample after
-    // each stray stamp goes with it (19 of 200).
-    assert_eq!((s.imu_pushed, s.baro_pushed, s.imu_unpaired), (181, 200, 0));
+    // each stray stamp goes with it (one per fix after the first).
+    assert_eq!(
+        (s.imu_pushed, s.baro_pushed, s.imu_unpaired),
+        (10 * FIXES - (FIXES - 1), 10 * FIXES, 0)
+    );
     assert!(names.iter().any(|n| n == "q") && names.iter().any(|n| n == "tick"));
-    // Today's monitor never makes the check available (the stub): said once, no
-    // `ins` value. When it lands, this line changes with it.
+    // Unavailable while aligning, said once however many ticks that lasts; then
+    // available, said once, and from then on every tick carries the statistic.
     let text = log.text();
     assert_eq!(
         text.matches(r#""event":"ins_unavailable""#).count(),
@@ -527,18 +539,25 @@ fn samples_reach_the_monitor_and_ins_unavailable_is_logged_once() {
     );
     assert_eq!(
         text.matches(r#""event":"ins_available""#).count(),
-        0,
+        1,
         "{text}"
     );
-    assert!(!names.iter().any(|n| n == "ins"), "{names:?}");
-    assert_eq!(
-        texts
-            .iter()
-            .filter(|t| t.starts_with("driftguard: ins unavailable: "))
-            .count(),
-        1,
-        "{texts:?}"
+    assert!(
+        text.find(r#""event":"ins_unavailable""#) < text.find(r#""event":"ins_available""#),
+        "{text}"
     );
+    let first_ins = ins_ticks.iter().position(|&v| v);
+    assert!(
+        first_ins.is_some_and(|i| i >= 30 && ins_ticks[i..].iter().all(|&v| v)),
+        "{ins_ticks:?}"
+    );
+    for said in ["driftguard: ins unavailable: ", "driftguard: ins available"] {
+        assert_eq!(
+            texts.iter().filter(|t| t.starts_with(said)).count(),
+            1,
+            "{said}: {texts:?}"
+        );
+    }
 }
 
 /// A scripted brain whose rollback has (or has not) happened.
