@@ -20,7 +20,7 @@ fn hover_sample(t_us: u64, yaw_rad: f64) -> ImuSample {
     }
 }
 
-/// The design before the table stored one (two 12 s shadows, the oldest compared).
+/// The design a table without one means (two 12 s shadows, the oldest compared).
 fn legacy() -> InsConfig {
     InsConfig::default().with_shadows(&InsShadowDesign::LEGACY)
 }
@@ -357,8 +357,8 @@ fn the_velocity_residual_is_the_mean_of_the_last_m_fixes() {
     assert_eq!(s2.to_bits(), (0.1f64 * 0.1).to_bits());
 }
 
-/// A table written before the design stored the velocity window and its age
-/// loads as the fix alone compared from A, and writes neither back.
+/// A table whose design has no velocity window and no velocity age loads as the
+/// fix alone compared from A, and writes neither back.
 #[test]
 fn a_design_without_the_velocity_fields_loads_as_before() {
     let old = r#"{"window_s": 32.0, "count": 4, "min_age_s": 6.0, "compare": "largest",

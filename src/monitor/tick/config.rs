@@ -104,7 +104,7 @@ pub const DEFAULT_GAP_US: u64 = 1_000_000;
 /// detector sees at once (the paper's drift: `bocpd_dq` fires 3–4 ticks after the
 /// onset with l̂ = 3–4, change point − onset = 0.0 s median), and every second
 /// rolled back further is a second more of unaided flight: on 100 CALIBRATION
-/// seeds of the drift (`eval::episode::measure::extnav_design`) the goal rate was
+/// seeds of the drift (`eval::episode::measure::extnav_design`) the goal rate is
 /// 73 % with a margin of 0 or 0.4 s, 61 % with 1 s, 57 % with 2 s, 22 % of 60 with
 /// 6 s (the unaided error grows ≈ ½·0.02 m/s²·t², `docs/fallback.md`). Two ticks
 /// cover a run length one or two short at no measured cost. A detector that sees
@@ -120,7 +120,7 @@ pub const DEFAULT_ROLLBACK_MARGIN_US: u64 = 400_000;
 /// Unaided the filter's σ_h grows roughly as ½·σ_b·t² (measured on the drift's test
 /// seeds: median 7.9 m 30 s after the rollback, 12.3 m at 40 s, `docs/fallback.md`),
 /// past the ≈ 25 s a drift mission still flies after the latch, so the bound cuts
-/// few missions the estimate could still finish: on 100 calibration seeds 73 % reached
+/// few missions the estimate could still finish: on 100 calibration seeds 73 % reach
 /// the goal with it and 75 % with no bound.
 pub const DEFAULT_EXTNAV_SIGMA_FACTOR: f64 = 2.0;
 
