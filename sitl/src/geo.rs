@@ -141,6 +141,20 @@ impl LocalFrame {
     }
 }
 
+/// ENU ↔ NED: the horizontal axes swapped, the vertical negated — its own inverse.
+/// The one conversion between the frames: the world's sensors, the companion's
+/// filter and the link's ExternalNav records all use it.
+#[must_use]
+pub fn enu_ned(v: [f64; 3]) -> [f64; 3] {
+    [v[1], v[0], -v[2]]
+}
+
+/// [`enu_ned`] on a vector.
+#[must_use]
+pub fn enu_ned_vec(v: &Vector3<f64>) -> Vector3<f64> {
+    Vector3::from(enu_ned([v.x, v.y, v.z]))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -139,10 +139,8 @@ impl Attitude {
     }
 }
 
-/// ENU ↔ NED (the same swap both ways).
-pub fn enu_ned(v: &Vector3<f64>) -> Vector3<f64> {
-    Vector3::new(v.y, v.x, -v.z)
-}
+/// ENU ↔ NED (the same swap both ways): [`crate::geo::enu_ned_vec`].
+pub use crate::geo::enu_ned_vec as enu_ned;
 
 /// MAVLink NED yaw of an ENU course (counter-clockwise from East):
 /// π/2 − course, wrapped to (−π, π].

@@ -520,7 +520,7 @@ impl TickBrain {
     /// estimate, the response's commands and texts, q and BOCPD's run length.
     fn report(d: &Decision, out: &mut BrainOutput) {
         // ENU → NED for SET_POSITION_TARGET_LOCAL_NED.
-        out.setpoint_ned_m_s = d.setpoint_enu_m_s.map(|v| [v[1], v[0], -v[2]]);
+        out.setpoint_ned_m_s = d.setpoint_enu_m_s.map(crate::link::vocab::enu_to_ned);
         // The companion's estimate while `extnav` runs: the core streams it as ODOMETRY.
         out.extnav = d.extnav;
         Self::actions(&d.actions, out);

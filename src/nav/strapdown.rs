@@ -123,10 +123,9 @@ pub fn specific_force_and_jacobian(s: &ImuSample) -> (Vector3<f64>, Matrix3<f64>
     )
 }
 
-/// NED → ENU: x_e = y_n, y_e = x_n, z_e = −z_n.
-pub fn ned_to_enu(v: &Vector3<f64>) -> Vector3<f64> {
-    Vector3::new(v.y, v.x, -v.z)
-}
+/// NED → ENU: x_e = y_n, y_e = x_n, z_e = −z_n (the one conversion,
+/// [`driftguard_sitl::geo::enu_ned_vec`]).
+pub use driftguard_sitl::geo::enu_ned_vec as ned_to_enu;
 
 /// P ← Φ P Φᵀ + Q in place, exploiting the structure. The error dynamics
 /// δp' = δv, δv' = −δb_a − J δε + w_v, δb_a' = w_b, δb_baro' = w_h, δε' = w_ε

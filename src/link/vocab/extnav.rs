@@ -55,17 +55,11 @@ pub struct ExternalNavNed {
     pub reset_counter: u8,
 }
 
-/// East-north-up → north-east-down (the same axes swapped, up negated).
-#[must_use]
-pub fn enu_to_ned(v: [f64; 3]) -> [f64; 3] {
-    [v[1], v[0], -v[2]]
-}
-
-/// North-east-down → east-north-up (the inverse of [`enu_to_ned`]).
-#[must_use]
-pub fn ned_to_enu(v: [f64; 3]) -> [f64; 3] {
-    [v[1], v[0], -v[2]]
-}
+/// East-north-up → north-east-down (the same axes swapped, up negated): the one
+/// conversion, [`driftguard_sitl::geo::enu_ned`].
+pub use driftguard_sitl::geo::enu_ned as enu_to_ned;
+/// North-east-down → east-north-up (the inverse of [`enu_to_ned`], the same swap).
+pub use driftguard_sitl::geo::enu_ned as ned_to_enu;
 
 /// Per-axis σ (no sign): ENU order → NED order.
 fn sigma_enu_to_ned(s: [f64; 3]) -> [f64; 3] {
