@@ -4,7 +4,7 @@ given, export its tlog with the driftguard binary, decode it with pymavlink's
 mavutil (MAVLink 2, the `ardupilotmega` dialect) and check that every frame
 decodes and that the message counts equal what the reader imported: one
 HIGHRES_IMU per primary IMU sample, GPS_RAW_INT per fix, ATTITUDE, SCALED_PRESSURE,
-one HOME_POSITION, and 1 Hz HEARTBEATs from the autopilot (system 1, component 1).
+GLOBAL_POSITION_INT per record of the autopilot's fused estimate, one HOME_POSITION, and 1 Hz HEARTBEATs from the autopilot (system 1, component 1).
 
 usage: export_pymavlink.py DRIFTGUARD_BIN WORK_DIR LOG...
 """
@@ -49,6 +49,7 @@ def main() -> int:
             "GPS_RAW_INT": primary["gnss"],
             "ATTITUDE": primary["attitude"],
             "SCALED_PRESSURE": primary["baro"],
+            "GLOBAL_POSITION_INT": primary["global"],
             "HOME_POSITION": 1,
         }
         problems = [f"{k}: {seen.get(k, 0)} decoded, {v} imported"

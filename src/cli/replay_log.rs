@@ -264,6 +264,7 @@ fn counts_json(path: &Path, log: &ImportedLog) -> String {
             "gnss": log.gnss.len(),
             "attitude": log.attitude.len(),
             "baro": log.baro.len(),
+            "global": log.global.len(),
         },
         "skipped_bytes": c.skipped_bytes,
         "unknown_type": c.unknown_type,
@@ -306,11 +307,12 @@ pub fn report(path: &Path, log: &ImportedLog) -> String {
     let n = |k: &str| c.records.get(k).copied().unwrap_or(0);
     let _ = writeln!(
         out,
-        "records (all instances): imu {}, gnss {}, attitude {}, baro {}",
+        "records (all instances): imu {}, gnss {}, attitude {}, baro {}, global position {}",
         n("imu"),
         n("gnss"),
         n("attitude"),
-        n("baro")
+        n("baro"),
+        n("global")
     );
     let _ = writeln!(
         out,
@@ -323,6 +325,12 @@ pub fn report(path: &Path, log: &ImportedLog) -> String {
         rate_hz(log.attitude.iter().map(|r| r.time_us)),
         log.baro.len(),
         rate_hz(log.baro.iter().map(|r| r.time_us)),
+    );
+    let _ = writeln!(
+        out,
+        "global position (the autopilot's fused estimate): {} at {:.1} Hz",
+        log.global.len(),
+        rate_hz(log.global.iter().map(|r| r.time_us)),
     );
     let fixes_3d = log.gnss.iter().filter(|f| f.fix_type.is_3d()).count();
     let _ = writeln!(

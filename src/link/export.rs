@@ -6,7 +6,8 @@
 //!
 //! The encoding is the decoder's ([`super::telemetry`]) inverse on the records the
 //! timeline holds: HEARTBEAT, GPS_RAW_INT (with the MAVLink 2 extension fields),
-//! HIGHRES_IMU (every IMU source), ATTITUDE, SCALED_PRESSURE and HOME_POSITION. A
+//! HIGHRES_IMU (every IMU source), ATTITUDE, SCALED_PRESSURE, GLOBAL_POSITION_INT and
+//! HOME_POSITION. A
 //! timeline's values are already on the wire's grid (degE7, mm, cm/s, float32, ms
 //! stamps), so they decode back to themselves; records of other kinds are not
 //! written (counted by [`write_tlog`]'s caller). Frames are MAVLink 2 from system
@@ -65,6 +66,10 @@ fn centi(v: Option<f64>) -> u16 {
 fn acc(v: Option<f64>, scale: f64) -> u32 {
     v.map_or(0, |v| (v / scale).round() as u32)
 }
+/// An i16 in hundredths (cm/s), saturated.
+fn centi_i16(v: f64) -> i16 {
+    (v * 1e2).round() as i16
+}
 fn ms(t_us: u64) -> u32 {
     u32::try_from(t_us / 1_000).unwrap_or(u32::MAX)
 }
@@ -122,6 +127,22 @@ pub fn autopilot_message(t: &Telemetry) -> Option<MavMessage> {
             press_abs: b.pressure_hpa as f32,
             ..Default::default()
         }),
+        Telemetry::GlobalPosition(g) => {
+            MavMessage::GLOBAL_POSITION_INT(dialect::GLOBAL_POSITION_INT_DATA {
+                time_boot_ms: g.time_boot_ms,
+                lat: e7(g.lat_deg),
+                lon: e7(g.lon_deg),
+                alt: mm(g.alt_msl_m),
+                relative_alt: mm(g.relative_alt_m),
+                vx: centi_i16(g.vn_m_s),
+                vy: centi_i16(g.ve_m_s),
+                vz: centi_i16(g.vd_m_s),
+                // [0, 360) as the decoder reads it (a heading that rounds to 360 is 359.99).
+                hdg: g
+                    .heading_deg
+                    .map_or(u16::MAX, |h| centi(Some(h.rem_euclid(360.0))).min(35_999)),
+            })
+        }
         Telemetry::HomePosition(h) => MavMessage::HOME_POSITION(dialect::HOME_POSITION_DATA {
             latitude: e7(h.lat_deg),
             longitude: e7(h.lon_deg),
@@ -183,10 +204,10 @@ mod tests {
     use crate::link::telemetry::{Decoded, TelemetryDecoder};
     use crate::link::tlog::TlogReader;
     use crate::link::vocab::{
-        AttitudeRecord, BaroRecord, GpsRaw, Heartbeat, HomePosition, ImuRecord, ImuSource,
-        TargetSystem,
+        AttitudeRecord, BaroRecord, GlobalPosition, GpsRaw, Heartbeat, HomePosition, ImuRecord,
+        ImuSource, TargetSystem,
     };
-    use crate::logs::timeline::{wire_attitude, wire_baro, wire_fix, wire_imu};
+    use crate::logs::timeline::{wire_attitude, wire_baro, wire_fix, wire_global, wire_imu};
 
     fn records() -> Vec<TimedTelemetry> {
         let at = |time_us, telemetry| TimedTelemetry { time_us, telemetry };
@@ -251,6 +272,34 @@ mod tests {
                     pressure_hpa: 1_001.25,
                 }),
             ),
+            at(
+                1_997_000,
+                Telemetry::GlobalPosition(GlobalPosition {
+                    time_boot_ms: 1_997,
+                    lat_deg: 43.123_456_789,
+                    lon_deg: -2.765_432_123,
+                    alt_msl_m: 120.345_6,
+                    relative_alt_m: -3.210_4,
+                    vn_m_s: 1.234_5,
+                    ve_m_s: -0.555,
+                    vd_m_s: 0.014,
+                    heading_deg: Some(359.996),
+                }),
+            ),
+            at(
+                1_998_000,
+                Telemetry::GlobalPosition(GlobalPosition {
+                    time_boot_ms: 1_998,
+                    lat_deg: -89.9,
+                    lon_deg: 179.9,
+                    alt_msl_m: -10.0,
+                    relative_alt_m: 0.0,
+                    vn_m_s: 400.0,
+                    ve_m_s: -400.0,
+                    vd_m_s: 0.0,
+                    heading_deg: None,
+                }),
+            ),
             at(2_000_000, Telemetry::GpsRaw(fix)),
         ]
     }
@@ -260,7 +309,7 @@ mod tests {
         let timeline = records();
         let mut bytes = Vec::new();
         let counts = write_tlog(&timeline, 1, &mut bytes).unwrap();
-        assert_eq!(counts.frames, 6);
+        assert_eq!(counts.frames, 8);
         let mut reader = TlogReader::new(&bytes[..]);
         let mut decoder = TelemetryDecoder::new(TargetSystem::Fixed(1));
         let mut back = Vec::new();
@@ -282,13 +331,26 @@ mod tests {
                 Telemetry::Imu(i) => Telemetry::Imu(wire_imu(i)),
                 Telemetry::Attitude(x) => Telemetry::Attitude(wire_attitude(x)),
                 Telemetry::Baro(x) => Telemetry::Baro(wire_baro(x)),
+                Telemetry::GlobalPosition(g) => Telemetry::GlobalPosition(wire_global(g)),
                 other => other.clone(),
             };
             assert_eq!(b.telemetry, expected);
         }
-        let Telemetry::GpsRaw(f) = &back[5].telemetry else {
+        let Telemetry::GpsRaw(f) = &back[7].telemetry else {
+            panic!("{:?}", back[7]);
+        };
+        let Telemetry::GlobalPosition(g) = &back[5].telemetry else {
             panic!("{:?}", back[5]);
         };
+        assert_eq!(g.time_boot_ms, 1_997);
+        assert_eq!(g.heading_deg, Some(359.99));
+        assert!((g.vn_m_s - 1.23).abs() < 1e-9 && (g.relative_alt_m + 3.21).abs() < 1e-9);
+        let Telemetry::GlobalPosition(g) = &back[6].telemetry else {
+            panic!("{:?}", back[6]);
+        };
+        // i16 cm/s saturates; an unknown heading stays unknown.
+        assert!((g.vn_m_s - 327.67).abs() < 1e-9 && (g.ve_m_s + 327.68).abs() < 1e-9);
+        assert_eq!(g.heading_deg, None);
         assert_eq!(
             (f.hdop, f.v_acc_m, f.satellites_visible),
             (Some(1.23), None, Some(7))

@@ -197,6 +197,7 @@ mod tests {
             gnss,
             attitude: Vec::new(),
             baro: Vec::new(),
+            global: Vec::new(),
             modes: Vec::new(),
             armed: Vec::new(),
             origin: None,

@@ -54,6 +54,17 @@
 //! - Arming: `ARM.ArmState` when the log has `ARM` records, else `EV` ids 10
 //!   (DATA_ARMED) and 11 (DATA_DISARMED) of AP_Logger's `LogEvent`.
 //! - `ORGN` (Type 0 = EKF origin, else 1 = AHRS home) → [`LogOrigin`].
+//! - `POS` (the AHRS's fused position, what ArduPilot streams as GLOBAL_POSITION_INT)
+//!   `Lat`, `Lng` (deg), `Alt` (m MSL), and above home `RelHomeAlt` (ArduPilot ≥ 4.0;
+//!   older logs `RelAlt`; else `RelOriginAlt`; a `POS` with none of them is read
+//!   above the origin, or as 0 without one) → [`GlobalRecord`]. POS carries no
+//!   velocity: the EKF's `VN`, `VE`, `VD` (m/s, NED) come from the `XKF1` (EKF3),
+//!   `NKF1` (EKF2) or `EKF1` (EKF1) record of core 0 nearest in time — of whichever of
+//!   the three the log has most of, since the log does not say which one the AHRS
+//!   used — and the heading from the nearest `ATT` yaw; none within
+//!   1 s gives velocity 0 (the record still carries the position,
+//!   which is what it is read for) and heading `None`. Logs of ArduPilot ≤ 3.3 (the
+//!   2014 ones here) have no `POS`: their `global` is empty.
 //!
 //! # Damage
 //!
@@ -79,8 +90,13 @@
 //! framing is a few dozen lines; owning it keeps every count the cross-check compares
 //! under this module's control, with no dependency.
 
-use super::{ArmedChange, Autopilot, ImportCounts, ImportedLog, LogFormat, LogOrigin, ModeChange};
-use crate::link::vocab::{AttitudeRecord, BaroRecord, FixType, GpsRaw, ImuRecord, ImuSource};
+use super::{
+    ArmedChange, Autopilot, GlobalRecord, ImportCounts, ImportedLog, LogFormat, LogOrigin,
+    ModeChange, boot_ms, nearest,
+};
+use crate::link::vocab::{
+    AttitudeRecord, BaroRecord, FixType, GlobalPosition, GpsRaw, ImuRecord, ImuSource,
+};
 use std::collections::BTreeMap;
 use std::fmt;
 
@@ -237,6 +253,14 @@ enum Clock {
     Ms(Col),
 }
 
+/// The EKF records velocity is read from, in the order preferred on a tie.
+const VELOCITY_SOURCES: [&str; 3] = ["XKF1", "NKF1", "EKF1"];
+
+/// A `POS` record, read: time (µs), lat, lon (deg), alt MSL and above home (m).
+type PosRaw = (u64, f64, f64, f64, Option<f64>);
+/// An EKF velocity sample: time (µs), NED velocity (m/s).
+type VelRaw = (u64, [f64; 3]);
+
 /// Which instance a record is.
 #[derive(Debug, Clone, Copy)]
 enum Instance {
@@ -305,6 +329,21 @@ enum Role {
         lat: Col,
         lng: Col,
         alt: Col,
+    },
+    Pos {
+        time: Clock,
+        lat: Col,
+        lng: Col,
+        alt: Col,
+        rel: Option<Col>,
+    },
+    /// An EKF state record ([`VELOCITY_SOURCES`]`[source]`) of core `core` (the `C`
+    /// column; none: the message is core 0's).
+    EkfVel {
+        source: usize,
+        time: Clock,
+        core: Option<Col>,
+        vel: [Col; 3],
     },
     Text(Col),
     Version(Col),
@@ -386,12 +425,16 @@ struct Parser {
     armed_records: u64,
     origin_records: u64,
     accuracy_records: u64,
+    pos_records: u64,
     counts: ImportCounts,
     /// The latest primary IMU / attitude / barometer time, µs.
     clock_us: Option<u64>,
     imu: Vec<ImuRecord>,
     gnss: Vec<GpsRaw>,
     accuracy: Vec<Accuracy>,
+    pos: Vec<PosRaw>,
+    /// Core 0's velocity samples per [`VELOCITY_SOURCES`] entry.
+    velocity: [Vec<VelRaw>; 3],
     attitude: Vec<AttitudeRecord>,
     baro: Vec<BaroRecord>,
     events: Vec<Event>,
@@ -411,11 +454,14 @@ impl Parser {
             armed_records: 0,
             origin_records: 0,
             accuracy_records: 0,
+            pos_records: 0,
             counts: ImportCounts::default(),
             clock_us: None,
             imu: Vec::new(),
             gnss: Vec::new(),
             accuracy: Vec::new(),
+            pos: Vec::new(),
+            velocity: Default::default(),
             attitude: Vec::new(),
             baro: Vec::new(),
             events: Vec::new(),
@@ -521,6 +567,32 @@ impl Parser {
             }
             Role::Mode { .. } | Role::Event { .. } | Role::Arm { .. } | Role::Origin { .. } => {
                 self.on_sparse(role, rec);
+            }
+            Role::Pos {
+                time,
+                lat,
+                lng,
+                alt,
+                rel,
+            } => {
+                self.pos_records += 1;
+                if let Some(p) = self.keep(decode_pos(rec, time, [lat, lng, alt], rel)) {
+                    self.pos.push(p);
+                }
+            }
+            Role::EkfVel {
+                source,
+                time,
+                core,
+                vel,
+            } => {
+                let core0 = core.is_none_or(|c| int(rec, c) == Some(0));
+                if core0
+                    && let Some(v) = self.keep(decode_velocity(rec, time, vel))
+                    && let Some(samples) = self.velocity.get_mut(source)
+                {
+                    samples.push(v);
+                }
             }
             Role::Text(col) => {
                 if self.firmware.is_none()
@@ -747,6 +819,7 @@ impl Parser {
             ("armed", self.armed_records),
             ("origin", self.origin_records),
             ("gnss_accuracy", self.accuracy_records),
+            ("global", self.pos_records),
         ] {
             counts.records.insert(key.to_owned(), n);
         }
@@ -762,6 +835,8 @@ impl Parser {
         let baro = in_time_order(self.baro, |r| r.time_us, true, bad);
         let firmware = self.firmware.or(self.version_firmware);
         let (modes, armed, origin) = split_events(self.events, firmware.as_deref(), bad);
+        let pos = in_time_order(self.pos, |p| p.0, true, bad);
+        let global = fuse_global(pos, self.velocity, &attitude, origin);
         Ok(ImportedLog {
             format: LogFormat::DataFlash,
             autopilot: Autopilot::ArduPilot,
@@ -770,6 +845,7 @@ impl Parser {
             gnss,
             attitude,
             baro,
+            global,
             modes,
             armed,
             origin,
@@ -951,6 +1027,28 @@ fn role_of(name: &str, columns: Option<&[Column<'_>]>) -> Role {
                 lat,
                 lng,
                 alt,
+            }),
+        ("POS", None) => time.zip(find("Lat").zip(find("Lng")).zip(find("Alt"))).map(
+            |(time, ((lat, lng), alt))| Role::Pos {
+                time,
+                lat,
+                lng,
+                alt,
+                rel: find("RelHomeAlt")
+                    .or_else(|| find("RelAlt"))
+                    .or_else(|| find("RelOriginAlt")),
+            },
+        ),
+        ("XKF1" | "NKF1" | "EKF1", None) => time
+            .zip(find("VN").zip(find("VE")).zip(find("VD")))
+            .map(|(time, ((n, e), d))| Role::EkfVel {
+                source: VELOCITY_SOURCES
+                    .iter()
+                    .position(|s| *s == name)
+                    .unwrap_or(0),
+                time,
+                core: find("C").filter(|c| is_integer(c.ty)),
+                vel: [n, e, d],
             }),
         ("MSG", None) => find("Message").map(Role::Text),
         ("VER", None) => find("FWS").map(Role::Version),
@@ -1205,6 +1303,67 @@ fn decode_origin(rec: &[u8], kind: Option<Col>, lla: [Col; 3]) -> Result<EventKi
             alt_msl_m: value(rec, alt, -MAX_ALT_M, MAX_ALT_M)?,
         },
     })
+}
+
+/// A `POS` record: position (deg, deg, m MSL) and altitude above home (m).
+fn decode_pos(rec: &[u8], time: Clock, lla: [Col; 3], rel: Option<Col>) -> Result<PosRaw, Drop> {
+    let time_us = read_time(rec, time)?;
+    let [lat, lng, alt] = lla;
+    Ok((
+        time_us,
+        value(rec, lat, -90.0, 90.0)?,
+        value(rec, lng, -180.0, 180.0)?,
+        value(rec, alt, -MAX_ALT_M, MAX_ALT_M)?,
+        opt_value(rec, rel, -MAX_ALT_M, MAX_ALT_M)?,
+    ))
+}
+
+/// An EKF record's NED velocity (m/s).
+fn decode_velocity(rec: &[u8], time: Clock, vel: [Col; 3]) -> Result<VelRaw, Drop> {
+    let time_us = read_time(rec, time)?;
+    let [n, e, d] = vel.map(|c| value(rec, c, -MAX_SPEED_M_S, MAX_SPEED_M_S));
+    Ok((time_us, [n?, e?, d?]))
+}
+
+/// The `POS` records (in time order) as the autopilot's estimate: velocity from the
+/// EKF source with the most samples (ties: [`VELOCITY_SOURCES`] order), heading from
+/// the attitude, each the nearest in time within 1 s (module doc).
+fn fuse_global(
+    pos: Vec<PosRaw>,
+    velocity: [Vec<VelRaw>; 3],
+    attitude: &[AttitudeRecord],
+    origin: Option<LogOrigin>,
+) -> Vec<GlobalRecord> {
+    let mut best: Vec<VelRaw> = Vec::new();
+    for v in velocity {
+        if v.len() > best.len() {
+            best = v;
+        }
+    }
+    best.sort_by_key(|v| v.0);
+    pos.into_iter()
+        .map(|(time_us, lat_deg, lon_deg, alt_msl_m, rel)| {
+            // No velocity within reach: 0, the position is what the record is for.
+            let [vn, ve, vd] = nearest(&best, time_us, |v| v.0).map_or([0.0; 3], |v| v.1);
+            let heading_deg = nearest(attitude, time_us, |a| a.time_us)
+                .map(|a| a.yaw_rad.to_degrees().rem_euclid(360.0));
+            GlobalRecord {
+                time_us,
+                position: GlobalPosition {
+                    time_boot_ms: boot_ms(time_us),
+                    lat_deg,
+                    lon_deg,
+                    alt_msl_m,
+                    relative_alt_m: rel
+                        .unwrap_or_else(|| origin.map_or(0.0, |o| alt_msl_m - o.alt_msl_m)),
+                    vn_m_s: vn,
+                    ve_m_s: ve,
+                    vd_m_s: vd,
+                    heading_deg,
+                },
+            }
+        })
+        .collect()
 }
 
 /// A `MSG` text naming the firmware ("ArduCopter V3.3-dev (78b42024)",
@@ -2227,6 +2386,26 @@ mod tests {
                     "{names:?}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn real_logs_global_position() {
+        let Some(files) = reallogs() else { return };
+        for path in &files {
+            let n = name(path);
+            let r = read(&std::fs::read(path).unwrap()).unwrap();
+            if n.starts_with("erle") {
+                // ArduPilot 3.2 (2014): no POS record.
+                assert!(
+                    r.global.is_empty() && r.counts.records["global"] == 0,
+                    "{n}"
+                );
+                continue;
+            }
+            let (moving, headed) = crate::logs::assert_global_near_first_fix(&r, 1_000.0, &n);
+            assert_eq!(r.counts.records["global"], r.global.len() as u64, "{n}");
+            assert!(moving > 0 && headed == r.global.len(), "{n}");
         }
     }
 

@@ -5,8 +5,9 @@
 //!
 //! A reader turns one file into an [`ImportedLog`]: time-ordered channels of
 //! vocabulary records for the primary instance of each sensor (IMU, GNSS, attitude,
-//! barometer), the flight modes and arming changes, the EKF origin when the log has
-//! one, and [`ImportCounts`] — every record of every instance counted by kind, and every
+//! barometer), the autopilot's own fused position estimate (what it streams as
+//! GLOBAL_POSITION_INT) when the log records one, the flight modes and arming
+//! changes, the EKF origin when the log has one, and [`ImportCounts`] — every record of every instance counted by kind, and every
 //! byte or record that could not be read counted and named (never a panic, never a
 //! silent zero).
 //!
@@ -25,7 +26,7 @@ pub mod ulog;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use crate::link::vocab::{AttitudeRecord, BaroRecord, GpsRaw, ImuRecord};
+use crate::link::vocab::{AttitudeRecord, BaroRecord, GlobalPosition, GpsRaw, ImuRecord};
 
 pub use crate::link::vocab::TimedTelemetry;
 
@@ -182,6 +183,44 @@ pub struct LogOrigin {
     pub alt_msl_m: f64,
 }
 
+/// One record of the autopilot's fused position estimate: the vocabulary's
+/// [`GlobalPosition`] and its time since boot in µs.
+///
+/// GLOBAL_POSITION_INT stamps in ms on a u32 (`time_boot_ms`, saturated here at
+/// `u32::MAX`), which a log stamped on the UNIX clock overflows; `time_us` keeps the
+/// log's own time, from which the timeline makes the wire stamp after moving the log
+/// back to boot time ([`timeline`]'s module doc).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GlobalRecord {
+    /// Time since boot, µs (the log's stamp).
+    pub time_us: u64,
+    /// The estimate; `time_boot_ms` = `time_us` / 1000, saturated.
+    pub position: GlobalPosition,
+}
+
+/// `time_boot_ms` of a time in µs: whole ms, saturated at `u32::MAX`.
+#[must_use]
+pub fn boot_ms(time_us: u64) -> u32 {
+    u32::try_from(time_us / 1_000).unwrap_or(u32::MAX)
+}
+
+/// How far in time (µs) a value read from another record (a velocity, a heading)
+/// may be from the estimate it completes.
+const NEAREST_MAX_US: u64 = 1_000_000;
+
+/// The record of `sorted` (by `time`) nearest `t_us`, within [`NEAREST_MAX_US`].
+fn nearest<T>(sorted: &[T], t_us: u64, time: impl Fn(&T) -> u64) -> Option<&T> {
+    let i = sorted.partition_point(|r| time(r) < t_us);
+    let after = sorted.get(i);
+    let before = i.checked_sub(1).and_then(|j| sorted.get(j));
+    let gap = |r: &T| time(r).abs_diff(t_us);
+    match (before, after) {
+        (Some(b), Some(a)) => Some(if gap(b) <= gap(a) { b } else { a }),
+        (b, a) => b.or(a),
+    }
+    .filter(|r| gap(r) <= NEAREST_MAX_US)
+}
+
 /// What a reader saw: records by kind (all instances), and what it could not read.
 ///
 /// The kind keys are the sensor channels `imu`, `gnss`, `attitude`, `baro` (counted
@@ -223,6 +262,9 @@ pub struct ImportedLog {
     pub attitude: Vec<AttitudeRecord>,
     /// The primary barometer.
     pub baro: Vec<BaroRecord>,
+    /// The autopilot's fused position estimate (GLOBAL_POSITION_INT), in time order;
+    /// empty when the log has none.
+    pub global: Vec<GlobalRecord>,
     /// Flight-mode changes.
     pub modes: Vec<ModeChange>,
     /// Arming changes.
@@ -231,4 +273,43 @@ pub struct ImportedLog {
     pub origin: Option<LogOrigin>,
     /// What was read and what could not be.
     pub counts: ImportCounts,
+}
+
+/// Real-data tests' check of [`ImportedLog::global`]: non-empty, in time order, every
+/// record within `max_m` (horizontally and vertically) of the first 3-D fix; returns
+/// how many records carry a velocity and a heading.
+#[cfg(test)]
+fn assert_global_near_first_fix(log: &ImportedLog, max_m: f64, name: &str) -> (usize, usize) {
+    assert!(!log.global.is_empty(), "{name}: no global position");
+    assert!(log.global.windows(2).all(|w| w[0].time_us <= w[1].time_us));
+    let fix = log.gnss.iter().find(|f| f.fix_type.is_3d()).unwrap();
+    // Equirectangular: ample at a kilometre.
+    let m_per_deg = 111_320.0;
+    for g in &log.global {
+        let p = &g.position;
+        assert_eq!(p.time_boot_ms, boot_ms(g.time_us));
+        let dn = (p.lat_deg - fix.lat_deg) * m_per_deg;
+        let de = (p.lon_deg - fix.lon_deg) * m_per_deg * fix.lat_deg.to_radians().cos();
+        let du = p.alt_msl_m - fix.alt_msl_m;
+        assert!(
+            dn.hypot(de) < max_m && du.abs() < max_m && p.relative_alt_m.abs() < max_m,
+            "{name}: {p:?} vs the first fix {fix:?}"
+        );
+    }
+    let moving = log
+        .global
+        .iter()
+        .filter(|g| g.position.vn_m_s != 0.0 || g.position.ve_m_s != 0.0)
+        .count();
+    let headed = log
+        .global
+        .iter()
+        .filter(|g| g.position.heading_deg.is_some())
+        .count();
+    eprintln!(
+        "{name}: {} global positions ({} records), {moving} with a velocity, {headed} with a heading",
+        log.global.len(),
+        log.counts.records.get("global").copied().unwrap_or(0)
+    );
+    (moving, headed)
 }

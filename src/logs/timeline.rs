@@ -15,23 +15,29 @@
 //! - **HOME_POSITION** once: the log's EKF origin when it has one, else its first 3-D
 //!   fix, at that time (local position 0: home is the local origin).
 //!
+//! - **GLOBAL_POSITION_INT** for each record of the autopilot's fused estimate
+//!   ([`ImportedLog::global`]), at its time.
+//!
 //! Every value is quantised to the resolution its MAVLink message carries (degE7, mm,
-//! cm/s, cdeg, float32, ms stamps of ATTITUDE and SCALED_PRESSURE): the timeline is
+//! cm/s, cdeg, float32, ms stamps of ATTITUDE, SCALED_PRESSURE and
+//! GLOBAL_POSITION_INT): the timeline is
 //! exactly what the autopilot's stream of the same flight decodes to, so importing a
 //! log and replaying its exported tlog give the same decision log byte for byte (the
 //! one difference, the IMU's [`ImuSource`], is never written to it).
 //!
 //! A log stamped beyond what `time_boot_ms` carries (≈ 49.7 days: some PX4 SITL logs
 //! stamp on the UNIX clock) is moved back to start one second after a whole second
-//! before its first record; a log stamped from boot keeps its times.
+//! before its first record; a log stamped from boot keeps its times. A
+//! GLOBAL_POSITION_INT's `time_boot_ms` is made from its record's time after that
+//! move (the reader's saturates on such a log).
 //!
-//! Ties in time go: heartbeat, home, IMU, attitude, barometer, then the fix, so that
-//! a fix's tick sees the samples stamped with it.
+//! Ties in time go: heartbeat, home, IMU, attitude, barometer, global position, then
+//! the fix, so that a fix's tick sees the samples stamped with it.
 
-use super::{Autopilot, ImportedLog};
+use super::{Autopilot, ImportedLog, boot_ms};
 use crate::link::vocab::{
-    AttitudeRecord, BaroRecord, FixType, GpsRaw, Heartbeat, HomePosition, ImuRecord, ImuSource,
-    SystemStatus, Telemetry, TimedTelemetry,
+    AttitudeRecord, BaroRecord, FixType, GlobalPosition, GpsRaw, Heartbeat, HomePosition,
+    ImuRecord, ImuSource, SystemStatus, Telemetry, TimedTelemetry,
 };
 
 /// The autopilot's system id in a timeline.
@@ -59,7 +65,8 @@ fn rank(t: &Telemetry) -> u8 {
         Telemetry::Imu(_) => 2,
         Telemetry::Attitude(_) => 3,
         Telemetry::Baro(_) => 4,
-        _ => 5,
+        Telemetry::GlobalPosition(_) => 5,
+        _ => 6,
     }
 }
 
@@ -140,6 +147,32 @@ pub fn wire_baro(b: &BaroRecord) -> BaroRecord {
     }
 }
 
+/// An i16 field in hundredths (cm/s), saturated.
+fn centi_i16(v: f64) -> f64 {
+    f64::from(
+        (v * 1e2)
+            .round()
+            .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16,
+    ) * 1e-2
+}
+
+/// A fused estimate as GLOBAL_POSITION_INT carries it (degE7, mm, cm/s on i16, cdeg
+/// on u16 with `u16::MAX` unknown; `time_boot_ms` as is).
+#[must_use]
+pub fn wire_global(g: &GlobalPosition) -> GlobalPosition {
+    GlobalPosition {
+        time_boot_ms: g.time_boot_ms,
+        lat_deg: e7(g.lat_deg),
+        lon_deg: e7(g.lon_deg),
+        alt_msl_m: mm(g.alt_msl_m),
+        relative_alt_m: mm(g.relative_alt_m),
+        vn_m_s: centi_i16(g.vn_m_s),
+        ve_m_s: centi_i16(g.ve_m_s),
+        vd_m_s: centi_i16(g.vd_m_s),
+        heading_deg: centi(g.heading_deg.map(|h| h.rem_euclid(360.0))).map(|h| h.min(359.99)),
+    }
+}
+
 /// The largest time (µs) ATTITUDE's and SCALED_PRESSURE's `time_boot_ms` can carry.
 const BOOT_MS_MAX_US: u64 = u32::MAX as u64 * 1_000;
 
@@ -164,6 +197,9 @@ fn shift(r: &mut TimedTelemetry, offset_us: u64) {
         Telemetry::Attitude(a) => a.time_us = a.time_us.saturating_sub(offset_us),
         Telemetry::Baro(b) => b.time_us = b.time_us.saturating_sub(offset_us),
         Telemetry::GpsRaw(f) => f.time_us = f.time_us.saturating_sub(offset_us),
+        // Made from the record's own time (µs), which the reader's saturated
+        // `time_boot_ms` may have lost (module doc).
+        Telemetry::GlobalPosition(g) => g.time_boot_ms = boot_ms(r.time_us),
         _ => {}
     }
 }
@@ -204,7 +240,12 @@ impl ImportedLog {
     #[must_use]
     pub fn timeline(&self) -> Vec<TimedTelemetry> {
         let mut out: Vec<TimedTelemetry> = Vec::with_capacity(
-            self.imu.len() + self.attitude.len() + self.baro.len() + self.gnss.len() + 64,
+            self.imu.len()
+                + self.attitude.len()
+                + self.baro.len()
+                + self.gnss.len()
+                + self.global.len()
+                + 64,
         );
         let at = |time_us, telemetry| TimedTelemetry { time_us, telemetry };
         out.extend(self.imu.iter().map(|r| {
@@ -227,6 +268,13 @@ impl ImportedLog {
                 .iter()
                 .map(|f| at(f.time_us, Telemetry::GpsRaw(wire_fix(f)))),
         );
+        out.extend(self.global.iter().map(|g| {
+            // On the ms grid, as its stamp (the tlog's time is the record's).
+            at(
+                ms_us(g.time_us),
+                Telemetry::GlobalPosition(wire_global(&g.position)),
+            )
+        }));
         out.sort_by_key(|r| (r.time_us, rank(&r.telemetry)));
         let offset_us = epoch_offset_us(&out);
         if offset_us > 0 {

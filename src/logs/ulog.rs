@@ -35,7 +35,14 @@
 //! `altitude_msl_m` in newer); `vehicle_attitude.q` (Hamilton w, x, y, z, body FRD to
 //! NED); `vehicle_air_data.baro_pressure_pa`; `vehicle_status.nav_state` and
 //! `arming_state` (`VehicleStatus.msg`); `vehicle_local_position.ref_lat/ref_lon/ref_alt`
-//! with `xy_global`; `home_position`. Fields are found by name in the `F` definitions,
+//! with `xy_global`; `home_position`; `vehicle_global_position` (the estimator's fused
+//! position, what PX4 streams as GLOBAL_POSITION_INT: `lat`, `lon` (deg, f64), `alt`
+//! (m AMSL), and in older PX4 `vel_n`, `vel_e`, `vel_d` (m/s) and `yaw` (rad)) →
+//! [`GlobalRecord`], the velocity (newer PX4) from `vehicle_local_position` `vx`,
+//! `vy`, `vz` and the heading from its `heading` (older: `yaw`), nearest in time
+//! within 1 s (none: velocity 0, heading `None`), the altitude above
+//! home from `home_position.alt` (else the local origin's `ref_alt`; neither: 0).
+//! Fields are found by name in the `F` definitions,
 //! so the layout differences across PX4 versions need no version table.
 //!
 //! # Reading corrupt files
@@ -69,7 +76,8 @@
 //! # Counts
 //!
 //! `counts.records` has the channels `imu` (`sensor_combined`), `gnss`, `attitude`
-//! (`vehicle_attitude`) and `baro` (`vehicle_air_data`), each over every `multi_id`
+//! (`vehicle_attitude`), `baro` (`vehicle_air_data`) and `global`
+//! (`vehicle_global_position`), each over every `multi_id`
 //! and counted before value checks, as pyulog counts (`len(data['timestamp'])` summed
 //! over instances), and `counts.instances` per `multi_id`. Also, when present:
 //! `vehicle_status`, `vehicle_local_position`, `home_position`, the GNSS topic not read
@@ -83,8 +91,13 @@
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::f64::consts::TAU;
 
-use super::{ArmedChange, Autopilot, ImportCounts, ImportedLog, LogFormat, LogOrigin, ModeChange};
-use crate::link::vocab::{AttitudeRecord, BaroRecord, FixType, GpsRaw, ImuRecord, ImuSource};
+use super::{
+    ArmedChange, Autopilot, GlobalRecord, ImportCounts, ImportedLog, LogFormat, LogOrigin,
+    ModeChange, boot_ms, nearest,
+};
+use crate::link::vocab::{
+    AttitudeRecord, BaroRecord, FixType, GlobalPosition, GpsRaw, ImuRecord, ImuSource,
+};
 
 /// The file magic (the first 7 bytes of the 16-byte header).
 const MAGIC: [u8; 7] = [0x55, 0x4c, 0x6f, 0x67, 0x01, 0x12, 0x35];
@@ -463,6 +476,7 @@ enum Topic {
     Status,
     LocalPosition,
     Home,
+    GlobalPosition,
     Other,
 }
 
@@ -477,6 +491,7 @@ impl Topic {
             "vehicle_status" => Self::Status,
             "vehicle_local_position" => Self::LocalPosition,
             "home_position" => Self::Home,
+            "vehicle_global_position" => Self::GlobalPosition,
             _ => Self::Other,
         }
     }
@@ -492,6 +507,7 @@ impl Topic {
             Self::Status => "vehicle_status",
             Self::LocalPosition => "vehicle_local_position",
             Self::Home => "home_position",
+            Self::GlobalPosition => "vehicle_global_position",
             Self::Other => "other",
         }
     }
@@ -556,7 +572,28 @@ struct LocalPositionFields {
     ref_lat: FieldRef,
     ref_lon: FieldRef,
     ref_alt: FieldRef,
+    /// `vx`, `vy`, `vz` (m/s, NED).
+    vel: Option<[FieldRef; 3]>,
+    /// `heading` (older PX4: `yaw`), rad.
+    heading: Option<FieldRef>,
 }
+
+#[derive(Debug, Clone, Copy)]
+struct GlobalFields {
+    lat: FieldRef,
+    lon: FieldRef,
+    alt: FieldRef,
+    /// `vel_n`, `vel_e`, `vel_d` (older PX4), m/s.
+    vel: Option<[FieldRef; 3]>,
+    /// `yaw` (older PX4), rad.
+    yaw: Option<FieldRef>,
+}
+
+/// A `vehicle_global_position` record, read: time (µs), lat, lon (deg), alt (m
+/// AMSL), its own velocity (m/s NED) and heading (rad) when the topic has them.
+type GlobalRaw = (u64, [f64; 3], Option<[f64; 3]>, Option<f64>);
+/// A `vehicle_local_position` sample: time (µs), velocity (m/s NED), heading (rad).
+type LocalRaw = (u64, Option<[f64; 3]>, Option<f64>);
 
 #[derive(Debug, Clone, Copy)]
 struct HomeFields {
@@ -575,8 +612,9 @@ enum Decoder {
     Attitude { q: FieldRef },
     Baro { pressure_pa: FieldRef },
     Status(StatusFields),
-    LocalPosition(LocalPositionFields),
+    LocalPosition(Box<LocalPositionFields>),
     Home(HomeFields),
+    GlobalPosition(Box<GlobalFields>),
 }
 
 impl Decoder {
@@ -622,12 +660,29 @@ impl Decoder {
                 }
                 Self::Status(fields)
             }
-            Topic::LocalPosition => Self::LocalPosition(LocalPositionFields {
+            Topic::LocalPosition => Self::LocalPosition(Box::new(LocalPositionFields {
                 xy_global: l.get("xy_global")?,
                 ref_lat: l.get("ref_lat")?,
                 ref_lon: l.get("ref_lon")?,
                 ref_alt: l.get("ref_alt")?,
-            }),
+                vel: l
+                    .get("vx")
+                    .zip(l.get("vy"))
+                    .zip(l.get("vz"))
+                    .map(|((x, y), z)| [x, y, z]),
+                heading: l.get("heading").or_else(|| l.get("yaw")),
+            })),
+            Topic::GlobalPosition => Self::GlobalPosition(Box::new(GlobalFields {
+                lat: l.get("lat")?,
+                lon: l.get("lon")?,
+                alt: l.get("alt")?,
+                vel: l
+                    .get("vel_n")
+                    .zip(l.get("vel_e"))
+                    .zip(l.get("vel_d"))
+                    .map(|((n, e), d)| [n, e, d]),
+                yaw: l.get("yaw"),
+            })),
             Topic::Home => Self::Home(HomeFields {
                 lat: l.get("lat")?,
                 lon: l.get("lon")?,
@@ -767,6 +822,8 @@ struct Sink {
     status: Vec<(u64, Option<u8>, Option<u8>)>,
     origin_local: Option<LogOrigin>,
     origin_home: Option<LogOrigin>,
+    global: Vec<GlobalRaw>,
+    local: Vec<LocalRaw>,
     sys_name: Option<String>,
     ver_sw: Option<String>,
     ver_sw_release: Option<u32>,
@@ -1348,8 +1405,9 @@ impl Sink {
                 self.status
                     .push((time_us, read(f.nav_state), read(f.arming_state)));
             }
-            Decoder::LocalPosition(f) => self.decode_local_position(*f, time_us, data),
+            Decoder::LocalPosition(f) => self.decode_local_position(**f, time_us, data),
             Decoder::Home(f) => self.decode_home(*f, time_us, data),
+            Decoder::GlobalPosition(f) => self.decode_global(**f, time_us, data),
         }
     }
 
@@ -1466,6 +1524,24 @@ impl Sink {
     }
 
     fn decode_local_position(&mut self, f: LocalPositionFields, time_us: u64, data: &[u8]) {
+        let speed = (-MAX_GNSS_SPEED_M_S, MAX_GNSS_SPEED_M_S);
+        let vel = f.vel.and_then(|[x, y, z]| {
+            let v = [x, y, z].map(|c| num(data, c, 0));
+            match v {
+                [Some(x), Some(y), Some(z)] if [x, y, z].iter().all(|c| in_range(*c, speed)) => {
+                    Some([x, y, z])
+                }
+                // NaN when the estimator has no velocity: this sample gives none.
+                _ => {
+                    self.reject();
+                    None
+                }
+            }
+        });
+        let heading = self.optional(f.heading.and_then(|h| num(data, h, 0)), (-TAU, TAU), false);
+        if vel.is_some() || heading.is_some() {
+            self.local.push((time_us, vel, heading));
+        }
         if self.origin_local.is_some() || int(data, f.xy_global, 0).unwrap_or(0) == 0 {
             return;
         }
@@ -1495,6 +1571,27 @@ impl Sink {
             Some(o) => self.origin_home = Some(o),
             None => self.reject(),
         }
+    }
+
+    /// A `vehicle_global_position` record: NaN or out-of-range position or velocity
+    /// drops it (counted); a bad `yaw` only loses the heading (counted).
+    fn decode_global(&mut self, f: GlobalFields, time_us: u64, data: &[u8]) {
+        let lat = num(data, f.lat, 0).filter(|v| v.abs() <= 90.0);
+        let lon = num(data, f.lon, 0).filter(|v| v.abs() <= 180.0);
+        let alt = num(data, f.alt, 0).filter(|v| in_range(*v, GNSS_ALT_RANGE_M));
+        let (Some(lat), Some(lon), Some(alt)) = (lat, lon, alt) else {
+            return self.reject();
+        };
+        let speed = (-MAX_GNSS_SPEED_M_S, MAX_GNSS_SPEED_M_S);
+        let vel = match f.vel.map(|v| v.map(|c| num(data, c, 0))) {
+            None => None,
+            Some([Some(n), Some(e), Some(d)]) if [n, e, d].iter().all(|c| in_range(*c, speed)) => {
+                Some([n, e, d])
+            }
+            Some(_) => return self.reject(),
+        };
+        let yaw = self.optional(f.yaw.and_then(|y| num(data, y, 0)), (-TAU, TAU), false);
+        self.global.push((time_us, [lat, lon, alt], vel, yaw));
     }
 
     fn finish(mut self) -> ImportedLog {
@@ -1529,6 +1626,15 @@ impl Sink {
         backwards += sort_by_time(&mut baro, |r| r.time_us);
         let mut status = self.status;
         backwards += sort_by_time(&mut status, |s| s.0);
+        let mut global = self.global;
+        backwards += sort_by_time(&mut global, |g| g.0);
+        let mut local = self.local;
+        sort_by_time(&mut local, |l| l.0);
+        let home_alt_m = self
+            .origin_home
+            .or(self.origin_local)
+            .map_or(0.0, |o| o.alt_msl_m);
+        let global = fuse_global(&global, &local, home_alt_m);
         if backwards > 0 {
             self.counts
                 .records
@@ -1544,6 +1650,7 @@ impl Sink {
             gnss,
             attitude,
             baro,
+            global,
             modes,
             armed,
             origin: self.origin_local.or(self.origin_home),
@@ -1557,6 +1664,7 @@ impl Sink {
             (gnss_topic, "gnss"),
             (Topic::Attitude, "attitude"),
             (Topic::Baro, "baro"),
+            (Topic::GlobalPosition, "global"),
         ];
         for (topic, key) in channels {
             let per_instance = self.per_topic.remove(&topic).unwrap_or_default();
@@ -1582,6 +1690,39 @@ impl Sink {
             }
         }
     }
+}
+
+/// The estimator's records with the velocity and heading they lack from the local
+/// position nearest in time (module doc), above home by `home_alt_m`.
+fn fuse_global(global: &[GlobalRaw], local: &[LocalRaw], home_alt_m: f64) -> Vec<GlobalRecord> {
+    let local_vel: Vec<(u64, [f64; 3])> =
+        local.iter().filter_map(|l| l.1.map(|v| (l.0, v))).collect();
+    let local_heading: Vec<(u64, f64)> =
+        local.iter().filter_map(|l| l.2.map(|h| (l.0, h))).collect();
+    global
+        .iter()
+        .map(|&(time_us, [lat_deg, lon_deg, alt_msl_m], vel, yaw)| {
+            // No velocity within reach: 0, the position is what the record is for.
+            let [vn, ve, vd] = vel
+                .or_else(|| nearest(&local_vel, time_us, |v| v.0).map(|v| v.1))
+                .unwrap_or([0.0; 3]);
+            let heading = yaw.or_else(|| nearest(&local_heading, time_us, |h| h.0).map(|h| h.1));
+            GlobalRecord {
+                time_us,
+                position: GlobalPosition {
+                    time_boot_ms: boot_ms(time_us),
+                    lat_deg,
+                    lon_deg,
+                    alt_msl_m,
+                    relative_alt_m: alt_msl_m - home_alt_m,
+                    vn_m_s: vn,
+                    ve_m_s: ve,
+                    vd_m_s: vd,
+                    heading_deg: heading.map(|h| h.to_degrees().rem_euclid(360.0)),
+                },
+            }
+        })
+        .collect()
 }
 
 fn in_range(v: f64, (lo, hi): (f64, f64)) -> bool {
@@ -2630,6 +2771,19 @@ mod tests {
         assert_eq!(armed, [false, true, false]);
         let o = log.origin.unwrap();
         assert!((o.lat_deg - 47.397_741_8).abs() < 1e-6 && (o.alt_msl_m - 487.96).abs() < 0.01);
+    }
+
+    #[test]
+    fn real_logs_global_position() {
+        for name in [SITL_LOG, EVENTS_LOG] {
+            let Some(bytes) = real_log(name) else {
+                return;
+            };
+            let log = read(&bytes).unwrap();
+            let (moving, headed) = crate::logs::assert_global_near_first_fix(&log, 1_000.0, name);
+            assert_eq!(record(&log, "global"), log.global.len() as u64, "{name}");
+            assert!(moving > 0 && headed == log.global.len(), "{name}");
+        }
     }
 
     /// (start, end) of each message of a clean file.
