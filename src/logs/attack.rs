@@ -16,6 +16,9 @@
 //!   becomes [`Spoofer::spoofed_velocity_enu`]'s horizontal part: the Doppler of a
 //!   consistent spoofer is the derivative of the position it fakes.
 //!
+//! - the autopilot's fused estimate (the log's `global`, GLOBAL_POSITION_INT) follows
+//!   the attacked fixes: an EKF fusing a consistent spoofer's fixes is dragged with them.
+//!
 //! What a position-domain log cannot carry is refused by name: `partial` (an
 //! inconsistent subset of pseudoranges has no single position), and `time-push`
 //! moves the receiver's clock, not its position (the fixes come out unchanged, which
@@ -126,6 +129,9 @@ pub fn inject(log: &mut ImportedLog, attack: &LogAttack) -> Result<Injected, Att
         fixes_changed: 0,
         max_offset_m: 0.0,
     };
+    // Each attacked fix's time, position offset and velocity change (ENU), for the
+    // autopilot's fused estimate below.
+    let mut moved: Vec<(u64, Vector3<f64>, Vector3<f64>)> = Vec::new();
     for fix in log.gnss.iter_mut().filter(|f| f.time_us >= t0_us) {
         let t_s = (fix.time_us - t0_us) as f64 * 1e-6;
         let truth =
@@ -147,20 +153,54 @@ pub fn inject(log: &mut ImportedLog, attack: &LogAttack) -> Result<Injected, Att
         fix.lat_deg = g.lat_rad.to_degrees();
         fix.lon_deg = g.lon_rad.to_degrees();
         fix.alt_msl_m = g.alt_m;
+        let mut dv = Vector3::zeros();
         if let (Some(gs), Some(cog)) = (fix.ground_speed_m_s, fix.course_deg) {
             let c = cog.to_radians();
             let v = Vector3::new(gs * c.sin(), gs * c.cos(), 0.0);
             let (vs, _) = spoofer.spoofed_velocity_enu(&ctx, &v, ATTACK_TICK_S);
             fix.ground_speed_m_s = Some(vs.x.hypot(vs.y));
             fix.course_deg = Some(vs.x.atan2(vs.y).to_degrees().rem_euclid(360.0));
+            dv = Vector3::new(vs.x - v.x, vs.y - v.y, 0.0);
         }
         let d = p - truth;
+        moved.push((fix.time_us, d, dv));
         out.max_offset_m = out.max_offset_m.max(d.x.hypot(d.y));
         if d.norm() > 0.0 {
             out.fixes_changed += 1;
         }
     }
+    follow_the_fixes(log, &frame, &moved);
     Ok(out)
+}
+
+/// The autopilot's fused estimate (GLOBAL_POSITION_INT) under the attack: an EKF that
+/// fuses the spoofed fixes follows them, so each estimate takes the offset and the
+/// velocity change of the latest attacked fix at or before it (a spoofer that drags
+/// slowly is followed by the EKF; its innovation gate is what a jump may trip, which
+/// this does not model). Before the first attacked fix nothing changes.
+fn follow_the_fixes(
+    log: &mut ImportedLog,
+    frame: &LocalFrame,
+    moved: &[(u64, Vector3<f64>, Vector3<f64>)],
+) {
+    for g in &mut log.global {
+        let k = moved.partition_point(|(t, _, _)| *t <= g.time_us);
+        let Some((_, d, dv)) = k.checked_sub(1).and_then(|k| moved.get(k)) else {
+            continue;
+        };
+        if d.norm() == 0.0 && dv.norm() == 0.0 {
+            continue;
+        }
+        let p = &mut g.position;
+        let enu = frame.geodetic_to_enu(&Geodetic::from_deg(p.lat_deg, p.lon_deg, p.alt_msl_m));
+        let moved_to = frame.enu_to_geodetic(&(enu + d));
+        p.lat_deg = moved_to.lat_rad.to_degrees();
+        p.lon_deg = moved_to.lon_rad.to_degrees();
+        p.alt_msl_m = moved_to.alt_m;
+        p.relative_alt_m += d.z;
+        p.vn_m_s += dv.y;
+        p.ve_m_s += dv.x;
+    }
 }
 
 #[cfg(test)]
@@ -172,7 +212,7 @@ mod tests {
     /// A log of fixes every 0.2 s flying north at 2 m/s from (43°, −2°, 100 m).
     fn log() -> ImportedLog {
         let frame = LocalFrame::new(Geodetic::from_deg(43.0, -2.0, 100.0));
-        let gnss = (0..600u64)
+        let gnss: Vec<GpsRaw> = (0..600u64)
             .map(|k| {
                 let t_s = k as f64 * 0.2;
                 let g = frame.enu_to_geodetic(&Vector3::new(0.0, 2.0 * t_s, 0.0));
@@ -189,6 +229,7 @@ mod tests {
                 f
             })
             .collect();
+        let global = gnss_global(&gnss);
         ImportedLog {
             format: LogFormat::DataFlash,
             autopilot: Autopilot::ArduPilot,
@@ -197,12 +238,32 @@ mod tests {
             gnss,
             attitude: Vec::new(),
             baro: Vec::new(),
-            global: Vec::new(),
+            global,
             modes: Vec::new(),
             armed: Vec::new(),
             origin: None,
             counts: ImportCounts::default(),
         }
+    }
+
+    /// The autopilot's estimate at every fix: the fix itself, flying north at 2 m/s.
+    fn gnss_global(gnss: &[GpsRaw]) -> Vec<crate::logs::GlobalRecord> {
+        gnss.iter()
+            .map(|f| crate::logs::GlobalRecord {
+                time_us: f.time_us,
+                position: crate::link::vocab::GlobalPosition {
+                    time_boot_ms: crate::logs::boot_ms(f.time_us),
+                    lat_deg: f.lat_deg,
+                    lon_deg: f.lon_deg,
+                    alt_msl_m: f.alt_msl_m,
+                    relative_alt_m: 0.0,
+                    vn_m_s: 2.0,
+                    ve_m_s: 0.0,
+                    vd_m_s: 0.0,
+                    heading_deg: Some(0.0),
+                },
+            })
+            .collect()
     }
 
     fn offsets(before: &ImportedLog, after: &ImportedLog) -> Vec<(f64, Vector3<f64>)> {
@@ -252,6 +313,21 @@ mod tests {
                 "t {t}: {d:?}"
             );
         }
+        // The autopilot's fused estimate is dragged with the fixes.
+        let g = after.global.last().unwrap();
+        let g0 = before.global.last().unwrap();
+        let (n, e) = crate::link::vocab::north_east_m(
+            g0.position.lat_deg,
+            g0.position.lon_deg,
+            g.position.lat_deg,
+            g.position.lon_deg,
+        );
+        assert!(
+            (e - 2.0 * (119.8 - 45.0)).abs() < 0.5 && n.abs() < 0.5,
+            "{e} {n}"
+        );
+        assert!((g.position.ve_m_s - 2.0).abs() < 1e-9);
+        assert_eq!(before.global[0], after.global[0]);
         // The velocity is the drag's: 2 m/s east on top of 2 m/s north.
         let f = after.gnss.last().unwrap();
         assert!((f.ground_speed_m_s.unwrap() - 8f64.sqrt()).abs() < 1e-9);
