@@ -58,7 +58,8 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub import_counts: bool,
     /// A flight log (.bin, .ulg): write what the autopilot would have streamed for it
-    /// (HEARTBEAT, HOME_POSITION, GPS_RAW_INT, HIGHRES_IMU, ATTITUDE, SCALED_PRESSURE)
+    /// (HEARTBEAT, HOME_POSITION, GPS_RAW_INT, HIGHRES_IMU, ATTITUDE, SCALED_PRESSURE,
+    /// GLOBAL_POSITION_INT where the log has the autopilot's estimate)
     /// as a tlog here.
     #[arg(long, value_name = "FILE")]
     pub export_tlog: Option<PathBuf>,
