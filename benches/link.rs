@@ -63,8 +63,14 @@ fn bench(c: &mut Criterion) {
         });
     });
 
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/tlogs/ardusub-small.tlog");
-    let bytes = std::fs::read(path).unwrap();
+    let root = std::env::var_os("DRIFTGUARD_DATA").map_or_else(
+        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
+        PathBuf::from,
+    );
+    let Ok(bytes) = std::fs::read(root.join("tlogs/ardusub-small.tlog")) else {
+        eprintln!("bench link/replay: ../shared/data/tlogs absent (set DRIFTGUARD_DATA), skipped");
+        return;
+    };
     let mut group = c.benchmark_group("link/replay");
     group.throughput(Throughput::Bytes(bytes.len() as u64));
     group.sample_size(20);

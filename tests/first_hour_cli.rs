@@ -56,7 +56,9 @@ fn eval_help_marks_out_required_and_merge_still_parses() {
 fn no_colour_escapes_in_a_pipe() {
     let dir = common::TempDir::new("first-hour-colour");
     let log = dir.path().join("d.jsonl");
-    let tlog = common::fixture("tlogs/ardusub-small.tlog");
+    let Some(tlog) = common::shared_data("tlogs/ardusub-small.tlog") else {
+        return;
+    };
     let out = output(
         driftguard()
             .arg("replay")
@@ -130,7 +132,9 @@ fn replay_refuses_what_is_not_a_tlog_and_an_unwritable_log_first() {
             out.stderr
         );
     }
-    let tlog = common::fixture("tlogs/ardusub-small.tlog");
+    let Some(tlog) = common::shared_data("tlogs/ardusub-small.tlog") else {
+        return;
+    };
     let out = output(
         driftguard()
             .arg("replay")

@@ -1,4 +1,4 @@
-//! Issue 13 on recorded flights: replaying the real tlogs of `fixtures/tlogs/` (their
+//! Issue 13 on recorded flights: replaying the real tlogs of `../shared/data/tlogs/` (their
 //! RAW_IMU streams at about 2 Hz, far too slow for the inertial check) drives the IMU
 //! path through the same `Core` as a live link and ends with `ins` unavailable, said
 //! once in the decision log, without an error. The assertions read the lines the
@@ -6,16 +6,19 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
-use common::{TempDir, fixture};
+use common::TempDir;
 
 use driftguard::cli::replay::{ReplayArgs, replay_decisions, replay_file};
 
 #[test]
 fn replaying_the_real_logs_reports_ins_unavailable_once_without_error() {
+    let Some(tlogs) = common::shared_data("tlogs") else {
+        return;
+    };
     let dir = TempDir::new("ins-replay");
     for name in ["dronekit-flight-replay.tlog", "ardusub-small.tlog"] {
         let args = ReplayArgs {
-            file: fixture("tlogs").join(name),
+            file: tlogs.join(name),
             ..ReplayArgs::default()
         };
         // The recording holds RAW_IMU (and ATTITUDE): the decoder converts it.

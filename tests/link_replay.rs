@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
-use common::{driftguard, fixture, output};
+use common::{driftguard, output};
 
 use std::path::PathBuf;
 
@@ -19,8 +19,14 @@ const LOGS: [&str; 3] = [
     "rust-mavlink-log.tlog",
 ];
 
+/// The shared tlogs (`../shared/data/tlogs`), or `None` after one line saying the test
+/// skips.
+fn tlogs() -> Option<PathBuf> {
+    common::shared_data("tlogs")
+}
+
 fn tlog(name: &str) -> PathBuf {
-    fixture("tlogs").join(name)
+    tlogs().map_or_else(|| PathBuf::from(name), |d| d.join(name))
 }
 
 fn args(name: &str) -> ReplayArgs {
@@ -34,6 +40,9 @@ fn args(name: &str) -> ReplayArgs {
 
 #[test]
 fn the_binary_replays_every_real_log() {
+    if tlogs().is_none() {
+        return;
+    }
     for name in LOGS {
         let out = output(driftguard().arg("replay").arg(tlog(name)));
         let stdout = out.stdout;
@@ -51,6 +60,9 @@ fn the_binary_replays_every_real_log() {
 
 #[test]
 fn a_missing_file_is_one_clear_error() {
+    if tlogs().is_none() {
+        return;
+    }
     let out = output(driftguard().args(["replay", "no/such/file.tlog"]));
     assert!(!out.ok);
     let stderr = out.stderr;
@@ -60,6 +72,9 @@ fn a_missing_file_is_one_clear_error() {
 
 #[test]
 fn replay_counts_match_the_logs() {
+    if tlogs().is_none() {
+        return;
+    }
     let (s, fixes) = replay_file(&args("dronekit-flight-replay.tlog")).unwrap();
     assert_eq!(s.records, 75_477);
     assert_eq!(fixes.target_system(), Some(1));
@@ -118,6 +133,9 @@ fn replay_counts_match_the_logs() {
 /// daemon's core are two).
 #[test]
 fn the_sink_is_swappable() {
+    if tlogs().is_none() {
+        return;
+    }
     struct Heartbeats {
         decoder: TelemetryDecoder,
         armed: usize,

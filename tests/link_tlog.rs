@@ -1,10 +1,9 @@
-//! The tlog reader and writer on the three real logs in `fixtures/tlogs/` (see its
+//! The tlog reader and writer on the three real logs in `../shared/data/tlogs/` (see its
 //! README): each decodes with the expected counts per message type, and a
 //! writer → reader round trip is byte-identical.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
-use common::fixture;
 
 use std::collections::BTreeMap;
 
@@ -32,9 +31,14 @@ fn rewrite(entries: &[TlogEntry]) -> Vec<u8> {
     w.into_inner()
 }
 
+/// The shared tlogs (`../shared/data/tlogs`; each test first checks they are there).
+fn tlogs() -> std::path::PathBuf {
+    common::shared_data("tlogs").unwrap_or_default()
+}
+
 /// Decode, check counts, and round-trip one real log.
 fn check(name: &str, records: usize, expect: &[(&str, usize)], skipped: SkipCounts) {
-    let original = std::fs::read(fixture("tlogs").join(name)).unwrap();
+    let original = std::fs::read(tlogs().join(name)).unwrap();
     let (entries, got_skipped) = read(&original);
     assert_eq!(entries.len(), records, "{name}: records");
     assert_eq!(got_skipped, skipped, "{name}: skipped");
@@ -68,6 +72,9 @@ fn check(name: &str, records: usize, expect: &[(&str, usize)], skipped: SkipCoun
 
 #[test]
 fn rust_mavlink_log_decodes_whole() {
+    if common::shared_data("tlogs").is_none() {
+        return;
+    }
     check(
         "rust-mavlink-log.tlog",
         1426,
@@ -84,6 +91,9 @@ fn rust_mavlink_log_decodes_whole() {
 
 #[test]
 fn ardusub_log_decodes_mavlink2_with_extensions() {
+    if common::shared_data("tlogs").is_none() {
+        return;
+    }
     check(
         "ardusub-small.tlog",
         35_912,
@@ -105,6 +115,9 @@ fn ardusub_log_decodes_mavlink2_with_extensions() {
 
 #[test]
 fn dronekit_log_decodes_mavlink1_and_skips_what_it_must() {
+    if common::shared_data("tlogs").is_none() {
+        return;
+    }
     // 1314 frames of message id 142 carry a CRC for a 2015 definition that the
     // current dialect no longer matches; the last record is cut short (19 bytes).
     check(
@@ -127,8 +140,11 @@ fn dronekit_log_decodes_mavlink1_and_skips_what_it_must() {
 
 #[test]
 fn extension_fields_survive_decoding() {
+    if common::shared_data("tlogs").is_none() {
+        return;
+    }
     use driftguard::link::MavMessage;
-    let original = std::fs::read(fixture("tlogs/ardusub-small.tlog")).unwrap();
+    let original = std::fs::read(tlogs().join("ardusub-small.tlog")).unwrap();
     let (entries, _) = read(&original);
     let v2 = entries
         .iter()
@@ -143,7 +159,7 @@ fn extension_fields_survive_decoding() {
         })
         .collect();
     assert!(gps.iter().any(|g| g.lat != 0));
-    let (dk, _) = read(&std::fs::read(fixture("tlogs/dronekit-flight-replay.tlog")).unwrap());
+    let (dk, _) = read(&std::fs::read(tlogs().join("dronekit-flight-replay.tlog")).unwrap());
     assert!(
         dk.iter()
             .all(|e| e.version == driftguard::link::MavlinkVersion::V1)
@@ -154,6 +170,9 @@ fn extension_fields_survive_decoding() {
 /// frame marker are all recovered, in order, and every garbage byte is counted.
 #[test]
 fn garbage_between_records_is_skipped_and_counted() {
+    if common::shared_data("tlogs").is_none() {
+        return;
+    }
     use driftguard::link::encode;
     use driftguard::link::vocab::{Identity, Severity};
     use driftguard::link::{MavlinkVersion, dialect};

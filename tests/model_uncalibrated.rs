@@ -51,7 +51,8 @@ fn monitor_replay_and_rehearse_refuse_an_uncalibrated_model() {
     let dir = common::TempDir::new("uncalibrated-model");
     uncalibrated(dir.path());
     let log = dir.path().join("d.jsonl");
-    let tlog = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/tlogs/ardusub-small.tlog");
+    let tlog = common::shared_data("tlogs/ardusub-small.tlog")
+        .unwrap_or_else(|| Path::new("ardusub-small.tlog").to_owned());
     refuses(&["monitor", "--connect", "udpin:127.0.0.1:0"], dir.path());
     refuses(
         &[

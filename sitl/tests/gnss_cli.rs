@@ -1,23 +1,31 @@
-//! `driftguard-sitl gnss-solve` end to end on the RINEX fixtures.
+//! `driftguard-sitl gnss-solve` end to end on the shared RINEX files (`../shared/data/rinex`; skipped in one line where absent).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
-use common::{Out, fixture, output, sitl};
+use common::{Out, output, sitl};
 
-/// `driftguard-sitl gnss-solve --obs OBS --nav NAV` on two RINEX fixtures.
+/// The shared RINEX files (`../shared/data/rinex`; each test first checks they are there).
+fn rinex() -> std::path::PathBuf {
+    common::shared_data("rinex").unwrap_or_default()
+}
+
+/// `driftguard-sitl gnss-solve --obs OBS --nav NAV` on the shared RINEX files.
 fn gnss_solve(obs: &str, nav: &str) -> Out {
     output(
         sitl()
             .arg("gnss-solve")
             .arg("--obs")
-            .arg(fixture(&format!("rinex/{obs}")))
+            .arg(rinex().join(obs))
             .arg("--nav")
-            .arg(fixture(&format!("rinex/{nav}"))),
+            .arg(rinex().join(nav)),
     )
 }
 
 #[test]
 fn gnss_solve_writes_one_row_per_epoch() {
+    if common::shared_data("rinex").is_none() {
+        return;
+    }
     let out = gnss_solve("30400920.05o", "30400920.05n");
     let mut lines = out.success().lines();
     assert_eq!(
@@ -39,6 +47,9 @@ fn gnss_solve_writes_one_row_per_epoch() {
 
 #[test]
 fn gnss_solve_names_the_bad_file_and_line() {
+    if common::shared_data("rinex").is_none() {
+        return;
+    }
     let out = gnss_solve("30400920.05n", "30400920.05n");
     assert!(!out.ok);
     let err = out.stderr;
@@ -48,6 +59,9 @@ fn gnss_solve_names_the_bad_file_and_line() {
 
 #[test]
 fn gnss_solve_ends_with_the_summary_the_readme_quotes() {
+    if common::shared_data("rinex").is_none() {
+        return;
+    }
     let out = gnss_solve("30400920.05o", "30400920.05n");
     assert!(out.ok, "{}", out.stderr);
     let last = out
@@ -69,6 +83,9 @@ fn gnss_solve_ends_with_the_summary_the_readme_quotes() {
 
 #[test]
 fn gnss_solve_summary_medians() {
+    if common::shared_data("rinex").is_none() {
+        return;
+    }
     use driftguard_sitl::cli::gnss_solve::summary;
     assert_eq!(
         summary(3, 4, true, &mut [3.0, 1.0, 2.0]),

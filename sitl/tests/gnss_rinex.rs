@@ -1,10 +1,9 @@
 //! The simulator's receiver positions a real receiver: GEONET station 3040,
 //! 2005-04-02 00:00–00:59:30 GPS time, C1 code + broadcast ephemerides
-//! (fixtures/rinex, see its README).
+//! (`../shared/data/rinex`, see its README; skipped in one line where absent).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
-use common::fixture;
 
 use driftguard_sitl::gnss::rinex::{read_nav_file, read_obs_file};
 use driftguard_sitl::gnss::spp::{Spp, SppConfig};
@@ -12,8 +11,9 @@ use nalgebra::Vector3;
 
 /// 3-D errors of every epoch against the header position.
 fn errors(cfg: SppConfig) -> Vec<f64> {
-    let obs = read_obs_file(&fixture("rinex/30400920.05o")).unwrap();
-    let nav = read_nav_file(&fixture("rinex/30400920.05n")).unwrap();
+    let rinex = common::shared_data("rinex").unwrap_or_default();
+    let obs = read_obs_file(&rinex.join("30400920.05o")).unwrap();
+    let nav = read_nav_file(&rinex.join("30400920.05n")).unwrap();
     let truth = Vector3::new(-3_978_242.434_8, 3_382_841.171_5, 3_649_902.766_7);
     assert_eq!(obs.header.approx_pos_ecef_m, Some(truth));
     let mut spp = Spp::new(&obs, &nav, cfg).unwrap();
@@ -37,6 +37,9 @@ fn median(v: &[f64]) -> f64 {
 
 #[test]
 fn every_epoch_converges_within_metres_of_the_header_position() {
+    if common::shared_data("rinex").is_none() {
+        return;
+    }
     let e = errors(SppConfig::default());
     assert_eq!(e.len(), 120);
     let med = median(&e);
@@ -48,6 +51,9 @@ fn every_epoch_converges_within_metres_of_the_header_position() {
 
 #[test]
 fn corrections_matter() {
+    if common::shared_data("rinex").is_none() {
+        return;
+    }
     // Without ionosphere and troposphere the same data lands clearly worse:
     // the corrections are not decoration.
     let full = median(&errors(SppConfig::default()));

@@ -10,7 +10,7 @@
 //! writes the decision log: replaying a `driftguard monitor --record` tlog with the
 //! monitor's configuration gives the live run's decision log byte for byte.
 //!
-//! Logs without HOME_POSITION (the real logs in `fixtures/tlogs/` but ardusub) use
+//! Logs without HOME_POSITION (the real logs in `../shared/data/tlogs/` but ardusub) use
 //! their first 3-D fix as home; logs without ADS-B run with the tick's virtual
 //! obstacle (see [`crate::monitor::tick`]).
 

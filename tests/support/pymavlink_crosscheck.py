@@ -7,7 +7,7 @@ Exit status 1 on any difference.
 
 Usage (pymavlink in a throw-away virtual environment; results in docs/measurements.md):
     python3 -m venv /tmp/venv && /tmp/venv/bin/pip install pymavlink
-    /tmp/venv/bin/python tests/support/pymavlink_crosscheck.py target/debug/driftguard fixtures/tlogs/*.tlog
+    /tmp/venv/bin/python tests/support/pymavlink_crosscheck.py target/debug/driftguard ../shared/data/tlogs/*.tlog
 """
 import re
 import subprocess

@@ -27,6 +27,23 @@ pub fn fixture(rel: &str) -> PathBuf {
         .join(rel)
 }
 
+/// The shared third-party data (`DRIFTGUARD_DATA`, else `../shared/data` beside the
+/// repository), or `None` after one line saying the test skips.
+#[allow(dead_code)]
+pub fn shared_data(rel: &str) -> Option<PathBuf> {
+    let root = std::env::var_os("DRIFTGUARD_DATA").map_or_else(
+        || Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"),
+        PathBuf::from,
+    );
+    let path = root.join(rel);
+    if path.exists() {
+        Some(path)
+    } else {
+        eprintln!("skipped: {} absent (set DRIFTGUARD_DATA)", path.display());
+        None
+    }
+}
+
 /// The `driftguard-sitl` binary cargo built for these tests.
 #[allow(dead_code)]
 pub fn sitl() -> Command {
