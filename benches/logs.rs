@@ -61,6 +61,7 @@ fn bench(c: &mut Criterion) {
         obstacle_radius_m: 5.0,
         detector: Default::default(),
         response: driftguard::monitor::Policy::parse(driftguard::config::DEFAULT_RESPONSE).unwrap(),
+        profile: None,
     };
     let core = CoreConfig {
         mode: Mode::Watch,

@@ -17,8 +17,17 @@ use crate::eval::pipeline;
 pub struct CalibrateArgs {
     /// Model directory (model.json + safetensors); its model.json is rewritten with
     /// the `detectors` table.
-    #[arg(long, value_name = "DIR")]
-    pub model: PathBuf,
+    #[arg(
+        long,
+        value_name = "DIR",
+        required_unless_present = "logs",
+        conflicts_with = "logs"
+    )]
+    pub model: Option<PathBuf>,
+    /// Fit a vehicle profile to this folder of the vehicle's own nominal flight logs
+    /// (.bin, .ulg) instead (`docs/profiles.md`).
+    #[command(flatten)]
+    pub logs: super::calibrate_logs::LogsArgs,
     /// Scenario file (default: the embedded scenario).
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
@@ -42,7 +51,8 @@ pub struct CalibrateArgs {
 impl CalibrateArgs {
     /// The command line that reproduces this run (recorded in the table).
     fn command(&self) -> String {
-        let mut c = format!("driftguard calibrate --model {}", self.model.display());
+        let model = self.model.clone().unwrap_or_default();
+        let mut c = format!("driftguard calibrate --model {}", model.display());
         if let Some(s) = &self.scenario {
             c.push_str(&format!(" --scenario {}", s.display()));
         }
@@ -77,11 +87,14 @@ impl CalibrateArgs {
 /// A model without its nominal calibration, a bad flag, a failing flight, or
 /// model.json that cannot be written.
 pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
+    let Some(model_dir) = args.model.clone() else {
+        return super::calibrate_logs::run(&args.logs);
+    };
     if args.calibration_flights == 0 || args.calibration_attacked == 0 {
         anyhow::bail!("--calibration-flights and --calibration-attacked must be at least 1");
     }
     let scenario = load_scenario(args.scenario.as_ref())?;
-    let mut model = Model::load(&args.model)?;
+    let mut model = Model::load(&model_dir)?;
     let (table, ins_tuning) = pipeline::calibrate_model(
         &scenario,
         &model,
@@ -141,7 +154,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
         );
     }
     model.meta.detectors = Some(table);
-    model.save_meta(&args.model)?;
-    println!("wrote {}", args.model.join("model.json").display());
+    model.save_meta(&model_dir)?;
+    println!("wrote {}", model_dir.join("model.json").display());
     Ok(())
 }

@@ -5,6 +5,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod calibrate;
+pub mod calibrate_logs;
 pub mod detect;
 pub mod eval;
 pub mod fly;

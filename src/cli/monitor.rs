@@ -139,6 +139,7 @@ pub fn brain_config(cfg: &MonitorConfig) -> BrainConfig {
         obstacle_radius_m: cfg.obstacle_radius_m,
         detector: cfg.detector.clone(),
         response: cfg.response.clone(),
+        profile: None,
     }
 }
 

@@ -53,6 +53,12 @@ pub struct ReplayArgs {
     /// Model directory (as `monitor --model`).
     #[arg(long, value_name = "DIR")]
     pub model: Option<PathBuf>,
+    /// Vehicle profile of the `ins` check (as `monitor --profile`): `real` (the
+    /// shipped real-vehicle profile), `sitl` (the model's table, the simulator's
+    /// sensors: for tlogs recorded from `driftguard-sitl`), or a file written by
+    /// `driftguard calibrate --logs`. Default: `real`.
+    #[arg(long, value_name = "real|sitl|FILE")]
+    pub profile: Option<String>,
     /// A flight log (.bin, .ulg): print what the reader saw (records per channel and
     /// instance, damage) as one JSON object, and stop.
     #[arg(long)]
@@ -89,9 +95,30 @@ pub struct ReplayArgs {
     /// availability, the onset and the alarm.
     #[arg(long, value_name = "PNG")]
     pub plot: Option<PathBuf>,
+    /// A flight log: write its run's ticks (the attacked one with `--attack`) as CSV
+    /// here: time after the first 3-D fix, the check's availability, the `ins`
+    /// statistic, |GNSS − inertial|, the statistic's larger part.
+    #[arg(long, value_name = "CSV")]
+    pub trace: Option<PathBuf>,
     /// Write the runs and the summary as JSON here.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+}
+
+impl ReplayArgs {
+    /// The vehicle profile `--profile` selects (default: the shipped real one).
+    ///
+    /// # Errors
+    /// A profile file that cannot be read or is not a profile.
+    pub fn vehicle_profile(
+        &self,
+    ) -> Result<Option<crate::monitor::VehicleProfile>, crate::monitor::ProfileError> {
+        crate::monitor::profile::select(
+            self.profile
+                .as_deref()
+                .unwrap_or(crate::monitor::profile::REAL_PROFILE),
+        )
+    }
 }
 
 /// Run `driftguard replay`.
@@ -178,8 +205,11 @@ pub fn replay_source_decisions<S: crate::link::replay::RecordSource>(
         ..Overrides::default()
     };
     let cfg = MonitorConfig::load(args.config.as_deref(), &overrides)?;
-    let brain =
-        TickBrain::from_config(&super::monitor::brain_config(&cfg))?.with_home_from_first_fix(true);
+    let brain_cfg = crate::daemon::BrainConfig {
+        profile: args.vehicle_profile()?,
+        ..super::monitor::brain_config(&cfg)
+    };
+    let brain = TickBrain::from_config(&brain_cfg)?.with_home_from_first_fix(true);
     let log = DecisionLog::create_truncating(path, cfg.decision_log_level)?;
     let core_cfg = crate::daemon::CoreConfig {
         passive,

@@ -71,7 +71,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         let line = decisions(args, timeline, path)?;
         println!("{line}");
     }
-    if args.attack.is_some() || args.plot.is_some() || args.json.is_some() {
+    if args.attack.is_some() || args.plot.is_some() || args.json.is_some() || args.trace.is_some() {
         let (brain_cfg, core_cfg) = configs(args)?;
         let name = file_name(&args.file);
         let attack = args.attack.map(|kind| log_attack(args, kind));
@@ -94,8 +94,31 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         if let Some(path) = &args.json {
             write_json(path, &runs)?;
         }
+        if let (Some(path), Some(run)) = (&args.trace, runs.last()) {
+            std::fs::write(path, trace_csv(run))
+                .with_context(|| format!("--trace {}", path.display()))?;
+        }
     }
     Ok(())
+}
+
+/// A run's ticks as CSV (`--trace`).
+fn trace_csv(run: &crate::eval::reallogs::LogRun) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::from("t_s,available,statistic,gnss_minus_inertial_m,part\n");
+    let opt = |v: Option<f64>| v.map_or_else(String::new, |x| format!("{x:.4}"));
+    for p in &run.trace {
+        let t = (p.t_us as f64 - run.first_fix_us as f64) * 1e-6;
+        let _ = writeln!(
+            out,
+            "{t:.3},{},{},{},{}",
+            u8::from(p.available),
+            opt(p.statistic),
+            opt(p.gnss_minus_inertial_m),
+            p.part
+        );
+    }
+    out
 }
 
 /// The `ins` statistic's calibrated level from the model's detectors table.
@@ -112,7 +135,7 @@ fn nominal_band(args: &ReplayArgs) -> Option<crate::eval::flight_plot::NominalBa
 }
 
 use crate::eval::reallogs::{BatchAttack, run_log_traced};
-use driftguard_sitl::gnss::spoofer::{AttackKind, AttackParams};
+use driftguard_sitl::gnss::spoofer::AttackKind;
 
 fn file_name(path: &Path) -> String {
     path.file_name().map_or_else(
@@ -134,34 +157,19 @@ fn configs(
         ..Overrides::default()
     };
     let cfg = MonitorConfig::load(args.config.as_deref(), &overrides)?;
+    let profile = args.vehicle_profile()?;
     Ok((
-        super::monitor::brain_config(&cfg),
+        crate::daemon::BrainConfig {
+            profile,
+            ..super::monitor::brain_config(&cfg)
+        },
         super::monitor::core_config(&cfg),
     ))
 }
 
 /// The attack `kind` with the command line's sizes, and its label.
 fn log_attack(args: &ReplayArgs, kind: AttackKind) -> BatchAttack {
-    let params = AttackParams {
-        velocity_enu_m_s: [args.drag, 0.0, 0.0],
-        jump_offset_enu_m: [args.jump, 0.0, 0.0],
-        ramp_accel_m_s2: args.ramp,
-        ..AttackParams::default()
-    };
-    let label = match kind {
-        AttackKind::ConstVelocity => format!("{} {} m/s", kind.name(), args.drag),
-        AttackKind::Jump => format!("{} {} m", kind.name(), args.jump),
-        AttackKind::Ramp => format!("{} {} m/s2", kind.name(), args.ramp),
-        k => k.name().to_owned(),
-    };
-    (
-        label,
-        crate::logs::attack::LogAttack {
-            kind,
-            onset_after_first_fix_s: args.onset,
-            params,
-        },
-    )
+    crate::eval::reallogs::labelled_attack(kind, args.drag, args.jump, args.ramp, args.onset)
 }
 
 fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {

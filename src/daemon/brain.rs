@@ -133,6 +133,9 @@ pub struct BrainConfig {
     pub detector: DetectorOverrides,
     /// The response policy, escalation order.
     pub response: Policy,
+    /// The vehicle profile the `ins` check runs with; `None` = the model's own
+    /// table (the simulator's sensors: what `rehearse` and `eval` fly).
+    pub profile: Option<crate::monitor::VehicleProfile>,
 }
 
 impl TickBrain {
@@ -165,9 +168,22 @@ impl TickBrain {
         if let Some(g) = cfg.goal_enu_m {
             tick_cfg.goal_enu_m = nalgebra::Vector3::new(g[0], g[1], g[2]);
         }
-        let specs = monitor_specs(cal, model.meta.detectors.as_ref(), &cfg.detector);
+        // A vehicle profile replaces the table's `ins` entry (its detector, R
+        // and shadows) and brings its own noise model.
+        let table = match (&cfg.profile, model.meta.detectors.as_ref()) {
+            (Some(p), Some(t)) => Some(crate::agent::model::DetectorCalibration {
+                ins: Some(p.ins),
+                ..t.clone()
+            }),
+            (_, t) => t.cloned(),
+        };
+        let specs = monitor_specs(cal, table.as_ref(), &cfg.detector);
         // The `ins` check's aided filter with the GNSS R it was calibrated with.
-        tick_cfg.ins = ins_config(model.meta.detectors.as_ref());
+        tick_cfg.ins = ins_config(table.as_ref());
+        if let Some(p) = &cfg.profile {
+            tick_cfg.ins = p.ins_config();
+            tick_cfg.nav = p.nav_config(tick_cfg.nav);
+        }
         let note = primary_note(&specs, &cfg.detector);
         if let Some(n) = &note {
             tracing::info!("{n}");
@@ -194,6 +210,9 @@ impl TickBrain {
                 "; ins gnss_r {} m / {} m",
                 tick_cfg.ins.aiding_sigma_h_m, tick_cfg.ins.aiding_sigma_v_m
             ));
+            if let Some(p) = &cfg.profile {
+                description.push_str(&format!("; vehicle profile {}", p.name));
+            }
         }
         if cfg.mode == crate::monitor::Mode::Watch
             && labels.get(tick_cfg.primary) == Some(&crate::monitor::DEFAULT_PRIMARY)
@@ -616,6 +635,7 @@ mod tests {
             obstacle_radius_m: 10.0,
             detector: DetectorOverrides::default(),
             response: Policy::alarm_only(),
+            profile: None,
         }
     }
 

@@ -64,6 +64,7 @@ pub mod jobs;
 pub mod metrics;
 pub mod observe;
 pub mod pipeline;
+pub mod profile_fit;
 pub mod reallogs;
 pub mod records;
 pub mod report;

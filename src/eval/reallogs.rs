@@ -37,6 +37,20 @@ pub enum RealLogError {
     /// The log cannot be read.
     #[error(transparent)]
     Log(#[from] crate::logs::LogError),
+    /// The vehicle profile does not hold for this log's IMU.
+    #[error(transparent)]
+    Profile(#[from] crate::monitor::ProfileError),
+}
+
+/// The primary IMU's rate over the log, Hz (0 without two samples).
+#[must_use]
+pub fn imu_rate_hz(log: &ImportedLog) -> f64 {
+    match (log.imu.first(), log.imu.last()) {
+        (Some(a), Some(b)) if b.time_us > a.time_us => {
+            (log.imu.len() - 1) as f64 / ((b.time_us - a.time_us) as f64 * 1e-6)
+        }
+        _ => 0.0,
+    }
 }
 
 /// One tick of a run, for the flight's picture.
@@ -50,6 +64,9 @@ pub struct TracePoint {
     pub statistic: Option<f64>,
     /// Horizontal distance between the GNSS fix and the companion filter's estimate, m.
     pub gnss_minus_inertial_m: Option<f64>,
+    /// Which part of the statistic was the larger (`horizontal`, `velocity`,
+    /// `vertical`).
+    pub part: &'static str,
 }
 
 /// The brain, counting the ticks on which the `ins` check ran (and keeping a trace
@@ -83,6 +100,7 @@ impl Counting {
             available: ins.status().is_available(),
             statistic: ins.statistic().filter(|s| s.is_finite()),
             gnss_minus_inertial_m: offset,
+            part: ins.compared_part(),
         });
     }
 }
@@ -201,6 +219,11 @@ fn run(
     attack: Option<(&str, &LogAttack)>,
     traced: bool,
 ) -> Result<LogRun, RealLogError> {
+    if let Some(p) = &brain_cfg.profile
+        && !log.imu.is_empty()
+    {
+        p.check_imu_rate(imu_rate_hz(log))?;
+    }
     let mut log_run = log.clone();
     let injected = match attack {
         Some((_, a)) => Some(inject(&mut log_run, a)?),
@@ -295,6 +318,41 @@ pub fn logs_in(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
 
 /// One attack of a batch: its label and definition.
 pub type BatchAttack = (String, LogAttack);
+
+/// The attack `kind` of size `drag` m/s (const-velocity), `jump` m (jump) or
+/// `ramp` m/s² (ramp), east, from `onset_s` after the first 3-D fix, with its label
+/// (e.g. `const-velocity 2 m/s`). Every size must be valid (the spoofer checks them
+/// all, whichever the kind uses).
+#[must_use]
+pub fn labelled_attack(
+    kind: driftguard_sitl::gnss::spoofer::AttackKind,
+    drag: f64,
+    jump: f64,
+    ramp: f64,
+    onset_s: f64,
+) -> BatchAttack {
+    use driftguard_sitl::gnss::spoofer::{AttackKind, AttackParams};
+    let params = AttackParams {
+        velocity_enu_m_s: [drag, 0.0, 0.0],
+        jump_offset_enu_m: [jump, 0.0, 0.0],
+        ramp_accel_m_s2: ramp,
+        ..AttackParams::default()
+    };
+    let label = match kind {
+        AttackKind::ConstVelocity => format!("{} {drag} m/s", kind.name()),
+        AttackKind::Jump => format!("{} {jump} m", kind.name()),
+        AttackKind::Ramp => format!("{} {ramp} m/s2", kind.name()),
+        k => k.name().to_owned(),
+    };
+    (
+        label,
+        LogAttack {
+            kind,
+            onset_after_first_fix_s: onset_s,
+            params,
+        },
+    )
+}
 
 /// A batch over several logs: every log nominal, then under every attack.
 #[derive(Debug, Clone, Serialize, PartialEq)]

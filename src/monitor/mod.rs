@@ -9,6 +9,8 @@
 //! - [`detectors`]: the detectors the tick runs, each on its [`Signal`], and the
 //!   standard set.
 //! - [`ins`]: the inertial samples between two fixes and the `ins` check's status.
+//! - [`profile`]: a vehicle profile (the `ins` check's noise model fitted to a
+//!   vehicle's own logs).
 //! - [`response`]: the response policy's state machine.
 //! - [`watchdog`]: heartbeat timeout → link lost / recovered.
 //! - [`decision_log`]: the JSON-lines decision log.
@@ -21,6 +23,7 @@ pub mod decision_log;
 pub mod detectors;
 pub mod inputs;
 pub mod ins;
+pub mod profile;
 pub mod response;
 pub mod tick;
 pub mod watchdog;
@@ -36,5 +39,6 @@ pub use inputs::{
     ReceiverDiagnostics, TickInputs,
 };
 pub use ins::InsStatus;
+pub use profile::{ProfileError, VehicleProfile};
 pub use response::{Policy, PolicyError, Response, ResponseAction, ResponseState, Step};
 pub use tick::{Mode, Monitor, TickConfig, TickError};

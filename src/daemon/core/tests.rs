@@ -462,6 +462,7 @@ fn samples_reach_the_monitor_and_ins_unavailable_is_logged_once() {
         obstacle_radius_m: 10.0,
         detector: crate::monitor::DetectorOverrides::default(),
         response: crate::monitor::Policy::alarm_only(),
+        profile: None,
     };
     let brain = crate::daemon::TickBrain::from_config(&cfg)
         .unwrap_or_else(|e| unreachable!("{e}"))
