@@ -540,6 +540,7 @@ fn the_ins_check_runs_in_the_tick_and_degrades_on_an_imu_cut() {
         prior_var_scale: 1.0,
         cfg: paper_config(),
         rising: true,
+        log_offset: None,
     }
     .build()
     .unwrap();

@@ -290,6 +290,11 @@ pub struct InsParams {
     /// calibrated with).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub rising: bool,
+    /// The detector watches ln(s + offset) rather than s, μ0 and σ0 being that
+    /// of the logarithm ([`crate::detect::LogScale`]; a vehicle profile's choice,
+    /// `driftguard calibrate --logs`). Absent: s itself.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub log_offset: Option<f64>,
 }
 
 /// The `ins` check's unaided shadows (`docs/nav.md`, "The `ins` check"): N

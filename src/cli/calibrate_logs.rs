@@ -41,7 +41,7 @@ pub struct LogsArgs {
     /// Detection window after the onset, s.
     #[arg(long, value_name = "S", default_value_t = 15.0, requires = "logs")]
     pub window: f64,
-    /// The noise grid: `full` (54 candidates) or `small` (4: a quick trial
+    /// The noise grid: `full` (48 candidates) or `small` (4: a quick trial
     /// profile, the tests').
     #[arg(
         long,
@@ -115,9 +115,9 @@ pub fn run(args: &LogsArgs) -> anyhow::Result<()> {
     let grid = match args.grid.as_str() {
         "full" => profile_fit::noise_grid(),
         "small" => vec![
-            profile_fit::candidate(0.2, 2.0, 1.5, 0.2, 8.0),
-            profile_fit::candidate(0.2, 2.0, 1.5, 0.2, 16.0),
-            profile_fit::candidate(0.4, 2.0, 3.0, 0.5, 8.0),
+            profile_fit::candidate(0.2, 1.0, 1.5, 0.2, 8.0).with_window(4.0),
+            profile_fit::candidate(0.4, 4.0, 3.0, 0.5, 16.0).with_window(4.0),
+            profile_fit::candidate(0.2, 1.0, 1.5, 0.2, 8.0),
             profile_fit::candidate(0.4, 4.0, 3.0, 0.5, 16.0),
         ],
         g => anyhow::bail!("--grid {g}: expected full or small"),

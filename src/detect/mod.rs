@@ -28,6 +28,7 @@
 
 pub mod bocpd;
 pub mod fastmath;
+pub mod log_scale;
 pub mod lstm_ae;
 pub mod page_hinkley;
 pub mod rising;
@@ -35,6 +36,7 @@ pub mod special;
 pub mod threshold;
 
 pub use bocpd::{Bocpd, GaussianKnownVariance, NormalGamma};
+pub use log_scale::LogScale;
 pub use page_hinkley::{PageHinkley, PhMode};
 pub use rising::Rising;
 pub use threshold::{SignalThreshold, ThresholdConfig};

@@ -818,6 +818,7 @@ mod measure {
                         prior_var_scale: 1.0,
                         cfg: crate::eval::calibrate::ins_bocpd_config(1e-3),
                         rising: true,
+                        log_offset: None,
                     }
                     .build()
                     .unwrap(),

@@ -416,6 +416,7 @@ pub fn ins_params(
         false_alarm_flights: Some(false_alarm_nominal),
         hover_flights: Some(hovers),
         rising: calibrate::INS_GRID.rising,
+        log_offset: None,
     };
     Ok((params, tuning))
 }

@@ -66,21 +66,27 @@ pub struct NoiseCandidate {
 }
 
 /// The noise grid, from the least noise to the most (the choice keeps the first
-/// of equals): velocity random walk 0.1–0.4 m/s/√s, considered tilt 1–4°, GNSS
-/// horizontal 1σ 1.5 or 3 m (with velocity 1σ 0.2 or 0.5 m/s), GNSS-against-baro
-/// vertical 1σ 4–16 m. The simulator's figures are 0.02 m/s/√s, 0.1°, 1 m, 0.1 m/s
-/// and 2 m; a hobby multirotor's vibration-aliased 25–50 Hz IMU snapshots, its
-/// AHRS, its receiver's altitude and its baro in the propellers' wash are one to
-/// two orders worse (on the 2014 erle copters the GNSS altitude and the baro part
-/// by 10–20 m within a minute).
+/// of equals): shadows living 4, 8 or 16 s, velocity random walk 0.2 or 0.4
+/// m/s/√s, considered tilt 1 or 4°, GNSS horizontal 1σ 1.5 or 3 m (with velocity
+/// 1σ 0.2 or 0.5 m/s), GNSS-against-baro vertical 1σ 8 or 16 m. The simulator's
+/// figures are 32 s shadows, 0.02 m/s/√s, 0.1°, 1 m, 0.1 m/s and 2 m; a hobby
+/// multirotor's vibration-aliased 25–50 Hz IMU snapshots, its AHRS, its
+/// receiver's altitude and its baro in the propellers' wash are one to two orders
+/// worse (on the 2014 erle copters the GNSS altitude and the baro part by 10–20 m
+/// within a minute), and a short-lived shadow keeps its error small: a drag's
+/// velocity step against 1–4 s of inertial prediction.
 #[must_use]
 pub fn noise_grid() -> Vec<NoiseCandidate> {
     let mut out = Vec::new();
-    for &gnss_v in &[4.0, 8.0, 16.0] {
-        for &(gnss_h, gnss_vel) in &[(1.5, 0.2), (3.0, 0.5)] {
-            for &tilt in &[1.0, 2.0, 4.0] {
-                for &vrw in &[0.1, 0.2, 0.4] {
-                    out.push(candidate(vrw, tilt, gnss_h, gnss_vel, gnss_v));
+    for &window_s in &[4.0, 8.0, 16.0] {
+        for &gnss_v in &[8.0, 16.0] {
+            for &(gnss_h, gnss_vel) in &[(1.5, 0.2), (3.0, 0.5)] {
+                for &tilt in &[1.0, 4.0] {
+                    for &vrw in &[0.2, 0.4] {
+                        out.push(
+                            candidate(vrw, tilt, gnss_h, gnss_vel, gnss_v).with_window(window_s),
+                        );
+                    }
                 }
             }
         }
@@ -88,7 +94,20 @@ pub fn noise_grid() -> Vec<NoiseCandidate> {
     out
 }
 
-/// A candidate of the grid.
+impl NoiseCandidate {
+    /// This candidate with shadows living `window_s` (four of them, compared
+    /// from a quarter of it for position, from 1 s or less for velocity).
+    #[must_use]
+    pub fn with_window(mut self, window_s: f64) -> Self {
+        self.shadows.window_s = window_s;
+        self.shadows.min_age_s = window_s / 4.0;
+        self.shadows.velocity_min_age_s = Some((window_s / 8.0).min(1.0));
+        self.shadows.velocity_window = if window_s < 8.0 { 2 } else { 5 };
+        self
+    }
+}
+
+/// A candidate of the grid (16 s shadows).
 #[must_use]
 pub fn candidate(
     vrw: f64,
@@ -142,9 +161,9 @@ pub struct DetectorGrid {
 impl Default for DetectorGrid {
     fn default() -> Self {
         Self {
-            obs_var_scales: vec![2.0, 4.0, 8.0, 16.0],
-            prior_var_scales: vec![4.0, 16.0],
-            hazards: vec![1e-3, 1e-4],
+            obs_var_scales: vec![1.0, 2.0, 4.0, 8.0, 16.0],
+            prior_var_scales: vec![16.0, 256.0],
+            hazards: vec![1e-3],
             warmup: 20,
             tau: crate::monitor::PAPER_TAU,
         }
@@ -225,8 +244,16 @@ pub enum FitError {
     Detect(#[from] crate::detect::DetectError),
 }
 
-/// One run's statistic: (tick time µs, s) for the ticks where it was available,
-/// and the onset's time for an attacked run.
+/// The offset of the logarithm the profile's detector watches, ln(s + 0.5)
+/// ([`crate::detect::LogScale`]): the flights' levels of s differ tenfold (0.06 on
+/// one vehicle, 9 on another under the same noise model) and each flight's spread
+/// grows with its level, so the detector judges the logarithm, whose spread is
+/// nearly the same on every flight; the offset keeps a near-zero statistic's
+/// wobble (0.06 to 0.2) from reading as a tripling.
+pub const LOG_OFFSET: f64 = 0.5;
+
+/// One run's statistic: (tick time µs, ln(s + [`LOG_OFFSET`])) for the ticks where
+/// it was available, and the onset's time for an attacked run.
 struct Series {
     held_out: bool,
     values: Vec<(u64, f64)>,
@@ -240,7 +267,12 @@ impl Series {
             values: run
                 .trace
                 .iter()
-                .filter_map(|p| p.statistic.filter(|s| s.is_finite()).map(|s| (p.t_us, s)))
+                .filter_map(|p| {
+                    p.statistic
+                        .map(|s| (s + LOG_OFFSET).ln())
+                        .filter(|y| y.is_finite())
+                        .map(|y| (p.t_us, y))
+                })
                 .collect(),
             onset_us: run
                 .onset_s
@@ -276,6 +308,7 @@ fn profile_of(
             false_alarm_flights: None,
             hover_flights: None,
             rising: true,
+            log_offset: Some(LOG_OFFSET),
         },
         calibration: None,
     }
@@ -320,7 +353,7 @@ pub fn fit(
     let mut skipped = Vec::new();
     let mut best: Option<(usize, Point, (usize, usize, f64))> = None;
     let per_candidate = run_candidates(&usable, brain, core, opts, imu, &held);
-    for (ci, (cand, (series, skips))) in opts.grid.iter().zip(per_candidate).enumerate() {
+    for (ci, (_, (series, skips))) in opts.grid.iter().zip(per_candidate).enumerate() {
         if ci == 0 {
             skipped = skips;
         }
@@ -329,11 +362,16 @@ pub fn fit(
             .filter(|s| !s.held_out && s.onset_us.is_none())
             .flat_map(|s| s.values.iter().map(|v| v.1))
             .collect();
-        let (mu0, sigma0) = mean_std(&fit_values);
-        if !(sigma0.is_finite() && sigma0 > 0.0) {
+        let (mu0, pooled) = mean_std(&fit_values);
+        let within = within_flight_sigma(&series);
+        if !(pooled.is_finite() && pooled > 0.0) {
             continue;
         }
-        let score = best_point(cand, ci, mu0, sigma0, &series, opts)?;
+        let sigmas: Vec<f64> = [within, pooled]
+            .into_iter()
+            .filter(|s| s.is_finite() && *s > 0.0)
+            .collect();
+        let score = best_point(ci, mu0, &sigmas, &series, opts)?;
         let key = (
             score.0.false_alarms_fit + score.0.false_alarms_held_out,
             usize::MAX - score.0.detected,
@@ -505,47 +543,76 @@ fn record(
     })
 }
 
-/// The best detector point of one candidate on its series.
+/// The pooled within-flight standard deviation of the fit logs' nominal statistic,
+/// √(Σ (n_i − 1) var_i / Σ (n_i − 1)). BOCPD learns each flight's own level (its
+/// prior on a segment's mean, k·σ0², spans the flights' levels) and judges the
+/// spread about it by c·σ0²: on real vehicles the flights' levels differ far more
+/// than a flight varies about its own (the statistic's median is 0.06 on one
+/// vehicle and 9 on another under the same noise model), so σ0 from all the ticks
+/// together would hide every change.
+fn within_flight_sigma(series: &[Series]) -> f64 {
+    let (mut ss, mut dof) = (0.0, 0.0);
+    for s in series
+        .iter()
+        .filter(|s| !s.held_out && s.onset_us.is_none())
+    {
+        let xs: Vec<f64> = s.values.iter().map(|v| v.1).collect();
+        if xs.len() < 2 {
+            continue;
+        }
+        let (_, sd) = mean_std(&xs);
+        ss += sd * sd * (xs.len() - 1) as f64;
+        dof += (xs.len() - 1) as f64;
+    }
+    if dof > 0.0 {
+        (ss / dof).sqrt()
+    } else {
+        f64::NAN
+    }
+}
+
+/// The best detector point of one candidate on its series, over σ0 in `sigmas`
+/// and the detector grid.
 fn best_point(
-    cand: &NoiseCandidate,
     ci: usize,
     mu0: f64,
-    sigma0: f64,
+    sigmas: &[f64],
     series: &[Series],
     opts: &FitOptions,
 ) -> Result<(CandidateScore, Point), FitError> {
-    let _ = cand;
     let g = &opts.detector;
     let mut best: Option<(CandidateScore, Point)> = None;
-    for &hazard in &g.hazards {
-        for &obs_var_scale in &g.obs_var_scales {
-            for &prior_var_scale in &g.prior_var_scales {
-                let p = Point {
-                    mu0,
-                    sigma0,
-                    obs_var_scale,
-                    prior_var_scale,
-                    hazard,
-                    warmup: g.warmup,
-                    rising: true,
-                };
-                let s = score(ci, &p, series, opts.window_s)?;
-                let key = |s: &CandidateScore| {
-                    (
-                        s.false_alarms_fit + s.false_alarms_held_out,
-                        usize::MAX - s.detected,
-                        s.median_delay_s.unwrap_or(f64::INFINITY),
-                    )
-                };
-                let better = match &best {
-                    None => true,
-                    Some((b, _)) => {
-                        let (k, k0) = (key(&s), key(b));
-                        (k.0, k.1) < (k0.0, k0.1) || ((k.0, k.1) == (k0.0, k0.1) && k.2 < k0.2)
+    for &sigma0 in sigmas {
+        for &hazard in &g.hazards {
+            for &obs_var_scale in &g.obs_var_scales {
+                for &prior_var_scale in &g.prior_var_scales {
+                    let p = Point {
+                        mu0,
+                        sigma0,
+                        obs_var_scale,
+                        prior_var_scale,
+                        hazard,
+                        warmup: g.warmup,
+                        rising: true,
+                    };
+                    let s = score(ci, &p, series, opts.window_s)?;
+                    let key = |s: &CandidateScore| {
+                        (
+                            s.false_alarms_fit + s.false_alarms_held_out,
+                            usize::MAX - s.detected,
+                            s.median_delay_s.unwrap_or(f64::INFINITY),
+                        )
+                    };
+                    let better = match &best {
+                        None => true,
+                        Some((b, _)) => {
+                            let (k, k0) = (key(&s), key(b));
+                            (k.0, k.1) < (k0.0, k0.1) || ((k.0, k.1) == (k0.0, k0.1) && k.2 < k0.2)
+                        }
+                    };
+                    if better {
+                        best = Some((s, p));
                     }
-                };
-                if better {
-                    best = Some((s, p));
                 }
             }
         }

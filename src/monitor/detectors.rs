@@ -224,6 +224,8 @@ pub enum DetectorSpec {
         cfg: BocpdConfig,
         /// Alarm only on a rise above mu0 ([`crate::detect::Rising`]).
         rising: bool,
+        /// Watch ln(s + offset) rather than s ([`crate::detect::LogScale`]).
+        log_offset: Option<f64>,
     },
     /// BOCPD (known variance) on the innovation, calibrated on nominal
     /// calibration flights: prior N(mu0, sigma0²), observation variance sigma0².
@@ -278,6 +280,7 @@ impl DetectorSpec {
                 ..BocpdConfig::default()
             },
             rising: p.rising,
+            log_offset: p.log_offset,
         }
     }
 
@@ -352,6 +355,7 @@ impl DetectorSpec {
                 prior_var_scale,
                 cfg,
                 rising,
+                log_offset,
             } => format!(
                 "BEYOND THE PAPER: BOCPD on the ins statistic (RMS normalised residual of the GNSS fix against an unaided inertial shadow, and of the GNSS height against the baro), mu0 = {mu0:.4}, var0 = {prior_var_scale} x {sigma0:.4}^2, obs_var = {obs_var_scale} x {sigma0:.4}^2 (nominal calibration flights; the aided filter's GNSS R, hazard, inflation and prior width tuned on calibration seeds: the model's detectors table), hazard {}, alarm MAP run length <= {} after {} ticks{}; skipped while the check is unavailable",
                 cfg.hazard,
@@ -362,7 +366,7 @@ impl DetectorSpec {
                 } else {
                     ""
                 }
-            ),
+            ) + &log_offset.map_or_else(String::new, |o| format!("; on ln(s + {o})")),
             DetectorSpec::BocpdInnovation { mu0, sigma0, cfg } => format!(
                 "BEYOND THE PAPER: BOCPD on the position innovation, mu0 = {mu0:.4} m, var0 = obs_var = {sigma0:.4}^2 m^2 (nominal calibration flights), hazard {}, alarm MAP run length <= {} after {} ticks",
                 cfg.hazard, cfg.tau, cfg.warmup
@@ -423,16 +427,25 @@ impl DetectorSpec {
                 prior_var_scale,
                 cfg,
                 rising,
+                log_offset,
             } => {
                 let inner = gaussian_k(*mu0, *sigma0, *prior_var_scale, *obs_var_scale, *cfg)?;
-                let d: Box<dyn crate::detect::Detector + Send> = if *rising {
-                    Box::new(crate::detect::Rising::new(
+                let d: Box<dyn crate::detect::Detector + Send> = match (*rising, *log_offset) {
+                    (true, None) => Box::new(crate::detect::Rising::new(
                         inner,
                         *mu0,
                         crate::detect::rising::window_for_tau(cfg.tau),
-                    ))
-                } else {
-                    Box::new(inner)
+                    )),
+                    (true, Some(o)) => Box::new(crate::detect::LogScale::new(
+                        crate::detect::Rising::new(
+                            inner,
+                            *mu0,
+                            crate::detect::rising::window_for_tau(cfg.tau),
+                        ),
+                        o,
+                    )),
+                    (false, None) => Box::new(inner),
+                    (false, Some(o)) => Box::new(crate::detect::LogScale::new(inner, o)),
                 };
                 DetectorSlot::new(label, Signal::Ins, d)
             }
@@ -657,6 +670,7 @@ mod tests {
             false_alarm_flights: None,
             hover_flights: None,
             rising: false,
+            log_offset: None,
         }
     }
 
