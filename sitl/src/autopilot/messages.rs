@@ -30,9 +30,16 @@
 //!   the published attitude with the gyro's body rates; SCALED_PRESSURE
 //!   press_abs hPa, press_diff 0, temperature cdegC. No field is ever NaN: a
 //!   non-finite value goes out as 0 (integers saturate).
+//! - The ground-station messages (AUTOPILOT_VERSION, EXTENDED_SYS_STATE,
+//!   BATTERY_STATUS, LOCAL_POSITION_NED, ATTITUDE_QUATERNION, VFR_HUD,
+//!   MESSAGE_INTERVAL, PARAM_VALUE): see `gcs`.
 //! - SYS_STATUS, HOME_POSITION (home = the ENU origin), EKF_STATUS_REPORT
 //!   (flags and variances of the estimator stand-in: without GNSS aiding the
 //!   horizontal position is relative only, `EKF_POS_HORIZ_ABS` is cleared).
+
+mod gcs;
+
+pub use self::gcs::*;
 
 use crate::geo::LocalFrame;
 use crate::sensors::{G0_M_S2, ImuSample};
@@ -73,19 +80,43 @@ pub mod ids {
     pub const ATTITUDE: u32 = 30;
     /// HIGHRES_IMU.
     pub const HIGHRES_IMU: u32 = 105;
+    /// ATTITUDE_QUATERNION.
+    pub const ATTITUDE_QUATERNION: u32 = 31;
+    /// LOCAL_POSITION_NED.
+    pub const LOCAL_POSITION_NED: u32 = 32;
+    /// VFR_HUD.
+    pub const VFR_HUD: u32 = 74;
+    /// AUTOPILOT_VERSION (on request only).
+    pub const AUTOPILOT_VERSION: u32 = 148;
+    /// BATTERY_STATUS.
+    pub const BATTERY_STATUS: u32 = 147;
+    /// EXTENDED_SYS_STATE.
+    pub const EXTENDED_SYS_STATE: u32 = 245;
     /// The sensor streams, sent per IMU sample (up to the IMU rate, the
     /// exception to one instance per tick), in this order within a sample;
     /// all of a tick's samples go out before the [`STREAMS`] of the tick.
-    pub const SENSOR_STREAMS: [u32; 5] =
-        [HIGHRES_IMU, SCALED_IMU, RAW_IMU, ATTITUDE, SCALED_PRESSURE];
+    pub const SENSOR_STREAMS: [u32; 6] = [
+        HIGHRES_IMU,
+        SCALED_IMU,
+        RAW_IMU,
+        ATTITUDE,
+        SCALED_PRESSURE,
+        ATTITUDE_QUATERNION,
+    ];
     /// Every stream SET_MESSAGE_INTERVAL may start, in the order they are
     /// sent within one tick (GPS_RAW_INT last: it is the companion's tick).
-    pub const STREAMS: [u32; 7] = [
+    /// The ground-station streams (EXTENDED_SYS_STATE, BATTERY_STATUS, VFR_HUD,
+    /// LOCAL_POSITION_NED) sit between the monitor's, which keep their order.
+    pub const STREAMS: [u32; 11] = [
         SYS_STATUS,
+        EXTENDED_SYS_STATE,
+        BATTERY_STATUS,
         HOME_POSITION,
         EKF_STATUS_REPORT,
         SIM_STATE,
         ADSB_VEHICLE,
+        VFR_HUD,
+        LOCAL_POSITION_NED,
         GLOBAL_POSITION_INT,
         GPS_RAW_INT,
     ];

@@ -4,7 +4,9 @@
 //!
 //! Our own frames echoed back are ignored; a command addressed to another
 //! system or component is ignored (0 is broadcast); an unknown command is
-//! acknowledged MAV_RESULT_UNSUPPORTED and counted.
+//! acknowledged MAV_RESULT_UNSUPPORTED and counted. PARAM_REQUEST_LIST,
+//! PARAM_REQUEST_READ and PARAM_SET addressed to us go to the parameter
+//! protocol (`params`), answered with PARAM_VALUE and no COMMAND_ACK.
 
 use super::messages::{self, MavMessage, ids};
 use super::{Autopilot, Mode};
@@ -89,6 +91,21 @@ impl Autopilot {
             {
                 self.data_stream(r, parse_errors, out);
             }
+            MavMessage::PARAM_REQUEST_LIST(r)
+                if self.addressed_to_us(r.target_system, r.target_component) =>
+            {
+                self.param_list(out);
+            }
+            MavMessage::PARAM_REQUEST_READ(r)
+                if self.addressed_to_us(r.target_system, r.target_component) =>
+            {
+                self.param_read(r, out);
+            }
+            MavMessage::PARAM_SET(r)
+                if self.addressed_to_us(r.target_system, r.target_component) =>
+            {
+                self.param_set(r, out);
+            }
             _ => {}
         }
     }
@@ -113,6 +130,15 @@ impl Autopilot {
             C::MAV_CMD_NAV_TAKEOFF => self.takeoff(p),
             C::MAV_CMD_SET_MESSAGE_INTERVAL => self.set_interval(p, parse_errors, &mut after),
             C::MAV_CMD_REQUEST_MESSAGE => self.request_message(p, parse_errors, &mut after),
+            // Deprecated for REQUEST_MESSAGE(MESSAGE_INTERVAL), still sent by GCSs.
+            #[allow(deprecated)]
+            C::MAV_CMD_GET_MESSAGE_INTERVAL => self.get_interval(p, &mut after),
+            // Deprecated for REQUEST_MESSAGE(148), still sent by MAVSDK and QGroundControl.
+            #[allow(deprecated)]
+            C::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                after.push(messages::autopilot_version());
+                R::MAV_RESULT_ACCEPTED
+            }
             // Deprecated for REQUEST_MESSAGE(242), still sent by MAVProxy.
             #[allow(deprecated)]
             C::MAV_CMD_GET_HOME_POSITION => {

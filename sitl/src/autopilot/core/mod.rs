@@ -54,15 +54,28 @@
 //! Layout: `modes` (flight modes, arming, setpoints, takeoff: the velocity
 //! flown each tick), `commands` (what comes in, and the COMMAND_LONG /
 //! COMMAND_INT dispatch), `streams` (stream schedules and message building),
-//! `estimator` (ExternalNav, the EKF source set, the aiding texts); the unit
-//! tests in `tests`.
+//! `estimator` (ExternalNav, the EKF source set, the aiding texts), `params`
+//! (the parameter protocol and table); the unit tests in `tests` and
+//! `tests_gcs` (what a ground station or companion library asks for).
+//!
+//! Ground stations and companion libraries (MAVSDK, QGroundControl, MAVProxy)
+//! are answered as ArduCopter 4.x answers them: SET_MESSAGE_INTERVAL,
+//! GET_MESSAGE_INTERVAL, REQUEST_MESSAGE and REQUEST_AUTOPILOT_CAPABILITIES as
+//! COMMAND_LONG or COMMAND_INT, the legacy REQUEST_DATA_STREAM groups,
+//! AUTOPILOT_VERSION, the parameter protocol, and the streams they ask for
+//! (EXTENDED_SYS_STATE, BATTERY_STATUS, LOCAL_POSITION_NED, ATTITUDE_QUATERNION,
+//! VFR_HUD beside the monitor's). As on ArduCopter (whose SRn_* stream rates
+//! default to 0), none of these is sent unasked, so driftguard's own runs see
+//! the same bytes as before they existed.
 
 mod commands;
 mod estimator;
 mod modes;
+mod params;
 mod streams;
 
 pub use self::modes::Mode;
+pub use self::params::{Param, ParamType, Params};
 
 use self::streams::Schedule;
 use super::messages::{self, MavMessage, ids};
@@ -137,6 +150,8 @@ pub struct Autopilot {
     /// The last VISION_SPEED_ESTIMATE (ENU m/s) and the world time it came: the
     /// velocity of the next VISION_POSITION_ESTIMATE while fresh.
     vision_speed: Option<(Vector3<f64>, f64)>,
+    /// The parameter table (PARAM_* protocol), kept while the SITL runs.
+    params: Params,
 }
 
 /// What the episode came to (for the JSON summary and rehearsals).
@@ -186,6 +201,7 @@ impl Autopilot {
             max_true_deviation_m: 0.0,
             aiding: Aiding::Gnss,
             vision_speed: None,
+            params: Params::arducopter_extnav(system_id),
         };
         ap.aiding = ap.world.observation().estimator.aiding;
         ap.track_deviation();
@@ -340,3 +356,5 @@ impl Autopilot {
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_gcs;

@@ -170,6 +170,23 @@ impl Autopilot {
         R::MAV_RESULT_ACCEPTED
     }
 
+    /// EXTENDED_SYS_STATE's landed state, as ArduCopter's `landed_state()`: on
+    /// the ground at or below [`LANDED_HEIGHT_M`] above home (or disarmed there),
+    /// landing in LAND (RTL's final descent is LAND), taking off while a
+    /// NAV_TAKEOFF climb is under way, else in the air.
+    pub(super) fn landed_state(&self) -> dialect::MavLandedState {
+        use dialect::MavLandedState as L;
+        if self.height_m() <= LANDED_HEIGHT_M {
+            L::MAV_LANDED_STATE_ON_GROUND
+        } else if self.mode == Mode::Land {
+            L::MAV_LANDED_STATE_LANDING
+        } else if self.takeoff.is_some() {
+            L::MAV_LANDED_STATE_TAKEOFF
+        } else {
+            L::MAV_LANDED_STATE_IN_AIR
+        }
+    }
+
     /// Height above home as the estimator believes it, m.
     fn height_m(&self) -> f64 {
         self.world.observation().nav_pos_enu_m().z

@@ -49,6 +49,11 @@ impl Autopilot {
             };
         }
         let Some(slot) = Slot::of(id) else {
+            // ArduPilot's words (GCS_Common.cpp `set_message_interval`).
+            after.push(messages::statustext(
+                dialect::MavSeverity::MAV_SEVERITY_INFO,
+                &format!("No ap_message for mavlink id ({id})"),
+            ));
             return R::MAV_RESULT_DENIED;
         };
         if !interval.is_finite() {
@@ -101,8 +106,9 @@ impl Autopilot {
         after.extend(self.message(slot.id(), parse_errors));
     }
 
-    /// MAV_CMD_REQUEST_MESSAGE (param1: the id): HEARTBEAT, GPS_GLOBAL_ORIGIN or
-    /// the message of any stream, appended to `after`; other ids are DENIED.
+    /// MAV_CMD_REQUEST_MESSAGE (param1: the id): HEARTBEAT, AUTOPILOT_VERSION,
+    /// GPS_GLOBAL_ORIGIN or the message of any stream, appended to `after`; other
+    /// ids are DENIED.
     pub(super) fn request_message(
         &self,
         p: [f32; 7],
@@ -113,6 +119,10 @@ impl Autopilot {
         match id_param(p[0]) {
             Some(id) if id == ids::HEARTBEAT => {
                 after.push(self.heartbeat());
+                R::MAV_RESULT_ACCEPTED
+            }
+            Some(ids::AUTOPILOT_VERSION) => {
+                after.push(messages::autopilot_version());
                 R::MAV_RESULT_ACCEPTED
             }
             Some(ids::GPS_GLOBAL_ORIGIN) => {
@@ -128,15 +138,48 @@ impl Autopilot {
         }
     }
 
+    /// MAV_CMD_GET_MESSAGE_INTERVAL (param1: the id): MESSAGE_INTERVAL with the
+    /// stream's interval (µs; HEARTBEAT 1 s; −1 when not streaming, as ArduPilot
+    /// answers) into `after`, ACCEPTED; an id that cannot stream is FAILED.
+    pub(super) fn get_interval(
+        &mut self,
+        p: [f32; 7],
+        after: &mut Vec<MavMessage>,
+    ) -> dialect::MavResult {
+        use dialect::MavResult as R;
+        let Some(id) = id_param(p[0]) else {
+            return R::MAV_RESULT_FAILED;
+        };
+        let interval_us = if id == ids::HEARTBEAT {
+            1_000_000
+        } else if let Some(slot) = Slot::of(id) {
+            match self.schedule(slot) {
+                Some(s) => i32::try_from(s.interval_us).unwrap_or(i32::MAX),
+                None => -1,
+            }
+        } else {
+            return R::MAV_RESULT_FAILED;
+        };
+        let msg_id = u16::try_from(id).unwrap_or(u16::MAX);
+        after.push(messages::message_interval(msg_id, interval_us));
+        R::MAV_RESULT_ACCEPTED
+    }
+
     /// The legacy REQUEST_DATA_STREAM (MAVProxy's `--streamrate`, default 4
-    /// Hz), mapped like ArduPilot's stream groups: ALL → every per-tick
-    /// stream but HOME_POSITION; EXTENDED_STATUS → SYS_STATUS, GPS_RAW_INT; POSITION →
-    /// GLOBAL_POSITION_INT, ADSB_VEHICLE; RAW_SENSORS → RAW_IMU,
-    /// SCALED_PRESSURE; EXTRA1 → ATTITUDE, SIM_STATE; EXTRA3 →
-    /// EKF_STATUS_REPORT. ALL leaves the sensor streams out (MAVProxy asks
-    /// for ALL by default and gets the per-tick streams only): the sensor
-    /// streams need RAW_SENSORS / EXTRA1 or SET_MESSAGE_INTERVAL. A stream set with SET_MESSAGE_INTERVAL keeps its
+    /// Hz; QGroundControl's and Mission Planner's stream setup), mapped like
+    /// ArduPilot's stream groups (`GCS_MAVLink_Parameters.cpp`): EXTENDED_STATUS →
+    /// SYS_STATUS, GPS_RAW_INT; POSITION → GLOBAL_POSITION_INT, LOCAL_POSITION_NED,
+    /// and ADSB_VEHICLE (ArduPilot's own ADSB group has no MAV_DATA_STREAM
+    /// number); RAW_SENSORS → RAW_IMU, SCALED_PRESSURE; EXTRA1 → ATTITUDE,
+    /// SIM_STATE; EXTRA2 → VFR_HUD; EXTRA3 → EKF_STATUS_REPORT, BATTERY_STATUS;
+    /// ALL → every per-tick stream of those groups (not HOME_POSITION nor
+    /// EXTENDED_SYS_STATE, which no group carries on ArduPilot either).
+    /// ALL leaves the sensor streams out (MAVProxy asks for ALL by default and gets
+    /// the per-tick streams only): the sensor streams need RAW_SENSORS / EXTRA1 or
+    /// SET_MESSAGE_INTERVAL. A stream set with SET_MESSAGE_INTERVAL keeps its
     /// interval (a GCS in the middle must not slow the companion's ticks).
+    /// `start_stop` 1 starts at `req_message_rate` (0 Hz stops), 0 stops, any
+    /// other value is ignored, as ArduPilot does.
     #[allow(deprecated)] // superseded by SET_MESSAGE_INTERVAL, still what GCSs send
     pub(super) fn data_stream(
         &mut self,
@@ -144,24 +187,11 @@ impl Autopilot {
         parse_errors: u64,
         out: &mut Vec<MavMessage>,
     ) {
-        use dialect::MavDataStream as D;
-        let group: &[u32] = match r.req_stream_id {
-            D::MAV_DATA_STREAM_ALL => &[
-                ids::SYS_STATUS,
-                ids::EKF_STATUS_REPORT,
-                ids::SIM_STATE,
-                ids::ADSB_VEHICLE,
-                ids::GLOBAL_POSITION_INT,
-                ids::GPS_RAW_INT,
-            ],
-            D::MAV_DATA_STREAM_EXTENDED_STATUS => &[ids::SYS_STATUS, ids::GPS_RAW_INT],
-            D::MAV_DATA_STREAM_POSITION => &[ids::ADSB_VEHICLE, ids::GLOBAL_POSITION_INT],
-            D::MAV_DATA_STREAM_RAW_SENSORS => &[ids::RAW_IMU, ids::SCALED_PRESSURE],
-            D::MAV_DATA_STREAM_EXTRA1 => &[ids::ATTITUDE, ids::SIM_STATE],
-            D::MAV_DATA_STREAM_EXTRA3 => &[ids::EKF_STATUS_REPORT],
-            _ => &[],
-        };
-        let start = r.start_stop != 0 && r.req_message_rate > 0;
+        if r.start_stop > 1 {
+            return;
+        }
+        let group = data_stream_group(r.req_stream_id);
+        let start = r.start_stop == 1 && r.req_message_rate > 0;
         let interval_us = 1_000_000 / u64::from(r.req_message_rate.max(1));
         for id in group {
             let Some(slot) = Slot::of(*id) else {
@@ -211,6 +241,7 @@ impl Autopilot {
             ids::RAW_IMU => messages::raw_imu(s, us),
             ids::ATTITUDE => messages::attitude(s, ms),
             ids::SCALED_PRESSURE => messages::scaled_pressure(s, ms),
+            ids::ATTITUDE_QUATERNION => messages::attitude_quaternion(s, ms),
             _ => return None,
         })
     }
@@ -246,8 +277,46 @@ impl Autopilot {
             ids::EKF_STATUS_REPORT => vec![messages::ekf_status_report(obs, sigma)],
             ids::HOME_POSITION => vec![messages::home_position(frame, us)],
             ids::ADSB_VEHICLE => vec![messages::adsb_vehicle(obs, frame)],
+            ids::EXTENDED_SYS_STATE => vec![messages::extended_sys_state(self.landed_state())],
+            ids::BATTERY_STATUS => vec![messages::battery_status()],
+            ids::LOCAL_POSITION_NED => vec![messages::local_position_ned(obs, ms)],
+            ids::VFR_HUD => {
+                let last = self.world.imu_samples().last();
+                vec![messages::vfr_hud(obs, frame, last, self.armed)]
+            }
             _ => Vec::new(),
         }
+    }
+}
+
+/// The streams of a REQUEST_DATA_STREAM group, in the order their first
+/// instances go out (see [`Autopilot::data_stream`]).
+#[allow(deprecated)] // MAV_DATA_STREAM is the legacy protocol's vocabulary
+fn data_stream_group(stream: dialect::MavDataStream) -> &'static [u32] {
+    use dialect::MavDataStream as D;
+    match stream {
+        D::MAV_DATA_STREAM_ALL => &[
+            ids::SYS_STATUS,
+            ids::BATTERY_STATUS,
+            ids::EKF_STATUS_REPORT,
+            ids::SIM_STATE,
+            ids::ADSB_VEHICLE,
+            ids::VFR_HUD,
+            ids::LOCAL_POSITION_NED,
+            ids::GLOBAL_POSITION_INT,
+            ids::GPS_RAW_INT,
+        ],
+        D::MAV_DATA_STREAM_EXTENDED_STATUS => &[ids::SYS_STATUS, ids::GPS_RAW_INT],
+        D::MAV_DATA_STREAM_POSITION => &[
+            ids::ADSB_VEHICLE,
+            ids::LOCAL_POSITION_NED,
+            ids::GLOBAL_POSITION_INT,
+        ],
+        D::MAV_DATA_STREAM_RAW_SENSORS => &[ids::RAW_IMU, ids::SCALED_PRESSURE],
+        D::MAV_DATA_STREAM_EXTRA1 => &[ids::ATTITUDE, ids::SIM_STATE],
+        D::MAV_DATA_STREAM_EXTRA2 => &[ids::VFR_HUD],
+        D::MAV_DATA_STREAM_EXTRA3 => &[ids::EKF_STATUS_REPORT, ids::BATTERY_STATUS],
+        _ => &[],
     }
 }
 

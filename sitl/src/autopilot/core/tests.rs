@@ -7,18 +7,18 @@ use dialect::MavCmd as C;
 use dialect::MavResult as R;
 use mavlink::Message;
 
-fn ap(seed: u64) -> Autopilot {
+pub(super) fn ap(seed: u64) -> Autopilot {
     let w = World::new(&Scenario::paper().unwrap(), None, seed).unwrap();
     Autopilot::new(w, 1, 1)
 }
 
-const GCS: MavHeader = MavHeader {
+pub(super) const GCS: MavHeader = MavHeader {
     system_id: 255,
     component_id: 190,
     sequence: 0,
 };
 
-fn cmd(ap: &mut Autopilot, c: C, p: [f32; 7]) -> (dialect::MavResult, Vec<MavMessage>) {
+pub(super) fn cmd(ap: &mut Autopilot, c: C, p: [f32; 7]) -> (dialect::MavResult, Vec<MavMessage>) {
     let msg = MavMessage::COMMAND_LONG(dialect::COMMAND_LONG_DATA {
         param1: p[0],
         param2: p[1],
@@ -44,7 +44,7 @@ fn cmd(ap: &mut Autopilot, c: C, p: [f32; 7]) -> (dialect::MavResult, Vec<MavMes
     (a.result, out)
 }
 
-fn p1(a: f32, b: f32) -> [f32; 7] {
+pub(super) fn p1(a: f32, b: f32) -> [f32; 7] {
     [a, b, 0.0, 0.0, 0.0, 0.0, 0.0]
 }
 
@@ -71,7 +71,7 @@ fn setpoint(ap: &mut Autopilot, v_ned: [f32; 3], frame: dialect::MavFrame) {
     ap.on_message(&GCS, &msg, 0, &mut Vec::new());
 }
 
-fn steps(ap: &mut Autopilot, n: usize) -> Vec<MavMessage> {
+pub(super) fn steps(ap: &mut Autopilot, n: usize) -> Vec<MavMessage> {
     let mut out = Vec::new();
     for _ in 0..n {
         ap.step(0, &mut out);
@@ -79,7 +79,7 @@ fn steps(ap: &mut Autopilot, n: usize) -> Vec<MavMessage> {
     out
 }
 
-fn names(v: &[MavMessage]) -> Vec<&'static str> {
+pub(super) fn names(v: &[MavMessage]) -> Vec<&'static str> {
     v.iter().map(|m| m.message_name()).collect()
 }
 
@@ -294,10 +294,12 @@ fn streams_follow_the_requested_intervals_on_the_world_clock() {
         );
     }
     assert!(steps(&mut a, 5).is_empty());
-    // Unknown ids are denied; a one-shot request answers after the ack.
+    // Unknown ids (RC_CHANNELS: the SITL has no RC) are denied, with ArduPilot's
+    // STATUSTEXT; a one-shot request answers after the ack.
+    let (r, text) = cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(65.0, 1e5));
     assert_eq!(
-        cmd(&mut a, C::MAV_CMD_SET_MESSAGE_INTERVAL, p1(31.0, 1e5)).0,
-        R::MAV_RESULT_DENIED
+        (r, names(&text)),
+        (R::MAV_RESULT_DENIED, vec!["STATUSTEXT"])
     );
     let (r, once) = cmd(&mut a, C::MAV_CMD_REQUEST_MESSAGE, p1(242.0, 0.0));
     assert_eq!(
@@ -343,9 +345,12 @@ fn legacy_data_streams_never_override_message_intervals() {
         names(&out),
         [
             "SYS_STATUS",
+            "BATTERY_STATUS",
             "EKF_STATUS_REPORT",
             "SIM_STATE",
             "ADSB_VEHICLE",
+            "VFR_HUD",
+            "LOCAL_POSITION_NED",
             "GLOBAL_POSITION_INT"
         ],
         "no ack (legacy message); first instances at once; GPS not restarted"
