@@ -1,0 +1,244 @@
+#!/usr/bin/env python3
+"""Interop: MAVSDK (the Dronecode C++ MAVLink library, PyPI `mavsdk` 4.x, API under
+`mavsdk.asyncio`) connects to `driftguard-sitl serve` as a ground station.
+
+MAVSDK listens on udpin://127.0.0.1:<free port>; the SITL sends to it (udpout) in
+real time. As MAVSDK's users do with ArduPilot (whose stream rates default to 0),
+the script first asks for each telemetry topic with `set_rate_*` (MAVSDK sends
+MAV_CMD_SET_MESSAGE_INTERVAL), then subscribes to 11 topics at once: position,
+home, gps_info, raw_gps, velocity_ned, attitude_euler, in_air, armed, flight_mode,
+battery, health. Each must yield a value within --timeout (5 s). Then: the values
+make sense (near home, a 3-D fix, armed, GUIDED = MAVSDK's OFFBOARD, in the air,
+health's local / global / home position OK), AUTOPILOT_VERSION says ArduPilot 4.x,
+the parameter protocol answers (EK3_SRC2_POSXY = 6, set to 0 and read back, set
+back), and a mode change (action.hold() = LOITER) and an arm command are
+acknowledged and seen in the telemetry.
+
+Exit status 0 only if every check passed; each failure is one line starting with
+"FAIL". --no-set-rate skips the rate requests (what a client that never asks gets:
+the topics that need a stream time out and the script fails — 47-mavsdk.sh runs it
+so to show the check can fail).
+
+Usage: mavsdk_check.py --sitl PATH/TO/driftguard-sitl [--timeout 5] [--no-set-rate]
+"""
+import argparse
+import asyncio
+import socket
+import subprocess
+import sys
+import time
+
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.info import InfoAsync
+from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.telemetry import FlightMode
+
+TOPICS = [
+    "position", "home", "gps_info", "raw_gps", "velocity_ned", "attitude_euler",
+    "in_air", "armed", "flight_mode", "battery", "health",
+]
+# Topics that come with HEARTBEAT: no rate to set.
+NO_RATE = {"armed", "flight_mode"}
+RATE_HZ = 2.0
+CALL_S = 10.0  # bound on every other MAVSDK call
+
+
+class Checks:
+    def __init__(self):
+        self.failures = []
+
+    def check(self, cond, what):
+        if cond:
+            print(f"ok   {what}", flush=True)
+        else:
+            print(f"FAIL {what}", flush=True)
+            self.failures.append(what)
+        return cond
+
+
+async def bounded(coro, what, timeout=CALL_S):
+    """`coro`'s result, or (None, reason) when it fails or times out."""
+    try:
+        return await asyncio.wait_for(coro, timeout), None
+    except asyncio.TimeoutError:
+        return None, f"{what}: no answer within {timeout:g} s"
+    except Exception as e:  # MAVSDK raises its own error types per plugin
+        return None, f"{what}: {e!r}"
+
+
+async def first_value(gen, timeout):
+    """(value, seconds) of the first item of async generator `gen`, or (None, None)."""
+    t0 = time.monotonic()
+
+    async def first():
+        async for v in gen:
+            return v
+
+    try:
+        v = await asyncio.wait_for(first(), timeout)
+        return v, time.monotonic() - t0
+    except asyncio.TimeoutError:
+        return None, None
+
+
+async def wait_for_value(gen, cond, timeout):
+    """The first item of `gen` satisfying `cond` within `timeout`, else None."""
+    async def find():
+        async for v in gen:
+            if cond(v):
+                return v
+
+    try:
+        return await asyncio.wait_for(find(), timeout)
+    except asyncio.TimeoutError:
+        return None
+
+
+async def set_rates(c, tel):
+    for topic in TOPICS:
+        if topic in NO_RATE:
+            continue
+        _, err = await bounded(getattr(tel, f"set_rate_{topic}")(RATE_HZ), f"set_rate_{topic}")
+        c.check(err is None, f"set_rate_{topic}({RATE_HZ:g} Hz) acknowledged" + (f" ({err})" if err else ""))
+
+
+async def subscriptions(c, tel, timeout):
+    gens = [getattr(tel, f"subscribe_{t}")() for t in TOPICS]
+    results = await asyncio.gather(*[first_value(g, timeout) for g in gens])
+    values = {}
+    for topic, (v, dt) in zip(TOPICS, results):
+        if c.check(v is not None, f"subscription {topic}: a value within {timeout:g} s"
+                   + (f" ({dt:.2f} s)" if dt is not None else " (timed out)")):
+            values[topic] = v
+    answered = len(values)
+    c.check(answered >= 10, f"{answered} of {len(TOPICS)} subscriptions answered (want >= 10)")
+    return values
+
+
+def check_values(c, v):
+    if "position" in v:
+        p = v["position"]
+        c.check(abs(p.latitude_deg - 52.07) < 0.01 and abs(p.longitude_deg + 0.63) < 0.01,
+                f"position near home ({p.latitude_deg:.5f}, {p.longitude_deg:.5f}), "
+                f"{p.relative_altitude_m:.1f} m above it")
+    if "home" in v:
+        h = v["home"]
+        c.check(abs(h.latitude_deg - 52.07) < 1e-6 and abs(h.longitude_deg + 0.63) < 1e-6,
+                f"home ({h.latitude_deg:.5f}, {h.longitude_deg:.5f})")
+    if "gps_info" in v:
+        g = v["gps_info"]
+        c.check(int(g.fix_type) == 3 and g.num_satellites >= 4,
+                f"gps_info: fix type {int(g.fix_type)} (3 = 3-D), {g.num_satellites} satellites")
+    if "raw_gps" in v:
+        r = v["raw_gps"]
+        c.check(r.hdop > 0 and r.horizontal_uncertainty_m > 0,
+                f"raw_gps: hdop {r.hdop:.2f}, h_acc {r.horizontal_uncertainty_m:.2f} m")
+    if "armed" in v:
+        c.check(v["armed"] is True, "armed (the episode starts armed)")
+    if "flight_mode" in v:
+        m = v["flight_mode"]
+        c.check(m == FlightMode.OFFBOARD,
+                f"flight mode {FlightMode(m).name} (ArduCopter GUIDED is MAVSDK's OFFBOARD)")
+    if "in_air" in v:
+        c.check(v["in_air"] is True, "in air (hovering at the start)")
+    if "battery" in v:
+        b = v["battery"]
+        c.check(abs(b.voltage_v - 16.0) < 0.01, f"battery {b.voltage_v:.2f} V")
+    if "health" in v:
+        h = v["health"]
+        c.check(h.is_local_position_ok and h.is_global_position_ok and h.is_home_position_ok,
+                f"health: local position {h.is_local_position_ok}, global position "
+                f"{h.is_global_position_ok}, home position {h.is_home_position_ok}")
+
+
+async def check_version(c, system):
+    version, err = await bounded(InfoAsync(system).get_version(), "info.get_version")
+    if c.check(err is None, "AUTOPILOT_VERSION answered" + (f" ({err})" if err else "")):
+        c.check(version.flight_sw_major == 4,
+                f"flight software {version.flight_sw_major}.{version.flight_sw_minor}."
+                f"{version.flight_sw_patch} (ArduCopter 4.x behaviour)")
+
+
+async def check_params(c, system):
+    param = ParamAsync(system)
+    v, err = await bounded(param.get_param_int("EK3_SRC2_POSXY"), "get_param_int(EK3_SRC2_POSXY)")
+    c.check(err is None and v == 6, f"EK3_SRC2_POSXY = {v} (6 = ExternalNav)" + (f" ({err})" if err else ""))
+    _, err = await bounded(param.set_param_int("EK3_SRC2_POSXY", 0), "set_param_int(EK3_SRC2_POSXY, 0)")
+    c.check(err is None, "PARAM_SET EK3_SRC2_POSXY = 0 confirmed" + (f" ({err})" if err else ""))
+    v, err = await bounded(param.get_param_int("EK3_SRC2_POSXY"), "get_param_int(EK3_SRC2_POSXY)")
+    c.check(err is None and v == 0, f"EK3_SRC2_POSXY read back = {v} (kept)")
+    _, err = await bounded(param.set_param_int("EK3_SRC2_POSXY", 6), "set_param_int(EK3_SRC2_POSXY, 6)")
+    c.check(err is None, "EK3_SRC2_POSXY set back to 6")
+    f, err = await bounded(param.get_param_float("VISO_POS_M_NSE"), "get_param_float(VISO_POS_M_NSE)")
+    c.check(err is None and f is not None and abs(f - 0.2) < 1e-6, f"VISO_POS_M_NSE = {f} (a float parameter)")
+
+
+async def check_mode_change(c, tel, system, timeout):
+    action = ActionAsync(system)
+    _, err = await bounded(action.hold(), "action.hold()")
+    c.check(err is None, "action.hold() acknowledged (DO_SET_MODE LOITER)" + (f" ({err})" if err else ""))
+    m = await wait_for_value(tel.subscribe_flight_mode(), lambda x: x == FlightMode.HOLD, timeout)
+    c.check(m is not None, f"flight mode HOLD (ArduCopter LOITER) seen within {timeout:g} s")
+    _, err = await bounded(action.arm(), "action.arm()")
+    c.check(err is None, "action.arm() acknowledged" + (f" ({err})" if err else ""))
+    a = await wait_for_value(tel.subscribe_armed(), lambda x: x is True, timeout)
+    c.check(a is True, "still armed after the arm command")
+
+
+def free_udp_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+async def run(args, c):
+    port = free_udp_port()
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(cfg) as mavsdk:
+        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        sitl = subprocess.Popen(
+            [args.sitl, "serve", "--connect", f"udpout:127.0.0.1:{port}", "--seed", "4"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        try:
+            system = await mavsdk.first_autopilot(timeout_s=10.0)
+            if not c.check(system is not None, "MAVSDK discovered the SITL's autopilot"):
+                return
+            tel = TelemetryAsync(system)
+            if not args.no_set_rate:
+                await set_rates(c, tel)
+            values = await subscriptions(c, tel, args.timeout)
+            check_values(c, values)
+            await check_version(c, system)
+            await check_params(c, system)
+            await check_mode_change(c, tel, system, args.timeout)
+        finally:
+            sitl.terminate()
+            try:
+                _, err = sitl.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                sitl.kill()
+                _, err = sitl.communicate(timeout=10)
+            if sitl.returncode not in (0, -15) and err:
+                sys.stderr.write(err.decode(errors="replace"))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sitl", required=True, help="path to driftguard-sitl")
+    ap.add_argument("--timeout", type=float, default=5.0, help="seconds a subscription may take")
+    ap.add_argument("--no-set-rate", action="store_true", help="do not ask for the streams")
+    args = ap.parse_args()
+    c = Checks()
+    t0 = time.monotonic()
+    asyncio.run(run(args, c))
+    dt = time.monotonic() - t0
+    if c.failures:
+        print(f"FAIL mavsdk_check: {len(c.failures)} check(s) failed, first: {c.failures[0]} ({dt:.0f} s)")
+        sys.exit(1)
+    print(f"ok   mavsdk_check: every check passed ({dt:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
