@@ -74,6 +74,7 @@ fn start(world: World, clock: Clock, exit: bool, key: Option<[u8; 32]>) -> (Sitl
         exit_on_outcome: exit,
         signing_key: key,
         system_id: 1,
+        params: Vec::new(),
     };
     let client = Client {
         sock,
@@ -1005,4 +1006,74 @@ fn source_set_2_follows_the_companions_odometry_and_dead_reckons_when_it_stops()
     let s = sitl.stop();
     assert_eq!(s.counters.extnav, 7, "6 ODOMETRY + 1 reset");
     assert_eq!(s.counters.extnav_rejected, 0);
+}
+
+#[test]
+fn parameters_start_as_configured_and_param_set_is_kept_over_udp() {
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = sock.local_addr().unwrap().port();
+    let mut cfg = ServeConfig::new(
+        world(None, 3),
+        LinkSpec::Address(format!("udpout:127.0.0.1:{port}")),
+    );
+    cfg.clock = lockstep();
+    cfg.params = vec![("EK3_SRC2_POSXY".to_owned(), 0.0)];
+    let sitl = spawn(cfg);
+    let mut c = Client {
+        sock,
+        peer: None,
+        seq: 0,
+        signing: None,
+        buf: vec![0u8; 4096],
+    };
+    c.heartbeat(); // learn the SITL's address
+    let name = |s: &str| {
+        let mut b = [0u8; 16];
+        b[..s.len()].copy_from_slice(s.as_bytes());
+        b
+    };
+    let read = MavMessage::PARAM_REQUEST_READ(dialect::PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: 1,
+        target_component: 1,
+        param_id: name("EK3_SRC2_POSXY").into(),
+    });
+    let value = |c: &mut Client| {
+        c.wait_for("PARAM_VALUE EK3_SRC2_POSXY", |_, m| match m {
+            MavMessage::PARAM_VALUE(p) if p.param_id.to_str() == Ok("EK3_SRC2_POSXY") => {
+                Some(p.param_value)
+            }
+            _ => None,
+        })
+    };
+    c.send(&read);
+    assert_eq!(value(&mut c), 0.0, "started with --param's value");
+    c.send(&MavMessage::PARAM_SET(dialect::PARAM_SET_DATA {
+        param_value: 6.0,
+        target_system: 1,
+        target_component: 1,
+        param_id: name("EK3_SRC2_POSXY").into(),
+        param_type: dialect::MavParamType::MAV_PARAM_TYPE_INT8,
+    }));
+    assert_eq!(value(&mut c), 6.0, "PARAM_SET echoed");
+    c.send(&read);
+    assert_eq!(value(&mut c), 6.0, "and kept");
+    sitl.stop();
+}
+
+#[test]
+fn an_unknown_parameter_to_start_with_is_refused() {
+    let mut cfg = ServeConfig::new(
+        world(None, 3),
+        LinkSpec::Address("udpout:127.0.0.1:9".into()),
+    );
+    cfg.params = vec![("NO_SUCH_PARAM".to_owned(), 1.0)];
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let r = rt.block_on(serve(cfg, std::future::pending::<()>()));
+    assert!(
+        matches!(r, Err(driftguard_sitl::autopilot::ServeError::UnknownParam(n)) if n == "NO_SUCH_PARAM")
+    );
 }

@@ -81,6 +81,9 @@ pub enum ServeError {
     /// The signing key file cannot be read or is malformed.
     #[error("--signing-key {path}: {reason}")]
     SigningKey { path: String, reason: String },
+    /// A parameter to start with that the autopilot does not have.
+    #[error("--param {0}: no such parameter (see PARAM_REQUEST_LIST)")]
+    UnknownParam(String),
 }
 
 /// Parse signing key file content: exactly 32 raw bytes, or 64 hexadecimal
@@ -237,6 +240,10 @@ pub struct ServeConfig {
     pub signing_key: Option<[u8; 32]>,
     /// Our system id (component is always 1, the autopilot).
     pub system_id: u8,
+    /// Parameters to start with instead of the defaults (name, value), applied
+    /// in order as PARAM_SET would (e.g. a wrongly configured vehicle for a
+    /// readiness test); empty by default.
+    pub params: Vec<(String, f32)>,
 }
 
 impl ServeConfig {
@@ -249,6 +256,7 @@ impl ServeConfig {
             exit_on_outcome: false,
             signing_key: None,
             system_id: 1,
+            params: Vec::new(),
         }
     }
 }
@@ -330,7 +338,8 @@ impl ServeSummary {
 ///
 /// # Errors
 /// [`ServeError::BadAddress`] / [`ServeError::Connect`] when the link cannot
-/// be opened, [`ServeError::Link`] when a TCP or serial link fails.
+/// be opened, [`ServeError::Link`] when a TCP or serial link fails,
+/// [`ServeError::UnknownParam`] for a parameter the autopilot does not have.
 pub async fn serve<F>(config: ServeConfig, shutdown: F) -> Result<ServeSummary, ServeError>
 where
     F: Future<Output = ()>,
@@ -340,10 +349,15 @@ where
     {
         return Err(ServeError::BadSpeedup(speedup));
     }
+    let mut ap = Autopilot::new(config.world, config.system_id, 1);
+    for (name, value) in &config.params {
+        if ap.set_param(name, *value).is_none() {
+            return Err(ServeError::UnknownParam(name.clone()));
+        }
+    }
     let conn = Transport::open(config.link, config.signing_key).await?;
     let (tx, rx) = mpsc::channel(256);
     let reader = conn.spawn_receiver(tx);
-    let ap = Autopilot::new(config.world, config.system_id, 1);
     let mut run = Run {
         conn: &conn,
         system_id: config.system_id,

@@ -57,6 +57,25 @@ pub struct ServeArgs {
     /// Our MAVLink system id.
     #[arg(long, default_value_t = 1)]
     pub system_id: u8,
+    /// Start with parameter NAME set to VALUE instead of its default (repeatable),
+    /// e.g. `--param EK3_SRC2_POSXY=0` for a vehicle not configured for ExternalNav.
+    #[arg(long = "param", value_name = "NAME=VALUE", value_parser = parse_param)]
+    pub params: Vec<(String, f32)>,
+}
+
+/// `NAME=VALUE` with a finite VALUE.
+fn parse_param(s: &str) -> Result<(String, f32), String> {
+    let (name, value) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?}: want NAME=VALUE"))?;
+    let v: f32 = value
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?}: {value:?} is not a number"))?;
+    if name.is_empty() || !v.is_finite() {
+        return Err(format!("{s:?}: want NAME=VALUE with a finite VALUE"));
+    }
+    Ok((name.trim().to_owned(), v))
 }
 
 /// Build the library configuration from the arguments.
@@ -100,6 +119,7 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServeConfig> {
         exit_on_outcome: args.exit_on_outcome,
         signing_key,
         system_id: args.system_id,
+        params: args.params.clone(),
     })
 }
 

@@ -195,6 +195,12 @@ impl Autopilot {
         &self.params
     }
 
+    /// Set parameter `name` as PARAM_SET would (without the PARAM_VALUE echo);
+    /// returns the value now stored, None for an unknown name.
+    pub fn set_param(&mut self, name: &str, value: f32) -> Option<f32> {
+        self.params.set(name, value)
+    }
+
     /// PARAM_REQUEST_LIST: every parameter, in index order.
     pub(super) fn param_list(&self, out: &mut Vec<MavMessage>) {
         for (i, p) in self.params.iter().enumerate() {
