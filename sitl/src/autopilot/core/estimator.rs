@@ -7,6 +7,12 @@
 //! [`World::set_external_nav`](crate::world::World::set_external_nav) at the world time of receipt; a non-finite
 //! field, a frame we do not read or a bad quaternion drops the estimate and
 //! counts it in [`Counters::extnav_rejected`](super::Counters::extnav_rejected).
+//! With the parameters of a vehicle not configured for ExternalNav (VISO_TYPE = 0,
+//! or EK3_SRC2_POSXY ≠ 6) valid estimates are ignored and counted in
+//! [`Counters::extnav_ignored`](super::Counters::extnav_ignored): source set 2 then
+//! dead-reckons, as the switch on such a vehicle leaves the EKF nothing to
+//! navigate on. The one-shot MAV_CMD_EXTERNAL_POSITION_ESTIMATE (EKF3 `setLatLng`)
+//! does not depend on them.
 
 use super::Autopilot;
 use super::messages::{self, MavMessage};
@@ -24,12 +30,30 @@ impl Autopilot {
             self.counters.extnav_rejected += 1;
             return;
         }
+        if !self.extnav_configured() {
+            self.counters.extnav_ignored += 1;
+            return;
+        }
+        self.fuse_extnav(pos_enu_m, vel_enu_m_s);
+    }
+
+    /// Hand a (finite) estimate to the world's ExternalNav source now, counted.
+    fn fuse_extnav(&mut self, pos_enu_m: Vector3<f64>, vel_enu_m_s: Vector3<f64>) {
         self.counters.extnav += 1;
         self.world.set_external_nav(ExternalNav {
             t_s: self.world.observation().t_s,
             pos_enu_m,
             vel_enu_m_s,
         });
+    }
+
+    /// Do the parameters let the estimator fuse the companion's estimates, as
+    /// ArduPilot's would: VISO_TYPE ≠ 0 (an AP_VisualOdom backend reads ODOMETRY
+    /// and VISION_*) and EK3_SRC2_POSXY = 6 (source set 2's horizontal position
+    /// is ExternalNav)? Otherwise source set 2 dead-reckons whatever arrives.
+    fn extnav_configured(&self) -> bool {
+        let p = self.params();
+        p.get("VISO_TYPE").is_some_and(|v| v != 0.0) && p.get("EK3_SRC2_POSXY") == Some(6.0)
     }
 
     /// VISION_SPEED_ESTIMATE, NED: kept (ENU) with its time of receipt as the
@@ -125,7 +149,7 @@ impl Autopilot {
             .frame()
             .geodetic_to_enu(&Geodetic::from_deg(lat_deg, lon_deg, home_alt_m));
         enu.z = est.pos_enu_m.z;
-        self.take_extnav(enu, est.vel_enu_m_s);
+        self.fuse_extnav(enu, est.vel_enu_m_s);
         R::MAV_RESULT_ACCEPTED
     }
 

@@ -122,6 +122,9 @@ pub struct Counters {
     /// ODOMETRY / VISION_* dropped: frames we do not read, a bad quaternion, or a
     /// non-finite field.
     pub extnav_rejected: u64,
+    /// ODOMETRY / VISION_* ignored because the parameters say the vehicle is not
+    /// configured for ExternalNav (VISO_TYPE = 0, or EK3_SRC2_POSXY ≠ 6).
+    pub extnav_ignored: u64,
 }
 
 /// The autopilot: the world plus modes, setpoints, streams and counters.

@@ -14,8 +14,9 @@
 //! (EK3_SRC2_POSXY = 6, VELXY = 6, POSZ = 1 baro, VELZ = 0, YAW = 1 compass),
 //! EK3_SRC_OPTIONS = 0 (FuseAllVelocities cleared), VISO_TYPE = 1 (MAVLink). Values
 //! live as long as the SITL runs and change only by PARAM_SET; nothing is saved.
-//! They are what the autopilot reports, not (yet) what its estimator obeys: the
-//! world's source set 2 fuses ExternalNav whatever EK3_SRC2_POSXY says.
+//! Of these, the estimator obeys VISO_TYPE and EK3_SRC2_POSXY: with VISO_TYPE = 0
+//! or EK3_SRC2_POSXY ≠ 6 the companion's ODOMETRY / VISION_* are ignored and
+//! source set 2 dead-reckons (see `estimator`); the others are reported only.
 //!
 //! Values are stored as ArduPilot stores them: integer types rounded to the nearest
 //! integer and clamped to the type's range, REAL32 as given; a non-finite value is

@@ -619,7 +619,7 @@ fn stamps_of_earlier_ticks_are_recognised() {
     }
 }
 
-fn odo(
+pub(super) fn odo(
     frame_id: dialect::MavFrame,
     child: dialect::MavFrame,
     q: [f32; 4],

@@ -3,7 +3,7 @@
 //! REQUEST_MESSAGE as COMMAND_LONG and COMMAND_INT, AUTOPILOT_VERSION, the legacy
 //! REQUEST_DATA_STREAM groups, and the ground-station streams.
 
-use super::tests::{GCS, ap, cmd, names, p1, steps};
+use super::tests::{GCS, ap, cmd, names, odo, p1, steps};
 use super::*;
 use dialect::MavCmd as C;
 use dialect::MavResult as R;
@@ -439,4 +439,43 @@ fn legacy_groups_carry_the_ground_station_streams() {
         a.on_message(&GCS, &rds(id, 0), 0, &mut out);
     }
     assert!(steps(&mut a, 2).is_empty());
+}
+
+#[test]
+fn a_vehicle_not_configured_for_extnav_dead_reckons_in_source_set_2() {
+    use dialect::MavFrame as F;
+    for (name, wrong) in [("EK3_SRC2_POSXY", 0.0), ("VISO_TYPE", 0.0)] {
+        let mut a = ap(29);
+        set(&mut a, name, wrong);
+        cmd(&mut a, C::MAV_CMD_SET_EKF_SOURCE_SET, p1(2.0, 0.0));
+        let estimate = || {
+            odo(
+                F::MAV_FRAME_LOCAL_FRD,
+                F::MAV_FRAME_BODY_FRD,
+                [1.0, 0.0, 0.0, 0.0],
+                [10.0, 20.0, -5.0],
+                [0.0, 0.0, 0.0],
+            )
+        };
+        let mut out = Vec::new();
+        a.on_message(&GCS, &estimate(), 0, &mut out);
+        a.step(0, &mut out);
+        let c = a.counters();
+        assert_eq!((c.extnav, c.extnav_ignored), (0, 1), "{name}");
+        assert_eq!(
+            a.world().observation().estimator.aiding,
+            crate::world::Aiding::DeadReckoning,
+            "{name} = {wrong}: the switch leaves nothing to navigate on"
+        );
+        // Configured again: the next estimate is fused.
+        set(&mut a, "EK3_SRC2_POSXY", 6.0);
+        set(&mut a, "VISO_TYPE", 1.0);
+        a.on_message(&GCS, &estimate(), 0, &mut out);
+        a.step(0, &mut out);
+        assert_eq!(a.counters().extnav, 1, "{name}");
+        assert_eq!(
+            a.world().observation().estimator.aiding,
+            crate::world::Aiding::ExternalNav
+        );
+    }
 }
