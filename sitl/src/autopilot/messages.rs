@@ -468,19 +468,47 @@ pub fn sim_state(obs: &Observation, frame: &LocalFrame) -> MavMessage {
     })
 }
 
-/// SYS_STATUS: gyro, accelerometer, barometer and GNSS present, enabled and
-/// healthy; a nominal 4S battery (16 V, current and remaining unknown);
-/// `errors_comm` = the frames received that did not parse (saturating).
-pub fn sys_status(parse_errors: u64) -> MavMessage {
+/// What SYS_STATUS reports beyond the fixed sensors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SysSensors {
+    /// The receiver has a 3-D fix this tick (GPS healthy, as ArduPilot).
+    pub gps_fix: bool,
+    /// An ExternalNav backend is configured (VISO_TYPE ≠ 0): VISION_POSITION
+    /// present and enabled.
+    pub viso_enabled: bool,
+    /// The estimator is fusing the companion's estimates: VISION_POSITION healthy.
+    pub viso_healthy: bool,
+}
+
+/// SYS_STATUS, with the flags ArduCopter sets for what this SITL has: gyro,
+/// accelerometer, barometer, GNSS, AHRS, battery monitor and the pre-arm checks
+/// present and enabled, all healthy but GNSS without a fix; VISION_POSITION as
+/// `s` says (ArduPilot's AP_VisualOdom); no magnetometer, no RC receiver. A
+/// nominal 4S battery (16 V, current and remaining unknown); `errors_comm` =
+/// the frames received that did not parse (saturating).
+pub fn sys_status(parse_errors: u64, s: SysSensors) -> MavMessage {
     use dialect::MavSysStatusSensor as S;
-    let sensors = S::MAV_SYS_STATUS_SENSOR_3D_GYRO
+    let mut present = S::MAV_SYS_STATUS_SENSOR_3D_GYRO
         | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL
         | S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-        | S::MAV_SYS_STATUS_SENSOR_GPS;
+        | S::MAV_SYS_STATUS_SENSOR_GPS
+        | S::MAV_SYS_STATUS_AHRS
+        | S::MAV_SYS_STATUS_SENSOR_BATTERY
+        | S::MAV_SYS_STATUS_PREARM_CHECK;
+    if s.viso_enabled {
+        present |= S::MAV_SYS_STATUS_SENSOR_VISION_POSITION;
+    }
+    let mut health = present;
+    if !s.gps_fix {
+        health.remove(S::MAV_SYS_STATUS_SENSOR_GPS);
+    }
+    if !s.viso_healthy {
+        health.remove(S::MAV_SYS_STATUS_SENSOR_VISION_POSITION);
+    }
     MavMessage::SYS_STATUS(dialect::SYS_STATUS_DATA {
-        onboard_control_sensors_present: sensors,
-        onboard_control_sensors_enabled: sensors,
-        onboard_control_sensors_health: sensors,
+        onboard_control_sensors_present: present,
+        onboard_control_sensors_enabled: present,
+        onboard_control_sensors_health: health,
         load: 0,
         voltage_battery: 16_000,
         current_battery: -1,

@@ -13,6 +13,7 @@ use super::commands::id_param;
 use super::messages::{self, MavMessage, ids};
 use super::{Autopilot, BOOT_OFFSET_MS};
 use crate::sensors::ImuSample;
+use crate::world::Aiding;
 use mavlink::dialects::all as dialect;
 
 /// One requested stream.
@@ -266,7 +267,7 @@ impl Autopilot {
         let us = self.time_boot_us();
         match id {
             ids::HEARTBEAT => vec![self.heartbeat()],
-            ids::SYS_STATUS => vec![messages::sys_status(parse_errors)],
+            ids::SYS_STATUS => vec![messages::sys_status(parse_errors, self.sys_sensors())],
             ids::GPS_RAW_INT => {
                 let mut v = vec![messages::gps_raw_int(obs, frame, sigma, us)];
                 v.extend(messages::gps_diagnostics(obs, ms));
@@ -317,6 +318,18 @@ fn data_stream_group(stream: dialect::MavDataStream) -> &'static [u32] {
         D::MAV_DATA_STREAM_EXTRA2 => &[ids::VFR_HUD],
         D::MAV_DATA_STREAM_EXTRA3 => &[ids::EKF_STATUS_REPORT, ids::BATTERY_STATUS],
         _ => &[],
+    }
+}
+
+impl Autopilot {
+    /// SYS_STATUS's variable flags: the fix, and ExternalNav configured / fused.
+    fn sys_sensors(&self) -> messages::SysSensors {
+        let obs = self.world.observation();
+        messages::SysSensors {
+            gps_fix: obs.gnss.solve.is_ok(),
+            viso_enabled: self.params().get("VISO_TYPE").is_some_and(|v| v != 0.0),
+            viso_healthy: obs.estimator.aiding == Aiding::ExternalNav,
+        }
     }
 }
 

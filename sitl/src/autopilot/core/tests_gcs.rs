@@ -479,3 +479,62 @@ fn a_vehicle_not_configured_for_extnav_dead_reckons_in_source_set_2() {
         );
     }
 }
+
+#[test]
+fn sys_status_says_what_a_ground_station_checks() {
+    use dialect::MavFrame as F;
+    use dialect::MavSysStatusSensor as S;
+    let status = |a: &mut Autopilot| match cmd(a, C::MAV_CMD_REQUEST_MESSAGE, p1(1.0, 0.0))
+        .1
+        .as_slice()
+    {
+        [MavMessage::SYS_STATUS(s)] => (
+            s.onboard_control_sensors_present,
+            s.onboard_control_sensors_enabled,
+            s.onboard_control_sensors_health,
+            s.voltage_battery,
+        ),
+        other => panic!("{:?}", names(other)),
+    };
+    let mut a = ap(30);
+    let (present, enabled, health, mv) = status(&mut a);
+    assert_eq!(present, enabled);
+    for f in [
+        S::MAV_SYS_STATUS_SENSOR_3D_GYRO,
+        S::MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+        S::MAV_SYS_STATUS_SENSOR_GPS,
+        S::MAV_SYS_STATUS_AHRS,
+        S::MAV_SYS_STATUS_SENSOR_BATTERY,
+        S::MAV_SYS_STATUS_PREARM_CHECK,
+        S::MAV_SYS_STATUS_SENSOR_VISION_POSITION,
+    ] {
+        assert!(present.contains(f), "{f:?} present");
+    }
+    assert!(
+        !present.contains(S::MAV_SYS_STATUS_SENSOR_3D_MAG),
+        "no magnetometer"
+    );
+    assert!(health.contains(S::MAV_SYS_STATUS_SENSOR_GPS), "a 3-D fix");
+    assert!(
+        !health.contains(S::MAV_SYS_STATUS_SENSOR_VISION_POSITION),
+        "ExternalNav configured, not fused yet"
+    );
+    assert_eq!(mv, 16_000);
+    // Fusing the companion's estimate in source set 2: VISION_POSITION healthy.
+    cmd(&mut a, C::MAV_CMD_SET_EKF_SOURCE_SET, p1(2.0, 0.0));
+    let m = odo(
+        F::MAV_FRAME_LOCAL_FRD,
+        F::MAV_FRAME_BODY_FRD,
+        [1.0, 0.0, 0.0, 0.0],
+        [10.0, 20.0, -5.0],
+        [0.0, 0.0, 0.0],
+    );
+    a.on_message(&GCS, &m, 0, &mut Vec::new());
+    steps(&mut a, 1);
+    let (_, _, health, _) = status(&mut a);
+    assert!(health.contains(S::MAV_SYS_STATUS_SENSOR_VISION_POSITION));
+    // VISO_TYPE = 0: no ExternalNav backend at all.
+    set(&mut a, "VISO_TYPE", 0.0);
+    let (present, _, _, _) = status(&mut a);
+    assert!(!present.contains(S::MAV_SYS_STATUS_SENSOR_VISION_POSITION));
+}
