@@ -9,7 +9,7 @@ MAV_CMD_SET_MESSAGE_INTERVAL), then subscribes to 11 topics at once: position,
 home, gps_info, raw_gps, velocity_ned, attitude_euler, in_air, armed, flight_mode,
 battery, health. Each must yield a value within --timeout (5 s). Then: the values
 make sense (near home, a 3-D fix, armed, GUIDED = MAVSDK's OFFBOARD, in the air,
-health's local / global / home position OK), AUTOPILOT_VERSION says ArduPilot 4.x,
+16 V, health's local / global / home position OK and armable), AUTOPILOT_VERSION says ArduPilot 4.x,
 the parameter protocol answers (EK3_SRC2_POSXY = 6, set to 0 and read back, set
 back), and a mode change (action.hold() = LOITER) and an arm command are
 acknowledged and seen in the telemetry.
@@ -148,9 +148,11 @@ def check_values(c, v):
         c.check(abs(b.voltage_v - 16.0) < 0.01, f"battery {b.voltage_v:.2f} V")
     if "health" in v:
         h = v["health"]
-        c.check(h.is_local_position_ok and h.is_global_position_ok and h.is_home_position_ok,
+        c.check(h.is_local_position_ok and h.is_global_position_ok and h.is_home_position_ok
+                and h.is_armable,
                 f"health: local position {h.is_local_position_ok}, global position "
-                f"{h.is_global_position_ok}, home position {h.is_home_position_ok}")
+                f"{h.is_global_position_ok}, home position {h.is_home_position_ok}, "
+                f"armable {h.is_armable}")
 
 
 async def check_version(c, system):
