@@ -30,9 +30,16 @@
 //!   the published attitude with the gyro's body rates; SCALED_PRESSURE
 //!   press_abs hPa, press_diff 0, temperature cdegC. No field is ever NaN: a
 //!   non-finite value goes out as 0 (integers saturate).
+//! - The ground-station messages (AUTOPILOT_VERSION, EXTENDED_SYS_STATE,
+//!   BATTERY_STATUS, LOCAL_POSITION_NED, ATTITUDE_QUATERNION, VFR_HUD,
+//!   MESSAGE_INTERVAL, PARAM_VALUE): see `gcs`.
 //! - SYS_STATUS, HOME_POSITION (home = the ENU origin), EKF_STATUS_REPORT
 //!   (flags and variances of the estimator stand-in: without GNSS aiding the
 //!   horizontal position is relative only, `EKF_POS_HORIZ_ABS` is cleared).
+
+mod gcs;
+
+pub use self::gcs::*;
 
 use crate::geo::LocalFrame;
 use crate::sensors::{G0_M_S2, ImuSample};
@@ -73,19 +80,43 @@ pub mod ids {
     pub const ATTITUDE: u32 = 30;
     /// HIGHRES_IMU.
     pub const HIGHRES_IMU: u32 = 105;
+    /// ATTITUDE_QUATERNION.
+    pub const ATTITUDE_QUATERNION: u32 = 31;
+    /// LOCAL_POSITION_NED.
+    pub const LOCAL_POSITION_NED: u32 = 32;
+    /// VFR_HUD.
+    pub const VFR_HUD: u32 = 74;
+    /// AUTOPILOT_VERSION (on request only).
+    pub const AUTOPILOT_VERSION: u32 = 148;
+    /// BATTERY_STATUS.
+    pub const BATTERY_STATUS: u32 = 147;
+    /// EXTENDED_SYS_STATE.
+    pub const EXTENDED_SYS_STATE: u32 = 245;
     /// The sensor streams, sent per IMU sample (up to the IMU rate, the
     /// exception to one instance per tick), in this order within a sample;
     /// all of a tick's samples go out before the [`STREAMS`] of the tick.
-    pub const SENSOR_STREAMS: [u32; 5] =
-        [HIGHRES_IMU, SCALED_IMU, RAW_IMU, ATTITUDE, SCALED_PRESSURE];
+    pub const SENSOR_STREAMS: [u32; 6] = [
+        HIGHRES_IMU,
+        SCALED_IMU,
+        RAW_IMU,
+        ATTITUDE,
+        SCALED_PRESSURE,
+        ATTITUDE_QUATERNION,
+    ];
     /// Every stream SET_MESSAGE_INTERVAL may start, in the order they are
     /// sent within one tick (GPS_RAW_INT last: it is the companion's tick).
-    pub const STREAMS: [u32; 7] = [
+    /// The ground-station streams (EXTENDED_SYS_STATE, BATTERY_STATUS, VFR_HUD,
+    /// LOCAL_POSITION_NED) sit between the monitor's, which keep their order.
+    pub const STREAMS: [u32; 11] = [
         SYS_STATUS,
+        EXTENDED_SYS_STATE,
+        BATTERY_STATUS,
         HOME_POSITION,
         EKF_STATUS_REPORT,
         SIM_STATE,
         ADSB_VEHICLE,
+        VFR_HUD,
+        LOCAL_POSITION_NED,
         GLOBAL_POSITION_INT,
         GPS_RAW_INT,
     ];
@@ -437,19 +468,47 @@ pub fn sim_state(obs: &Observation, frame: &LocalFrame) -> MavMessage {
     })
 }
 
-/// SYS_STATUS: gyro, accelerometer, barometer and GNSS present, enabled and
-/// healthy; a nominal 4S battery (16 V, current and remaining unknown);
-/// `errors_comm` = the frames received that did not parse (saturating).
-pub fn sys_status(parse_errors: u64) -> MavMessage {
+/// What SYS_STATUS reports beyond the fixed sensors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SysSensors {
+    /// The receiver has a 3-D fix this tick (GPS healthy, as ArduPilot).
+    pub gps_fix: bool,
+    /// An ExternalNav backend is configured (VISO_TYPE ≠ 0): VISION_POSITION
+    /// present and enabled.
+    pub viso_enabled: bool,
+    /// The estimator is fusing the companion's estimates: VISION_POSITION healthy.
+    pub viso_healthy: bool,
+}
+
+/// SYS_STATUS, with the flags ArduCopter sets for what this SITL has: gyro,
+/// accelerometer, barometer, GNSS, AHRS, battery monitor and the pre-arm checks
+/// present and enabled, all healthy but GNSS without a fix; VISION_POSITION as
+/// `s` says (ArduPilot's AP_VisualOdom); no magnetometer, no RC receiver. A
+/// nominal 4S battery (16 V, current and remaining unknown); `errors_comm` =
+/// the frames received that did not parse (saturating).
+pub fn sys_status(parse_errors: u64, s: SysSensors) -> MavMessage {
     use dialect::MavSysStatusSensor as S;
-    let sensors = S::MAV_SYS_STATUS_SENSOR_3D_GYRO
+    let mut present = S::MAV_SYS_STATUS_SENSOR_3D_GYRO
         | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL
         | S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-        | S::MAV_SYS_STATUS_SENSOR_GPS;
+        | S::MAV_SYS_STATUS_SENSOR_GPS
+        | S::MAV_SYS_STATUS_AHRS
+        | S::MAV_SYS_STATUS_SENSOR_BATTERY
+        | S::MAV_SYS_STATUS_PREARM_CHECK;
+    if s.viso_enabled {
+        present |= S::MAV_SYS_STATUS_SENSOR_VISION_POSITION;
+    }
+    let mut health = present;
+    if !s.gps_fix {
+        health.remove(S::MAV_SYS_STATUS_SENSOR_GPS);
+    }
+    if !s.viso_healthy {
+        health.remove(S::MAV_SYS_STATUS_SENSOR_VISION_POSITION);
+    }
     MavMessage::SYS_STATUS(dialect::SYS_STATUS_DATA {
-        onboard_control_sensors_present: sensors,
-        onboard_control_sensors_enabled: sensors,
-        onboard_control_sensors_health: sensors,
+        onboard_control_sensors_present: present,
+        onboard_control_sensors_enabled: present,
+        onboard_control_sensors_health: health,
         load: 0,
         voltage_battery: 16_000,
         current_battery: -1,
