@@ -55,6 +55,7 @@ cargo run --release -- detect --detector lstm-ae --train-lstm-ae /tmp/driftguard
 cargo run --release -- train --out fixtures/model --quiet ||| sub driftguard train --out fixtures/model --quiet --episodes 12 --random-episodes 4 --calibration-episodes 4
 cargo run --release -- calibrate --model fixtures/model ||| sub driftguard calibrate --model fixtures/model --calibration-flights 4 --calibration-attacked 2 --ins-false-alarm-flights 8
 cargo run --release -- fly --attack drift --episodes 50 --figures fixtures/model/figures ||| sub driftguard fly --attack drift --episodes 5 --figures fixtures/model/figures
+cargo run --release -- calibrate --logs ../shared/data/reallogs --exclude erle_pxf_copter_26-11-2014_181.BIN --name real-default --out fixtures/profiles/real.json ||| sub driftguard calibrate --logs ../shared/data/reallogs --exclude erle_pxf_copter_26-11-2014_181.BIN --name real-default --grid small --out fixtures/profiles/real.json
 cargo run --release -- detect --detector lstm-ae --train-lstm-ae fixtures/lstm_ae/lstm_ae.safetensors ||| sub driftguard detect --detector lstm-ae --train-lstm-ae fixtures/lstm_ae/lstm_ae.safetensors --episodes 4 --epochs 2
 EOF
 )

@@ -121,16 +121,32 @@ fn trace_csv(run: &crate::eval::reallogs::LogRun) -> String {
     out
 }
 
-/// The `ins` statistic's calibrated level from the model's detectors table.
+/// The `ins` statistic's calibrated level: the vehicle profile's, else the model's table's.
 fn nominal_band(args: &ReplayArgs) -> Option<crate::eval::flight_plot::NominalBand> {
-    let model = match &args.model {
-        Some(dir) => crate::agent::model::Model::load(dir).ok()?,
-        None => crate::agent::model::Model::shipped().ok()?,
+    let ins = match args.vehicle_profile().ok()? {
+        Some(p) => p.ins,
+        None => {
+            let model = match &args.model {
+                Some(dir) => crate::agent::model::Model::load(dir).ok()?,
+                None => crate::agent::model::Model::shipped().ok()?,
+            };
+            *model.meta.detectors.as_ref()?.ins.as_ref()?
+        }
     };
-    let ins = model.meta.detectors.as_ref()?.ins.as_ref()?;
-    Some(crate::eval::flight_plot::NominalBand {
-        mu0: ins.mu0,
-        half_width: 3.0 * ins.obs_var_scale.sqrt() * ins.sigma0,
+    let width = 3.0 * ins.obs_var_scale.sqrt() * ins.sigma0;
+    // A profile's detector watches ln(s + offset): its band, back in s.
+    Some(match ins.log_offset {
+        Some(o) => {
+            let mu0 = ins.mu0.exp() - o;
+            crate::eval::flight_plot::NominalBand {
+                mu0,
+                half_width: (ins.mu0 + width).exp() - o - mu0,
+            }
+        }
+        None => crate::eval::flight_plot::NominalBand {
+            mu0: ins.mu0,
+            half_width: width,
+        },
     })
 }
 
