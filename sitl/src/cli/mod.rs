@@ -43,7 +43,9 @@ pub fn error_line(e: &anyhow::Error) -> String {
 }
 
 /// Ctrl-C or SIGTERM (systemd stops a service with SIGTERM): the shutdown both
-/// servers (`driftguard-sitl serve`, `driftguard monitor`) wait for.
+/// servers (`driftguard-sitl serve`, `driftguard monitor`) wait for. It logs nothing:
+/// each caller says "shutdown requested" itself, so that the line carries the
+/// caller's own name (its module path) and not this crate's.
 pub async fn shutdown_signal() {
     #[cfg(unix)]
     {
@@ -64,7 +66,6 @@ pub async fn shutdown_signal() {
     {
         let _ = tokio::signal::ctrl_c().await;
     }
-    tracing::info!("shutdown requested");
 }
 
 /// Dispatch a parsed command line.

@@ -31,8 +31,14 @@ pub struct ServeArgs {
     /// time-push, partial, replay, ramp); nominal when absent.
     #[arg(long, value_name = "NAME")]
     pub attack: Option<String>,
-    /// Run the world this many times faster than real time.
-    #[arg(long, value_name = "X", conflicts_with = "lockstep")]
+    /// Run the world this many times faster than real time (a number > 0, e.g. 10 or 0.5).
+    #[arg(
+        long,
+        value_name = "X",
+        conflicts_with = "lockstep",
+        allow_negative_numbers = true,
+        value_parser = positive_speedup
+    )]
     pub speedup: Option<f64>,
     /// Advance one tick per tick message from the companion (deterministic).
     #[arg(long)]
@@ -57,6 +63,20 @@ pub struct ServeArgs {
     /// Our MAVLink system id.
     #[arg(long, default_value_t = 1)]
     pub system_id: u8,
+}
+
+/// `--speedup X`: a finite number > 0. Negative numbers reach this parser (not
+/// clap's "unexpected argument '-3'") so that the error says what is wanted.
+fn positive_speedup(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+        Ok(_) => Err(format!(
+            "{text}: must be > 0 (a number of times real time, e.g. 10 or 0.5)"
+        )),
+        Err(_) => Err(format!(
+            "{text}: not a number; must be > 0 (e.g. 10 or 0.5)"
+        )),
+    }
 }
 
 /// Build the library configuration from the arguments.
@@ -130,7 +150,39 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    let summary: ServeSummary = rt.block_on(serve(cfg, super::shutdown_signal()))?;
+    let summary: ServeSummary = rt.block_on(serve(cfg, async {
+        super::shutdown_signal().await;
+        tracing::info!("shutdown requested");
+    }))?;
     println!("{}", summary.to_json_line());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::cli::{Cli, Command};
+    use clap::Parser;
+
+    fn speedup(v: &str) -> Result<Option<f64>, String> {
+        match Cli::try_parse_from(["driftguard-sitl", "serve", "--speedup", v]) {
+            Ok(Cli {
+                command: Command::Serve(a),
+            }) => Ok(a.speedup),
+            Ok(_) => Err("another command".to_owned()),
+            Err(e) => Err(e.to_string()),
+        }
+    }
+
+    #[test]
+    fn speedup_must_be_a_positive_number_and_says_so() {
+        assert_eq!(speedup("10"), Ok(Some(10.0)));
+        assert_eq!(speedup("0.5"), Ok(Some(0.5)));
+        for bad in ["-3", "0", "-0.5", "inf", "NaN"] {
+            let e = speedup(bad).err().unwrap_or_default();
+            assert!(e.contains("must be > 0"), "{bad}: {e}");
+            assert!(!e.contains("unexpected argument"), "{bad}: {e}");
+        }
+        let e = speedup("fast").err().unwrap_or_default();
+        assert!(e.contains("not a number; must be > 0"), "{e}");
+    }
 }
