@@ -19,7 +19,7 @@
 //! model_dir = "/opt/driftguard/model"  # absent: the shipped model
 //! record = "/var/log/driftguard/flight.tlog"
 //! signing_key = "/etc/driftguard/signing.key"
-//! state_file = "/var/lib/driftguard/state.json"  # latched alarm + signing timestamps; absent: not kept
+//! state_file = "/var/lib/driftguard/state.json"  # latched alarm + signing timestamps; absent: `monitor` keeps them at default_state_file()
 //! target_system = 1                 # the vehicle's system id (default 1)
 //!
 //! [decision_log]
@@ -50,7 +50,7 @@
 //!
 //! [detector]
 //! primary = "bocpd_dq"              # whose first alarm latches (default: the shipped primary)
-//!                                   # bocpd | bocpd_dq | page_hinkley | threshold
+//!                                   # bocpd_dq|ins (the default) | bocpd_dq | bocpd | page_hinkley | threshold | lstm_ae
 //! # the paper's BOCPD on q ("bocpd"); absent: the paper's configuration
 //! hazard = 0.01                     # constant hazard H
 //! tau = 10                          # alarm when the MAP run length <= tau
@@ -277,6 +277,52 @@ pub struct Overrides {
     pub heartbeat_timeout_s: Option<f64>,
 }
 
+/// The values of `detector.primary`, the default first: the latched any-of of
+/// `bocpd_dq` and `ins` ([`crate::monitor::detectors::DEFAULT_PRIMARY`]), then the
+/// detectors that can latch alone (`ins` is offered only inside the any-of).
+pub const PRIMARY_CHOICES: [&str; 6] = [
+    crate::monitor::detectors::DEFAULT_PRIMARY,
+    "bocpd_dq",
+    "bocpd",
+    "page_hinkley",
+    "threshold",
+    "lstm_ae",
+];
+
+/// Where `driftguard monitor` keeps its state (the latched alarm, the response state,
+/// the signing timestamps) when neither `--state-file` nor the config's `state_file`
+/// names a file: `$XDG_STATE_HOME/driftguard/state.json`, else
+/// `$HOME/.local/state/driftguard/state.json` (the XDG base-directory default for
+/// state). `None` when neither variable is set to an absolute path (a service without
+/// a home: give it `state_file`).
+///
+/// Why a default at all: a latched alarm is the one thing a restart must not forget
+/// (a monitor restarted mid-attack would otherwise report the spoofed fix as nominal),
+/// so the safe behaviour needs no flag; `--no-state-file` opts out. Why this path:
+/// it is per user, survives reboots, and is the place the XDG specification gives to
+/// "state data that should persist between (application) restarts"; a systemd service
+/// sets `StateDirectory=` and `state_file` instead.
+#[must_use]
+pub fn default_state_file() -> Option<PathBuf> {
+    default_state_file_from(
+        std::env::var_os("XDG_STATE_HOME").as_deref(),
+        std::env::var_os("HOME").as_deref(),
+    )
+}
+
+/// [`default_state_file`] for the given `XDG_STATE_HOME` and `HOME` (relative paths
+/// are ignored, as the XDG specification says).
+#[must_use]
+pub fn default_state_file_from(
+    xdg_state_home: Option<&std::ffi::OsStr>,
+    home: Option<&std::ffi::OsStr>,
+) -> Option<PathBuf> {
+    let absolute = |v: Option<&std::ffi::OsStr>| v.map(PathBuf::from).filter(|p| p.is_absolute());
+    absolute(xdg_state_home)
+        .or_else(|| absolute(home).map(|h| h.join(".local").join("state")))
+        .map(|base| base.join("driftguard").join("state.json"))
+}
+
 /// The validated configuration of `driftguard monitor`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MonitorConfig {
@@ -372,7 +418,7 @@ impl MonitorConfig {
     pub fn from_toml(text: &str, source: &str, overrides: &Overrides) -> Result<Self, ConfigError> {
         let raw: RawConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
             path: source.to_owned(),
-            message: one_line(&e.to_string()),
+            message: parse_message(text, &e),
         })?;
         validate(apply(raw, overrides))
     }
@@ -397,6 +443,33 @@ impl MonitorConfig {
 
 fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// A TOML error as one readable line: `line L, column C (the line's text): what`.
+/// The parser's own rendering is a multi-line snippet with a caret; squashed onto one
+/// line it reads `| 4 | key = "x" | ^^^^^^`, so the position and the line are said in
+/// words instead, and the parser's message (which names the key or the field) follows.
+fn parse_message(text: &str, e: &toml::de::Error) -> String {
+    let what = one_line(e.message());
+    let Some(start) = e.span().map(|s| s.start.min(text.len())) else {
+        return what;
+    };
+    let before = text.get(..start).unwrap_or("");
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let column = text
+        .get(line_start..start)
+        .map_or(1, |t| t.chars().count() + 1);
+    let line_text = text
+        .get(line_start..)
+        .and_then(|t| t.lines().next())
+        .unwrap_or("")
+        .trim();
+    if line_text.is_empty() {
+        format!("line {line}, column {column}: {what}")
+    } else {
+        format!("line {line}, column {column} ({line_text}): {what}")
+    }
 }
 
 fn apply(mut raw: RawConfig, o: &Overrides) -> RawConfig {
@@ -690,11 +763,19 @@ fn validate(raw: RawConfig) -> Result<MonitorConfig, ConfigError> {
         .transpose()
     };
     if let Some(p) = &d.primary
-        && !["bocpd", "bocpd_dq", "page_hinkley", "threshold", "lstm_ae"].contains(&p.as_str())
+        && !PRIMARY_CHOICES.contains(&p.as_str())
     {
         return Err(invalid(
             "detector.primary",
-            format!("must be bocpd, bocpd_dq, page_hinkley or threshold, found {p:?}"),
+            format!(
+                "must be one of {} (the first is the default), found {p:?}{}",
+                PRIMARY_CHOICES.join(", "),
+                if p == "ins" {
+                    " (ins is not offered alone: it latches with bocpd_dq as bocpd_dq|ins)"
+                } else {
+                    ""
+                }
+            ),
         ));
     }
     let detector = DetectorOverrides {
@@ -728,6 +809,61 @@ fn validate(raw: RawConfig) -> Result<MonitorConfig, ConfigError> {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn the_primary_refusal_lists_every_choice_with_the_default_first_and_each_is_accepted() {
+        let e = load("[detector]\nprimary = \"ins\"").unwrap_err();
+        let text = e.to_string();
+        assert!(
+            text.contains("must be one of bocpd_dq|ins, bocpd_dq, bocpd, page_hinkley, threshold, lstm_ae (the first is the default), found \"ins\" (ins is not offered alone"),
+            "{text}"
+        );
+        for p in PRIMARY_CHOICES {
+            let cfg = load(&format!("[detector]\nprimary = {p:?}"));
+            assert!(cfg.is_ok(), "{p}: {cfg:?}");
+        }
+    }
+
+    #[test]
+    fn a_toml_error_is_one_line_with_its_line_column_and_text() {
+        let e = load("mode = \"watch\"\n\n[streams]\ngps_raw_int_hz = \"fast\"\n").unwrap_err();
+        let text = e.to_string();
+        assert!(!text.contains('\n') && !text.contains(" | "), "{text}");
+        assert!(
+            text.contains("line 4, column 18 (gps_raw_int_hz = \"fast\"): invalid type: string \"fast\", expected f64"),
+            "{text}"
+        );
+        let e = load("[detectr]\nx = 1\n").unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("line 1, column 2 ([detectr]): unknown field `detectr`"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_default_state_file_follows_xdg_then_home() {
+        use std::ffi::OsStr;
+        let p = |x: Option<&str>, h: Option<&str>| {
+            default_state_file_from(x.map(OsStr::new), h.map(OsStr::new))
+        };
+        assert_eq!(
+            p(Some("/x/state"), Some("/home/u")),
+            Some(PathBuf::from("/x/state/driftguard/state.json"))
+        );
+        assert_eq!(
+            p(None, Some("/home/u")),
+            Some(PathBuf::from("/home/u/.local/state/driftguard/state.json"))
+        );
+        assert_eq!(
+            p(Some("relative"), Some("/home/u")),
+            Some(PathBuf::from("/home/u/.local/state/driftguard/state.json")),
+            "a relative XDG_STATE_HOME is ignored"
+        );
+        assert_eq!(p(None, None), None);
+        assert_eq!(p(Some(""), Some("")), None);
+    }
+
     use super::*;
 
     fn load(text: &str) -> Result<MonitorConfig, ConfigError> {
