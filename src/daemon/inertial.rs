@@ -201,34 +201,107 @@ impl InertialPairing {
 /// (the first tick counts as one) once, as an `ins_unavailable {t_us, reason}` /
 /// `ins_available {t_us}` event and one STATUSTEXT; while available, the statistic as
 /// NAMED_VALUE_FLOAT `ins` when it is finite (never NaN on the wire).
+///
+/// For people (tracing), the start-up state is routine: "not available yet" at info
+/// until the IMU stream arrives, and a warning only when the check stays unavailable
+/// [`INS_STARTUP_GRACE_US`] after the first tick (the streams should be there by then)
+/// or when it is lost after having been available.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct InsReport {
     reported: Option<InsStatus>,
+    /// Unavailable since the first tick, never available yet: since when (tick µs).
+    starting_since_us: Option<u64>,
+    /// The "still unavailable" warning was given.
+    warned_starting: bool,
+}
+
+/// How long the `ins` check may stay unavailable from the first tick before people
+/// are warned, µs (the SITL's and ArduPilot's IMU streams arrive within a few
+/// seconds of the request; the filter then needs its warm-up).
+pub const INS_STARTUP_GRACE_US: u64 = 30_000_000;
+
+/// A line for people about the `ins` check: warning or info, and its text.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct InsLine {
+    /// A warning (else info).
+    pub warn: bool,
+    /// The text.
+    pub text: String,
 }
 
 impl InsReport {
+    /// The people's line after a tick at `t_us` with `status` (see the type's doc);
+    /// `changed` is whether availability changed this tick.
+    fn line(&mut self, t_us: u64, status: InsStatus, changed: bool) -> Option<InsLine> {
+        let first = self.reported.is_none();
+        match status {
+            InsStatus::Available => {
+                self.starting_since_us = None;
+                changed.then(|| InsLine {
+                    warn: false,
+                    text: "ins check available".to_owned(),
+                })
+            }
+            InsStatus::Unavailable(reason) if changed && first => {
+                self.starting_since_us = Some(t_us);
+                Some(InsLine {
+                    warn: false,
+                    text: format!(
+                        "ins check not available yet ({reason}): waiting for the IMU stream"
+                    ),
+                })
+            }
+            InsStatus::Unavailable(reason) if changed => Some(InsLine {
+                warn: true,
+                text: format!("ins check unavailable: {reason}"),
+            }),
+            InsStatus::Unavailable(reason) => {
+                let since = self.starting_since_us?;
+                if self.warned_starting || t_us.saturating_sub(since) < INS_STARTUP_GRACE_US {
+                    return None;
+                }
+                self.warned_starting = true;
+                Some(InsLine {
+                    warn: true,
+                    text: format!(
+                        "ins check still unavailable {} s after the first fix: {reason} (are HIGHRES_IMU/SCALED_IMU, ATTITUDE and SCALED_PRESSURE streamed?)",
+                        t_us.saturating_sub(since) / 1_000_000
+                    ),
+                })
+            }
+        }
+    }
+
     /// After the tick at `t_us`: `status` is the monitor's, `statistic` the `ins`
-    /// detector's number this tick (if any).
+    /// detector's number this tick (if any). Returns the line said to people (already
+    /// logged), if any.
     pub fn after_tick(
         &mut self,
         t_us: u64,
         status: InsStatus,
         statistic: Option<f64>,
         out: &mut BrainOutput,
-    ) {
+    ) -> Option<InsLine> {
         // A change of availability, not of the reason: "no IMU yet" becoming "IMU too
         // slow" on a 2 Hz log is still the one outage, said once.
-        if self.reported.map(InsStatus::is_available) != Some(status.is_available()) {
+        let changed = self.reported.map(InsStatus::is_available) != Some(status.is_available());
+        let line = self.line(t_us, status, changed);
+        if let Some(l) = &line {
+            if l.warn {
+                tracing::warn!("{}", l.text);
+            } else {
+                tracing::info!("{}", l.text);
+            }
+        }
+        if changed {
             self.reported = Some(status);
             match status {
                 InsStatus::Available => {
-                    tracing::info!("ins check available");
                     out.events.push(Event::InsAvailable { t_us });
                     out.texts
                         .push((Severity::Notice, "driftguard: ins available".to_owned()));
                 }
                 InsStatus::Unavailable(reason) => {
-                    tracing::warn!(reason, "ins check unavailable");
                     out.events.push(Event::InsUnavailable {
                         t_us,
                         reason: reason.to_owned(),
@@ -245,6 +318,7 @@ impl InsReport {
         {
             out.values.push(("ins", v));
         }
+        line
     }
 }
 
@@ -320,6 +394,35 @@ mod tests {
             line,
             r#"{"event":"ins_unavailable","t_us":5,"reason":"IMU too slow"}"#
         );
+    }
+
+    #[test]
+    fn a_start_without_imu_is_info_and_a_warning_only_when_it_lasts_or_is_lost() {
+        let mut r = InsReport::default();
+        let slow = InsStatus::Unavailable("IMU too slow");
+        let mut said = Vec::new();
+        let mut out = BrainOutput::default();
+        let mut tick = |r: &mut InsReport, t_s: f64, status: InsStatus| {
+            r.after_tick((t_s * 1e6) as u64, status, None, &mut out)
+                .map(|l| (t_s, l.warn))
+        };
+        said.extend(tick(&mut r, 0.0, slow));
+        said.extend(tick(&mut r, 7.0, InsStatus::Available));
+        assert_eq!(
+            said,
+            [(0.0, false), (7.0, false)],
+            "a routine start: two info lines"
+        );
+        said.clear();
+        said.extend(tick(&mut r, 8.0, InsStatus::Unavailable("IMU stale")));
+        assert_eq!(said, [(8.0, true)], "lost after being available: a warning");
+        // Never available: info at the start, one warning after the grace, then quiet.
+        let mut r = InsReport::default();
+        let mut said = Vec::new();
+        for k in 0..=400 {
+            said.extend(tick(&mut r, f64::from(k) * 0.2, slow));
+        }
+        assert_eq!(said, [(0.0, false), (30.0, true)]);
     }
 
     fn imu(source: ImuSource, t_us: u64, fx: f64) -> ImuRecord {

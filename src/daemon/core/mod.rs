@@ -340,6 +340,10 @@ pub struct Core<B: Brain> {
     /// The ODOMETRY convention of the vehicle's autopilot (from its HEARTBEAT).
     odometry_frames: OdometryFrames,
     extnav: ExtNavStream,
+    /// Stream requests already said (at info) to be refused: a request the autopilot
+    /// never answers is asked again with a back-off for the whole flight, and each
+    /// further refusal is said at debug only (the decision log keeps every outcome).
+    refused_streams: std::collections::BTreeSet<String>,
 }
 
 impl<B: Brain> std::fmt::Debug for Core<B> {
@@ -441,6 +445,7 @@ impl<B: Brain> Core<B> {
             origin: None,
             odometry_frames: OdometryFrames::ArduPilot,
             extnav: ExtNavStream::default(),
+            refused_streams: std::collections::BTreeSet::new(),
         })
     }
 

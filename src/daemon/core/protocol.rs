@@ -59,7 +59,13 @@ impl<B: Brain> Core<B> {
                 self.queue_requests(now_us);
             }
             if c.outcome.needs_escalation() {
-                tracing::info!(command = %name, outcome = c.outcome.name(), "stream request not accepted");
+                if self.refused_streams.insert(name.clone()) {
+                    tracing::info!(command = %name, outcome = c.outcome.name(), "stream request not accepted (asked again with a back-off; said once per request)");
+                } else {
+                    tracing::debug!(command = %name, outcome = c.outcome.name(), attempts = c.attempts, "stream request not accepted again");
+                }
+            } else if self.refused_streams.remove(&name) {
+                tracing::info!(command = %name, "stream request accepted after a refusal");
             }
             return Ok(());
         }
