@@ -17,8 +17,10 @@ use std::time::Duration;
 use super::core::{Brain, Core, DaemonError, quantise_us};
 use crate::link::frame::Outbox;
 use crate::link::tlog::TlogWriter;
+use crate::link::transport::SigningDrops;
 use crate::link::transport::{ErrorClass, Link, LinkError, RateLimit, Received};
 use crate::link::vocab::Identity;
+use crate::monitor::watchdog::LinkState;
 
 /// Bound on each send of the shell (a serial port that does not drain).
 pub const SEND_TIMEOUT: Duration = Duration::from_secs(1);
@@ -71,6 +73,9 @@ pub struct ShellStats {
     pub sent: u64,
     /// Sends that failed (not sent, not recorded).
     pub send_failures: u64,
+    /// Frames not sent because a `udpin` link has heard no peer yet (routine until
+    /// the autopilot speaks: not a failure, said by the waiting line instead).
+    pub unsent_no_peer: u64,
 }
 
 /// Why the shell stopped.
@@ -117,6 +122,7 @@ async fn send_all(
                 }
             }
             Ok(Err(e)) if e.class() == ErrorClass::Fatal => return Err(e.into()),
+            Ok(Err(LinkError::NothingSent)) => stats.unsent_no_peer += 1,
             Ok(Err(e)) => {
                 stats.send_failures += 1;
                 if let Some(n) = limit.admit(now_us) {
@@ -174,6 +180,7 @@ pub async fn run<B: Brain>(
     };
     let mut stats = ShellStats::default();
     let mut limit = RateLimit::new(5_000_000);
+    let mut waiting = WaitingReport::new(clock.now_us());
     let mut out = Outbox::with_capacity(16);
     let mut timer = tokio::time::interval(TIMER_PERIOD);
     timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -216,6 +223,7 @@ pub async fn run<B: Brain>(
             },
             _ = timer.tick() => {
                 let now_us = clock.now_us();
+                waiting.on_timer(now_us, core.link_state(), &link);
                 if let Err(e) = core.on_timer(now_us, &mut out) {
                     break Err(e);
                 }
@@ -250,4 +258,244 @@ pub async fn run<B: Brain>(
     let stop = result?;
     finished?;
     Ok(RunSummary { stop, shell: stats })
+}
+
+/// The first "waiting for the autopilot" line comes after this long without one, s.
+pub const WAITING_FIRST_S: u64 = 5;
+/// The waiting line repeats with a gap that doubles up to this, s.
+pub const WAITING_MAX_GAP_S: u64 = 60;
+/// Waiting longer than this is a warning (someone must check the address, the cable
+/// or the autopilot's output), s; before, an info line.
+pub const WAITING_WARN_AFTER_S: u64 = 30;
+/// At most one line about frames dropped by signing per this long, µs.
+pub const SIGNING_DROPS_EVERY_US: u64 = 30_000_000;
+
+/// What the shell says while no autopilot HEARTBEAT has been heard, and about frames
+/// that signing drops (time is an argument).
+///
+/// Until the first heartbeat: one line after [`WAITING_FIRST_S`], then again with a
+/// gap that doubles up to [`WAITING_MAX_GAP_S`] ("waiting for the autopilot's
+/// HEARTBEAT on ADDR (N s)", with what the link sees: nothing, or frames that
+/// signing dropped), at info up to [`WAITING_WARN_AFTER_S`] and at warn after. Once
+/// connected: new signing drops at most once per [`SIGNING_DROPS_EVERY_US`], at warn
+/// (a key mismatch or a stranger on the link).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WaitingReport {
+    start_us: u64,
+    next_s: u64,
+    gap_s: u64,
+    said_drops: SigningDrops,
+    drops_said_us: Option<u64>,
+}
+
+/// One line of [`WaitingReport`]: its level and its text.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WaitingLine {
+    /// A warning (else info).
+    pub warn: bool,
+    /// The text.
+    pub text: String,
+}
+
+impl WaitingReport {
+    /// Waiting since `start_us`.
+    #[must_use]
+    pub fn new(start_us: u64) -> Self {
+        Self {
+            start_us,
+            next_s: WAITING_FIRST_S,
+            gap_s: WAITING_FIRST_S * 2,
+            said_drops: SigningDrops::default(),
+            drops_said_us: None,
+        }
+    }
+
+    /// The timer at `now_us`: the line due, if any. `address` is the connection
+    /// string, `outbound` whether we send to a fixed peer (`udpout`, `tcpout`,
+    /// serial), `drops` the link's signing drops (`None`: no key, or not counted).
+    pub fn line(
+        &mut self,
+        now_us: u64,
+        state: LinkState,
+        address: &str,
+        outbound: bool,
+        drops: Option<SigningDrops>,
+    ) -> Option<WaitingLine> {
+        let waited_s = now_us.saturating_sub(self.start_us) / 1_000_000;
+        let drops_text = drops.and_then(|d| self.new_drops(d));
+        if state != LinkState::Waiting {
+            let text = drops_text?;
+            if self
+                .drops_said_us
+                .is_some_and(|t| now_us.saturating_sub(t) < SIGNING_DROPS_EVERY_US)
+            {
+                return None;
+            }
+            self.drops_said_us = Some(now_us);
+            self.said_drops = drops.unwrap_or_default();
+            return Some(WaitingLine {
+                warn: true,
+                text: format!("frames dropped by signing on {address}: {text}"),
+            });
+        }
+        if waited_s < self.next_s {
+            return None;
+        }
+        self.next_s = waited_s + self.gap_s;
+        self.gap_s = (self.gap_s * 2).min(WAITING_MAX_GAP_S);
+        let seen = match (drops_text, outbound) {
+            (Some(t), _) => {
+                self.said_drops = drops.unwrap_or_default();
+                self.drops_said_us = Some(now_us);
+                t
+            }
+            (None, true) => "sending our HEARTBEAT there, nothing heard back".to_owned(),
+            (None, false) => "nothing heard: is the autopilot sending to this address?".to_owned(),
+        };
+        Some(WaitingLine {
+            warn: waited_s > WAITING_WARN_AFTER_S,
+            text: format!(
+                "waiting for the autopilot's HEARTBEAT on {address} ({waited_s} s): {seen}"
+            ),
+        })
+    }
+
+    /// The drops since the last line that named them, as words (`None`: none new).
+    fn new_drops(&self, d: SigningDrops) -> Option<String> {
+        let (u, b, r) = (
+            d.unsigned - self.said_drops.unsigned.min(d.unsigned),
+            d.bad_signature - self.said_drops.bad_signature.min(d.bad_signature),
+            d.replayed - self.said_drops.replayed.min(d.replayed),
+        );
+        if u + b + r == 0 {
+            return None;
+        }
+        let mut parts = Vec::new();
+        if u > 0 {
+            parts.push(format!(
+                "{u} unsigned frames dropped (this link requires signing: is the sender signing?)"
+            ));
+        }
+        if b > 0 {
+            parts.push(format!(
+                "{b} frames with a bad signature dropped (another key, or an old timestamp)"
+            ));
+        }
+        if r > 0 {
+            parts.push(format!("{r} replayed signed frames dropped"));
+        }
+        Some(parts.join("; "))
+    }
+
+    /// [`WaitingReport::line`] for `link`, logged.
+    fn on_timer(&mut self, now_us: u64, state: LinkState, link: &Link) {
+        let address = link.address();
+        let outbound = !(address.starts_with("udpin:")
+            || address.starts_with("tcpin:")
+            || address.starts_with("udp socket"));
+        if let Some(l) = self.line(now_us, state, address, outbound, link.signing_drops()) {
+            if l.warn {
+                tracing::warn!("{}", l.text);
+            } else {
+                tracing::info!("{}", l.text);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const S: u64 = 1_000_000;
+
+    fn lines(r: &mut WaitingReport, until_s: u64, state: LinkState) -> Vec<(u64, WaitingLine)> {
+        (0..=until_s)
+            .filter_map(|t| {
+                r.line(t * S, state, "udpin:0.0.0.0:14550", false, None)
+                    .map(|l| (t, l))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn waiting_is_said_after_five_seconds_then_less_often_and_warned_after_thirty() {
+        let mut r = WaitingReport::new(0);
+        let said = lines(&mut r, 200, LinkState::Waiting);
+        let at: Vec<u64> = said.iter().map(|(t, _)| *t).collect();
+        assert_eq!(at, vec![5, 15, 35, 75, 135, 195]);
+        assert_eq!(
+            said[0].1.text,
+            "waiting for the autopilot's HEARTBEAT on udpin:0.0.0.0:14550 (5 s): nothing heard: is the autopilot sending to this address?"
+        );
+        assert!(!said[0].1.warn && !said[1].1.warn);
+        assert!(said[2].1.warn, "35 s without a heartbeat needs a person");
+    }
+
+    #[test]
+    fn nothing_is_said_once_connected_and_udpout_says_it_sends() {
+        let mut r = WaitingReport::new(0);
+        assert!(lines(&mut r, 100, LinkState::Connected).is_empty());
+        let mut r = WaitingReport::new(0);
+        let l = r
+            .line(
+                6 * S,
+                LinkState::Waiting,
+                "udpout:127.0.0.1:14551",
+                true,
+                None,
+            )
+            .map(|l| l.text);
+        assert_eq!(
+            l.as_deref(),
+            Some(
+                "waiting for the autopilot's HEARTBEAT on udpout:127.0.0.1:14551 (6 s): sending our HEARTBEAT there, nothing heard back"
+            )
+        );
+    }
+
+    #[test]
+    fn signing_drops_are_named_while_waiting_and_warned_once_connected() {
+        let mut r = WaitingReport::new(0);
+        let d = SigningDrops {
+            unsigned: 12,
+            ..SigningDrops::default()
+        };
+        let l = r
+            .line(
+                5 * S,
+                LinkState::Waiting,
+                "udpin:0.0.0.0:14550",
+                false,
+                Some(d),
+            )
+            .map(|l| l.text)
+            .unwrap_or_default();
+        assert!(l.ends_with("(5 s): 12 unsigned frames dropped (this link requires signing: is the sender signing?)"), "{l}");
+        // Connected, nothing new: silent; new bad signatures: one warning, then
+        // nothing for 30 s.
+        assert_eq!(
+            r.line(6 * S, LinkState::Connected, "a", false, Some(d)),
+            None
+        );
+        let d2 = SigningDrops {
+            bad_signature: 3,
+            ..d
+        };
+        assert_eq!(
+            r.line(7 * S, LinkState::Connected, "a", false, Some(d2)),
+            None,
+            "within 30 s of the last"
+        );
+        let l = r.line(40 * S, LinkState::Connected, "a", false, Some(d2));
+        assert!(
+            l.as_ref()
+                .is_some_and(|l| l.warn && l.text.contains("3 frames with a bad signature")),
+            "{l:?}"
+        );
+        assert_eq!(
+            r.line(80 * S, LinkState::Connected, "a", false, Some(d2)),
+            None
+        );
+    }
 }

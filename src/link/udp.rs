@@ -68,6 +68,8 @@ pub(crate) struct UdpConn {
     /// Frames of the last datagram not yet handed out.
     pending: Mutex<VecDeque<Item>>,
     skipped_bytes: AtomicU64,
+    /// Frames signing dropped, by reason.
+    signing_drops: Mutex<SigningDrops>,
 }
 
 fn raw_len(raw: &MAVLinkMessageRaw) -> usize {
@@ -77,21 +79,79 @@ fn raw_len(raw: &MAVLinkMessageRaw) -> usize {
     }
 }
 
+/// CRC-valid frames a signing link dropped, by why (counted on UDP only: see
+/// [`super::transport::Link::signing_drops`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SigningDrops {
+    /// MAVLink 1 or unsigned MAVLink 2 frames (the sender does not sign).
+    pub unsigned: u64,
+    /// Signed frames whose signature does not verify: another key, or a timestamp at
+    /// or below the one already seen on their stream (the crate's check).
+    pub bad_signature: u64,
+    /// Correctly signed frames at or below the timestamp persisted before a restart
+    /// (replays).
+    pub replayed: u64,
+}
+
+/// Whether the crate's verifier accepts `raw` (as `read_any_raw_message_signed` does,
+/// which drops without telling why): `Err` says why not.
+fn verify(raw: &MAVLinkMessageRaw, signing: &Signing) -> Result<(), DropReason> {
+    match raw {
+        MAVLinkMessageRaw::V1(_) => Err(DropReason::Unsigned),
+        MAVLinkMessageRaw::V2(r) if r.incompatibility_flags() & SIGNED_FLAG == 0 => {
+            Err(DropReason::Unsigned)
+        }
+        MAVLinkMessageRaw::V2(r) if signing.data().verify_signature(r) => Ok(()),
+        MAVLinkMessageRaw::V2(_) => Err(DropReason::BadSignature),
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+enum DropReason {
+    Unsigned,
+    BadSignature,
+}
+
+/// MAVLink 2's incompatibility flag of a signed frame.
+const SIGNED_FLAG: u8 = 0x01;
+
 /// Split one datagram into its items; returns the number of bytes that were not part of
 /// a delivered frame.
+#[cfg(test)]
 pub(crate) fn datagram_items(
     bytes: &[u8],
     signing: Option<&Signing>,
     out: &mut VecDeque<Item>,
 ) -> usize {
+    split_datagram(bytes, signing, out, &mut SigningDrops::default())
+}
+
+/// [`datagram_items`], counting the frames signing dropped into `drops`. The frames
+/// are read unverified and verified here with the crate's own verifier, the same
+/// check `read_any_raw_message_signed` makes, so that a drop can be counted by its
+/// reason (the crate's signed reader skips them silently).
+fn split_datagram(
+    bytes: &[u8],
+    signing: Option<&Signing>,
+    out: &mut VecDeque<Item>,
+    drops: &mut SigningDrops,
+) -> usize {
     let mut reader = MavlinkReader::new(bytes);
     let mut framed = 0usize;
     loop {
-        match reader.read_any_raw_message_signed::<MavMessage>(signing.map(Signing::data)) {
+        let read = reader.read_any_raw_message_signed::<MavMessage>(None);
+        // Verified once: the verifier records each accepted stream timestamp.
+        let verdict = match (&read, signing) {
+            (Ok(raw), Some(s)) => verify(raw, s),
+            _ => Ok(()),
+        };
+        match read {
+            Ok(_) if matches!(verdict, Err(DropReason::Unsigned)) => drops.unsigned += 1,
+            Ok(_) if verdict.is_err() => drops.bad_signature += 1,
             // Correctly signed but a replay of a frame from before a restart (its
             // timestamp at or below the persisted one): skipped like junk, and it
             // does not make its sender our `udpin` peer.
-            Ok(raw) if signing.is_some_and(|s| !s.admit(&raw)) => {}
+            Ok(raw) if signing.is_some_and(|s| !s.admit(&raw)) => drops.replayed += 1,
             Ok(raw) => {
                 framed += raw_len(&raw);
                 out.push_back(Item::Frame(Box::new(raw)));
@@ -163,6 +223,7 @@ impl UdpConn {
             vehicle_beat: Mutex::new(None),
             pending: Mutex::new(VecDeque::new()),
             skipped_bytes: AtomicU64::new(0),
+            signing_drops: Mutex::new(SigningDrops::default()),
         }
     }
 
@@ -185,6 +246,14 @@ impl UdpConn {
         self.skipped_bytes.load(Ordering::Relaxed)
     }
 
+    /// Frames signing dropped so far, by reason.
+    pub(crate) fn signing_drops(&self) -> SigningDrops {
+        match self.signing_drops.lock() {
+            Ok(d) => *d,
+            Err(p) => *p.into_inner(),
+        }
+    }
+
     /// The next item: queued from the last datagram, else from the next datagram that
     /// holds any. Not bounded in time (the caller bounds it); cancel-safe.
     ///
@@ -198,7 +267,10 @@ impl UdpConn {
             }
             let (n, from) = self.socket.recv_from(&mut buf).await?;
             let mut items = VecDeque::new();
-            let skipped = datagram_items(&buf[..n], signing, &mut items);
+            let skipped = {
+                let mut drops = self.signing_drops.lock().map_err(|_| lock_error())?;
+                split_datagram(&buf[..n], signing, &mut items, &mut drops)
+            };
             self.skipped_bytes.fetch_add(
                 u64::try_from(skipped).unwrap_or(u64::MAX),
                 Ordering::Relaxed,

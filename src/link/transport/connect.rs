@@ -48,7 +48,7 @@ impl Link {
                         source,
                     },
                 })?;
-            return Ok(Self::new(Conn::Udp(conn), kind, options));
+            return Ok(Self::new(Conn::Udp(conn), kind, options, address));
         }
         let parsed = ConnectionAddress::parse_address(address).map_err(|e| bad(e.to_string()))?;
         Self::open(address, kind, parsed, options).await
@@ -70,10 +70,15 @@ impl Link {
             .map(|a| format!("udp socket {a}"))
             .unwrap_or_else(|_| "udp socket".to_owned());
         let conn = UdpConn::from_std(socket, inbound).map_err(|source| LinkError::Connect {
-            address: label,
+            address: label.clone(),
             source,
         })?;
-        Ok(Self::new(Conn::Udp(conn), TransportKind::Udp, options))
+        Ok(Self::new(
+            Conn::Udp(conn),
+            TransportKind::Udp,
+            options,
+            &label,
+        ))
     }
 
     /// A `tcpin` link on an already bound listener: waits (at most the connect
@@ -124,10 +129,10 @@ impl Link {
                 .as_ref()
                 .map(|k| k.config(options.signing_link_id)),
         );
-        Ok(Self::new(Conn::Stream(conn), kind, options))
+        Ok(Self::new(Conn::Stream(conn), kind, options, label))
     }
 
-    fn new(conn: Conn, kind: TransportKind, options: LinkOptions) -> Self {
+    fn new(conn: Conn, kind: TransportKind, options: LinkOptions, address: &str) -> Self {
         // A companion's `udpin` answers only the vehicle: its address is the one its
         // autopilot's HEARTBEAT comes from (see `udp`).
         let conn = match conn {
@@ -146,6 +151,7 @@ impl Link {
             options,
             signing,
             sequence: AtomicU8::new(0),
+            address: address.to_owned(),
         }
     }
 }

@@ -83,6 +83,8 @@ pub struct Link {
     pub(super) signing: Option<Signing>,
     /// The sequence number of our next frame.
     pub(super) sequence: AtomicU8,
+    /// The connection string or label ([`Link::address`]).
+    pub(super) address: String,
 }
 
 impl fmt::Debug for Link {
@@ -129,6 +131,26 @@ impl Link {
         if let Some(s) = &self.signing {
             s.restore(saved, margin);
         }
+    }
+
+    /// CRC-valid frames dropped by signing, by reason (unsigned, bad signature,
+    /// replayed), on a UDP link with a key. `None` without a key, and on TCP and
+    /// serial: there the mavlink crate's signed reader skips such frames without
+    /// telling, so no count exists (only the replays it let through are counted, in
+    /// [`Link::replays_rejected`]).
+    #[must_use]
+    pub fn signing_drops(&self) -> Option<super::SigningDrops> {
+        match (&self.conn, &self.signing) {
+            (Conn::Udp(u), Some(_)) => Some(u.signing_drops()),
+            _ => None,
+        }
+    }
+
+    /// What this link was opened on: the connection string (`udpin:0.0.0.0:14550`), or
+    /// a label for a socket a test handed over (`udp socket 127.0.0.1:40123`).
+    #[must_use]
+    pub fn address(&self) -> &str {
+        &self.address
     }
 
     /// Signed frames dropped because their timestamp was at or below the one

@@ -76,6 +76,7 @@ mod signing;
 #[cfg(test)]
 mod tests;
 
+pub use crate::link::udp::SigningDrops;
 pub use error::{ErrorClass, LinkError, RateLimit};
 pub use key::{KeyError, SigningKey};
 pub use link::{Link, LinkOptions, Received, Sent};
