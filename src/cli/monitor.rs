@@ -8,10 +8,13 @@
 //! [`crate::daemon`]: it is abandoned and listed in the decision log.
 //!
 //! Restarts (docs/reliability.md, "Restarts and signing"): the decision log and the
-//! `--record` tlog are appended, never truncated; with a state file (`--state-file`,
-//! config `state_file`) the latched alarm, the response state and the signing
-//! timestamps are persisted ([`crate::daemon::state`]) and restored on start (a
-//! `restored_alarm` line after `started`); `--clear-alarm` clears the alarm.
+//! `--record` tlog are appended, never truncated; the latched alarm, the response
+//! state and the signing timestamps are persisted in a state file
+//! ([`crate::daemon::state`]) and restored on start (a `restored_alarm` line after
+//! `started`); `--clear-alarm` clears the alarm. The state file is `--state-file`,
+//! else the config's `state_file`, else [`crate::config::default_state_file`]
+//! (`$XDG_STATE_HOME/driftguard/state.json` or `~/.local/state/driftguard/state.json`):
+//! a latched alarm survives a restart without any flag; `--no-state-file` opts out.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -72,11 +75,16 @@ pub struct MonitorArgs {
     pub heartbeat_timeout: Option<f64>,
     /// State file kept across restarts: the latched alarm, the response state and the
     /// signing timestamps (written atomically and fsynced) [config `state_file`,
-    /// default: none].
+    /// default: $XDG_STATE_HOME/driftguard/state.json, else
+    /// ~/.local/state/driftguard/state.json, so that a latched alarm survives a
+    /// restart without a flag].
     #[arg(long, value_name = "FILE")]
     pub state_file: Option<PathBuf>,
-    /// Clear the latched alarm kept in the state file (`--state-file` or the config's
-    /// `state_file`), print what was cleared, and exit. Stop the monitor first: a
+    /// Keep no state file: a restart forgets a latched alarm (for throw-away runs).
+    #[arg(long, conflicts_with = "state_file")]
+    pub no_state_file: bool,
+    /// Clear the latched alarm kept in the state file (`--state-file`, the config's
+    /// `state_file`, or the default path), print what was cleared, and exit. Stop the monitor first: a
     /// running monitor keeps its alarm.
     #[arg(long)]
     pub clear_alarm: bool,
@@ -175,10 +183,12 @@ pub fn link_options(cfg: &MonitorConfig) -> anyhow::Result<LinkOptions> {
 /// # Errors
 /// A one-line reason: bad config (naming the key), model, link, or log files.
 pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
-    let cfg = MonitorConfig::load(args.config.as_deref(), &args.overrides())?;
+    let mut cfg = MonitorConfig::load(args.config.as_deref(), &args.overrides())?;
     if let Some(n) = args.bench {
         return bench(&cfg, n);
     }
+    let (state_path, state_source) = state_file(&cfg, args.no_state_file)?;
+    cfg.state_file = state_path;
     if args.clear_alarm {
         return clear_alarm(&cfg);
     }
@@ -226,20 +236,27 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
         .enable_all()
         .build()
         .context("cannot start the async runtime")?;
-    tracing::info!(connect = %cfg.connect, mode = cfg.mode.name(), response = %cfg.response.spec(), "driftguard monitor starting");
-    let summary = runtime.block_on(async {
+    let state_text = cfg.state_file.as_ref().map_or_else(
+        || format!("none ({})", state_source.describe()),
+        |p| format!("{} ({})", p.display(), state_source.describe()),
+    );
+    tracing::info!(connect = %cfg.connect, mode = cfg.mode.name(), response = %cfg.response.spec(), state_file = %state_text, "driftguard monitor starting");
+    if state_source == StateSource::NoHome {
+        tracing::warn!(
+            "no state file: neither XDG_STATE_HOME nor HOME is set, so a restart forgets a latched alarm (give --state-file FILE)"
+        );
+    }
+    let (summary, signing) = runtime.block_on(async {
         let link = Arc::new(
             Link::connect(&cfg.connect, options)
                 .await
                 .map_err(|e| anyhow::anyhow!("{e}"))?,
         );
         let saver = store.as_ref().map(|s| restore_signing(&link, s));
-        let result = daemon::run(
-            Arc::clone(&link),
-            &mut core,
-            recorder,
-            driftguard_sitl::cli::shutdown_signal(),
-        )
+        let result = daemon::run(Arc::clone(&link), &mut core, recorder, async {
+            driftguard_sitl::cli::shutdown_signal().await;
+            tracing::info!("shutdown requested");
+        })
         .await
         .map_err(|e| anyhow::anyhow!("{e}"));
         if let Some(saver) = saver {
@@ -250,11 +267,11 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
         {
             tracing::error!(%e, "signing timestamps not saved at shutdown");
         }
-        result
+        result.map(|summary| (summary, signing_report(&link, cfg.signing_key.is_some())))
     })?;
     let s = core.stats();
     println!(
-        "monitor stopped ({:?}): {} frames, {} ticks, {} rejected, {} from other systems, {} parse errors ({} unknown enums), {} sent, {} send failures, alarm {}",
+        "monitor stopped ({:?}): {} frames, {} ticks, {} rejected, {} from other systems, {} parse errors ({} unknown enums), {} sent, {} send failures, {} not sent before the autopilot was heard, alarm {}",
         summary.stop,
         summary.shell.received,
         daemon::Brain::ticks(core.brain()),
@@ -264,8 +281,12 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
         summary.shell.invalid_enum,
         summary.shell.sent,
         summary.shell.send_failures,
+        summary.shell.unsent_no_peer,
         core.brain().monitor().latched(),
     );
+    if let Some(line) = signing {
+        println!("{line}");
+    }
     if s.companion_commands > 0 {
         println!(
             "commands to the companion: {}, of which {} re-admitted GNSS",
@@ -287,6 +308,77 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
         },
     );
     Ok(())
+}
+
+/// Where the state file of [`state_file`] comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StateSource {
+    /// `--state-file` or the config's `state_file`.
+    Configured,
+    /// [`crate::config::default_state_file`].
+    Default,
+    /// `--no-state-file`.
+    OptedOut,
+    /// No default: neither XDG_STATE_HOME nor HOME is set.
+    NoHome,
+}
+
+impl StateSource {
+    fn describe(self) -> &'static str {
+        match self {
+            Self::Configured => "configured",
+            Self::Default => "the default; --state-file to move it, --no-state-file for none",
+            Self::OptedOut => "--no-state-file: a restart forgets a latched alarm",
+            Self::NoHome => "no HOME for the default",
+        }
+    }
+}
+
+/// The state file to keep: the configured one (flag or config), else the default
+/// path (its directory created, mode 0700 on Unix), none with `--no-state-file`.
+/// Logs nothing: the start-up line says which (a bad flag or key is still the only
+/// line printed).
+fn state_file(
+    cfg: &MonitorConfig,
+    opt_out: bool,
+) -> anyhow::Result<(Option<PathBuf>, StateSource)> {
+    if opt_out {
+        return Ok((None, StateSource::OptedOut));
+    }
+    if let Some(p) = &cfg.state_file {
+        return Ok((Some(p.clone()), StateSource::Configured));
+    }
+    let Some(p) = crate::config::default_state_file() else {
+        return Ok((None, StateSource::NoHome));
+    };
+    if let Some(dir) = p.parent() {
+        let mut b = std::fs::DirBuilder::new();
+        b.recursive(true);
+        #[cfg(unix)]
+        std::os::unix::fs::DirBuilderExt::mode(&mut b, 0o700);
+        b.create(dir)
+            .with_context(|| format!("state file directory {}", dir.display()))?;
+    }
+    Ok((Some(p), StateSource::Default))
+}
+
+/// The stop summary's signing line (`None` without a key): the frames signing
+/// dropped, by reason, where the link counts them (UDP), else why there is no count.
+fn signing_report(link: &Link, keyed: bool) -> Option<String> {
+    if !keyed {
+        return None;
+    }
+    Some(match link.signing_drops() {
+        Some(d) => format!(
+            "signing: dropped {} unsigned, {} with a bad signature, {} replayed frames",
+            d.unsigned, d.bad_signature, d.replayed
+        ),
+        None => format!(
+            "signing: unsigned and wrongly signed frames are not counted on {} (the mavlink crate's signed reader drops them without telling); {} replayed frames dropped",
+            link.address(),
+            link.replays_rejected()
+        ),
+    })
 }
 
 /// Restore the link's signing timestamps from the state file (with a margin of two
@@ -328,8 +420,14 @@ fn restore_signing(link: &Arc<Link>, store: &Arc<StateStore>) -> tokio::task::Jo
 /// `--clear-alarm`: remove the latched alarm from the state file, keep the rest.
 fn clear_alarm(cfg: &MonitorConfig) -> anyhow::Result<()> {
     let Some(path) = &cfg.state_file else {
-        anyhow::bail!("--clear-alarm needs --state-file FILE (or the config's state_file)");
+        anyhow::bail!(
+            "--clear-alarm: no state file (--no-state-file, or no HOME for the default): give --state-file FILE"
+        );
     };
+    if !path.exists() {
+        println!("{}: no state file, nothing cleared", path.display());
+        return Ok(());
+    }
     let store = StateStore::open(path).map_err(|e| anyhow::anyhow!("{e}"))?;
     match store.snapshot().alarm {
         Some(alarm) => {
