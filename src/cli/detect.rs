@@ -13,18 +13,24 @@
 //! - `bocpd`, `bocpd-t`: `t,x,map_run_length,alarm`; with `--posterior FILE`,
 //!   also the long CSV `t,run_length,log_prob` of every kept run length after
 //!   each step (shortest run first).
+//! - `bocpd-dq`: `t,x,dq,map_run_length,alarm` — the monitor's `bocpd_dq`, BOCPD on
+//!   the increment Δq_t = x_t − x_{t−1} of the one column read, with the calibrated
+//!   parameters of the model's `detectors` table (`--model DIR`, default the shipped
+//!   model); `dq` and `map_run_length` are empty on the first row (no increment yet).
 //! - `page-hinkley`: `t,x,alarm`.
 //! - `lstm-ae` with `--lstm-model FILE`: `t,x,error,alarm` (`error` empty
 //!   until a full window has been seen). With `--train-lstm-ae FILE` instead:
 //!   fly nominal episodes with the shipped agent, train, write FILE, print the
 //!   model's metadata as JSON.
 
+use crate::agent::BocpdParams;
 use crate::detect::bocpd::{
     Bocpd, BocpdConfig, ConjugateModel, GaussianKnownVariance, NormalGamma,
 };
 use crate::detect::lstm_ae::{LstmAe, LstmAeConfig, LstmAeError};
 use crate::detect::page_hinkley::{PageHinkley, PageHinkleyConfig, PhMode};
 use crate::detect::{Detector, Diagnostics, Sample};
+use crate::monitor::detectors::DetectorSpec;
 use crate::{agent::CALIBRATION_SEED_BASE, agent::Model, train::fly_episode};
 use anyhow::{Context, bail};
 use driftguard_sitl::scenario::Scenario;
@@ -38,6 +44,11 @@ pub enum DetectorKind {
     Bocpd,
     /// BOCPD, Normal-Gamma model (Student-t predictive).
     BocpdT,
+    /// BOCPD on the increment Δq of the column (the monitor's `bocpd_dq`), with the
+    /// model's calibrated parameters (`--model DIR`; `--hazard`, `--tau`,
+    /// `--warmup` override them).
+    #[value(name = "bocpd-dq", alias = "bocpd_dq")]
+    BocpdDq,
     /// Page-Hinkley (River 0.26 semantics).
     PageHinkley,
     /// LSTM encoder-decoder on windows (Malhotra et al.); needs
@@ -47,7 +58,16 @@ pub enum DetectorKind {
 
 /// Arguments of `driftguard detect`.
 #[derive(Debug, clap::Args)]
-#[command(allow_negative_numbers = true)]
+#[command(
+    allow_negative_numbers = true,
+    after_help = "Every detector here reads one column (bocpd-dq differences it itself). \
+The monitor's other detectors need more than one column and run only in `monitor`, \
+`replay`, `rehearse` and `eval`: threshold (the receiver's chi-square residual and the \
+fix's position innovation), bocpd_innovation (the fixes and the commanded velocity), \
+ins (IMU, ATTITUDE, SCALED_PRESSURE and the fixes) and their any-of bocpd_dq|ins.\n\n\
+Example on the shipped attacked series (onset at tick 100):\n  \
+driftguard detect --input fixtures/series/q.csv --column q --detector bocpd-dq"
+)]
 pub struct DetectArgs {
     /// CSV file with a header row (stdin when absent).
     #[arg(long)]
@@ -116,6 +136,11 @@ pub struct DetectParams {
     /// page-hinkley: direction watched.
     #[arg(long, value_enum)]
     pub mode: Option<PhMode>,
+
+    /// bocpd-dq: the model directory whose `detectors` table gives the parameters
+    /// [default: the shipped model].
+    #[arg(long, value_name = "DIR")]
+    pub model: Option<PathBuf>,
 
     /// lstm-ae: the trained model file (safetensors).
     #[arg(long)]
@@ -187,6 +212,7 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
             .map_err(flag_error)?;
             run_bocpd(model, &args, &xs, &mut out)?;
         }
+        DetectorKind::BocpdDq => run_bocpd_dq(&args, &xs, &mut out)?,
         DetectorKind::PageHinkley => {
             let cfg = PageHinkleyConfig {
                 min_instances: need(args.params.min_instances, "min-instances", args.detector)?,
@@ -231,9 +257,58 @@ fn kind_name(k: DetectorKind) -> &'static str {
     match k {
         DetectorKind::Bocpd => "bocpd",
         DetectorKind::BocpdT => "bocpd-t",
+        DetectorKind::BocpdDq => "bocpd-dq",
         DetectorKind::PageHinkley => "page-hinkley",
         DetectorKind::LstmAe => "lstm-ae",
     }
+}
+
+/// `--detector bocpd-dq`: the monitor's own `bocpd_dq` detector (built by the same
+/// factory, [`DetectorSpec::bocpd_dq`]) on the increments of `xs`, one per row; the
+/// first row has none and is fed as a gap, as the monitor's first tick is.
+fn run_bocpd_dq(a: &DetectArgs, xs: &[f64], out: &mut impl Write) -> anyhow::Result<()> {
+    let (model, source) = match &a.params.model {
+        Some(dir) => (
+            Model::load(dir).with_context(|| format!("--model {}", dir.display()))?,
+            dir.display().to_string(),
+        ),
+        None => (
+            Model::shipped().context("the shipped model")?,
+            "the shipped model".to_owned(),
+        ),
+    };
+    let Some(table) = model.meta.detectors.as_ref() else {
+        bail!(
+            "--detector bocpd-dq: {source} has no `detectors` table (run `driftguard calibrate --model DIR`)"
+        );
+    };
+    let p = BocpdParams {
+        hazard: a.params.hazard.unwrap_or(table.bocpd_dq.hazard),
+        tau: a.params.tau.unwrap_or(table.bocpd_dq.tau),
+        warmup: a.params.warmup.unwrap_or(table.bocpd_dq.warmup),
+        ..table.bocpd_dq
+    };
+    let mut slot = DetectorSpec::bocpd_dq(&p).build().map_err(flag_error)?;
+    writeln!(out, "t,x,dq,map_run_length,alarm")?;
+    let mut prev: Option<f64> = None;
+    for (i, &x) in xs.iter().enumerate() {
+        let dq = prev.map_or(f64::NAN, |p| x - p);
+        prev = Some(x);
+        let v = slot.detector.update(&Sample::scalar(dq));
+        let map = match v.diagnostics {
+            Diagnostics::Bocpd { map_run_length, .. } if dq.is_finite() => {
+                map_run_length.to_string()
+            }
+            _ => String::new(),
+        };
+        let dq_text = if dq.is_finite() {
+            dq.to_string()
+        } else {
+            String::new()
+        };
+        writeln!(out, "{},{x},{dq_text},{map},{}", i + 1, u8::from(v.alarm))?;
+    }
+    Ok(())
 }
 
 fn need<T>(v: Option<T>, flag: &str, k: DetectorKind) -> anyhow::Result<T> {
@@ -254,8 +329,8 @@ fn flag_error(e: crate::detect::DetectError) -> anyhow::Error {
 /// flag is a configuration error waiting to happen).
 fn check_flags(a: &DetectArgs) -> anyhow::Result<()> {
     let p = &a.params;
-    let given: [(&str, bool, &[DetectorKind]); 24] = {
-        use DetectorKind::{Bocpd as A, BocpdT as B, LstmAe as L, PageHinkley as P};
+    let given: [(&str, bool, &[DetectorKind]); 25] = {
+        use DetectorKind::{Bocpd as A, BocpdDq as D, BocpdT as B, LstmAe as L, PageHinkley as P};
         [
             ("mu0", a.params.mu0.is_some(), &[A, B]),
             ("var0", a.params.var0.is_some(), &[A]),
@@ -263,9 +338,10 @@ fn check_flags(a: &DetectArgs) -> anyhow::Result<()> {
             ("kappa0", a.params.kappa0.is_some(), &[B]),
             ("alpha0", a.params.alpha0.is_some(), &[B]),
             ("beta0", a.params.beta0.is_some(), &[B]),
-            ("hazard", a.params.hazard.is_some(), &[A, B]),
-            ("tau", a.params.tau.is_some(), &[A, B]),
-            ("warmup", a.params.warmup.is_some(), &[A, B]),
+            ("hazard", a.params.hazard.is_some(), &[A, B, D]),
+            ("tau", a.params.tau.is_some(), &[A, B, D]),
+            ("warmup", a.params.warmup.is_some(), &[A, B, D]),
+            ("model", a.params.model.is_some(), &[D]),
             ("prune", a.params.prune.is_some(), &[A, B]),
             ("posterior", a.params.posterior.is_some(), &[A, B]),
             ("min-instances", a.params.min_instances.is_some(), &[P]),
