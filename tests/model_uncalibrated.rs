@@ -31,7 +31,9 @@ fn uncalibrated(dir: &Path) {
 }
 
 fn refuses(args: &[&str], model: &Path) {
+    // `monitor` keeps its state under XDG_STATE_HOME by default: never the real home.
     let out = Command::new(env!("CARGO_BIN_EXE_driftguard"))
+        .env("XDG_STATE_HOME", model.join("xdg"))
         .args(args)
         .arg("--model")
         .arg(model)

@@ -58,7 +58,14 @@ fn start_sitl() -> u16 {
 }
 
 fn monitor(port: u16, dir: &Path) -> Child {
-    driftguard()
+    monitor_with(port, dir, Some(&dir.join("state.json")))
+}
+
+/// The monitor of these tests; `state` = `--state-file`, or none (the default path,
+/// under `XDG_STATE_HOME` = `dir/xdg`).
+fn monitor_with(port: u16, dir: &Path, state: Option<&Path>) -> Child {
+    let mut c = driftguard();
+    c.env("XDG_STATE_HOME", dir.join("xdg"))
         .args(["monitor", "--connect"])
         .arg(format!("udpout:127.0.0.1:{port}"))
         .args([
@@ -72,10 +79,11 @@ fn monitor(port: u16, dir: &Path) -> Child {
         .arg("--decision-log")
         .arg(dir.join("decisions.jsonl"))
         .arg("--record")
-        .arg(dir.join("flight.tlog"))
-        .arg("--state-file")
-        .arg(dir.join("state.json"))
-        .stdin(Stdio::null())
+        .arg(dir.join("flight.tlog"));
+    if let Some(state) = state {
+        c.arg("--state-file").arg(state);
+    }
+    c.stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -313,4 +321,51 @@ fn kill_9_at_seeded_moments_loses_nothing_and_a_latched_alarm_survives_every_res
     }
     assert_eq!(all.matches("\"event\":\"started\"").count(), 7);
     assert_eq!(all.matches("\"first_alarm\":true").count(), 1);
+}
+
+/// The safe behaviour needs no flag: without `--state-file` the latched alarm is kept
+/// at the default path (`$XDG_STATE_HOME/driftguard/state.json`) and restored by the
+/// restarted monitor; `--clear-alarm` without a path clears it there.
+#[test]
+fn without_state_file_the_latched_alarm_survives_a_restart_at_the_default_path() {
+    let dir = TempDir::new("restart-default-state");
+    let log = dir.join("decisions.jsonl");
+    let state = dir.join("xdg").join("driftguard").join("state.json");
+    let port = start_sitl();
+
+    let mut first = monitor_with(port, dir.path(), None);
+    wait_for("the alarm", &mut first, || {
+        text(&log).contains("\"first_alarm\":true")
+    });
+    assert!(
+        text(&state).contains("\"first_alarm_us\""),
+        "no alarm at the default path {}: {}",
+        state.display(),
+        text(&state)
+    );
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let before = text(&log).len();
+
+    let mut second = monitor_with(port, dir.path(), None);
+    wait_for("restored_alarm in the decision log", &mut second, || {
+        text(&log)[before..].contains("\"event\":\"restored_alarm\"")
+    });
+    stop(&mut second);
+    assert!(
+        !text(&log)[before..].contains("\"first_alarm\":true"),
+        "the restarted monitor latched again"
+    );
+
+    let out = output(
+        driftguard()
+            .env("XDG_STATE_HOME", dir.join("xdg"))
+            .args(["monitor", "--clear-alarm"]),
+    );
+    let said = out.success();
+    assert!(
+        said.contains(&format!("cleared from {}", state.display())),
+        "{said}"
+    );
+    assert!(!text(&state).contains("\"alarm\""), "{}", text(&state));
 }

@@ -321,3 +321,43 @@ async fn the_restarted_monitor_binary_rejects_frames_captured_before_its_kill_9(
         text(&state)
     );
 }
+
+/// A key mismatch is not silent: a signing `udpin` link counts what it drops by
+/// reason (unsigned, bad signature), and says nothing is counted on a stream link,
+/// where the mavlink crate drops such frames without telling.
+#[tokio::test]
+async fn frames_dropped_by_signing_are_counted_by_reason() {
+    let ours = SigningKey::from_secret([5; 32]);
+    let theirs = SigningKey::from_secret([6; 32]);
+    let (monitor, addr) = udpin(link_options(Identity::companion(1), Some(&ours), RECV)).await;
+    let unsigned = udpout(addr, link_options(Identity::autopilot(1), None, RECV)).await;
+    let other_key = udpout(
+        addr,
+        link_options(Identity::autopilot(1), Some(&theirs), RECV),
+    )
+    .await;
+    for _ in 0..3 {
+        unsigned.send(&heartbeat()).await.unwrap();
+    }
+    for _ in 0..2 {
+        other_key.send(&heartbeat()).await.unwrap();
+    }
+    assert_eq!(received(&monitor).await, 0);
+    let d = monitor
+        .signing_drops()
+        .expect("a keyed UDP link counts its drops");
+    assert_eq!(
+        (d.unsigned, d.bad_signature, d.replayed),
+        (3, 2, 0),
+        "{d:?}"
+    );
+    // Without a key nothing is dropped for signing, and nothing is counted.
+    let (plain, addr) = udpin(link_options(Identity::companion(1), None, RECV)).await;
+    udpout(addr, link_options(Identity::autopilot(1), None, RECV))
+        .await
+        .send(&heartbeat())
+        .await
+        .unwrap();
+    assert_eq!(received(&plain).await, 1);
+    assert_eq!(plain.signing_drops(), None);
+}

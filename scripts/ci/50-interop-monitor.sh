@@ -9,6 +9,9 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 TMP="$(mktemp -d "${TMPDIR:-/tmp}/driftguard-interop-monitor.XXXXXX")"
 trap 'rm -rf "$TMP"' EXIT
+# `driftguard monitor` keeps its state file under XDG_STATE_HOME by default: here,
+# never in the user's home.
+export XDG_STATE_HOME="$TMP/state"
 python3 -m venv "$TMP/venv"
 PIP=("$TMP/venv/bin/pip" install --quiet --disable-pip-version-check)
 "${PIP[@]}" pymavlink==2.4.50 pyserial numpy defusedxml pynmeagps

@@ -82,6 +82,9 @@ cp -r "$REPO/fixtures" "$WORK/fixtures"
 cp -r "$REPO/docs/results" "$WORK/docs/results"
 PORT=$(python3 -c 'import socket; s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 DATA="${DRIFTGUARD_DATA:-$REPO/../shared/data}"
+# `driftguard monitor` keeps its state file under XDG_STATE_HOME by default: the
+# README's monitor lines write it here, never into the user's home.
+export XDG_STATE_HOME="$WORK/state"
 export REPO WORK TINY PORT DATA
 export PATH="$WORK/bin:$PATH"
 export CARGO_TARGET_DIR="$REPO/target"

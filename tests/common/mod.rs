@@ -85,10 +85,20 @@ pub fn shared_data(rel: &str) -> Option<PathBuf> {
     }
 }
 
-/// The `driftguard` binary cargo built for these tests.
+/// The `driftguard` binary cargo built for these tests, with `XDG_STATE_HOME` set to a
+/// directory of its own under the system temp dir: `monitor` keeps its state file
+/// under `$XDG_STATE_HOME` by default, and a test must neither write into the real home
+/// nor share a latched alarm with another test's monitor. A test that needs the
+/// directory sets `XDG_STATE_HOME` itself (a later `.env` wins).
 #[allow(dead_code)]
 pub fn driftguard() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_driftguard"))
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let state =
+        std::env::temp_dir().join(format!("driftguard-test-state-{}-{n}", std::process::id()));
+    let mut c = Command::new(env!("CARGO_BIN_EXE_driftguard"));
+    c.env("XDG_STATE_HOME", state);
+    c
 }
 
 /// `f`, failing the test if it has not finished within `limit` (the bound on a whole
