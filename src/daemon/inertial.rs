@@ -202,8 +202,8 @@ impl InertialPairing {
 /// `ins_available {t_us}` event and one STATUSTEXT; while available, the statistic as
 /// NAMED_VALUE_FLOAT `ins` when it is finite (never NaN on the wire).
 ///
-/// For people (tracing), the start-up state is routine: "not available yet" at info
-/// until the IMU stream arrives, and a warning only when the check stays unavailable
+/// For people (tracing), the start-up state is routine: "not available yet" is said at
+/// debug only until the IMU stream arrives, and a warning only when the check stays unavailable
 /// [`INS_STARTUP_GRACE_US`] after the first tick (the streams should be there by then)
 /// or when it is lost after having been available.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -243,13 +243,14 @@ impl InsReport {
                 })
             }
             InsStatus::Unavailable(reason) if changed && first => {
+                // Routine until the IMU stream arrives: said at debug only; "ins check
+                // available" follows, or a warning after the grace.
                 self.starting_since_us = Some(t_us);
-                Some(InsLine {
-                    warn: false,
-                    text: format!(
-                        "ins check not available yet ({reason}): waiting for the IMU stream"
-                    ),
-                })
+                tracing::debug!(
+                    reason,
+                    "ins check not available yet: waiting for the IMU stream"
+                );
+                None
             }
             InsStatus::Unavailable(reason) if changed => Some(InsLine {
                 warn: true,
@@ -408,21 +409,17 @@ mod tests {
         };
         said.extend(tick(&mut r, 0.0, slow));
         said.extend(tick(&mut r, 7.0, InsStatus::Available));
-        assert_eq!(
-            said,
-            [(0.0, false), (7.0, false)],
-            "a routine start: two info lines"
-        );
+        assert_eq!(said, [(7.0, false)], "a routine start: one info line");
         said.clear();
         said.extend(tick(&mut r, 8.0, InsStatus::Unavailable("IMU stale")));
         assert_eq!(said, [(8.0, true)], "lost after being available: a warning");
-        // Never available: info at the start, one warning after the grace, then quiet.
+        // Never available: one warning after the grace, then quiet.
         let mut r = InsReport::default();
         let mut said = Vec::new();
         for k in 0..=400 {
             said.extend(tick(&mut r, f64::from(k) * 0.2, slow));
         }
-        assert_eq!(said, [(0.0, false), (30.0, true)]);
+        assert_eq!(said, [(30.0, true)]);
     }
 
     fn imu(source: ImuSource, t_us: u64, fx: f64) -> ImuRecord {

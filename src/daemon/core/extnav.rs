@@ -64,7 +64,7 @@ impl<B: Brain> Core<B> {
                 resets: self.extnav.resets.wrapping_add(1),
                 position_estimate_sent: false,
             };
-            tracing::warn!(
+            tracing::info!(
                 resets = self.extnav.resets,
                 "ExternalNav stream started: ODOMETRY to the autopilot every tick"
             );

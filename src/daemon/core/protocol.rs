@@ -69,7 +69,11 @@ impl<B: Brain> Core<B> {
             }
             return Ok(());
         }
-        tracing::warn!(command = %name, outcome = c.outcome.name(), attempts = c.attempts, "response command finished");
+        if c.outcome.needs_escalation() {
+            tracing::warn!(command = %name, outcome = c.outcome.name(), attempts = c.attempts, "response command finished");
+        } else {
+            tracing::info!(command = %name, outcome = c.outcome.name(), attempts = c.attempts, "response command finished");
+        }
         let severity = if c.outcome.needs_escalation() {
             Severity::Critical
         } else {
@@ -206,7 +210,9 @@ impl<B: Brain> Core<B> {
                 }
             }
             for tx in sent {
-                tracing::warn!(command = %tx.command.describe(), "response command sent");
+                // The alarm itself is the warning; its response's steps are info
+                // unless one fails.
+                tracing::info!(command = %tx.command.describe(), "response command sent");
                 self.transmit(&tx, out)?;
             }
             for (cmd, e) in refused {
