@@ -70,12 +70,9 @@ pub struct ServeArgs {
 fn positive_speedup(text: &str) -> Result<f64, String> {
     match text.trim().parse::<f64>() {
         Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
-        Ok(_) => Err(format!(
-            "{text}: must be > 0 (a number of times real time, e.g. 10 or 0.5)"
-        )),
-        Err(_) => Err(format!(
-            "{text}: not a number; must be > 0 (e.g. 10 or 0.5)"
-        )),
+        // clap prefixes "invalid value '-3' for '--speedup <X>': ".
+        Ok(_) => Err("must be > 0 (a number of times real time, e.g. 10 or 0.5)".to_owned()),
+        Err(_) => Err("not a number; must be > 0 (e.g. 10 or 0.5)".to_owned()),
     }
 }
 
