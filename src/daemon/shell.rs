@@ -276,7 +276,8 @@ pub const SIGNING_DROPS_EVERY_US: u64 = 30_000_000;
 /// Until the first heartbeat: one line after [`WAITING_FIRST_S`], then again with a
 /// gap that doubles up to [`WAITING_MAX_GAP_S`] ("waiting for the autopilot's
 /// HEARTBEAT on ADDR (N s)", with what the link sees: nothing, or frames that
-/// signing dropped), at info up to [`WAITING_WARN_AFTER_S`] and at warn after. Once
+/// signing dropped), at info up to [`WAITING_WARN_AFTER_S`] and at warn after (at
+/// once when signing dropped frames: a key mismatch). Once
 /// connected: new signing drops at most once per [`SIGNING_DROPS_EVERY_US`], at warn
 /// (a key mismatch or a stranger on the link).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -343,6 +344,7 @@ impl WaitingReport {
         }
         self.next_s = waited_s + self.gap_s;
         self.gap_s = (self.gap_s * 2).min(WAITING_MAX_GAP_S);
+        let drops_text_said = drops_text.is_some();
         let seen = match (drops_text, outbound) {
             (Some(t), _) => {
                 self.said_drops = drops.unwrap_or_default();
@@ -353,7 +355,9 @@ impl WaitingReport {
             (None, false) => "nothing heard: is the autopilot sending to this address?".to_owned(),
         };
         Some(WaitingLine {
-            warn: waited_s > WAITING_WARN_AFTER_S,
+            // Frames dropped by signing are a key mismatch someone must fix: a
+            // warning at once.
+            warn: waited_s > WAITING_WARN_AFTER_S || drops_text_said,
             text: format!(
                 "waiting for the autopilot's HEARTBEAT on {address} ({waited_s} s): {seen}"
             ),
@@ -455,7 +459,7 @@ mod tests {
     }
 
     #[test]
-    fn signing_drops_are_named_while_waiting_and_warned_once_connected() {
+    fn signing_drops_are_warned_while_waiting_and_once_connected() {
         let mut r = WaitingReport::new(0);
         let d = SigningDrops {
             unsigned: 12,
@@ -469,6 +473,7 @@ mod tests {
                 false,
                 Some(d),
             )
+            .filter(|l| l.warn)
             .map(|l| l.text)
             .unwrap_or_default();
         assert!(l.ends_with("(5 s): 12 unsigned frames dropped (this link requires signing: is the sender signing?)"), "{l}");

@@ -11,9 +11,11 @@
 //!   ([`UdpConn::skipped_bytes`]);
 //! - a partial frame at the end of a datagram is dropped, never carried into the next;
 //! - MAVLink 1 and 2 are both accepted (without signing); with a key only correctly
-//!   signed MAVLink 2 frames are (the crate's `read_any_raw_message_signed`), and of
-//!   those only the ones whose signing timestamp is above the one persisted for their
-//!   stream before a restart (a replay of a captured frame is dropped);
+//!   signed MAVLink 2 frames are (checked by the crate's own verifier,
+//!   `SigningData::verify_signature`, the check its signed reader makes, but here
+//!   each drop is counted by reason: [`SigningDrops`]), and of those only the ones
+//!   whose signing timestamp is above the one persisted for their stream before a
+//!   restart (a replay of a captured frame is dropped);
 //! - `udpin` answers whoever sent the last datagram holding a valid frame (junk from a
 //!   stranger does not redirect our replies); before that a send writes nothing
 //!   (`Ok(0)`). A companion's `udpin` is *pinned to the vehicle*

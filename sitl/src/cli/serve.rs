@@ -36,8 +36,7 @@ pub struct ServeArgs {
         long,
         value_name = "X",
         conflicts_with = "lockstep",
-        allow_negative_numbers = true,
-        value_parser = positive_speedup
+        allow_negative_numbers = true
     )]
     pub speedup: Option<f64>,
     /// Advance one tick per tick message from the companion (deterministic).
@@ -65,17 +64,6 @@ pub struct ServeArgs {
     pub system_id: u8,
 }
 
-/// `--speedup X`: a finite number > 0. Negative numbers reach this parser (not
-/// clap's "unexpected argument '-3'") so that the error says what is wanted.
-fn positive_speedup(text: &str) -> Result<f64, String> {
-    match text.trim().parse::<f64>() {
-        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
-        // clap prefixes "invalid value '-3' for '--speedup <X>': ".
-        Ok(_) => Err("must be > 0 (a number of times real time, e.g. 10 or 0.5)".to_owned()),
-        Err(_) => Err("not a number; must be > 0 (e.g. 10 or 0.5)".to_owned()),
-    }
-}
-
 /// Build the library configuration from the arguments.
 ///
 /// # Errors
@@ -97,8 +85,12 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServeConfig> {
         }
     } else {
         let speedup = args.speedup.unwrap_or(1.0);
+        // Negative numbers reach this check (`allow_negative_numbers`), so `-3` is
+        // told what is wanted rather than clap's "unexpected argument '-3'".
         if !(speedup.is_finite() && speedup > 0.0) {
-            anyhow::bail!("--speedup {speedup}: must be a positive number");
+            anyhow::bail!(
+                "--speedup {speedup}: must be > 0 (a number of times real time, e.g. 10 or 0.5)"
+            );
         }
         Clock::Realtime { speedup }
     };
@@ -160,14 +152,15 @@ mod tests {
     use crate::cli::{Cli, Command};
     use clap::Parser;
 
+    /// `serve --speedup V`: the parsed value, or the one-line error a user reads.
     fn speedup(v: &str) -> Result<Option<f64>, String> {
-        match Cli::try_parse_from(["driftguard-sitl", "serve", "--speedup", v]) {
-            Ok(Cli {
-                command: Command::Serve(a),
-            }) => Ok(a.speedup),
-            Ok(_) => Err("another command".to_owned()),
-            Err(e) => Err(e.to_string()),
-        }
+        let cli = Cli::try_parse_from(["driftguard-sitl", "serve", "--speedup", v])
+            .map_err(|e| e.to_string())?;
+        let Command::Serve(a) = cli.command else {
+            return Err("another command".to_owned());
+        };
+        super::config(&a).map_err(|e| e.to_string())?;
+        Ok(a.speedup)
     }
 
     #[test]
@@ -179,7 +172,5 @@ mod tests {
             assert!(e.contains("must be > 0"), "{bad}: {e}");
             assert!(!e.contains("unexpected argument"), "{bad}: {e}");
         }
-        let e = speedup("fast").err().unwrap_or_default();
-        assert!(e.contains("not a number; must be > 0"), "{e}");
     }
 }
