@@ -31,8 +31,13 @@ pub struct ServeArgs {
     /// time-push, partial, replay, ramp); nominal when absent.
     #[arg(long, value_name = "NAME")]
     pub attack: Option<String>,
-    /// Run the world this many times faster than real time.
-    #[arg(long, value_name = "X", conflicts_with = "lockstep")]
+    /// Run the world this many times faster than real time (a number > 0, e.g. 10 or 0.5).
+    #[arg(
+        long,
+        value_name = "X",
+        conflicts_with = "lockstep",
+        allow_negative_numbers = true
+    )]
     pub speedup: Option<f64>,
     /// Advance one tick per tick message from the companion (deterministic).
     #[arg(long)]
@@ -99,8 +104,12 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServeConfig> {
         }
     } else {
         let speedup = args.speedup.unwrap_or(1.0);
+        // Negative numbers reach this check (`allow_negative_numbers`), so `-3` is
+        // told what is wanted rather than clap's "unexpected argument '-3'".
         if !(speedup.is_finite() && speedup > 0.0) {
-            anyhow::bail!("--speedup {speedup}: must be a positive number");
+            anyhow::bail!(
+                "--speedup {speedup}: must be > 0 (a number of times real time, e.g. 10 or 0.5)"
+            );
         }
         Clock::Realtime { speedup }
     };
@@ -150,7 +159,38 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    let summary: ServeSummary = rt.block_on(serve(cfg, super::shutdown_signal()))?;
+    let summary: ServeSummary = rt.block_on(serve(cfg, async {
+        super::shutdown_signal().await;
+        tracing::info!("shutdown requested");
+    }))?;
     println!("{}", summary.to_json_line());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::cli::{Cli, Command};
+    use clap::Parser;
+
+    /// `serve --speedup V`: the parsed value, or the one-line error a user reads.
+    fn speedup(v: &str) -> Result<Option<f64>, String> {
+        let cli = Cli::try_parse_from(["driftguard-sitl", "serve", "--speedup", v])
+            .map_err(|e| e.to_string())?;
+        let Command::Serve(a) = cli.command else {
+            return Err("another command".to_owned());
+        };
+        super::config(&a).map_err(|e| e.to_string())?;
+        Ok(a.speedup)
+    }
+
+    #[test]
+    fn speedup_must_be_a_positive_number_and_says_so() {
+        assert_eq!(speedup("10"), Ok(Some(10.0)));
+        assert_eq!(speedup("0.5"), Ok(Some(0.5)));
+        for bad in ["-3", "0", "-0.5", "inf", "NaN"] {
+            let e = speedup(bad).err().unwrap_or_default();
+            assert!(e.contains("must be > 0"), "{bad}: {e}");
+            assert!(!e.contains("unexpected argument"), "{bad}: {e}");
+        }
+    }
 }

@@ -59,11 +59,21 @@ impl<B: Brain> Core<B> {
                 self.queue_requests(now_us);
             }
             if c.outcome.needs_escalation() {
-                tracing::info!(command = %name, outcome = c.outcome.name(), "stream request not accepted");
+                if self.refused_streams.insert(name.clone()) {
+                    tracing::info!(command = %name, outcome = c.outcome.name(), "stream request not accepted (asked again with a back-off; said once per request)");
+                } else {
+                    tracing::debug!(command = %name, outcome = c.outcome.name(), attempts = c.attempts, "stream request not accepted again");
+                }
+            } else if self.refused_streams.remove(&name) {
+                tracing::info!(command = %name, "stream request accepted after a refusal");
             }
             return Ok(());
         }
-        tracing::warn!(command = %name, outcome = c.outcome.name(), attempts = c.attempts, "response command finished");
+        if c.outcome.needs_escalation() {
+            tracing::warn!(command = %name, outcome = c.outcome.name(), attempts = c.attempts, "response command finished");
+        } else {
+            tracing::info!(command = %name, outcome = c.outcome.name(), attempts = c.attempts, "response command finished");
+        }
         let severity = if c.outcome.needs_escalation() {
             Severity::Critical
         } else {
@@ -200,7 +210,9 @@ impl<B: Brain> Core<B> {
                 }
             }
             for tx in sent {
-                tracing::warn!(command = %tx.command.describe(), "response command sent");
+                // The alarm itself is the warning; its response's steps are info
+                // unless one fails.
+                tracing::info!(command = %tx.command.describe(), "response command sent");
                 self.transmit(&tx, out)?;
             }
             for (cmd, e) in refused {
