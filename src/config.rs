@@ -21,6 +21,7 @@
 //! signing_key = "/etc/driftguard/signing.key"
 //! state_file = "/var/lib/driftguard/state.json"  # latched alarm + signing timestamps; absent: `monitor` keeps them at default_state_file()
 //! target_system = 1                 # the vehicle's system id (default 1)
+//! profile = "real"                 # the ins check's vehicle profile: real (the shipped one, default) | sitl (the model's table) | FILE (driftguard calibrate --logs)
 //!
 //! [decision_log]
 //! path = "/var/log/driftguard/decisions.jsonl"
@@ -186,6 +187,7 @@ struct RawConfig {
     signing_key: Option<PathBuf>,
     state_file: Option<PathBuf>,
     target_system: Option<i64>,
+    profile: Option<String>,
     #[serde(default)]
     decision_log: RawDecisionLog,
     #[serde(default)]
@@ -275,6 +277,8 @@ pub struct Overrides {
     pub target_system: Option<u8>,
     /// `--heartbeat-timeout`.
     pub heartbeat_timeout_s: Option<f64>,
+    /// `--profile`.
+    pub profile: Option<String>,
 }
 
 /// The values of `detector.primary`, the default first: the latched any-of of
@@ -365,6 +369,14 @@ pub struct MonitorConfig {
     pub max_attempts: u8,
     /// Detector overrides.
     pub detector: DetectorOverrides,
+    /// The `ins` check's vehicle profile ([`crate::monitor::profile`]): the key's
+    /// choice, `real` when absent (a real vehicle's noise; the simulator's sensors are
+    /// an order of magnitude cleaner, docs/profiles.md); `None` = `sitl`, the model's
+    /// own table.
+    pub profile: Option<crate::monitor::VehicleProfile>,
+    /// The `profile` key or flag as given; `None` when absent (the command's default:
+    /// `monitor` and `replay` take `real`, `rehearse` the simulator's `sitl`).
+    pub profile_text: Option<String>,
 }
 
 impl Default for MonitorConfig {
@@ -406,6 +418,8 @@ fn unreachable_defaults() -> MonitorConfig {
         ack_timeout_us: 1_000_000,
         max_attempts: DEFAULT_MAX_ATTEMPTS,
         detector: DetectorOverrides::default(),
+        profile: crate::monitor::VehicleProfile::shipped_real().ok(),
+        profile_text: None,
     }
 }
 
@@ -491,6 +505,7 @@ fn apply(mut raw: RawConfig, o: &Overrides) -> RawConfig {
         raw.target_system = Some(i64::from(id));
     }
     set(&mut raw.link.heartbeat_timeout_s, &o.heartbeat_timeout_s);
+    set(&mut raw.profile, &o.profile);
     raw
 }
 
@@ -643,6 +658,12 @@ fn validate(raw: RawConfig) -> Result<MonitorConfig, ConfigError> {
         None => Mode::Watch,
         Some(s) => parse_mode(s)?,
     };
+    let profile = crate::monitor::profile::select(
+        raw.profile
+            .as_deref()
+            .unwrap_or(crate::monitor::profile::REAL_PROFILE),
+    )
+    .map_err(|e| invalid("profile", e.to_string()))?;
     let response_text = raw.response.unwrap_or_else(|| DEFAULT_RESPONSE.to_owned());
     let response = parse_response(&response_text)?;
     let decision_log_level = match raw.decision_log.level.as_deref() {
@@ -804,6 +825,8 @@ fn validate(raw: RawConfig) -> Result<MonitorConfig, ConfigError> {
         ack_timeout_us,
         max_attempts,
         detector,
+        profile,
+        profile_text: raw.profile,
     })
 }
 
@@ -868,6 +891,34 @@ mod tests {
 
     fn load(text: &str) -> Result<MonitorConfig, ConfigError> {
         MonitorConfig::from_toml(text, "test.toml", &Overrides::default())
+    }
+
+    #[test]
+    fn the_profile_key_defaults_to_the_shipped_real_profile_and_names_itself_when_bad() {
+        let real = load("").unwrap();
+        assert_eq!(real.profile_text, None);
+        assert_eq!(
+            real.profile.as_ref().map(|p| p.name.as_str()),
+            Some("real-default")
+        );
+        let sitl = load("profile = \"sitl\"").unwrap();
+        assert_eq!(
+            (sitl.profile, sitl.profile_text.as_deref()),
+            (None, Some("sitl"))
+        );
+        let e = load("profile = \"/nonexistent/vehicle.json\"").unwrap_err();
+        assert_eq!(key_of(&e), "profile");
+        assert!(!e.to_string().contains('\n'), "{e}");
+        let flag = MonitorConfig::from_toml(
+            "profile = \"real\"",
+            "test.toml",
+            &Overrides {
+                profile: Some("sitl".to_owned()),
+                ..Overrides::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(flag.profile, None, "the flag wins over the file");
     }
 
     fn key_of(e: &ConfigError) -> &'static str {

@@ -88,6 +88,11 @@ pub struct MonitorArgs {
     /// running monitor keeps its alarm.
     #[arg(long)]
     pub clear_alarm: bool,
+    /// The `ins` check's vehicle profile: `real` (the shipped real-vehicle profile),
+    /// `sitl` (the model's table, for the bundled simulator) or a FILE written by
+    /// `driftguard calibrate --logs` [config `profile`, default real].
+    #[arg(long, value_name = "real|sitl|FILE")]
+    pub profile: Option<String>,
     /// TOML config file (see `driftguard::config` for every key).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -113,6 +118,7 @@ impl MonitorArgs {
             state_file: self.state_file.clone(),
             target_system: self.target_system,
             heartbeat_timeout_s: self.heartbeat_timeout,
+            profile: self.profile.clone(),
         }
     }
 }
@@ -147,7 +153,7 @@ pub fn brain_config(cfg: &MonitorConfig) -> BrainConfig {
         obstacle_radius_m: cfg.obstacle_radius_m,
         detector: cfg.detector.clone(),
         response: cfg.response.clone(),
-        profile: None,
+        profile: cfg.profile.clone(),
     }
 }
 

@@ -86,6 +86,12 @@ pub struct RehearseArgs {
     /// Scenario file (default: the embedded scenario).
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
+    /// The monitor's `ins` vehicle profile (as `monitor --profile`): `sitl`, the
+    /// model's table, fits the bundled simulator's sensors and is the default here;
+    /// `real` or a FILE flies the simulator under a real vehicle's noise model
+    /// [config `profile`].
+    #[arg(long, value_name = "sitl|real|FILE")]
+    pub profile: Option<String>,
     /// Monitor config file (as `monitor --config`: detector parameters, streams, …;
     /// the flags above win).
     #[arg(long, value_name = "FILE")]
@@ -126,6 +132,7 @@ impl Default for RehearseArgs {
             lockstep_timeout_ms: 1000,
             model: None,
             scenario: None,
+            profile: None,
             config: None,
             decision_log_dir: None,
             attacked_only: false,
@@ -279,9 +286,15 @@ pub fn rehearse(args: &RehearseArgs) -> anyhow::Result<Vec<EpisodeResult>> {
         mode: Some(args.mode.clone()),
         response: Some(args.response.clone()),
         model_dir: args.model.clone(),
+        profile: args.profile.clone(),
         ..Overrides::default()
     };
     let mut cfg = MonitorConfig::load(args.config.as_deref(), &overrides)?;
+    // The rehearsal flies the bundled simulator: its sensors are the model's table's
+    // (`sitl`) unless a profile is named by flag or config.
+    if cfg.profile_text.is_none() {
+        cfg.profile = None;
+    }
     cfg.goal_enu_m = Some([
         scenario.goal_enu_m.x,
         scenario.goal_enu_m.y,

@@ -106,7 +106,9 @@ pub struct ReplayArgs {
 }
 
 impl ReplayArgs {
-    /// The vehicle profile `--profile` selects (default: the shipped real one).
+    /// The vehicle profile `--profile` selects (default: the shipped real one;
+    /// a config file's `profile` key is read by the replay itself, through
+    /// [`crate::config::MonitorConfig`]).
     ///
     /// # Errors
     /// A profile file that cannot be read or is not a profile.
@@ -202,13 +204,11 @@ pub fn replay_source_decisions<S: crate::link::replay::RecordSource>(
         decision_log: Some(path.to_owned()),
         decision_log_level: args.decision_log_level.clone(),
         target_system: args.target_system,
+        profile: args.profile.clone(),
         ..Overrides::default()
     };
     let cfg = MonitorConfig::load(args.config.as_deref(), &overrides)?;
-    let brain_cfg = crate::daemon::BrainConfig {
-        profile: args.vehicle_profile()?,
-        ..super::monitor::brain_config(&cfg)
-    };
+    let brain_cfg = super::monitor::brain_config(&cfg);
     let brain = TickBrain::from_config(&brain_cfg)?.with_home_from_first_fix(true);
     let log = DecisionLog::create_truncating(path, cfg.decision_log_level)?;
     let core_cfg = crate::daemon::CoreConfig {

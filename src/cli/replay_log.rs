@@ -170,15 +170,12 @@ fn configs(
         response: args.response.clone(),
         model_dir: args.model.clone(),
         target_system: args.target_system,
+        profile: args.profile.clone(),
         ..Overrides::default()
     };
     let cfg = MonitorConfig::load(args.config.as_deref(), &overrides)?;
-    let profile = args.vehicle_profile()?;
     Ok((
-        crate::daemon::BrainConfig {
-            profile,
-            ..super::monitor::brain_config(&cfg)
-        },
+        super::monitor::brain_config(&cfg),
         super::monitor::core_config(&cfg),
     ))
 }
