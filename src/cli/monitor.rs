@@ -247,7 +247,15 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
         || format!("none ({})", state_source.describe()),
         |p| format!("{} ({})", p.display(), state_source.describe()),
     );
-    tracing::info!(connect = %cfg.connect, mode = cfg.mode.name(), response = %cfg.response.spec(), state_file = %state_text, "driftguard monitor starting");
+    let profile_text = match &cfg.profile {
+        Some(p) if cfg.profile_text.is_none() => format!(
+            "{} (the default; --profile sitl for the bundled simulator)",
+            p.name
+        ),
+        Some(p) => p.name.clone(),
+        None => "sitl (the model's table)".to_owned(),
+    };
+    tracing::info!(connect = %cfg.connect, mode = cfg.mode.name(), response = %cfg.response.spec(), profile = %profile_text, state_file = %state_text, "driftguard monitor starting");
     if state_source == StateSource::NoHome {
         tracing::warn!(
             "no state file: neither XDG_STATE_HOME nor HOME is set, so a restart forgets a latched alarm (give --state-file FILE)"
