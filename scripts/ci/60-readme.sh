@@ -1,33 +1,36 @@
 #!/usr/bin/env bash
-# The README is tested: every command line of every ```sh block of README.md is run
-# (the ``` blocks without a language are sample output, not commands) and the script
-# fails if one of them fails. Run by .ci/run (scripts/ci/*.sh); on its own:
+# The README and the docs are tested: every command line of every ```sh block of
+# README.md and docs/*.md is run (the ``` blocks without a language are sample output,
+# not commands) and the script fails if one of them fails. Run by .ci/run
+# (scripts/ci/*.sh); on its own:
 #   bash scripts/ci/60-readme.sh
 #
 # How:
 # - `cargo build --release --workspace` once; target/release/driftguard and
 #   driftguard-sitl are put on the PATH through a temporary bin directory, and a shell
 #   function `cargo` turns `cargo run --release [-p driftguard-sitl] -- ARGS` into the
-#   same binary with ARGS (the README's two spellings of one program).
-# - Everything runs in a temporary directory holding copies of fixtures/ and
-#   docs/results/, so the "Regenerating the committed artefacts" commands rewrite the
-#   copies, never the repository (checked at the end with git status); the directory is
-#   removed on exit.
-# - On every line: /tmp/driftguard (where the README's examples write) becomes the
-#   temporary directory's tmp/, and port 14550 becomes a free port (other jobs on the
-#   machine may hold 14550).
+#   same binary with ARGS (the two spellings of one program).
+# - Everything runs in a temporary directory holding copies of fixtures/, examples/ and
+#   docs/results/, so the "Regenerating the committed artefacts" commands
+#   (docs/reproduction.md) rewrite the copies, never the repository (checked at the end
+#   with git status); the directory is removed on exit.
+# - On every line: /tmp/driftguard (where the examples write) becomes the temporary
+#   directory's tmp/, and port 14550 becomes a free port (other jobs on the machine may
+#   hold 14550).
 # - The RULES below name the few lines that are run differently, each with its reason:
 #   `timeout N` = a server that runs until stopped (runs N s; exit 124 = it was still
 #   serving, a pass), `sub CMD` = a smaller size of the same command, `skip` = not run
-#   here (hardware, another program, or a step .ci/run runs itself). A rule that
-#   matches no README line fails the script (no stale rules); a README line without a
-#   rule is run exactly as written.
+#   here (hardware, another program, or a step .ci/run runs itself). One table for
+#   every file: a rule that matches no line of README.md or docs/*.md fails the script
+#   (no stale rules); a line without a rule is run exactly as written.
+# - The two-terminal recipe (the simulator and the monitor together) is run, with its
+#   expected lines checked, by scripts/ci/65-newcomer.sh.
 set -euo pipefail
 REPO="$(cd "$(dirname "$0")/../.." && pwd)"
 cd "$REPO"
 export CARGO_TERM_COLOR=never NO_COLOR=1
 
-# Rules: one per line, `README command (comment stripped) ||| action`.
+# Rules: one per line, `command as written (comment stripped) ||| action`.
 RULES=$(cat <<'EOF'
 cargo install --locked --path . ||| sub cargo install --locked --offline --path "$REPO" --root "$WORK/install" && test -x "$WORK/install/bin/driftguard"
 cargo install --locked --path sitl ||| sub cargo install --locked --offline --path "$REPO/sitl" --root "$WORK/install" && test -x "$WORK/install/bin/driftguard-sitl"
@@ -57,6 +60,12 @@ cargo run --release -- calibrate --model fixtures/model ||| sub driftguard calib
 cargo run --release -- fly --attack drift --episodes 50 --figures fixtures/model/figures ||| sub driftguard fly --attack drift --episodes 5 --figures fixtures/model/figures
 cargo run --release -- calibrate --logs ../shared/data/reallogs --exclude erle_pxf_copter_26-11-2014_181.BIN --name real-default --out fixtures/profiles/real.json ||| sub driftguard calibrate --logs ../shared/data/reallogs --exclude erle_pxf_copter_26-11-2014_181.BIN --name real-default --grid small --out fixtures/profiles/real.json
 cargo run --release -- detect --detector lstm-ae --train-lstm-ae fixtures/lstm_ae/lstm_ae.safetensors ||| sub driftguard detect --detector lstm-ae --train-lstm-ae fixtures/lstm_ae/lstm_ae.safetensors --episodes 4 --epochs 2
+driftguard calibrate --logs ../shared/data/reallogs --exclude erle_pxf_copter_26-11-2014_181.BIN --name real-default --out fixtures/profiles/real.json ||| sub driftguard calibrate --logs ../shared/data/reallogs --exclude erle_pxf_copter_26-11-2014_181.BIN --name real-default --grid small --out fixtures/profiles/real.json
+cargo bench --bench bocpd -- nomatch ||| sub cargo bench --offline --manifest-path "$REPO/Cargo.toml" --bench bocpd -- nomatch
+python3 -m venv /tmp/venv && /tmp/venv/bin/pip install pymavlink ||| skip: a manual cross-check against pymavlink from PyPI (scripts/ci/45-logs-crosscheck.sh and 50-interop-monitor.sh run CI's pymavlink checks)
+/tmp/venv/bin/python tests/support/pymavlink_crosscheck.py target/debug/driftguard ../shared/data/tlogs/*.tlog ||| skip: the manual cross-check above (a debug binary and its virtual environment)
+cargo test --test restart --test signing_keys ||| skip: .ci/run's cargo test --workspace runs them
+driftguard monitor --clear-alarm --state-file /var/lib/driftguard/state.json ||| sub driftguard monitor --clear-alarm --state-file /tmp/driftguard/state.json
 EOF
 )
 # The smallest eval that still runs every stage (calibration, sweeps off, no LSTM-AE).
@@ -64,7 +73,7 @@ TINY="--episodes 2 --nominal-flights 2 --sweep-episodes 0 --calibration-flights 
 
 started=$(date +%s)
 before=$(git status --porcelain)
-# README_DRY_RUN=1: print what would run, run nothing (checks the rules against the README).
+# README_DRY_RUN=1: print what would run, run nothing (checks the rules against the files).
 DRY="${README_DRY_RUN:-}"
 # README_BIN_DIR=DIR: a quick local trial with binaries already built there (no build;
 # the lines that call cargo itself are not run). CI never sets it.
@@ -80,39 +89,44 @@ mkdir -p "$WORK/bin" "$WORK/tmp" "$WORK/docs"
 ln -s "$BINS/driftguard" "$WORK/bin/driftguard"
 ln -s "$BINS/driftguard-sitl" "$WORK/bin/driftguard-sitl"
 cp -r "$REPO/fixtures" "$WORK/fixtures"
+cp -r "$REPO/examples" "$WORK/examples"
 cp -r "$REPO/docs/results" "$WORK/docs/results"
 PORT=$(python3 -c 'import socket; s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 DATA="${DRIFTGUARD_DATA:-$REPO/../shared/data}"
 # `driftguard monitor` keeps its state file under XDG_STATE_HOME by default: the
-# README's monitor lines write it here, never into the user's home.
+# documented monitor lines write it here, never into the user's home.
 export XDG_STATE_HOME="$WORK/state"
 export REPO WORK TINY PORT DATA
 export PATH="$WORK/bin:$PATH"
 export CARGO_TARGET_DIR="$REPO/target"
 
-# The README's commands, one per line: `LINENO<TAB>COMMAND` (continuations joined).
-commands=$(python3 - "$REPO/README.md" <<'EOF'
+# The commands, one per line: `FILE:LINENO<TAB>COMMAND` (continuations joined), README.md
+# first, then docs/*.md in name order.
+DOCS=(README.md)
+for f in docs/*.md; do DOCS+=("$f"); done
+commands=$(python3 - "${DOCS[@]}" <<'EOF'
 import sys
-lines = open(sys.argv[1], encoding="utf-8").read().split("\n")
-in_sh = False
-pending, start = "", 0
-for n, line in enumerate(lines, 1):
-    s = line.strip()
-    if not in_sh:
-        in_sh = s == "```sh"
-        continue
-    if s.startswith("```"):
-        in_sh = False
-        continue
-    if not pending:
-        start = n
-    if s.endswith("\\"):
-        pending += s[:-1].strip() + " "
-        continue
-    cmd = (pending + s).strip()
-    pending = ""
-    if cmd and not cmd.startswith("#"):
-        print(f"{start}\t{cmd}")
+for path in sys.argv[1:]:
+    lines = open(path, encoding="utf-8").read().split("\n")
+    in_sh = False
+    pending, start = "", 0
+    for n, line in enumerate(lines, 1):
+        s = line.strip()
+        if not in_sh:
+            in_sh = s == "```sh"
+            continue
+        if s.startswith("```"):
+            in_sh = False
+            continue
+        if not pending:
+            start = n
+        if s.endswith("\\"):
+            pending += s[:-1].strip() + " "
+            continue
+        cmd = (pending + s).strip()
+        pending = ""
+        if cmd and not cmd.startswith("#"):
+            print(f"{path}:{start}\t{cmd}")
 EOF
 )
 
@@ -136,15 +150,15 @@ used=""
 failed=0
 count=0
 skipped=""
-while IFS=$'\t' read -r lineno cmd; do
-  [ -n "$lineno" ] || continue
+while IFS=$'\t' read -r where cmd; do
+  [ -n "$where" ] || continue
   key=$(strip "$cmd")
   action=$(awk -v k="$key" -F ' \\|\\|\\| ' '$1 == k { print $2; exit }' <<<"$RULES")
   [ -n "$action" ] && used+="$key"$'\n'
   run="$cmd"
   limit=""
   case "$action" in
-    skip*) skipped+="  README:$lineno $key (${action#skip: })"$'\n'; continue ;;
+    skip*) skipped+="  $where $key (${action#skip: })"$'\n'; continue ;;
     timeout*) limit="${action#timeout }" ;;
     sub*) run="${action#sub }" ;;
   esac
@@ -152,20 +166,20 @@ while IFS=$'\t' read -r lineno cmd; do
   # The third-party data is read where it lives (DRIFTGUARD_DATA, else beside the clone).
   if [[ "$run" == *../shared/data* ]]; then
     if [ ! -d "$DATA" ]; then
-      skipped+="  README:$lineno $key ($DATA absent)"$'\n'
+      skipped+="  $where $key ($DATA absent)"$'\n'
       continue
     fi
     run="${run//..\/shared\/data/$DATA}"
   fi
   run="${run//14550/$PORT}"
   count=$((count + 1))
-  log="$WORK/cmd-$lineno.log"
+  log="$WORK/cmd-$count.log"
   if [ -n "${README_BIN_DIR:-}" ] && [[ "$run" == cargo\ install* || "$run" == cargo\ bench* ]]; then
-    echo "60-readme: README:$lineno not run with README_BIN_DIR: $run"
+    echo "60-readme: $where not run with README_BIN_DIR: $run"
     continue
   fi
   if [ -n "$DRY" ]; then
-    printf '60-readme: README:%-4s %s%s\n' "$lineno" "${limit:+timeout $limit: }" "$run"
+    printf '60-readme: %-26s %s%s\n' "$where" "${limit:+timeout $limit: }" "$run"
     continue
   fi
   t0=$(date +%s)
@@ -179,33 +193,33 @@ while IFS=$'\t' read -r lineno cmd; do
     rc=$?
   fi
   set -e
-  printf '60-readme: README:%-4s %3ss rc=%s  %s\n' "$lineno" "$(( $(date +%s) - t0 ))" "$rc" "$key"
+  printf '60-readme: %-26s %3ss rc=%s  %s\n' "$where" "$(( $(date +%s) - t0 ))" "$rc" "$key"
   if [ "$rc" != 0 ]; then
     failed=$((failed + 1))
-    echo "---- README:$lineno failed (ran: $run):"
+    echo "---- $where failed (ran: $run):"
     tail -n 20 "$log"
     echo "----"
   fi
 done <<<"$commands"
 
-# Every rule must have matched a README line.
+# Every rule must have matched a line of README.md or docs/*.md.
 while IFS= read -r rule; do
   k="${rule%% ||| *}"
   [ -n "$k" ] || continue
   if ! grep -qxF -- "$k" <<<"$used"; then
-    echo "60-readme: stale rule, no README line is: $k"
+    echo "60-readme: stale rule, no line of README.md or docs/*.md is: $k"
     failed=$((failed + 1))
   fi
 done <<<"$RULES"
 
-# The committed example series is what its README command writes.
+# The committed example series is what its documented command writes.
 if [ -f "$WORK/fixtures/series/q.csv" ] && ! cmp -s "$WORK/fixtures/series/q.csv" "$REPO/fixtures/series/q.csv"; then
   echo "60-readme: fixtures/series/q.csv differs from what its command wrote"
   failed=$((failed + 1))
 fi
 
 if [ "$(git status --porcelain)" != "$before" ]; then
-  echo "60-readme: the README's commands modified the repository:"
+  echo "60-readme: the documented commands modified the repository:"
   git status --porcelain
   failed=$((failed + 1))
 fi
