@@ -41,6 +41,10 @@ bash scripts/ci/20-crosscheck-detect.sh ||| skip: .ci/run runs scripts/ci/*.sh i
 bash scripts/ci/30-model.sh ||| skip: .ci/run runs scripts/ci/*.sh itself
 cargo bench --bench bocpd ||| sub cargo bench --offline --manifest-path "$REPO/Cargo.toml" --bench bocpd -- --test
 driftguard-sitl serve --attack drift --seed 3 ||| timeout 3
+driftguard-sitl serve --attack drift ||| timeout 3
+driftguard monitor --profile sitl --no-state-file ||| timeout 3
+sudo install -D -m 0644 examples/monitor.toml /etc/driftguard/monitor.toml ||| skip: root and a companion computer's /etc (the file is loaded by the line before it)
+driftguard monitor --config /etc/driftguard/monitor.toml ||| skip: the serial port of examples/monitor.toml (scripts/ci/65-newcomer.sh loads the file too)
 mavproxy.py --master udpin:127.0.0.1:14550 ||| skip: MAVProxy, an interactive ground station (scripts/ci/40-interop-sitl.sh drives MAVProxy against the SITL)
 driftguard-sitl serve --connect udpout:127.0.0.1:14550 --speedup 10 --signing-key driftguard.key ||| timeout 3
 driftguard-sitl serve --connect udpout:127.0.0.1:14550 --lockstep --exit-on-outcome --attack drift ||| timeout 3
