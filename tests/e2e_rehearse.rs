@@ -79,6 +79,9 @@ fn nominal_flight_has_no_alarm_and_the_drift_run_is_deterministic_and_replayable
             file: dir.join("episode-2-drift.tlog"),
             mode: Some("fly".to_owned()),
             decision_log_level: Some("tick".to_owned()),
+            // The rehearsal flew the simulator's table; `replay` defaults to the
+            // real-vehicle profile, so the SITL's recording is replayed with `sitl`.
+            profile: Some("sitl".to_owned()),
             ..ReplayArgs::default()
         },
         &out,

@@ -39,6 +39,10 @@ pub(super) struct ExtNavStream {
     pub(super) resets: u8,
     /// The one-shot MAV_CMD_EXTERNAL_POSITION_ESTIMATE of this stream is sent.
     pub(super) position_estimate_sent: bool,
+    /// An ODOMETRY of this stream was refused by the encoder (an estimate outside
+    /// what ODOMETRY carries, e.g. σ > 10 km after long dead reckoning) and said:
+    /// later refusals of the same stream are counted and logged at debug only.
+    pub(super) refusal_said: bool,
 }
 
 impl<B: Brain> Core<B> {
@@ -63,6 +67,7 @@ impl<B: Brain> Core<B> {
                 active: true,
                 resets: self.extnav.resets.wrapping_add(1),
                 position_estimate_sent: false,
+                refusal_said: false,
             };
             tracing::info!(
                 resets = self.extnav.resets,
@@ -108,7 +113,15 @@ impl<B: Brain> Core<B> {
             Ok(()) => self.stats.odometry_sent += 1,
             Err(e) => {
                 self.stats.odometry_skipped += 1;
-                tracing::warn!(%e, "ODOMETRY not sent");
+                if self.extnav.refusal_said {
+                    tracing::debug!(%e, "ODOMETRY not sent");
+                } else {
+                    self.extnav.refusal_said = true;
+                    tracing::warn!(
+                        %e,
+                        "ODOMETRY not sent (the estimate is outside what ODOMETRY carries); further refusals of this stream are counted (odometry_skipped in the 'ExternalNav stream' line at shutdown), not repeated"
+                    );
+                }
             }
         }
     }
