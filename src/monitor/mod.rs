@@ -12,6 +12,8 @@
 //! - [`profile`]: a vehicle profile (the `ins` check's noise model fitted to a
 //!   vehicle's own logs).
 //! - [`response`]: the response policy's state machine.
+//! - [`readiness`]: the autopilot parameters each response step needs, and what
+//!   the values read at connect say about them.
 //! - [`watchdog`]: heartbeat timeout → link lost / recovered.
 //! - [`decision_log`]: the JSON-lines decision log.
 //!
@@ -24,6 +26,7 @@ pub mod detectors;
 pub mod inputs;
 pub mod ins;
 pub mod profile;
+pub mod readiness;
 pub mod response;
 pub mod tick;
 pub mod watchdog;
