@@ -23,6 +23,7 @@ use std::time::Duration;
 use anyhow::Context as _;
 
 use crate::config::{MonitorConfig, Overrides};
+use crate::daemon::readiness::CheckTiming;
 use crate::daemon::state::{SIGNING_SAVE_INTERVAL, StateStore};
 use crate::daemon::{self, BrainConfig, Core, CoreConfig, Recorder, TickBrain};
 use crate::link::command::CommandConfig;
@@ -34,6 +35,7 @@ use crate::link::transport::{Link, LinkOptions, SigningKey};
 use crate::link::vocab::Identity;
 use crate::link::vocab::TargetSystem;
 use crate::monitor::decision_log::{DecisionLog, Event, LogLevel};
+use crate::monitor::readiness;
 
 /// Arguments of `driftguard monitor` (each flag overrides the config file's key).
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -93,6 +95,12 @@ pub struct MonitorArgs {
     /// `driftguard calibrate --logs` [config `profile`, default real].
     #[arg(long, value_name = "real|sitl|FILE")]
     pub profile: Option<String>,
+    /// Check once whether the configured response can work on this autopilot: wait
+    /// for its HEARTBEAT (10 s), read the parameters each step needs
+    /// (PARAM_REQUEST_READ, 3 s), print one line per problem and a summary, and exit
+    /// 0 when every step is ready, 1 otherwise (a parameter not answered is not ready).
+    #[arg(long, conflicts_with_all = ["clear_alarm", "bench"])]
+    pub check: bool,
     /// TOML config file (see `driftguard::config` for every key).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -193,6 +201,9 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
     let mut cfg = MonitorConfig::load(args.config.as_deref(), &args.overrides())?;
     if let Some(n) = args.bench {
         return bench(&cfg, n);
+    }
+    if args.check {
+        return check(&cfg);
     }
     let (state_path, state_source) = state_file(&cfg, args.no_state_file)?;
     cfg.state_file = state_path;
@@ -322,6 +333,44 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
             crate::monitor::InsStatus::Unavailable(why) => format!("unavailable ({why})"),
         },
     );
+    Ok(())
+}
+
+/// `--check`: read the parameters the response needs, print one line per finding
+/// (problems only, each step's `ready` line otherwise) and the summary; an error
+/// (exit 1) unless every step is ready. Touches no state file and no decision log.
+fn check(cfg: &MonitorConfig) -> anyhow::Result<()> {
+    let names = readiness::needed_params(&cfg.response);
+    let options = link_options(cfg)?;
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let target = cfg
+        .target_system
+        .map_or(TargetSystem::FirstAutopilot, TargetSystem::Fixed);
+    let answers = runtime.block_on(async {
+        let link = Link::connect(&cfg.connect, options)
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        daemon::readiness::read_params(&link, target, &names, CheckTiming::default())
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    })?;
+    let findings = readiness::assess(&cfg.response, &answers.values, answers.waited);
+    for f in &findings {
+        println!("{f}");
+    }
+    let summary = readiness::Summary::of(&findings);
+    println!("{summary}");
+    if !summary.all_ready() {
+        let problems = findings.iter().filter(|f| f.is_problem()).count();
+        anyhow::bail!(
+            "the response {} is not ready on system {}: {problems} problem(s)",
+            cfg.response.spec(),
+            answers.system_id
+        );
+    }
     Ok(())
 }
 

@@ -9,6 +9,8 @@
 //!   ([`crate::monitor`]).
 //! - [`inertial`]: the IMU source choice, the IMU/attitude pairing and the time base
 //!   of the samples the brain pushes to the monitor.
+//! - [`readiness`]: reading the autopilot's parameters for the readiness check
+//!   (`monitor --check`).
 //! - [`state`]: the persisted state file (latched alarm, response state, signing
 //!   timestamps) that survives a crash and a restart.
 //!
@@ -20,6 +22,7 @@ pub mod brain;
 pub mod clock;
 pub mod core;
 pub mod inertial;
+pub mod readiness;
 pub mod requests;
 pub mod shell;
 pub mod state;

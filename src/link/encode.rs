@@ -56,6 +56,12 @@ pub enum EncodeError {
         /// The name.
         name: String,
     },
+    /// A parameter name longer than 16 bytes, empty or not ASCII.
+    #[error("parameter name {name:?} must be 1 to 16 ASCII bytes")]
+    BadParamName {
+        /// The name.
+        name: String,
+    },
     /// A STATUSTEXT longer than [`STATUSTEXT_MAX_CHUNKS`] chunks.
     #[error("status text of {bytes} bytes is longer than {max} bytes")]
     TextTooLong {
@@ -285,6 +291,29 @@ pub fn named_value_float(
             time_boot_ms,
             value,
             name: name.into(),
+        },
+    ))
+}
+
+/// PARAM_VALUE and PARAM_REQUEST_READ names are at most this many bytes.
+pub const PARAM_NAME_BYTES: usize = 16;
+
+/// PARAM_REQUEST_READ of parameter `name` by name (`param_index` = −1) to `target`.
+///
+/// # Errors
+/// [`EncodeError::BadParamName`] for an empty, non-ASCII or longer-than-16-byte name.
+pub fn param_request_read(target: Target, name: &str) -> Result<MavMessage, EncodeError> {
+    if name.is_empty() || name.len() > PARAM_NAME_BYTES || !name.is_ascii() {
+        return Err(EncodeError::BadParamName {
+            name: name.to_owned(),
+        });
+    }
+    Ok(MavMessage::PARAM_REQUEST_READ(
+        dialect::PARAM_REQUEST_READ_DATA {
+            param_index: -1,
+            target_system: target.system_id,
+            target_component: target.component_id,
+            param_id: name.into(),
         },
     ))
 }
@@ -587,6 +616,63 @@ mod tests {
     use crate::link::telemetry::{Decoded, TelemetryDecoder};
     use crate::link::vocab::{CopterMode, MAV_CMD_DO_SET_MODE, Stream, TargetSystem};
     use mavlink::{Message, MessageData};
+
+    #[test]
+    fn param_request_read_is_by_name_and_its_answer_decodes() {
+        let m = param_request_read(Target::autopilot(3), "EK3_SRC2_POSXY").unwrap();
+        let MavMessage::PARAM_REQUEST_READ(r) = &m else {
+            panic!("{m:?}")
+        };
+        assert_eq!(r.param_index, -1);
+        assert_eq!((r.target_system, r.target_component), (3, 1));
+        assert_eq!(r.param_id.to_str().unwrap(), "EK3_SRC2_POSXY");
+        for bad in ["", "A_NAME_LONGER_THAN_16", "ÉK3"] {
+            assert!(
+                matches!(
+                    param_request_read(Target::autopilot(1), bad),
+                    Err(EncodeError::BadParamName { .. })
+                ),
+                "{bad}"
+            );
+        }
+        // The answer, as ArduPilot sends it (NUL-padded name, index -1).
+        let mut id = [0u8; 16];
+        id[..9].copy_from_slice(b"VISO_TYPE");
+        let answer = |value: f32| {
+            MavMessage::PARAM_VALUE(dialect::PARAM_VALUE_DATA {
+                param_value: value,
+                param_count: 32,
+                param_index: u16::MAX,
+                param_id: id.into(),
+                param_type: dialect::MavParamType::MAV_PARAM_TYPE_INT8,
+            })
+        };
+        let mut d = TelemetryDecoder::new(TargetSystem::Fixed(3));
+        let header = MavHeader {
+            system_id: 3,
+            component_id: 1,
+            sequence: 0,
+        };
+        assert_eq!(
+            d.decode(&header, &answer(1.0)),
+            Ok(Decoded::Telemetry(
+                crate::link::vocab::Telemetry::ParamValue(crate::link::vocab::ParamValue {
+                    component_id: 1,
+                    name: "VISO_TYPE".to_owned(),
+                    value: 1.0,
+                })
+            ))
+        );
+        assert!(d.decode(&header, &answer(f32::NAN)).is_err());
+        let stranger = MavHeader {
+            system_id: 4,
+            ..header
+        };
+        assert!(matches!(
+            d.decode(&stranger, &answer(1.0)),
+            Ok(Decoded::OtherSystem { .. })
+        ));
+    }
 
     #[test]
     fn stream_ids_are_the_dialects() {

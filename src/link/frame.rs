@@ -224,6 +224,33 @@ impl Outbox {
         Ok(())
     }
 
+    /// PARAM_REQUEST_READ of `name` by name ([`encode::param_request_read`]).
+    ///
+    /// # Errors
+    /// As [`encode::param_request_read`]; nothing is queued then.
+    pub fn param_request_read(&mut self, target: Target, name: &str) -> Result<(), EncodeError> {
+        self.messages
+            .push(encode::param_request_read(target, name)?);
+        Ok(())
+    }
+
+    /// The PARAM_REQUEST_READs queued, as (name, target system, target component),
+    /// in order (for tests that must not name MAVLink types).
+    #[must_use]
+    pub fn param_requests(&self) -> Vec<(String, u8, u8)> {
+        self.messages
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::PARAM_REQUEST_READ(r) => Some((
+                    r.param_id.to_str().unwrap_or("").to_owned(),
+                    r.target_system,
+                    r.target_component,
+                )),
+                _ => None,
+            })
+            .collect()
+    }
+
     /// The ODOMETRYs queued, as (time µs, NED position m, frame_id, child_frame_id,
     /// reset_counter), in order (for tests that must not name MAVLink types).
     #[must_use]

@@ -31,7 +31,11 @@
 //! SCALED_PRESSURE only (one source per quantity). Which IMU message the monitor uses
 //! when several arrive is the daemon's choice (`daemon::brain`).
 //!
-//! Messages that are not telemetry for the tick (PARAM_VALUE, SYS_STATUS, …), our own
+//! PARAM_VALUE becomes [`Telemetry::ParamValue`] (name without its NUL padding; a
+//! non-finite value is rejected): the readiness check reads the autopilot's
+//! parameters through it.
+//!
+//! Messages that are not telemetry for the tick (SYS_STATUS, …), our own
 //! frames (component 191: a `--record` tlog holds both directions) and HEARTBEATs of
 //! components that are not the autopilot (cameras, gimbals, companions: only the
 //! autopilot's heartbeat is the vehicle's liveness) are [`Decoded::Ignored`]; every
@@ -57,8 +61,8 @@ use thiserror::Error;
 use super::vocab::{
     AdsbVehicle, AttitudeRecord, BaroRecord, COMPANION_COMPONENT_ID, CommandAck, CommandResult,
     CompanionCommand, EkfStatus, FixType, GlobalOrigin, GlobalPosition, GpsRaw, Heartbeat,
-    HomePosition, ImuRecord, ImuSource, SimState, SystemStatus, TargetSystem, Telemetry,
-    TimesyncRequest,
+    HomePosition, ImuRecord, ImuSource, ParamValue, SimState, SystemStatus, TargetSystem,
+    Telemetry, TimesyncRequest,
 };
 use super::{MavHeader, MavMessage, dialect};
 
@@ -369,6 +373,21 @@ impl TelemetryDecoder {
                     system_id,
                     component_id: header.component_id,
                     ts1_ns: m.ts1,
+                })
+            }
+            MavMessage::PARAM_VALUE(m) => {
+                if !m.param_value.is_finite() {
+                    return Err(TelemetryError::NotFinite {
+                        message: "PARAM_VALUE",
+                        field: "param_value",
+                    });
+                }
+                let id: &[u8] = &m.param_id[..];
+                let end = id.iter().position(|&b| b == 0).unwrap_or(id.len());
+                Telemetry::ParamValue(ParamValue {
+                    component_id: header.component_id,
+                    name: String::from_utf8_lossy(&id[..end]).into_owned(),
+                    value: m.param_value,
                 })
             }
             _ => return Ok(Decoded::Ignored),
@@ -970,7 +989,7 @@ mod tests {
         assert_eq!(
             d.decode(
                 &hdr(7, 1),
-                &MavMessage::PARAM_VALUE(PARAM_VALUE_DATA::DEFAULT)
+                &MavMessage::SYS_STATUS(SYS_STATUS_DATA::DEFAULT)
             ),
             Ok(Decoded::Ignored)
         );

@@ -280,7 +280,10 @@ fn check(step: Step, r: &Requirement, value: f32) -> Option<Finding> {
         }
         (Rule::BitClear(bit, name), Some(v)) => {
             let set = (i64::from(v) >> bit) & 1 == 1;
-            (!set, format!("{name} {}", if set { "set" } else { "clear" }))
+            (
+                !set,
+                format!("{name} {}", if set { "set" } else { "clear" }),
+            )
         }
     };
     (!ok).then(|| Finding::NotReady {

@@ -425,6 +425,19 @@ impl TimesyncRequest {
     }
 }
 
+/// PARAM_VALUE: one autopilot parameter, as the autopilot answered a
+/// PARAM_REQUEST_READ, PARAM_REQUEST_LIST or PARAM_SET (the value is the float on
+/// the wire: ArduPilot casts its integer parameters to float).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamValue {
+    /// Sender component id (the autopilot's, 1).
+    pub component_id: u8,
+    /// The parameter's name (at most 16 characters, NUL padding removed).
+    pub name: String,
+    /// Its value (finite).
+    pub value: f32,
+}
+
 /// SIM_STATE: ground truth from a simulator (scores true deviation in rehearsals).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimState {
@@ -584,6 +597,8 @@ pub enum Telemetry {
     CompanionCommand(CompanionCommand),
     /// A TIMESYNC request (`tc1` = 0) from the vehicle, broadcast or to the companion.
     TimesyncRequest(TimesyncRequest),
+    /// PARAM_VALUE from the vehicle.
+    ParamValue(ParamValue),
 }
 
 impl Telemetry {
@@ -610,6 +625,7 @@ impl Telemetry {
             Self::Baro(_) => "scaled_pressure",
             Self::CompanionCommand(_) => "companion_command",
             Self::TimesyncRequest(_) => "timesync_request",
+            Self::ParamValue(_) => "param_value",
         }
     }
 }

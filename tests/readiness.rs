@@ -1,0 +1,207 @@
+//! `driftguard monitor --check` against the bundled SITL and against peers that
+//! do not answer: a correctly configured vehicle is ready (exit 0), each parameter
+//! set wrong is named in one line (exit 1), an autopilot that does not answer
+//! PARAM_REQUEST_READ is "unknown" (exit 1), and no autopilot at all is one line
+//! naming the address (exit 1).
+//!
+//! Loopback UDP on ephemeral ports; every run is bounded.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod common;
+use common::{Out, driftguard, free_port, output_within};
+
+use std::net::UdpSocket;
+use std::time::Duration;
+
+use driftguard::link::peer::SyntheticAutopilot;
+use driftguard::link::transport::{Link, LinkOptions};
+use driftguard::link::vocab::Identity;
+use driftguard_sitl::autopilot::{LinkSpec, ServeConfig, serve};
+use driftguard_sitl::scenario::Scenario;
+use driftguard_sitl::world::World;
+
+/// Bound on one `--check` run (10 s for the HEARTBEAT at most, 3 s for the
+/// parameters, and the start-up of a debug binary on a loaded machine).
+const RUN_LIMIT: Duration = Duration::from_secs(60);
+
+const POLICY: &str = "extnav,ekf-source,mode:land";
+
+/// The bundled SITL on its own thread (real time, `udpin` on an ephemeral port),
+/// with `params` set at start as `serve --param` sets them; returns its port.
+fn start_sitl(params: &[(&str, f32)]) -> u16 {
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = socket.local_addr().unwrap().port();
+    let world = World::new(&Scenario::paper().unwrap(), None, 2).unwrap();
+    let mut cfg = ServeConfig::new(
+        world,
+        LinkSpec::Udp {
+            socket,
+            inbound: true,
+        },
+    );
+    cfg.params = params.iter().map(|(n, v)| ((*n).to_owned(), *v)).collect();
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let _ = rt.block_on(serve(cfg, std::future::pending()));
+    });
+    port
+}
+
+/// An autopilot that only beats: HEARTBEATs (ArduCopter, system 1) every 200 ms
+/// once it has heard a peer, and never a PARAM_VALUE. Returns its port.
+fn start_mute_autopilot() -> u16 {
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = socket.local_addr().unwrap().port();
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async move {
+            let options = LinkOptions {
+                recv_timeout: Duration::from_millis(200),
+                ..LinkOptions::new(Identity::autopilot(1))
+            };
+            let link = Link::from_udp_socket(socket, true, options).await.unwrap();
+            let (header, beat) = SyntheticAutopilot { system_id: 1 }.heartbeat(4);
+            loop {
+                // Whatever arrives (the check's HEARTBEAT, its PARAM_REQUEST_READs)
+                // goes unanswered; the receive only teaches the link its peer.
+                let _ = link.recv().await;
+                let _ = link.send_as(header, &beat).await;
+            }
+        });
+    });
+    port
+}
+
+fn check(port: u16) -> Out {
+    output_within(
+        driftguard()
+            .env("NO_COLOR", "1")
+            .args(["monitor", "--check", "--response", POLICY, "--connect"])
+            .arg(format!("udpout:127.0.0.1:{port}")),
+        RUN_LIMIT,
+    )
+}
+
+#[test]
+fn a_correctly_configured_sitl_is_ready() {
+    let out = check(start_sitl(&[]));
+    assert!(out.ok, "{}\n{}", out.stdout, out.stderr);
+    assert_eq!(
+        out.stdout.lines().collect::<Vec<_>>(),
+        [
+            "extnav ready",
+            "ekf-source ready",
+            "mode:LAND ready",
+            "fallback ready: extnav, ekf-source, mode:LAND",
+        ],
+        "{}",
+        out.stderr
+    );
+}
+
+#[test]
+fn ek3_src2_posxy_none_is_named_and_fails() {
+    let out = check(start_sitl(&[("EK3_SRC2_POSXY", 0.0)]));
+    assert!(!out.ok, "{}", out.stdout);
+    let lines: Vec<&str> = out.stdout.lines().collect();
+    assert!(
+        lines.contains(&"extnav not ready: EK3_SRC2_POSXY = 0 (None), needs 6 (ExternalNav)"),
+        "{}",
+        out.stdout
+    );
+    // Set 2 still has ExternalNav velocity: ekf-source can work.
+    assert!(lines.contains(&"ekf-source ready"), "{}", out.stdout);
+    assert_eq!(
+        lines.iter().filter(|l| l.starts_with("extnav not ready:") || l.starts_with("ekf-source not ready:")).count(),
+        1,
+        "{}",
+        out.stdout
+    );
+    assert!(
+        out.stderr
+            .contains("driftguard: error: the response extnav,ekf-source,mode:LAND is not ready"),
+        "{}",
+        out.stderr
+    );
+}
+
+#[test]
+fn viso_type_none_is_named_and_fails() {
+    let out = check(start_sitl(&[("VISO_TYPE", 0.0)]));
+    assert!(!out.ok, "{}", out.stdout);
+    let lines: Vec<&str> = out.stdout.lines().collect();
+    assert!(
+        lines.contains(&"extnav not ready: VISO_TYPE = 0 (None), needs 1 (MAVLink)"),
+        "{}",
+        out.stdout
+    );
+    assert!(
+        lines.contains(&"fallback not ready: extnav; ready: ekf-source, mode:LAND"),
+        "{}",
+        out.stdout
+    );
+}
+
+#[test]
+fn several_wrong_parameters_are_each_named() {
+    let out = check(start_sitl(&[
+        ("EK3_SRC2_VELXY", 3.0),
+        ("EK3_SRC_OPTIONS", 1.0),
+        ("AHRS_EKF_TYPE", 2.0),
+    ]));
+    assert!(!out.ok, "{}", out.stdout);
+    for want in [
+        "extnav not ready: EK3_SRC2_VELXY = 3 (GPS), needs 6 (ExternalNav) or 0 (None)",
+        "extnav not ready: EK3_SRC_OPTIONS = 1 (FuseAllVelocities set), needs bit 0 (FuseAllVelocities) clear",
+        "extnav not ready: AHRS_EKF_TYPE = 2 (EKF2), needs 3 (EKF3)",
+        "ekf-source not ready: EK3_SRC2_VELXY = 3 (GPS), needs 0 (None), 5 (OpticalFlow), 6 (ExternalNav) or 7 (WheelEncoder)",
+    ] {
+        assert!(
+            out.stdout.lines().any(|l| l == want),
+            "{want}\n{}",
+            out.stdout
+        );
+    }
+}
+
+#[test]
+fn an_autopilot_that_does_not_answer_is_unknown_not_ready() {
+    let out = check(start_mute_autopilot());
+    assert!(!out.ok, "{}", out.stdout);
+    let lines: Vec<&str> = out.stdout.lines().collect();
+    assert!(
+        lines.contains(&"extnav unknown: EK3_SRC2_POSXY not answered in 3 s"),
+        "{}",
+        out.stdout
+    );
+    assert!(
+        !lines.iter().any(|l| l.starts_with("extnav ready")),
+        "{}",
+        out.stdout
+    );
+    assert!(
+        lines.contains(&"fallback unknown: extnav, ekf-source; ready: mode:LAND"),
+        "{}",
+        out.stdout
+    );
+}
+
+#[test]
+fn no_autopilot_is_one_line_naming_the_address() {
+    let port = free_port();
+    let out = check(port);
+    assert!(!out.ok, "{}", out.stdout);
+    assert_eq!(out.stdout, "", "{}", out.stdout);
+    let want = format!("driftguard: error: no HEARTBEAT on udpout:127.0.0.1:{port} in 10 s");
+    assert!(
+        out.stderr.lines().any(|l| l == want),
+        "{want}\n{}",
+        out.stderr
+    );
+}
