@@ -80,6 +80,7 @@ fn bench(c: &mut Criterion) {
         commands: CommandConfig::default(),
         response_text: driftguard::config::DEFAULT_RESPONSE.to_owned(),
         passive: true,
+        readiness: None,
     };
     let mut g = c.benchmark_group("reallogs");
     g.sample_size(10);

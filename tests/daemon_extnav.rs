@@ -90,6 +90,7 @@ fn core(extnav_ticks: Vec<u64>, log: &Shared) -> Core<ExtNavBrain> {
         },
         response_text: "ekf-source,extnav".to_owned(),
         passive: false,
+        readiness: None,
     };
     let brain = ExtNavBrain {
         ticks: 0,

@@ -129,6 +129,7 @@ fn core_config(ack_timeout_us: u64, heartbeat_timeout_us: u64) -> CoreConfig {
         },
         response_text: "ekf-source,mode:rtl".to_owned(),
         passive: false,
+        readiness: None,
     }
 }
 

@@ -4,6 +4,9 @@
 //! PARAM_REQUEST_READ is "unknown" (exit 1), and no autopilot at all is one line
 //! naming the address (exit 1).
 //!
+//! The running monitor (no `--check`) reads the same parameters at connect: one
+//! `readiness` line in its decision log, a warning per problem on the console.
+//!
 //! Loopback UDP on ephemeral ports; every run is bounded.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
@@ -11,7 +14,9 @@ mod common;
 use common::{Out, driftguard, free_port, output_within};
 
 use std::net::UdpSocket;
-use std::time::Duration;
+use std::path::Path;
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
 
 use driftguard::link::peer::SyntheticAutopilot;
 use driftguard::link::transport::{Link, LinkOptions};
@@ -204,4 +209,86 @@ fn no_autopilot_is_one_line_naming_the_address() {
         "{want}\n{}",
         out.stderr
     );
+}
+
+fn read(p: &Path) -> String {
+    String::from_utf8_lossy(&std::fs::read(p).unwrap_or_default()).into_owned()
+}
+
+/// The running monitor against `port` with a decision log in `dir`, until its
+/// `readiness` line is written (bounded); then SIGTERM. Returns (that line, stderr).
+fn monitor_until_readiness(dir: &Path, port: u16) -> (String, String) {
+    let log = dir.join("decisions.jsonl");
+    let mut child: Child = driftguard()
+        .env("NO_COLOR", "1")
+        .args([
+            "monitor",
+            "--no-state-file",
+            "--response",
+            POLICY,
+            "--connect",
+        ])
+        .arg(format!("udpout:127.0.0.1:{port}"))
+        .arg("--decision-log")
+        .arg(&log)
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(dir.join("stdout")).unwrap())
+        .stderr(std::fs::File::create(dir.join("stderr")).unwrap())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    let line = loop {
+        if let Some(l) = read(&log)
+            .lines()
+            .find(|l| l.contains(r#""event":"readiness""#))
+        {
+            break l.to_owned();
+        }
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("monitor exited ({status}): {}", read(&dir.join("stderr")));
+        }
+        if start.elapsed() > RUN_LIMIT {
+            let _ = child.kill();
+            panic!("no readiness line: {}", read(&dir.join("stderr")));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let _ = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > Duration::from_secs(15) {
+            let _ = child.kill();
+            panic!("monitor did not stop on SIGTERM");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    (line, read(&dir.join("stderr")))
+}
+
+#[test]
+fn the_running_monitor_logs_readiness_at_connect() {
+    let dir = common::TempDir::new("readiness-live-good");
+    let (line, stderr) = monitor_until_readiness(&dir, start_sitl(&[]));
+    assert!(line.contains(r#""ready":true"#), "{line}");
+    assert!(
+        line.contains(r#""summary":"fallback ready: extnav, ekf-source, mode:LAND""#),
+        "{line}"
+    );
+    assert!(!stderr.contains(" WARN "), "{stderr}");
+}
+
+#[test]
+fn the_running_monitor_warns_of_each_wrong_parameter_once() {
+    let dir = common::TempDir::new("readiness-live-wrong");
+    let (line, stderr) = monitor_until_readiness(&dir, start_sitl(&[("VISO_TYPE", 0.0)]));
+    assert!(line.contains(r#""ready":false"#), "{line}");
+    let want = "extnav not ready: VISO_TYPE = 0 (None), needs 1 (MAVLink)";
+    assert!(line.contains(want), "{line}");
+    let warned: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains(" WARN ") && l.contains(want))
+        .collect();
+    assert_eq!(warned.len(), 1, "{stderr}");
 }

@@ -15,6 +15,11 @@
 //! else the config's `state_file`, else [`crate::config::default_state_file`]
 //! (`$XDG_STATE_HOME/driftguard/state.json` or `~/.local/state/driftguard/state.json`):
 //! a latched alarm survives a restart without any flag; `--no-state-file` opts out.
+//!
+//! Readiness (docs/fallback.md, "Is the autopilot ready for it?"): `--check` reads the
+//! parameters the response needs and exits 0/1 ([`crate::daemon::readiness`]); the
+//! running monitor reads them once at connect and reports each problem
+//! ([`CoreConfig::readiness`]).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -148,6 +153,7 @@ pub fn core_config(cfg: &MonitorConfig) -> CoreConfig {
         },
         response_text: cfg.response.spec(),
         passive: false,
+        readiness: None,
     }
 }
 
@@ -246,7 +252,12 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
         }
         None => None,
     };
-    let mut core = Core::new(core_config(&cfg), brain, log)?;
+    // The live monitor reads the parameters its response needs at connect.
+    let core_cfg = CoreConfig {
+        readiness: Some(cfg.response.clone()),
+        ..core_config(&cfg)
+    };
+    let mut core = Core::new(core_cfg, brain, log)?;
     if let Some(event) = &restored {
         core.log_event(event)?;
     }

@@ -248,6 +248,7 @@ fn run(
     };
     let cfg = CoreConfig {
         passive: true,
+        readiness: None,
         ..core_cfg.clone()
     };
     let mut core = Core::new(

@@ -57,6 +57,22 @@ impl SyntheticAutopilot {
         }))
     }
 
+    /// PARAM_VALUE of `name` = `value` (an INT8 read by name, index −1, as
+    /// ArduPilot answers PARAM_REQUEST_READ).
+    #[must_use]
+    pub fn param_value(&self, name: &str, value: f32) -> (MavHeader, MavMessage) {
+        let mut id = [0u8; 16];
+        let n = name.len().min(16);
+        id[..n].copy_from_slice(&name.as_bytes()[..n]);
+        self.frame(MavMessage::PARAM_VALUE(dialect::PARAM_VALUE_DATA {
+            param_value: value,
+            param_count: 32,
+            param_index: u16::MAX,
+            param_id: id.into(),
+            param_type: dialect::MavParamType::MAV_PARAM_TYPE_INT8,
+        }))
+    }
+
     /// HOME_POSITION at `lat`/`lon` (degE7) and `alt_mm` (MSL).
     #[must_use]
     pub fn home_position(&self, lat: i32, lon: i32, alt_mm: i32) -> (MavHeader, MavMessage) {

@@ -185,6 +185,18 @@ pub enum Event {
         /// Transmissions made.
         attempts: u8,
     },
+    /// The autopilot's parameters read at connect, judged for the response policy
+    /// (`monitor::readiness`): once per session, live monitor only.
+    Readiness {
+        /// Vehicle time (µs).
+        t_us: u64,
+        /// Every step ready.
+        ready: bool,
+        /// The summary line (`fallback ready: extnav, ekf-source`).
+        summary: String,
+        /// One line per finding, in the policy's step order.
+        findings: Vec<String>,
+    },
     /// The session ended (at its last record).
     Shutdown {
         /// Vehicle time of the last fix (µs).

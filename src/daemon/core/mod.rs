@@ -48,6 +48,7 @@
 mod extnav;
 mod operator;
 mod protocol;
+mod readiness;
 #[cfg(test)]
 mod tests;
 
@@ -184,6 +185,10 @@ pub struct CoreConfig {
     /// Replaying a recording that driftguard did not make: nothing is asked of the
     /// autopilot (no stream requests), so nothing is reported about requests.
     pub passive: bool,
+    /// Read the parameters this policy needs at connect and report whether its
+    /// fallback can work (`readiness`): the live monitor's; `None` asks nothing
+    /// (rehearsals, replays and tests keep their decision logs).
+    pub readiness: Option<crate::monitor::Policy>,
 }
 
 /// Counts of the core.
@@ -344,6 +349,8 @@ pub struct Core<B: Brain> {
     /// never answers is asked again with a back-off for the whole flight, and each
     /// further refusal is said at debug only (the decision log keeps every outcome).
     refused_streams: std::collections::BTreeSet<String>,
+    /// The readiness probe at connect ([`CoreConfig::readiness`]).
+    probe: Option<readiness::Probe>,
 }
 
 impl<B: Brain> std::fmt::Debug for Core<B> {
@@ -382,6 +389,7 @@ impl<B: Brain> Core<B> {
             model: brain.describe(),
         })?;
         let clock = VehicleClock::new(cfg_gps_interval_us(&cfg));
+        let cfg_probe = cfg.readiness.clone().map(readiness::Probe::new);
         let s = cfg.streams;
         let mut requests = Requests::new(
             &[
@@ -446,6 +454,7 @@ impl<B: Brain> Core<B> {
             odometry_frames: OdometryFrames::ArduPilot,
             extnav: ExtNavStream::default(),
             refused_streams: std::collections::BTreeSet::new(),
+            probe: cfg_probe,
         })
     }
 
@@ -525,6 +534,7 @@ impl<B: Brain> Core<B> {
     /// Advance the watchdog and the command protocol to `now_us`.
     fn advance(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
         self.boot_us.get_or_insert(now_us);
+        self.poll_readiness(now_us, out)?;
         if let Some(Transition::Lost { silent_us }) = self.watchdog.poll(now_us) {
             self.log.event(&Event::LinkLost {
                 t_us: self.vehicle_us,
@@ -564,6 +574,35 @@ impl<B: Brain> Core<B> {
             self.queue_requests(now_us);
         }
         self.submit_pending(now_us, out)
+    }
+
+    /// The readiness probe's resends, and its findings once: logged (info when
+    /// ready, warn otherwise), a STATUSTEXT per problem, one decision-log line.
+    fn poll_readiness(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
+        let Some(findings) = self.probe.as_mut().and_then(|p| p.poll(now_us, out)) else {
+            return Ok(());
+        };
+        let summary = crate::monitor::readiness::Summary::of(&findings);
+        for f in &findings {
+            if f.is_problem() {
+                tracing::warn!("{f}");
+                self.text(Severity::Warning, &format!("driftguard: {f}"), out);
+            } else {
+                tracing::info!("{f}");
+            }
+        }
+        if summary.all_ready() {
+            tracing::info!("{summary}");
+        } else {
+            tracing::warn!("{summary}");
+        }
+        self.log.event(&Event::Readiness {
+            t_us: self.vehicle_us,
+            ready: summary.all_ready(),
+            summary: summary.to_string(),
+            findings: findings.iter().map(ToString::to_string).collect(),
+        })?;
+        Ok(())
     }
 
     fn text(&mut self, severity: Severity, text: &str, out: &mut Outbox) {
@@ -690,6 +729,15 @@ impl<B: Brain> Core<B> {
                 self.position_estimate_ack(ack);
                 return Ok(Flow::Done);
             }
+            Telemetry::ParamValue(p) => {
+                if let Some(probe) = self.probe.as_mut()
+                    && let Some(to) = probe.target()
+                    && probe.on_param(to, p)
+                {
+                    self.poll_readiness(now_us, out)?;
+                }
+                return Ok(Flow::Done);
+            }
             Telemetry::HomePosition(h) => self.on_home(h),
             Telemetry::GlobalOrigin(o) => self.on_origin(o),
             Telemetry::CommandAck(ack) => {
@@ -743,6 +791,16 @@ impl<B: Brain> Core<B> {
                 self.brain.on_link_state(now_us, LinkState::Connected);
                 self.request_streams(now_us);
                 self.submit_pending(now_us, out)?;
+                if let Some(p) = self.probe.as_mut() {
+                    p.start(
+                        now_us,
+                        Target {
+                            system_id,
+                            component_id: hb.component_id,
+                        },
+                        out,
+                    );
+                }
             }
             Some(Transition::Recovered { outage_us }) => {
                 self.connected_us = Some(now_us);
@@ -1071,6 +1129,7 @@ pub(crate) fn test_core<B: Brain>(
         commands: CommandConfig::default(),
         response_text: "alarm".to_owned(),
         passive: false,
+        readiness: None,
     };
     adjust(&mut cfg);
     let log = DecisionLog::new(

@@ -789,3 +789,133 @@ fn resume_gnss_to_the_autopilot_or_another_system_is_not_ours() {
     assert_eq!(log.text(), before);
     assert_eq!(c.stats().companion_commands, 0);
 }
+
+/// A core around [`Counting`] that probes the readiness of `policy` at connect.
+fn probing(log: &Shared, policy: &str) -> Core<Counting> {
+    let policy = crate::monitor::Policy::parse(policy).expect("a valid policy");
+    test_core(Counting::default(), log, |cfg| {
+        cfg.streams.imu_us = None;
+        cfg.streams.attitude_us = None;
+        cfg.streams.scaled_pressure_us = None;
+        cfg.readiness = Some(policy);
+    })
+}
+
+/// The SITL's defaults: a vehicle configured for `extnav`.
+const GOOD: [(&str, f32); 9] = [
+    ("AHRS_EKF_TYPE", 3.0),
+    ("EK3_ENABLE", 1.0),
+    ("EK3_SRC2_POSXY", 6.0),
+    ("EK3_SRC2_VELXY", 6.0),
+    ("EK3_SRC2_POSZ", 1.0),
+    ("EK3_SRC2_VELZ", 0.0),
+    ("EK3_SRC2_YAW", 1.0),
+    ("EK3_SRC_OPTIONS", 0.0),
+    ("VISO_TYPE", 1.0),
+];
+
+fn readiness_lines(log: &Shared) -> Vec<String> {
+    log.text()
+        .lines()
+        .filter(|l| l.contains(r#""event":"readiness""#))
+        .map(str::to_owned)
+        .collect()
+}
+
+#[test]
+fn at_connect_the_parameters_are_asked_for_and_a_ready_vehicle_is_logged_once() {
+    let log = Shared::default();
+    let mut c = probing(&log, "extnav,mode:land");
+    let ap = SyntheticAutopilot { system_id: 1 };
+    let mut out = Outbox::default();
+    c.on_frame(10, &ap.heartbeat(4), &mut out).expect("core");
+    let asked: Vec<String> = out.param_requests().into_iter().map(|r| r.0).collect();
+    assert_eq!(asked, GOOD.map(|(n, _)| n.to_owned()));
+    assert!(out.param_requests().iter().all(|r| (r.1, r.2) == (1, 1)));
+    for (i, (name, v)) in GOOD.iter().enumerate() {
+        out.clear();
+        c.on_frame(20 + i as u64, &ap.param_value(name, *v), &mut out)
+            .expect("core");
+    }
+    assert!(out.texts().is_empty(), "{:?}", out.texts());
+    assert_eq!(
+        readiness_lines(&log),
+        [
+            r#"{"event":"readiness","t_us":0,"ready":true,"summary":"fallback ready: extnav, mode:LAND","findings":["extnav ready","mode:LAND ready"]}"#
+        ]
+    );
+    // Later answers and later seconds change nothing.
+    c.on_frame(100, &ap.param_value("VISO_TYPE", 0.0), &mut out)
+        .expect("core");
+    c.on_timer(10_000_000, &mut out).expect("core");
+    assert_eq!(readiness_lines(&log).len(), 1);
+}
+
+#[test]
+fn a_wrong_parameter_is_a_statustext_and_a_decision_log_line() {
+    let log = Shared::default();
+    let mut c = probing(&log, "extnav");
+    let ap = SyntheticAutopilot { system_id: 1 };
+    let mut out = Outbox::default();
+    c.on_frame(10, &ap.heartbeat(4), &mut out).expect("core");
+    for (name, v) in GOOD {
+        let v = if name == "EK3_SRC2_POSXY" { 0.0 } else { v };
+        out.clear();
+        c.on_frame(20, &ap.param_value(name, v), &mut out)
+            .expect("core");
+    }
+    let texts = out.texts().concat();
+    assert_eq!(
+        texts,
+        "driftguard: extnav not ready: EK3_SRC2_POSXY = 0 (None), needs 6 (ExternalNav)"
+    );
+    let lines = readiness_lines(&log);
+    assert_eq!(lines.len(), 1);
+    assert!(lines[0].contains(r#""ready":false"#), "{}", lines[0]);
+    assert!(
+        lines[0].contains("extnav not ready: EK3_SRC2_POSXY = 0 (None), needs 6 (ExternalNav)"),
+        "{}",
+        lines[0]
+    );
+}
+
+#[test]
+fn an_autopilot_that_does_not_answer_is_asked_three_times_then_unknown() {
+    let log = Shared::default();
+    let mut c = probing(&log, "extnav");
+    let ap = SyntheticAutopilot { system_id: 1 };
+    let mut out = Outbox::default();
+    c.on_frame(0, &ap.heartbeat(4), &mut out).expect("core");
+    let mut rounds = usize::from(!out.param_requests().is_empty());
+    for s in 1..=4u64 {
+        out.clear();
+        c.on_timer(s * 1_000_000, &mut out).expect("core");
+        c.on_frame(s * 1_000_000 + 1, &ap.heartbeat(4), &mut out)
+            .expect("core");
+        rounds += usize::from(!out.param_requests().is_empty());
+        if s < 3 {
+            assert!(readiness_lines(&log).is_empty(), "judged early at {s} s");
+        }
+    }
+    assert_eq!(rounds, 3);
+    let lines = readiness_lines(&log);
+    assert_eq!(lines.len(), 1);
+    assert!(
+        lines[0].contains("extnav unknown: VISO_TYPE not answered in 3 s"),
+        "{}",
+        lines[0]
+    );
+    assert!(lines[0].contains(r#""ready":false"#), "{}", lines[0]);
+}
+
+#[test]
+fn without_a_policy_to_probe_nothing_is_asked() {
+    let log = Shared::default();
+    let mut c = core(&log);
+    let ap = SyntheticAutopilot { system_id: 7 };
+    let mut out = Outbox::default();
+    c.on_frame(10, &ap.heartbeat(4), &mut out).expect("core");
+    c.on_timer(5_000_000, &mut out).expect("core");
+    assert!(out.param_requests().is_empty());
+    assert!(readiness_lines(&log).is_empty());
+}

@@ -1,0 +1,112 @@
+//! The readiness probe at connect: after the vehicle's first autopilot HEARTBEAT
+//! the core asks for the parameters the response policy needs (PARAM_REQUEST_READ
+//! by name, the missing ones again each [`ROUND_US`], [`ROUNDS`] rounds), and once
+//! every one is answered, or [`WAIT_US`] after the first request, judges them
+//! ([`crate::monitor::readiness`]) exactly once: each finding logged (info when
+//! ready, warn otherwise), a STATUSTEXT per problem, one `readiness` line in the
+//! decision log. Time is the core's `now_us`, so a replayed recording judges at
+//! the same frame as the live run did.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use crate::link::frame::Outbox;
+use crate::link::vocab::{ParamValue, Target};
+use crate::monitor::Policy;
+use crate::monitor::readiness::{self, Finding};
+
+/// How long the answers are waited for after the first request (µs).
+pub const WAIT_US: u64 = 3_000_000;
+/// Rounds of requests within [`WAIT_US`].
+pub const ROUNDS: u64 = 3;
+/// Time between rounds (µs).
+pub const ROUND_US: u64 = WAIT_US / ROUNDS;
+
+/// The probe's state.
+#[derive(Debug, Clone)]
+pub(super) struct Probe {
+    policy: Policy,
+    names: Vec<&'static str>,
+    answers: BTreeMap<String, Option<f32>>,
+    /// The autopilot asked, and when the first round went (µs).
+    started: Option<(Target, u64)>,
+    rounds: u64,
+    done: bool,
+}
+
+impl Probe {
+    /// A probe for `policy` (nothing asked until [`Probe::start`]).
+    pub(super) fn new(policy: Policy) -> Self {
+        let names = readiness::needed_params(&policy);
+        let answers = names.iter().map(|n| ((*n).to_owned(), None)).collect();
+        Self {
+            policy,
+            names,
+            answers,
+            started: None,
+            rounds: 0,
+            done: false,
+        }
+    }
+
+    /// The first round of requests to `autopilot` (once; later calls do nothing).
+    pub(super) fn start(&mut self, now_us: u64, autopilot: Target, out: &mut Outbox) {
+        if self.started.is_none() && !self.done {
+            self.started = Some((autopilot, now_us));
+            self.request(autopilot, out);
+        }
+    }
+
+    fn request(&mut self, to: Target, out: &mut Outbox) {
+        self.rounds += 1;
+        for name in &self.names {
+            if self.answers.get(*name).is_some_and(Option::is_none)
+                && let Err(e) = out.param_request_read(to, name)
+            {
+                tracing::debug!(%e, "readiness: request not built");
+            }
+        }
+    }
+
+    /// A PARAM_VALUE from the vehicle; returns whether it was one the probe asked.
+    pub(super) fn on_param(&mut self, to: Target, p: &ParamValue) -> bool {
+        if self.done || p.component_id != to.component_id {
+            return false;
+        }
+        match self.answers.get_mut(&p.name) {
+            Some(slot) => {
+                *slot = Some(p.value);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The autopilot asked, if started.
+    pub(super) fn target(&self) -> Option<Target> {
+        self.started.map(|(t, _)| t)
+    }
+
+    /// Resend the missing ones when a round is due; the findings once, when all are
+    /// answered or the wait is over.
+    pub(super) fn poll(&mut self, now_us: u64, out: &mut Outbox) -> Option<Vec<Finding>> {
+        let (to, t0) = self.started?;
+        if self.done {
+            return None;
+        }
+        let elapsed = now_us.saturating_sub(t0);
+        let all = self.answers.values().all(Option::is_some);
+        if all || elapsed >= WAIT_US {
+            self.done = true;
+            return Some(readiness::assess(
+                &self.policy,
+                &self.answers,
+                Duration::from_micros(WAIT_US),
+            ));
+        }
+        if self.rounds < ROUNDS && elapsed >= self.rounds * ROUND_US {
+            self.request(to, out);
+        }
+        None
+    }
+}
