@@ -21,6 +21,7 @@ use std::time::{Duration, Instant};
 use driftguard::link::peer::SyntheticAutopilot;
 use driftguard::link::transport::{Link, LinkOptions};
 use driftguard::link::vocab::Identity;
+use driftguard::link::{MavMessage, dialect};
 use driftguard_sitl::autopilot::{LinkSpec, ServeConfig, serve};
 use driftguard_sitl::scenario::Scenario;
 use driftguard_sitl::world::World;
@@ -173,6 +174,64 @@ fn several_wrong_parameters_are_each_named() {
             out.stdout
         );
     }
+}
+
+/// PARAM_SET `name` = `value` to the SITL on `port` as a ground station would
+/// (255/190), until its PARAM_VALUE echo carries the value (bounded).
+fn param_set(port: u16, name: &str, value: f32) {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        let gcs = Identity {
+            system_id: 255,
+            component_id: 190,
+        };
+        let options = LinkOptions {
+            recv_timeout: Duration::from_millis(200),
+            ..LinkOptions::new(gcs)
+        };
+        let link = Link::connect(&format!("udpout:127.0.0.1:{port}"), options)
+            .await
+            .unwrap();
+        let set = MavMessage::PARAM_SET(dialect::PARAM_SET_DATA {
+            param_value: value,
+            target_system: 1,
+            target_component: 1,
+            param_id: name.into(),
+            param_type: dialect::MavParamType::MAV_PARAM_TYPE_INT8,
+        });
+        let start = Instant::now();
+        loop {
+            assert!(start.elapsed() < RUN_LIMIT, "no PARAM_VALUE echo of {name}");
+            link.send(&set).await.unwrap();
+            if let Ok(r) = link.recv().await
+                && let MavMessage::PARAM_VALUE(p) = &r.message
+                && p.param_id.to_str().unwrap_or("") == name
+                && p.param_value == value
+            {
+                return;
+            }
+        }
+    });
+}
+
+#[test]
+fn a_parameter_set_wrong_by_param_set_while_the_sitl_runs_is_named() {
+    let port = start_sitl(&[]);
+    assert!(check(port).ok, "a fresh SITL is ready");
+    param_set(port, "EK3_SRC2_VELZ", 3.0);
+    let out = check(port);
+    assert!(!out.ok, "{}", out.stdout);
+    assert!(
+        out.stdout
+            .lines()
+            .any(|l| l
+                == "extnav not ready: EK3_SRC2_VELZ = 3 (GPS), needs 6 (ExternalNav) or 0 (None)"),
+        "{}",
+        out.stdout
+    );
 }
 
 #[test]
