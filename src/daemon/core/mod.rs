@@ -582,14 +582,36 @@ impl<B: Brain> Core<B> {
         let Some(findings) = self.probe.as_mut().and_then(|p| p.poll(now_us, out)) else {
             return Ok(());
         };
-        let summary = crate::monitor::readiness::Summary::of(&findings);
+        use crate::monitor::readiness::{Finding, Summary};
+        let summary = Summary::of(&findings);
         for f in &findings {
-            if f.is_problem() {
-                tracing::warn!("{f}");
-                self.text(Severity::Warning, &format!("driftguard: {f}"), out);
-            } else {
-                tracing::info!("{f}");
+            match f {
+                Finding::Ready { .. } => tracing::info!("{f}"),
+                Finding::NotReady { .. } => {
+                    tracing::warn!("{f}");
+                    self.text(Severity::Warning, &format!("driftguard: {f}"), out);
+                }
+                Finding::Unknown { .. } => tracing::warn!("{f}"),
             }
+        }
+        // An autopilot that does not answer would otherwise send a GCS one text per
+        // parameter and step: one per step says it (console and log keep each line).
+        let mut unknown: Vec<(String, usize)> = Vec::new();
+        for f in &findings {
+            if matches!(f, Finding::Unknown { .. }) {
+                let step = f.step().spec();
+                match unknown.iter_mut().find(|(s, _)| *s == step) {
+                    Some((_, n)) => *n += 1,
+                    None => unknown.push((step, 1)),
+                }
+            }
+        }
+        for (step, n) in unknown {
+            let text = format!(
+                "driftguard: {step} unknown: {n} parameter(s) not answered in {} s",
+                readiness::WAIT_US / 1_000_000
+            );
+            self.text(Severity::Warning, &text, out);
         }
         if summary.all_ready() {
             tracing::info!("{summary}");

@@ -3,7 +3,8 @@
 //! by name, the missing ones again each [`ROUND_US`], [`ROUNDS`] rounds), and once
 //! every one is answered, or [`WAIT_US`] after the first request, judges them
 //! ([`crate::monitor::readiness`]) exactly once: each finding logged (info when
-//! ready, warn otherwise), a STATUSTEXT per problem, one `readiness` line in the
+//! ready, warn otherwise), a STATUSTEXT per wrong parameter and one per step with
+//! unanswered ones, one `readiness` line in the
 //! decision log. Time is the core's `now_us`, so a replayed recording judges at
 //! the same frame as the live run did.
 

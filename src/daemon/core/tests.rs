@@ -887,17 +887,26 @@ fn an_autopilot_that_does_not_answer_is_asked_three_times_then_unknown() {
     let mut out = Outbox::default();
     c.on_frame(0, &ap.heartbeat(4), &mut out).expect("core");
     let mut rounds = usize::from(!out.param_requests().is_empty());
+    let mut texts = Vec::new();
     for s in 1..=4u64 {
         out.clear();
         c.on_timer(s * 1_000_000, &mut out).expect("core");
         c.on_frame(s * 1_000_000 + 1, &ap.heartbeat(4), &mut out)
             .expect("core");
         rounds += usize::from(!out.param_requests().is_empty());
+        texts.extend(out.texts());
         if s < 3 {
             assert!(readiness_lines(&log).is_empty(), "judged early at {s} s");
         }
     }
     assert_eq!(rounds, 3);
+    // One text for the step, not one per parameter.
+    let all = texts.concat();
+    assert!(
+        all.contains("driftguard: extnav unknown: 9 parameter(s) not answered in 3 s"),
+        "{texts:?}"
+    );
+    assert_eq!(all.matches("unknown").count(), 1, "{texts:?}");
     let lines = readiness_lines(&log);
     assert_eq!(lines.len(), 1);
     assert!(
