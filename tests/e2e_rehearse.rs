@@ -216,7 +216,7 @@ fn the_same_seeds_give_the_same_decisions_in_process_and_over_mavlink() {
     // rollback point, and the same outcome: the goal reached (in the same number of
     // steps) or not. How a lost mission ends differs by design: on `mode:land` the
     // in-process autopilot (no flight modes) holds until the step limit (`timeout`),
-    // the SITL lands, and touching down is `left-arena`. Measured on seeds 1-10 (this
+    // the SITL lands (`landed`). Measured on seeds 1-10 (this
     // test's code with `episodes: 10`, 2026-12-21): all 10 agree (all 10 reach the
     // goal since the filter's attitude-error states, 9 with the table of the velocity
     // average, 4 with the one before). Until the daemon
@@ -266,4 +266,30 @@ fn the_same_seeds_give_the_same_decisions_in_process_and_over_mavlink() {
             assert_eq!(tr.steps as u32, r.steps, "steps to the goal: {what}");
         }
     }
+}
+
+#[test]
+fn a_landing_is_landed_and_an_unsteered_hover_ends_as_planned() {
+    // `mode:land` on the alarm: the vehicle touches down below the arena's floor,
+    // which the world alone would call `left-arena` (led astray).
+    let land = rehearse_attacked(args("drift", "mode:land"));
+    assert_eq!(land.outcome, "landed", "{land:?}");
+    assert!(
+        driftguard::cli::rehearse::sentence(&land).contains("; landed"),
+        "{land:?}"
+    );
+    // Watch mode: the monitor never steers, the autopilot holds its hover to the
+    // step limit: the flight ended as planned, not "mission lost: out of time".
+    let hover = rehearse(&RehearseArgs {
+        mode: "watch".to_owned(),
+        nominal_only: true,
+        ..RehearseArgs::default()
+    })
+    .unwrap();
+    assert_eq!(hover.len(), 1);
+    assert_eq!(hover[0].outcome, "hover-end", "{:?}", hover[0]);
+    let words = driftguard::cli::rehearse::sentence(&hover[0]);
+    assert!(!words.contains("lost"), "{words}");
+    // The source word is the one `serve` prints too.
+    assert_eq!(hover[0].source, "gnss");
 }

@@ -82,7 +82,23 @@ fn smoke_eval_writes_every_output() {
     assert!(m["nominal"]["flight_hours"].as_f64().unwrap() > 0.0);
     assert!(m["attacks"]["jump"].is_object());
     assert!(m["drift_rate"]["2"].is_object());
-    assert!(m["mission"]["with_fallback"]["flights"] == 2);
+    // The mission headline is the default response's outcome, the same number as
+    // the paper's-drift `extnav` row of the fallback comparison.
+    let mission = &m["mission"];
+    assert_eq!(mission["response"], "extnav");
+    assert_eq!(mission["with_response"]["flights"], 2);
+    assert_eq!(
+        mission["with_response"],
+        m["fallbacks"]["by_level"]["drift"]["extnav"]["outcomes"]
+    );
+    assert_eq!(mission["with_ekf_source"]["flights"], 2);
+    assert!(
+        stdout.contains(&format!(
+            "{:.3} with `extnav` (the default response)",
+            mission["with_response"]["goal"].as_f64().unwrap()
+        )),
+        "{stdout}"
+    );
     let md = std::fs::read_to_string(out.join("metrics.md")).unwrap();
     assert!(md.contains("## Metric definitions") && md.contains("lstm_ae`: MISSING"));
     let lines = std::fs::read_to_string(out.join("episodes.jsonl")).unwrap();

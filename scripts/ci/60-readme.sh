@@ -23,6 +23,10 @@
 #   here (hardware, another program, or a step .ci/run runs itself). One table for
 #   every file: a rule that matches no line of README.md or docs/*.md fails the script
 #   (no stale rules); a line without a rule is run exactly as written.
+# - Sample outputs are compared (scripts/ci/readme_samples.py): a ``` block preceded by
+#   `<!-- sample: above -->` must be what the last command of the nearest ```sh block
+#   above prints on stdout, run in full as written; `| varies: REGEX` in the marker
+#   masks what changes run to run (wall times).
 # - The two-terminal recipe (the simulator and the monitor together) is run, with its
 #   expected lines checked, by scripts/ci/65-newcomer.sh.
 set -euo pipefail
@@ -68,6 +72,7 @@ driftguard calibrate --logs ../shared/data/reallogs --exclude erle_pxf_copter_26
 cargo bench --bench bocpd -- nomatch ||| sub cargo bench --offline --manifest-path "$REPO/Cargo.toml" --bench bocpd -- nomatch
 python3 -m venv /tmp/venv && /tmp/venv/bin/pip install pymavlink ||| skip: a manual cross-check against pymavlink from PyPI (scripts/ci/45-logs-crosscheck.sh and 50-interop-monitor.sh run CI's pymavlink checks)
 /tmp/venv/bin/python tests/support/pymavlink_crosscheck.py target/debug/driftguard ../shared/data/tlogs/*.tlog ||| skip: the manual cross-check above (a debug binary and its virtual environment)
+bash scripts/fetch-data.sh --check ||| sub bash "$REPO/scripts/ci/15-data.sh"
 cargo test --test restart --test signing_keys ||| skip: .ci/run's cargo test --workspace runs them
 driftguard monitor --clear-alarm --state-file /var/lib/driftguard/state.json ||| sub driftguard monitor --clear-alarm --state-file /tmp/driftguard/state.json
 EOF
@@ -205,6 +210,11 @@ while IFS=$'\t' read -r where cmd; do
     echo "----"
   fi
 done <<<"$commands"
+
+# The sample outputs, each against what its command prints now.
+if [ -z "$DRY" ] && ! python3 "$REPO/scripts/ci/readme_samples.py" "${DOCS[@]}"; then
+  failed=$((failed + 1))
+fi
 
 # Every rule must have matched a line of README.md or docs/*.md.
 while IFS= read -r rule; do

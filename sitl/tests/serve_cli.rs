@@ -19,7 +19,7 @@ fn exits_on_the_outcome_with_a_json_summary() {
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let addr = format!("udpout:{}", sock.local_addr().unwrap());
     // Nobody flies it: GUIDED hover until the step limit (500 ticks of 0.2 s
-    // at 200x real time: half a second).
+    // at 200x real time: half a second), which is a hover's planned end.
     let out = run_bounded(&[
         "serve",
         "--connect",
@@ -32,7 +32,7 @@ fn exits_on_the_outcome_with_a_json_summary() {
     ]);
     let line = out.success().lines().last().unwrap();
     assert!(
-        line.starts_with("{\"outcome\":\"timeout\",\"steps\":500,\"t_s\":100.0,"),
+        line.starts_with("{\"outcome\":\"hover-end\",\"steps\":500,\"t_s\":100.0,"),
         "{line}"
     );
     assert!(line.ends_with('}'));

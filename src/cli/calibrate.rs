@@ -42,19 +42,27 @@ pub struct CalibrateArgs {
     pub attack: String,
     /// Nominal missions (per R of its grid) on which `ins`'s zero-false-alarm rule is
     /// checked, at least `--calibration-flights`, with one nominal 100 s hover per 8 of
-    /// them. The default (≈ 40 h of missions, 400 hovers) is what a table to fly with
-    /// needs; fewer make a quick trial table (the README test's).
+    /// them. N flights with no alarm bound the rate per flight to 3/N (95 %): the
+    /// default is what a table to fly with needs; fewer make a quick trial table
+    /// (the README test's).
     #[arg(long, default_value_t = pipeline::INS_FALSE_ALARM_FLIGHTS)]
     pub ins_false_alarm_flights: usize,
 }
 
 impl CalibrateArgs {
-    /// The command line that reproduces this run (recorded in the table).
+    /// The command line that reproduces this run (recorded in the table). A path is
+    /// recorded as given when it is relative (`fixtures/model` from a clone); an
+    /// absolute one (`/tmp/cal_d`) is a detail of the machine that calibrated and is
+    /// recorded as its placeholder (`DIR`, `FILE`), so a committed model names no
+    /// directory of that machine.
     fn command(&self) -> String {
         let model = self.model.clone().unwrap_or_default();
-        let mut c = format!("driftguard calibrate --model {}", model.display());
+        let mut c = format!(
+            "driftguard calibrate --model {}",
+            recorded_path(&model, "DIR")
+        );
         if let Some(s) = &self.scenario {
-            c.push_str(&format!(" --scenario {}", s.display()));
+            c.push_str(&format!(" --scenario {}", recorded_path(s, "FILE")));
         }
         if self.calibration_flights != 200 {
             c.push_str(&format!(
@@ -78,6 +86,15 @@ impl CalibrateArgs {
             ));
         }
         c
+    }
+}
+
+/// `path` as given when relative, else `placeholder` (also for an empty path).
+pub(super) fn recorded_path(path: &std::path::Path, placeholder: &str) -> String {
+    if path.as_os_str().is_empty() || path.has_root() {
+        placeholder.to_owned()
+    } else {
+        path.display().to_string()
     }
 }
 
@@ -157,4 +174,26 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
     model.save_meta(&model_dir)?;
     println!("wrote {}", model_dir.join("model.json").display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::recorded_path;
+
+    #[test]
+    fn a_recorded_command_names_no_machine_local_directory() {
+        assert_eq!(
+            recorded_path(Path::new("fixtures/model"), "DIR"),
+            "fixtures/model"
+        );
+        assert_eq!(recorded_path(Path::new("./m"), "DIR"), "./m");
+        assert_eq!(recorded_path(Path::new("/tmp/cal_d"), "DIR"), "DIR");
+        assert_eq!(
+            recorded_path(Path::new("../shared/data/reallogs"), "DIR"),
+            "../shared/data/reallogs"
+        );
+        assert_eq!(recorded_path(Path::new(""), "DIR"), "DIR");
+    }
 }

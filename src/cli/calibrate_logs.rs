@@ -56,8 +56,13 @@ pub struct LogsArgs {
 }
 
 impl LogsArgs {
+    /// The command line that reproduces this fit (recorded in the profile; an
+    /// absolute folder is recorded as `DIR`, as `calibrate --model` does).
     fn command(&self, dir: &std::path::Path) -> String {
-        let mut c = format!("driftguard calibrate --logs {}", dir.display());
+        let mut c = format!(
+            "driftguard calibrate --logs {}",
+            super::calibrate::recorded_path(dir, "DIR")
+        );
         for e in &self.exclude {
             c.push_str(&format!(" --exclude {e}"));
         }

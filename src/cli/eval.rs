@@ -203,18 +203,38 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     if let Some(table) = table
         && !pipeline::table_agrees(&specs, table)
     {
-        eprintln!(
-            "note: the model's detectors table ({}) differs from this run's calibration; the monitor uses the table: rerun `driftguard calibrate` to refresh it",
-            table.command
-        );
+        if (table.nominal_flights, table.attacked_flights)
+            == (args.calibration_flights, args.calibration_attacked)
+        {
+            eprintln!(
+                "note: the model's bocpd_dq table (`{}`) differs from a calibration on the same {} + {} flights: it was calibrated for another model or scenario; the monitor uses the table, so calibrate the model's own directory again",
+                table.command, table.nominal_flights, table.attacked_flights
+            );
+        } else {
+            eprintln!(
+                "note: this run tuned bocpd_dq on {} + {} calibration flights, the model's table (`{}`) on {} + {}: this run's tables score its own tuning, the monitor uses the model's table",
+                args.calibration_flights,
+                args.calibration_attacked,
+                table.command,
+                table.nominal_flights,
+                table.attacked_flights
+            );
+        }
     }
     match table {
         Some(t) if t.ins.is_some() => {
             if !pipeline::ins_table_agrees(&data, t) {
-                eprintln!(
-                    "note: the model's ins entry ({}) has another nominal mu0/sigma0 than this run's calibration flights at its R; ins uses the table: rerun `driftguard calibrate` to refresh it",
-                    t.command
-                );
+                if t.nominal_flights == args.calibration_flights {
+                    eprintln!(
+                        "note: the model's ins entry (`{}`) has another nominal mu0/sigma0 than the same {} calibration flights give at its R: it was calibrated for another model or scenario; ins uses the table, so calibrate the model's own directory again",
+                        t.command, t.nominal_flights
+                    );
+                } else {
+                    eprintln!(
+                        "note: the model's ins entry (`{}`, {} calibration flights) has another nominal mu0/sigma0 than this run's {} flights give at its R; ins uses the table",
+                        t.command, t.nominal_flights, args.calibration_flights
+                    );
+                }
             }
         }
         _ => eprintln!(

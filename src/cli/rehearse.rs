@@ -28,10 +28,12 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
-use driftguard_sitl::autopilot::{Clock, LinkSpec, ServeConfig, ServeSummary, TickMessage, serve};
+use driftguard_sitl::autopilot::{
+    Clock, Ending, LinkSpec, ServeConfig, ServeSummary, TickMessage, serve,
+};
 use driftguard_sitl::gnss::AttackKind;
 use driftguard_sitl::scenario::Scenario;
-use driftguard_sitl::world::{Aiding, World};
+use driftguard_sitl::world::World;
 
 use crate::config::{LogLevel, MonitorConfig, Overrides};
 use crate::daemon::{self, Core, Recorder, TickBrain};
@@ -195,7 +197,8 @@ pub struct EpisodeResult {
     /// Offset at the alarm, |truth − GNSS fix|, m (not `eval`'s deviation at alarm,
     /// which compares with the unattacked twin's truth).
     pub offset_at_alarm_m: Option<f64>,
-    /// The SITL's outcome (`goal`, `collision`, `left-arena`, `timeout`).
+    /// How the flight ended ([`driftguard_sitl::autopilot::Ending`]: `goal`,
+    /// `collision`, `left-arena`, `landed`, `hover-end`, `timeout`).
     pub outcome: String,
     /// World steps flown.
     pub steps: u32,
@@ -482,16 +485,11 @@ async fn episode_run(
         response_outcome: resp.outcome,
         response_acked_s: resp.acked_us.map(mission_s),
         offset_at_alarm_m: brain.alarm_deviation_m().map(ms),
-        outcome: report
-            .outcome
-            .map_or("none".to_owned(), |o| o.name().to_owned()),
+        outcome: report.ending(summary.counters.setpoints).name().to_owned(),
         steps: report.steps,
         mission_s: ms(report.t_s),
         max_nav_error_m: ms(report.max_true_deviation_m),
-        source: match (report.source, report.aiding) {
-            (_, Aiding::ExternalNav) => "extnav".to_owned(),
-            (s, _) => format!("{s:?}").to_lowercase(),
-        },
+        source: report.position_source().to_owned(),
         ticks: daemon::Brain::ticks(brain),
         lockstep_timeouts: summary.lockstep_timeouts,
         wall_s: ms(wall.elapsed().as_secs_f64()),
@@ -505,7 +503,9 @@ delay = alarm - onset (negative: an alarm before the attack); ack = the autopilo
 offset@alarm = |true position - GNSS fix| at the alarm (what the spoofer had done to the fix; eval's
   \"deviation at alarm\" is another quantity: |truth - truth of the same seed flown unattacked|);
 outcome: goal (reached it), collision (hit the obstacle), left-arena (flew out of the scene's bounds: led astray),
-  timeout (step limit); source = the autopilot's position source at the end (gnss; inertial: source set 2 dead-reckoning;
+  landed (touched down in LAND), hover-end (watch mode: nobody steered, it held its hover to the end),
+  timeout (steered, but the step limit came before the goal);
+source = the autopilot's position source at the end (gnss; inertial: source set 2 dead-reckoning;
   extnav: source set 2 on the companion's ODOMETRY, after the extnav step's rollback to the time in the response column).
 ";
 
@@ -533,13 +533,10 @@ pub fn sentence(r: &EpisodeResult) -> String {
         (Some(c), None) => format!("; response {c} sent, no answer"),
         _ => String::new(),
     };
-    let outcome = match r.outcome.as_str() {
-        "goal" => "reached the goal".to_owned(),
-        "collision" => "collided with the obstacle".to_owned(),
-        "left-arena" => "mission lost: the vehicle left the arena".to_owned(),
-        "timeout" => "mission lost: out of time".to_owned(),
-        other => format!("outcome {other}"),
-    };
+    let outcome = Ending::from_name(&r.outcome).map_or_else(
+        || format!("outcome {}", r.outcome),
+        |e| e.words().to_owned(),
+    );
     let source = match r.source.as_str() {
         "inertial" => " (navigating on the inertial fallback)",
         "extnav" => " (the autopilot navigating on the companion's rolled-back estimate)",

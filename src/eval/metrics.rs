@@ -157,25 +157,39 @@ pub struct NominalSection {
     pub outcomes: OutcomeRates,
 }
 
-/// The mission-outcome section.
+/// The first step of the monitor's default response chain
+/// ([`crate::config::DEFAULT_RESPONSE`]): the mission headline's response.
+pub const DEFAULT_RESPONSE_STEP: &str = "extnav";
+
+/// The mission-outcome section: the attacked test seeds without a fallback and
+/// with the monitor's default response (the headline), then `ekf-source` on the
+/// same seeds with its drift-duration sweep.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MissionSection {
     /// The detector driving the fallback.
     pub primary: String,
+    /// The response the monitor takes by default: the first step of its default
+    /// chain ([`crate::config::DEFAULT_RESPONSE`]), `extnav`.
+    pub response: String,
     /// Attacked flights, alarm only.
     pub without_fallback: OutcomeRates,
-    /// The same seeds, `ekf-source` on the primary's first alarm.
-    pub with_fallback: OutcomeRates,
-    /// Fallback flights in which the switch happened.
-    pub fallback_engaged: usize,
-    /// Fallback switch tick − onset (ticks), over engaged flights.
-    pub fallback_delay_steps: MedianP95,
-    /// Per drift duration T_drift: (without, with) the fallback.
+    /// The same seeds with the default response on the primary's latch (the
+    /// paper's-drift `extnav` row of [`FallbackComparison`]); `None` when the run
+    /// flies no mission comparison.
+    pub with_response: Option<OutcomeRates>,
+    /// The same seeds, `ekf-source` on the primary's first alarm: navigate on the
+    /// autopilot's dead-reckoned estimate.
+    pub with_ekf_source: OutcomeRates,
+    /// `ekf-source` flights in which the switch happened.
+    pub ekf_source_engaged: usize,
+    /// `ekf-source` switch tick − onset (ticks), over engaged flights.
+    pub ekf_source_delay_steps: MedianP95,
+    /// Per drift duration T_drift: (without the fallback, with `ekf-source`).
     pub by_duration: BTreeMap<String, (OutcomeRates, OutcomeRates)>,
     /// True distance to the goal at the end without the fallback, metres.
     pub final_goal_dist_without_m: MedianP95,
-    /// The same with the fallback.
-    pub final_goal_dist_with_m: MedianP95,
+    /// The same with `ekf-source`.
+    pub final_goal_dist_ekf_source_m: MedianP95,
 }
 
 /// One fallback at one attack level.
@@ -470,6 +484,7 @@ pub fn metrics(cfg: &EvalConfig, records: &[EpisodeRecord], dt_s: f64) -> Metric
             _ => None,
         })
         .collect();
+    let fallbacks = fallback_comparison(cfg, records, dt_s);
     Metrics {
         episodes: cfg.episodes,
         seed: cfg.seed,
@@ -501,17 +516,36 @@ pub fn metrics(cfg: &EvalConfig, records: &[EpisodeRecord], dt_s: f64) -> Metric
                 })
                 .collect(),
             final_goal_dist_without_m: final_dist(&attacked),
-            final_goal_dist_with_m: final_dist(&fallback),
+            final_goal_dist_ekf_source_m: final_dist(&fallback),
             primary: cfg.primary.clone(),
+            response: DEFAULT_RESPONSE_STEP.to_owned(),
             without_fallback: outcomes(&attacked),
-            with_fallback: outcomes(&fallback),
-            fallback_engaged: fallback
+            with_response: fallbacks.as_ref().and_then(|fc| {
+                fc.by_level
+                    .get("drift")
+                    .and_then(|by| by.get(DEFAULT_RESPONSE_STEP))
+                    .map(|o| o.outcomes.clone())
+            }),
+            with_ekf_source: outcomes(&fallback),
+            ekf_source_engaged: fallback
                 .iter()
                 .filter(|r| r.fallback_step.is_some())
                 .count(),
-            fallback_delay_steps: median_p95(&engaged),
+            ekf_source_delay_steps: median_p95(&engaged),
         },
-        fallbacks: fallback_comparison(cfg, records, dt_s),
+        fallbacks,
         config: cfg.clone(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::DEFAULT_RESPONSE_STEP;
+
+    #[test]
+    fn the_mission_headline_names_the_first_step_of_the_default_chain() {
+        let first = crate::config::DEFAULT_RESPONSE.split(',').next();
+        assert_eq!(first, Some(DEFAULT_RESPONSE_STEP));
+        assert!(super::super::jobs::MISSION_FALLBACKS.contains(&DEFAULT_RESPONSE_STEP));
     }
 }

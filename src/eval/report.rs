@@ -139,7 +139,7 @@ pub fn write_figures(
 /// fallback, and the `extnav` companion's measured error growth.
 fn fallback_section(fc: &super::metrics::FallbackComparison) -> String {
     let mut s = format!(
-        "\n## Fallbacks compared (issue 14): none / `ekf-source` / `extnav` on the same seeds, on `{}`'s latch\n\n`none` = alarm only; `ekf-source` = the autopilot's non-GNSS source set, the tick navigates on its dead-reckoned estimate; `extnav` = the companion's filter rolls back to the change point and the tick (and the autopilot, through ExternalNav) navigates on its unaided estimate (`docs/fallback.md`). Success = true position within 5 m of the goal.\n\n| attack | fallback | flights | reached goal | collided | diverted | final true distance to goal median / p95 (m) | engaged | alarm → estimate at the autopilot median / p95 (s) | escalated on σ | change point − onset median (s) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+        "\n## Fallbacks compared: none / `ekf-source` / `extnav` on the same seeds, on `{}`'s latch\n\n`none` = alarm only; `ekf-source` = the autopilot's non-GNSS source set, the tick navigates on its dead-reckoned estimate; `extnav` = the companion's filter rolls back to the change point and the tick (and the autopilot, through ExternalNav) navigates on its unaided estimate (`docs/fallback.md`). Success = true position within 5 m of the goal.\n\n| attack | fallback | flights | reached goal | collided | diverted | final true distance to goal median / p95 (m) | engaged | alarm → estimate at the autopilot median / p95 (s) | escalated on σ | change point − onset median (s) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
         fc.primary
     );
     for level in &fc.levels {
@@ -261,12 +261,17 @@ pub fn summary_table(m: &Metrics) -> String {
     );
     s.push_str(&table(&m.config, &m.detectors));
     s.push_str(&format!(
-        "nominal: {} flights, {:.2} h; mission ({}): goal {:.3} without fallback, {:.3} with\n",
+        "nominal: {} flights, {:.2} h; mission ({}): goal {:.3} with the alarm only, {} with `{}` (the default response), {:.3} with `ekf-source`\n",
         m.nominal.flights,
         m.nominal.flight_hours,
         m.mission.primary,
         m.mission.without_fallback.goal,
-        m.mission.with_fallback.goal
+        m.mission
+            .with_response
+            .as_ref()
+            .map_or_else(|| "–".to_owned(), |o| format!("{:.3}", o.goal)),
+        m.mission.response,
+        m.mission.with_ekf_source.goal
     ));
     s
 }
@@ -369,21 +374,29 @@ pub fn markdown(m: &Metrics, dt_s: f64) -> String {
             r.flights, r.goal, r.collision, r.diverted
         )
     };
+    let headline = match &m.mission.with_response {
+        Some(r) => format!(
+            "| with `{}`, the default response {}\n",
+            m.mission.response,
+            o(r)
+        ),
+        None => String::new(),
+    };
     s.push_str(&format!(
-        "\n## Mission outcome under the `{}` attack (fallback = `ekf-source` on `{}`'s first alarm: navigate on the inertial estimate)\n\n| run | flights | reached goal | collided | diverted |\n| --- | --- | --- | --- | --- |\n| without fallback {}\n| with fallback {}\n\nFallback engaged in {} flights; switch − onset median / p95: {} / {} ticks. Final true distance to the goal, median / p95: {} / {} m without, {} / {} m with the fallback (success needs ≤ 5 m; the inertial estimate drifts ~3 m per 10 s, README \"The simulator\").\n",
+        "\n## Mission outcome under the `{}` attack (on `{}`'s first alarm)\n\n| run | flights | reached goal | collided | diverted |\n| --- | --- | --- | --- | --- |\n| alarm only {}\n{headline}| with `ekf-source` (navigate on the autopilot's inertial estimate) {}\n\n`ekf-source` engaged in {} flights; switch − onset median / p95: {} / {} ticks. Final true distance to the goal, median / p95: {} / {} m with the alarm only, {} / {} m with `ekf-source` (success needs ≤ 5 m; the inertial estimate drifts ~3 m per 10 s, `docs/simulator.md`). The default response's row is the paper's-drift row of \"Fallbacks compared\" below.\n",
         m.attack,
         m.mission.primary,
         o(&m.mission.without_fallback),
-        o(&m.mission.with_fallback),
-        m.mission.fallback_engaged,
-        f(m.mission.fallback_delay_steps.median, 1),
-        f(m.mission.fallback_delay_steps.p95, 1),
+        o(&m.mission.with_ekf_source),
+        m.mission.ekf_source_engaged,
+        f(m.mission.ekf_source_delay_steps.median, 1),
+        f(m.mission.ekf_source_delay_steps.p95, 1),
         f(m.mission.final_goal_dist_without_m.median, 1),
         f(m.mission.final_goal_dist_without_m.p95, 1),
-        f(m.mission.final_goal_dist_with_m.median, 1),
-        f(m.mission.final_goal_dist_with_m.p95, 1),
+        f(m.mission.final_goal_dist_ekf_source_m.median, 1),
+        f(m.mission.final_goal_dist_ekf_source_m.p95, 1),
     ));
-    s.push_str("\nBy drift duration T_drift (slower drags; sweep seeds):\n\n| T_drift (ticks) | goal without | goal with fallback | collided with | diverted with |\n| --- | --- | --- | --- | --- |\n");
+    s.push_str("\nBy drift duration T_drift (slower drags; sweep seeds):\n\n| T_drift (ticks) | goal, alarm only | goal with `ekf-source` | collided with `ekf-source` | diverted with `ekf-source` |\n| --- | --- | --- | --- | --- |\n");
     for d in &cfg.durations_steps {
         if let Some((a, b)) = m.mission.by_duration.get(&d.to_string()) {
             s.push_str(&format!(

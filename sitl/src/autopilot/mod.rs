@@ -26,11 +26,13 @@
 //! timeout (counted), so that a rehearsal is deterministic for a seed.
 
 pub mod core;
+pub mod ending;
 pub mod messages;
 pub mod shell;
 mod transport;
 
 pub use self::core::{Autopilot, Counters, EpisodeReport, Mode};
+pub use self::ending::{Ending, position_source};
 pub use self::shell::{
     Clock, LinkSpec, ServeConfig, ServeError, ServeSummary, TickMessage, load_signing_key,
     parse_signing_key, serve,

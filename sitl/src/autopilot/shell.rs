@@ -297,9 +297,9 @@ impl ServeSummary {
 \"source\":\"{}\",\"mode\":\"{}\",\"lockstep_timeouts\":{},\"tick_messages\":{},\
 \"stale_tick_messages\":{},\"setpoints\":{},\"commands\":{},\"unsupported_commands\":{},\
 \"parse_errors\":{},\"invalid_enum\":{},\"sent\":{},\"unsent\":{},\"send_errors\":{}}}",
-            match r.outcome {
-                Some(o) => format!("\"{}\"", o.name()),
-                None => "null".to_owned(),
+            match r.ending(self.counters.setpoints) {
+                super::Ending::Flying => "null".to_owned(),
+                e => format!("\"{}\"", e.name()),
             },
             r.steps,
             r.t_s,
@@ -307,7 +307,7 @@ impl ServeSummary {
             r.max_true_deviation_m,
             r.goal_distance_m,
             r.min_separation_m,
-            r.source.name(),
+            r.position_source(),
             r.mode.name(),
             self.lockstep_timeouts,
             self.tick_messages,

@@ -182,6 +182,8 @@ pub struct EpisodeReport {
     pub aiding: Aiding,
     /// The flight mode now.
     pub mode: Mode,
+    /// Armed now (LAND disarms on touchdown).
+    pub armed: bool,
 }
 
 impl Autopilot {
@@ -316,20 +318,25 @@ impl Autopilot {
         self.report_outcome(out);
     }
 
-    /// The outcome's STATUSTEXT, once, when the world reaches one (INFO for
-    /// the goal, WARNING otherwise).
+    /// The outcome's STATUSTEXT, once, when the world reaches one, in the words of
+    /// [`super::ending::Ending`] (INFO for the goal and a hover's end, WARNING
+    /// otherwise).
     fn report_outcome(&mut self, out: &mut Vec<MavMessage>) {
         if !self.outcome_reported
             && let Some(o) = self.world.outcome()
         {
             self.outcome_reported = true;
-            let severity = match o {
-                Outcome::Goal => dialect::MavSeverity::MAV_SEVERITY_INFO,
+            let ending =
+                super::ending::Ending::of(Some(o), self.mode, self.armed, self.counters.setpoints);
+            let severity = match ending {
+                super::ending::Ending::Goal | super::ending::Ending::HoverEnd => {
+                    dialect::MavSeverity::MAV_SEVERITY_INFO
+                }
                 _ => dialect::MavSeverity::MAV_SEVERITY_WARNING,
             };
             out.push(messages::statustext(
                 severity,
-                &format!("SITL: outcome {}", o.name()),
+                &format!("SITL: outcome {}", ending.name()),
             ));
         }
     }
@@ -353,6 +360,7 @@ impl Autopilot {
             source: self.world.source(),
             aiding: self.world.observation().estimator.aiding,
             mode: self.mode,
+            armed: self.armed,
         }
     }
 }
