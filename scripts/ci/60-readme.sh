@@ -211,6 +211,13 @@ while IFS=$'\t' read -r where cmd; do
   fi
 done <<<"$commands"
 
+# The README is the front door, read in one sitting: at most 350 lines (the rest is in docs/).
+readme_lines=$(wc -l <README.md)
+if [ "$readme_lines" -gt 350 ]; then
+  echo "60-readme: README.md has $readme_lines lines, more than 350: move a topic to docs/"
+  failed=$((failed + 1))
+fi
+
 # The sample outputs, each against what its command prints now.
 if [ -z "$DRY" ] && ! python3 "$REPO/scripts/ci/readme_samples.py" "${DOCS[@]}"; then
   failed=$((failed + 1))

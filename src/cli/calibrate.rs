@@ -183,6 +183,22 @@ mod tests {
     use super::recorded_path;
 
     #[test]
+    fn the_shipped_model_and_profile_record_no_machine_local_path() {
+        let model = crate::agent::Model::shipped().unwrap();
+        let table = model.meta.detectors.unwrap();
+        assert_eq!(table.command, "driftguard calibrate --model fixtures/model");
+        let profile: serde_json::Value =
+            serde_json::from_str(include_str!("../../fixtures/profiles/real.json")).unwrap();
+        let command = profile["calibration"]["command"].as_str().unwrap();
+        for c in [model.meta.command.as_str(), table.command.as_str(), command] {
+            assert!(
+                c.split_whitespace().all(|w| !w.starts_with('/')),
+                "an absolute path in {c:?}"
+            );
+        }
+    }
+
+    #[test]
     fn a_recorded_command_names_no_machine_local_directory() {
         assert_eq!(
             recorded_path(Path::new("fixtures/model"), "DIR"),
