@@ -32,14 +32,17 @@
 //!   non-finite value goes out as 0 (integers saturate).
 //! - The ground-station messages (AUTOPILOT_VERSION, EXTENDED_SYS_STATE,
 //!   BATTERY_STATUS, LOCAL_POSITION_NED, ATTITUDE_QUATERNION, VFR_HUD,
-//!   MESSAGE_INTERVAL, PARAM_VALUE): see `gcs`.
+//!   MESSAGE_INTERVAL, PARAM_VALUE): see `gcs`; PX4's (ESTIMATOR_STATUS,
+//!   ALTITUDE, PX4's AUTOPILOT_VERSION): see `px4`.
 //! - SYS_STATUS, HOME_POSITION (home = the ENU origin), EKF_STATUS_REPORT
 //!   (flags and variances of the estimator stand-in: without GNSS aiding the
 //!   horizontal position is relative only, `EKF_POS_HORIZ_ABS` is cleared).
 
 mod gcs;
+mod px4;
 
 pub use self::gcs::*;
+pub use self::px4::*;
 
 use crate::geo::LocalFrame;
 use crate::sensors::{G0_M_S2, ImuSample};
@@ -92,6 +95,14 @@ pub mod ids {
     pub const BATTERY_STATUS: u32 = 147;
     /// EXTENDED_SYS_STATE.
     pub const EXTENDED_SYS_STATE: u32 = 245;
+    /// ALTITUDE (PX4 only).
+    pub const ALTITUDE: u32 = 141;
+    /// ESTIMATOR_STATUS (PX4 only).
+    pub const ESTIMATOR_STATUS: u32 = 230;
+    /// The streams only PX4 has (an ArduPilot SITL answers them as unknown).
+    pub const PX4_ONLY: [u32; 2] = [ALTITUDE, ESTIMATOR_STATUS];
+    /// The streams only ArduPilot has (a PX4 SITL answers them as unknown).
+    pub const ARDUPILOT_ONLY: [u32; 1] = [EKF_STATUS_REPORT];
     /// The sensor streams, sent per IMU sample (up to the IMU rate, the
     /// exception to one instance per tick), in this order within a sample;
     /// all of a tick's samples go out before the [`STREAMS`] of the tick.
@@ -106,13 +117,16 @@ pub mod ids {
     /// Every stream SET_MESSAGE_INTERVAL may start, in the order they are
     /// sent within one tick (GPS_RAW_INT last: it is the companion's tick).
     /// The ground-station streams (EXTENDED_SYS_STATE, BATTERY_STATUS, VFR_HUD,
-    /// LOCAL_POSITION_NED) sit between the monitor's, which keep their order.
-    pub const STREAMS: [u32; 11] = [
+    /// LOCAL_POSITION_NED) and PX4's (ESTIMATOR_STATUS, ALTITUDE) sit between the
+    /// monitor's, which keep their order.
+    pub const STREAMS: [u32; 13] = [
         SYS_STATUS,
         EXTENDED_SYS_STATE,
         BATTERY_STATUS,
         HOME_POSITION,
         EKF_STATUS_REPORT,
+        ESTIMATOR_STATUS,
+        ALTITUDE,
         SIM_STATE,
         ADSB_VEHICLE,
         VFR_HUD,

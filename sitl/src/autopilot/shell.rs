@@ -308,7 +308,7 @@ impl ServeSummary {
             r.goal_distance_m,
             r.min_separation_m,
             r.source.name(),
-            r.mode.name(),
+            r.autopilot.mode_name(r.mode),
             self.lockstep_timeouts,
             self.tick_messages,
             self.stale_tick_messages,

@@ -6,10 +6,12 @@
 //! system or component is ignored (0 is broadcast); an unknown command is
 //! acknowledged MAV_RESULT_UNSUPPORTED and counted. PARAM_REQUEST_LIST,
 //! PARAM_REQUEST_READ and PARAM_SET addressed to us go to the parameter
-//! protocol (`params`), answered with PARAM_VALUE and no COMMAND_ACK.
+//! protocol (`params`), answered with PARAM_VALUE and no COMMAND_ACK. As PX4,
+//! DO_SET_MODE and the legacy SET_MODE take PX4's custom modes ([`px4`]) and
+//! MAV_CMD_SET_EKF_SOURCE_SET is UNSUPPORTED (PX4 has no EKF source sets).
 
 use super::messages::{self, MavMessage, ids};
-use super::{Autopilot, Mode};
+use super::{Autopilot, AutopilotKind, Mode, px4};
 use mavlink::MavHeader;
 use mavlink::dialects::all as dialect;
 
@@ -80,7 +82,10 @@ impl Autopilot {
                 // MAV_CMD and cannot be decoded; use DO_SET_MODE).
                 if m.base_mode
                     .contains(dialect::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
-                    && let Some(mode) = Mode::from_custom_mode(m.custom_mode)
+                    && let Some(mode) = match self.kind {
+                        AutopilotKind::ArduPilot => Mode::from_custom_mode(m.custom_mode),
+                        AutopilotKind::Px4 => px4::mode_from_px4_custom(m.custom_mode),
+                    }
                 {
                     self.enter(mode);
                 }
@@ -125,6 +130,7 @@ impl Autopilot {
         self.counters.commands += 1;
         let mut after = Vec::new();
         let result = match cmd {
+            C::MAV_CMD_DO_SET_MODE if self.kind == AutopilotKind::Px4 => self.set_mode_px4(p),
             C::MAV_CMD_DO_SET_MODE => self.set_mode(p),
             C::MAV_CMD_COMPONENT_ARM_DISARM => self.arm_disarm(p),
             C::MAV_CMD_NAV_TAKEOFF => self.takeoff(p),
@@ -136,7 +142,7 @@ impl Autopilot {
             // Deprecated for REQUEST_MESSAGE(148), still sent by MAVSDK and QGroundControl.
             #[allow(deprecated)]
             C::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
-                after.push(messages::autopilot_version());
+                after.push(self.autopilot_version());
                 R::MAV_RESULT_ACCEPTED
             }
             // Deprecated for REQUEST_MESSAGE(242), still sent by MAVProxy.
@@ -147,7 +153,10 @@ impl Autopilot {
             }
             // Only as COMMAND_INT (degE7 latitude and longitude), as ArduPilot takes it.
             C::MAV_CMD_EXTERNAL_POSITION_ESTIMATE => R::MAV_RESULT_COMMAND_INT_ONLY,
-            C::MAV_CMD_SET_EKF_SOURCE_SET => self.set_source_set(p, &mut after),
+            // ArduPilot's; PX4 has no source sets (EKF2_GPS_CTRL decides, see `ekf2`).
+            C::MAV_CMD_SET_EKF_SOURCE_SET if self.kind == AutopilotKind::ArduPilot => {
+                self.set_source_set(p, &mut after)
+            }
             _ => {
                 self.counters.unsupported += 1;
                 R::MAV_RESULT_UNSUPPORTED

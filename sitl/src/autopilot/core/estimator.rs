@@ -11,11 +11,12 @@
 //! or EK3_SRC2_POSXY ≠ 6) valid estimates are ignored and counted in
 //! [`Counters::extnav_ignored`](super::Counters::extnav_ignored): source set 2 then
 //! dead-reckons, as the switch on such a vehicle leaves the EKF nothing to
-//! navigate on. The one-shot MAV_CMD_EXTERNAL_POSITION_ESTIMATE (EKF3 `setLatLng`)
+//! navigate on. As PX4 the same estimates obey EKF2's rules instead (EKF2_EV_CTRL,
+//! the rate gate, EKF2_GPS_CTRL, EKF2_NOAID_TOUT: see `ekf2`). The one-shot MAV_CMD_EXTERNAL_POSITION_ESTIMATE (EKF3 `setLatLng`)
 //! does not depend on them.
 
-use super::Autopilot;
 use super::messages::{self, MavMessage};
+use super::{Autopilot, AutopilotKind};
 use crate::geo::Geodetic;
 use crate::world::{Aiding, EXTNAV_FRESH_S, ExternalNav, Source};
 use mavlink::dialects::all as dialect;
@@ -28,6 +29,9 @@ impl Autopilot {
     fn take_extnav(&mut self, pos_enu_m: Vector3<f64>, vel_enu_m_s: Vector3<f64>) {
         if !(pos_enu_m.iter().chain(vel_enu_m_s.iter())).all(|x| x.is_finite()) {
             self.counters.extnav_rejected += 1;
+            return;
+        }
+        if self.kind == AutopilotKind::Px4 && !self.ev_rate_ok() {
             return;
         }
         if !self.extnav_configured() {
@@ -51,7 +55,11 @@ impl Autopilot {
     /// ArduPilot's would: VISO_TYPE ≠ 0 (an AP_VisualOdom backend reads ODOMETRY
     /// and VISION_*) and EK3_SRC2_POSXY = 6 (source set 2's horizontal position
     /// is ExternalNav)? Otherwise source set 2 dead-reckons whatever arrives.
+    /// As PX4: EKF2_EV_CTRL fuses the horizontal position (see `ekf2`).
     fn extnav_configured(&self) -> bool {
+        if self.kind == AutopilotKind::Px4 {
+            return self.ev_configured();
+        }
         let p = self.params();
         p.get("VISO_TYPE").is_some_and(|v| v != 0.0) && p.get("EK3_SRC2_POSXY") == Some(6.0)
     }
@@ -158,7 +166,12 @@ impl Autopilot {
     /// external nav data", and "EKF3 IMU0 stopped aiding" when it dead-reckons (EKF3
     /// says that only once its position timeout passes and it gives up aiding; this
     /// SITL says it as soon as the estimate is older than [`EXTNAV_FRESH_S`]).
+    /// As PX4, EKF2's texts and its dead-reckoning timeout instead (`ekf2`).
     pub(super) fn report_aiding(&mut self, out: &mut Vec<MavMessage>) {
+        if self.kind == AutopilotKind::Px4 {
+            self.report_ekf2(out);
+            return;
+        }
         let aiding = self.world.observation().estimator.aiding;
         if aiding == self.aiding {
             return;

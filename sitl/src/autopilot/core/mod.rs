@@ -69,13 +69,17 @@
 //! the same bytes as before they existed.
 
 mod commands;
+mod ekf2;
 mod estimator;
 mod modes;
 mod params;
+pub mod px4;
 mod streams;
 
+pub use self::ekf2::{EV_MIN_RATE_HZ, EV_RATE_WINDOW_S};
 pub use self::modes::Mode;
-pub use self::params::{Param, ParamType, Params};
+pub use self::params::{Param, ParamEncoding, ParamType, Params};
+pub use self::px4::AutopilotKind;
 
 use self::streams::Schedule;
 use super::messages::{self, MavMessage, ids};
@@ -123,14 +127,20 @@ pub struct Counters {
     /// non-finite field.
     pub extnav_rejected: u64,
     /// ODOMETRY / VISION_* ignored because the parameters say the vehicle is not
-    /// configured for ExternalNav (VISO_TYPE = 0, or EK3_SRC2_POSXY ≠ 6).
+    /// configured for ExternalNav (VISO_TYPE = 0, or EK3_SRC2_POSXY ≠ 6; as PX4,
+    /// EKF2_EV_CTRL without its horizontal-position bit).
     pub extnav_ignored: u64,
+    /// As PX4: ODOMETRY / VISION_* not fused because they arrive slower than
+    /// [`EV_MIN_RATE_HZ`] (averaged over [`EV_RATE_WINDOW_S`]).
+    pub extnav_slow: u64,
 }
 
 /// The autopilot: the world plus modes, setpoints, streams and counters.
 #[derive(Debug, Clone)]
 pub struct Autopilot {
     world: World,
+    /// The autopilot the SITL presents itself as.
+    kind: AutopilotKind,
     system_id: u8,
     component_id: u8,
     mode: Mode,
@@ -155,6 +165,8 @@ pub struct Autopilot {
     vision_speed: Option<(Vector3<f64>, f64)>,
     /// The parameter table (PARAM_* protocol), kept while the SITL runs.
     params: Params,
+    /// As PX4: EKF2's external-vision rate gate and dead-reckoning timeout.
+    ekf2: ekf2::Ekf2State,
 }
 
 /// What the episode came to (for the JSON summary and rehearsals).
@@ -182,14 +194,33 @@ pub struct EpisodeReport {
     pub aiding: Aiding,
     /// The flight mode now.
     pub mode: Mode,
+    /// The autopilot the SITL presents itself as (names the mode).
+    pub autopilot: AutopilotKind,
 }
 
 impl Autopilot {
     /// The autopilot of `world` as MAVLink system `system_id`, component
     /// `component_id`: armed, GUIDED, hovering at the world's start.
     pub fn new(world: World, system_id: u8, component_id: u8) -> Autopilot {
+        Autopilot::of_kind(AutopilotKind::ArduPilot, world, system_id, component_id)
+    }
+
+    /// The autopilot of `world` as `kind` (see [`px4`]): armed, GUIDED (PX4:
+    /// OFFBOARD), hovering at the world's start, with `kind`'s parameter table and,
+    /// as PX4, PX4's default streams scheduled from the first tick.
+    pub fn of_kind(
+        kind: AutopilotKind,
+        world: World,
+        system_id: u8,
+        component_id: u8,
+    ) -> Autopilot {
+        let params = match kind {
+            AutopilotKind::ArduPilot => Params::arducopter_extnav(system_id),
+            AutopilotKind::Px4 => Params::px4_extnav(system_id),
+        };
         let mut ap = Autopilot {
             world,
+            kind,
             system_id,
             component_id,
             mode: Mode::Guided,
@@ -204,11 +235,21 @@ impl Autopilot {
             max_true_deviation_m: 0.0,
             aiding: Aiding::Gnss,
             vision_speed: None,
-            params: Params::arducopter_extnav(system_id),
+            params,
+            ekf2: ekf2::Ekf2State::default(),
         };
+        ap.apply_params();
         ap.aiding = ap.world.observation().estimator.aiding;
         ap.track_deviation();
+        if kind == AutopilotKind::Px4 {
+            ap.start_default_streams();
+        }
         ap
+    }
+
+    /// The autopilot the SITL presents itself as.
+    pub fn kind(&self) -> AutopilotKind {
+        self.kind
     }
 
     /// The world.
@@ -269,22 +310,15 @@ impl Autopilot {
         k >= 0.0 && k < f64::from(u32::MAX) && self.time_boot_ms_at(k as u32) == stamp
     }
 
-    /// HEARTBEAT: quadrotor, ArduPilot, `custom_mode` = the mode number,
-    /// base_mode built explicitly (custom mode enabled, stabilize + guided
-    /// enabled, armed flag when armed).
+    /// HEARTBEAT: quadrotor; ArduPilot with `custom_mode` = the mode number and
+    /// base_mode custom mode + stabilize + guided enabled, or PX4 with PX4's
+    /// custom mode and base_mode ([`px4`]); the armed flag when armed.
     pub fn heartbeat(&self) -> MavMessage {
-        use dialect::MavModeFlag as F;
-        let mut base = F::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            | F::MAV_MODE_FLAG_STABILIZE_ENABLED
-            | F::MAV_MODE_FLAG_GUIDED_ENABLED;
-        if self.armed {
-            base |= F::MAV_MODE_FLAG_SAFETY_ARMED;
-        }
         MavMessage::HEARTBEAT(dialect::HEARTBEAT_DATA {
-            custom_mode: self.mode.custom_mode(),
+            custom_mode: self.kind.custom_mode(self.mode),
             mavtype: dialect::MavType::MAV_TYPE_QUADROTOR,
-            autopilot: dialect::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-            base_mode: base,
+            autopilot: self.kind.mav_autopilot(),
+            base_mode: self.kind.base_mode(self.mode, self.armed),
             system_status: if self.armed {
                 dialect::MavState::MAV_STATE_ACTIVE
             } else {
@@ -353,6 +387,7 @@ impl Autopilot {
             source: self.world.source(),
             aiding: self.world.observation().estimator.aiding,
             mode: self.mode,
+            autopilot: self.kind,
         }
     }
 }

@@ -12,6 +12,7 @@
 //! estimator's position, so a spoofed fix misleads these modes too.
 
 use super::commands::id_param;
+use super::px4;
 use super::{
     Autopilot, FORCE_DISARM_MAGIC, GUIDED_TIMEOUT_S, LAND_SPEED_M_S, LANDED_HEIGHT_M,
     ORBIT_RADIUS_M, RTL_ARRIVED_M,
@@ -93,6 +94,27 @@ impl Autopilot {
         if !custom_enabled {
             return R::MAV_RESULT_DENIED;
         }
+        self.enter(mode);
+        R::MAV_RESULT_ACCEPTED
+    }
+
+    /// MAV_CMD_DO_SET_MODE as PX4 reads it: param1 the base mode (with
+    /// MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, else DENIED), param2 the main mode, param3
+    /// the sub mode; a mode the SITL flies is ACCEPTED, any other
+    /// TEMPORARILY_REJECTED (PX4's answer to a denied transition; see [`px4`]).
+    pub(super) fn set_mode_px4(&mut self, p: [f32; 7]) -> dialect::MavResult {
+        use dialect::MavResult as R;
+        let custom_enabled = p[0].is_finite() && (p[0] as u32) & 1 != 0;
+        if !custom_enabled {
+            return R::MAV_RESULT_DENIED;
+        }
+        let byte = |x: f32| id_param(x).and_then(|n| u8::try_from(n).ok());
+        let Some(mode) = byte(p[1])
+            .zip(byte(p[2]).or(Some(0)))
+            .and_then(|(main, sub)| px4::mode_from_px4(main, sub))
+        else {
+            return R::MAV_RESULT_TEMPORARILY_REJECTED;
+        };
         self.enter(mode);
         R::MAV_RESULT_ACCEPTED
     }

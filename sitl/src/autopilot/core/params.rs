@@ -20,8 +20,15 @@
 //!
 //! Values are stored as ArduPilot stores them: integer types rounded to the nearest
 //! integer and clamped to the type's range, REAL32 as given; a non-finite value is
-//! refused (the old value is echoed). Values go out as floats cast from the type
-//! (MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT, ArduPilot's encoding), never bytewise.
+//! refused (the old value is echoed). ArduPilot's values go out as floats cast from
+//! the type (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST), never bytewise.
+//!
+//! As PX4 ([`Params::px4_extnav`], see `ekf2`), the same protocol carries PX4's
+//! names and types (INT32 and REAL32 only) in PX4's bytewise encoding
+//! (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, PX4's `mavlink_parameters.cpp`):
+//! an INT32's two's-complement bits travel in the float field unchanged, both in
+//! PARAM_VALUE and in PARAM_SET (a PARAM_SET of an INT32 is read bytewise whatever
+//! type the client names, as PX4 reads it by the parameter's own type).
 
 use super::Autopilot;
 use super::messages::{self, MavMessage};
@@ -67,6 +74,15 @@ impl ParamType {
     }
 }
 
+/// How values travel in the float `param_value` field.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ParamEncoding {
+    /// Cast to float (ArduPilot).
+    CCast,
+    /// The value's own bytes (PX4): an integer's bits reinterpreted as a float.
+    Bytewise,
+}
+
 /// One parameter.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Param {
@@ -82,6 +98,7 @@ pub struct Param {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
     list: Vec<Param>,
+    encoding: ParamEncoding,
 }
 
 /// The default table: (name, type, value) of a vehicle configured for the
@@ -141,7 +158,48 @@ impl Params {
                 },
             })
             .collect();
-        Params { list }
+        Params {
+            list,
+            encoding: ParamEncoding::CCast,
+        }
+    }
+
+    /// A table of `(name, type, value)` in that order, sent with `encoding`.
+    pub(super) fn from_table(
+        table: &[(&'static str, ParamType, f32)],
+        encoding: ParamEncoding,
+    ) -> Params {
+        let list = table
+            .iter()
+            .map(|&(name, ty, value)| Param { name, ty, value })
+            .collect();
+        Params { list, encoding }
+    }
+
+    /// How values travel on the wire.
+    pub fn encoding(&self) -> ParamEncoding {
+        self.encoding
+    }
+
+    /// The value a PARAM_SET's `param_value` carries for parameter `ty`: the float
+    /// itself (C cast, or a REAL32), or an integer's bits (bytewise).
+    fn decode(&self, ty: ParamType, wire: f32) -> f32 {
+        match (self.encoding, ty) {
+            (ParamEncoding::Bytewise, ParamType::Int8 | ParamType::Int16 | ParamType::Int32) => {
+                wire.to_bits() as i32 as f32
+            }
+            _ => wire,
+        }
+    }
+
+    /// `value` of type `ty` as it goes into `param_value`.
+    fn encode(&self, ty: ParamType, value: f32) -> f32 {
+        match (self.encoding, ty) {
+            (ParamEncoding::Bytewise, ParamType::Int8 | ParamType::Int16 | ParamType::Int32) => {
+                f32::from_bits(value as i32 as u32)
+            }
+            _ => value,
+        }
     }
 
     /// How many.
@@ -186,7 +244,8 @@ impl Params {
 
     /// PARAM_VALUE of `p`, with `index` (None = −1).
     fn value_message(&self, p: &Param, index: Option<u16>) -> MavMessage {
-        messages::param_value(p.name, p.value, p.ty.mav(), self.count(), index)
+        let wire = self.encode(p.ty, p.value);
+        messages::param_value(p.name, wire, p.ty.mav(), self.count(), index)
     }
 }
 
@@ -199,7 +258,9 @@ impl Autopilot {
     /// Set parameter `name` as PARAM_SET would (without the PARAM_VALUE echo);
     /// returns the value now stored, None for an unknown name.
     pub fn set_param(&mut self, name: &str, value: f32) -> Option<f32> {
-        self.params.set(name, value)
+        let stored = self.params.set(name, value);
+        self.apply_params();
+        stored
     }
 
     /// PARAM_REQUEST_LIST: every parameter, in index order.
@@ -230,14 +291,20 @@ impl Autopilot {
     }
 
     /// PARAM_SET: the stored value echoed with index −1 (as ArduPilot's
-    /// `send_parameter_value`); nothing for an unknown name.
+    /// `send_parameter_value`; PX4 answers so too); nothing for an unknown name.
+    /// The estimator obeys the new value from now (see `ekf2`).
     pub(super) fn param_set(&mut self, s: &dialect::PARAM_SET_DATA, out: &mut Vec<MavMessage>) {
         let name = s.param_id.to_str().unwrap_or("");
-        if self.params.set(name, s.param_value).is_some()
+        let Some((_, p)) = self.params.find(name) else {
+            return;
+        };
+        let value = self.params.decode(p.ty, s.param_value);
+        if self.params.set(name, value).is_some()
             && let Some((_, p)) = self.params.find(name)
         {
             out.push(self.params.value_message(p, None));
         }
+        self.apply_params();
     }
 }
 

@@ -11,10 +11,35 @@
 
 use super::commands::id_param;
 use super::messages::{self, MavMessage, ids};
-use super::{Autopilot, BOOT_OFFSET_MS};
+use super::{Autopilot, AutopilotKind, BOOT_OFFSET_MS};
 use crate::sensors::ImuSample;
 use crate::world::Aiding;
 use mavlink::dialects::all as dialect;
+
+/// The streams PX4 sends a ground-station link unasked, (id, rate Hz), at the rates
+/// of PX4's MAVLINK_MODE_NORMAL (PX4-Autopilot `src/modules/mavlink/mavlink_main.cpp`,
+/// `streams_mode_normal`: ALTITUDE 1, ATTITUDE 15, ATTITUDE_QUATERNION 10,
+/// ADSB_VEHICLE 5, BATTERY_STATUS 0.5, ESTIMATOR_STATUS 0.5, EXTENDED_SYS_STATE 1,
+/// GLOBAL_POSITION_INT 5, GPS_RAW_INT 5, HOME_POSITION 0.5, LOCAL_POSITION_NED 1,
+/// SCALED_PRESSURE 1, SYS_STATUS 1, VFR_HUD 4), of those this SITL has. HIGHRES_IMU is
+/// not among them: PX4 streams it on an onboard link (MAVLINK_MODE_ONBOARD, 50 Hz),
+/// and SET_MESSAGE_INTERVAL starts it here as there.
+pub const PX4_NORMAL_STREAMS: [(u32, f64); 14] = [
+    (ids::SYS_STATUS, 1.0),
+    (ids::EXTENDED_SYS_STATE, 1.0),
+    (ids::BATTERY_STATUS, 0.5),
+    (ids::HOME_POSITION, 0.5),
+    (ids::ESTIMATOR_STATUS, 0.5),
+    (ids::ALTITUDE, 1.0),
+    (ids::ADSB_VEHICLE, 5.0),
+    (ids::VFR_HUD, 4.0),
+    (ids::LOCAL_POSITION_NED, 1.0),
+    (ids::GLOBAL_POSITION_INT, 5.0),
+    (ids::GPS_RAW_INT, 5.0),
+    (ids::ATTITUDE, 15.0),
+    (ids::ATTITUDE_QUATERNION, 10.0),
+    (ids::SCALED_PRESSURE, 1.0),
+];
 
 /// One requested stream.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -49,7 +74,7 @@ impl Autopilot {
                 R::MAV_RESULT_DENIED
             };
         }
-        let Some(slot) = Slot::of(id) else {
+        let Some(slot) = self.slot(id) else {
             // ArduPilot's words (GCS_Common.cpp `set_message_interval`).
             after.push(messages::statustext(
                 dialect::MavSeverity::MAV_SEVERITY_INFO,
@@ -77,6 +102,39 @@ impl Autopilot {
             None => self.start_stream(slot, interval_us, false, parse_errors, after),
         }
         R::MAV_RESULT_ACCEPTED
+    }
+
+    /// The stream slot of `id`, if this autopilot streams it (ESTIMATOR_STATUS and
+    /// ALTITUDE are PX4's, EKF_STATUS_REPORT is ArduPilot's).
+    fn slot(&self, id: u32) -> Option<Slot> {
+        let foreign: &[u32] = match self.kind {
+            AutopilotKind::ArduPilot => &ids::PX4_ONLY,
+            AutopilotKind::Px4 => &ids::ARDUPILOT_ONLY,
+        };
+        Slot::of(id).filter(|_| !foreign.contains(&id))
+    }
+
+    /// As PX4: the streams PX4 sends a ground-station link unasked
+    /// ([`PX4_NORMAL_STREAMS`]), each due from the first tick.
+    pub(super) fn start_default_streams(&mut self) {
+        let now = self.time_boot_us();
+        for (id, rate_hz) in PX4_NORMAL_STREAMS {
+            if let Some(slot) = self.slot(id) {
+                *self.schedule(slot) = Some(Schedule {
+                    interval_us: (1e6 / rate_hz).round() as u64,
+                    next_due_us: now,
+                    by_data_stream: false,
+                });
+            }
+        }
+    }
+
+    /// AUTOPILOT_VERSION as this autopilot.
+    pub(super) fn autopilot_version(&self) -> MavMessage {
+        match self.kind {
+            AutopilotKind::ArduPilot => messages::autopilot_version(),
+            AutopilotKind::Px4 => messages::px4_autopilot_version(),
+        }
     }
 
     /// The schedule of `slot`.
@@ -123,7 +181,7 @@ impl Autopilot {
                 R::MAV_RESULT_ACCEPTED
             }
             Some(ids::AUTOPILOT_VERSION) => {
-                after.push(messages::autopilot_version());
+                after.push(self.autopilot_version());
                 R::MAV_RESULT_ACCEPTED
             }
             Some(ids::GPS_GLOBAL_ORIGIN) => {
@@ -131,7 +189,7 @@ impl Autopilot {
                 after.push(messages::gps_global_origin(self.world.frame(), us));
                 R::MAV_RESULT_ACCEPTED
             }
-            Some(id) if ids::STREAMS.contains(&id) || ids::SENSOR_STREAMS.contains(&id) => {
+            Some(id) if self.slot(id).is_some() => {
                 after.extend(self.message(id, parse_errors));
                 R::MAV_RESULT_ACCEPTED
             }
@@ -153,7 +211,7 @@ impl Autopilot {
         };
         let interval_us = if id == ids::HEARTBEAT {
             1_000_000
-        } else if let Some(slot) = Slot::of(id) {
+        } else if let Some(slot) = self.slot(id) {
             match self.schedule(slot) {
                 Some(s) => i32::try_from(s.interval_us).unwrap_or(i32::MAX),
                 None => -1,
@@ -195,7 +253,7 @@ impl Autopilot {
         let start = r.start_stop == 1 && r.req_message_rate > 0;
         let interval_us = 1_000_000 / u64::from(r.req_message_rate.max(1));
         for id in group {
-            let Some(slot) = Slot::of(*id) else {
+            let Some(slot) = self.slot(*id) else {
                 continue;
             };
             match (start, *self.schedule(slot)) {
@@ -273,6 +331,8 @@ impl Autopilot {
                 v.extend(messages::gps_diagnostics(obs, ms));
                 v
             }
+            // PX4's EKF2 publishes no global position while it is invalid.
+            ids::GLOBAL_POSITION_INT if !self.position_valid() => Vec::new(),
             ids::GLOBAL_POSITION_INT => vec![messages::global_position_int(obs, frame, ms)],
             ids::SIM_STATE => vec![messages::sim_state(obs, frame)],
             ids::EKF_STATUS_REPORT => vec![messages::ekf_status_report(obs, sigma)],
@@ -280,6 +340,18 @@ impl Autopilot {
             ids::ADSB_VEHICLE => vec![messages::adsb_vehicle(obs, frame)],
             ids::EXTENDED_SYS_STATE => vec![messages::extended_sys_state(self.landed_state())],
             ids::BATTERY_STATUS => vec![messages::battery_status()],
+            ids::ESTIMATOR_STATUS => {
+                let solution = messages::Ekf2Solution {
+                    position_valid: self.position_valid(),
+                    unaided_s: self.unaided_s(),
+                    ev_noise_m: f64::from(self.params().get("EKF2_EVP_NOISE").unwrap_or(0.1)),
+                };
+                vec![messages::estimator_status(obs, sigma, solution, us)]
+            }
+            ids::ALTITUDE => {
+                let last = self.world.imu_samples().last();
+                vec![messages::altitude(obs, frame, last, us)]
+            }
             ids::LOCAL_POSITION_NED => vec![messages::local_position_ned(obs, ms)],
             ids::VFR_HUD => {
                 let last = self.world.imu_samples().last();
@@ -327,7 +399,11 @@ impl Autopilot {
         let obs = self.world.observation();
         messages::SysSensors {
             gps_fix: obs.gnss.solve.is_ok(),
-            viso_enabled: self.params().get("VISO_TYPE").is_some_and(|v| v != 0.0),
+            viso_enabled: match self.kind {
+                AutopilotKind::ArduPilot => self.params().get("VISO_TYPE"),
+                AutopilotKind::Px4 => self.params().get("EKF2_EV_CTRL"),
+            }
+            .is_some_and(|v| v != 0.0),
             viso_healthy: obs.estimator.aiding == Aiding::ExternalNav,
         }
     }
