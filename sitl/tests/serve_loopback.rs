@@ -11,7 +11,7 @@ use common::text_of;
 
 use driftguard_sitl::autopilot::messages::{self, MavMessage};
 use driftguard_sitl::autopilot::{
-    Clock, LinkSpec, Mode, ServeConfig, ServeSummary, TickMessage, serve,
+    AutopilotKind, Clock, LinkSpec, Mode, ServeConfig, ServeSummary, TickMessage, serve,
 };
 use driftguard_sitl::gnss::AttackKind;
 use driftguard_sitl::scenario::Scenario;
@@ -75,6 +75,7 @@ fn start(world: World, clock: Clock, exit: bool, key: Option<[u8; 32]>) -> (Sitl
         signing_key: key,
         system_id: 1,
         params: Vec::new(),
+        autopilot: AutopilotKind::ArduPilot,
     };
     let client = Client {
         sock,

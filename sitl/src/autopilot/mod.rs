@@ -1,6 +1,8 @@
 //! The SITL autopilot: [`World`](crate::world::World) behind an
 //! ArduCopter-like MAVLink endpoint (system 1, component 1) — what
-//! `driftguard-sitl serve` runs and what `driftguard rehearse` talks to.
+//! `driftguard-sitl serve` runs and what `driftguard rehearse` talks to — or,
+//! with `--autopilot px4` ([`AutopilotKind::Px4`]), a PX4-like one over the same
+//! dynamics (see [`core::px4`]).
 //!
 //! - [`core`]: the pure state machine (modes, commands, setpoints, streams,
 //!   outcome), one world tick per [`core::Autopilot::step`].
@@ -30,7 +32,7 @@ pub mod messages;
 pub mod shell;
 mod transport;
 
-pub use self::core::{Autopilot, Counters, EpisodeReport, Mode};
+pub use self::core::{Autopilot, AutopilotKind, Counters, EpisodeReport, Mode};
 pub use self::shell::{
     Clock, LinkSpec, ServeConfig, ServeError, ServeSummary, TickMessage, load_signing_key,
     parse_signing_key, serve,

@@ -30,7 +30,7 @@
 //! next tick, in arrival order; over one loopback UDP socket that order is
 //! the companion's sending order, hence deterministic.
 
-use super::core::{Autopilot, Counters, EpisodeReport};
+use super::core::{Autopilot, AutopilotKind, Counters, EpisodeReport};
 use super::messages::MavMessage;
 use super::transport::{Incoming, Transport};
 use crate::world::World;
@@ -244,6 +244,8 @@ pub struct ServeConfig {
     /// in order as PARAM_SET would (e.g. a wrongly configured vehicle for a
     /// readiness test); empty by default.
     pub params: Vec<(String, f32)>,
+    /// The autopilot the SITL presents itself as (ArduPilot by default).
+    pub autopilot: AutopilotKind,
 }
 
 impl ServeConfig {
@@ -257,6 +259,7 @@ impl ServeConfig {
             signing_key: None,
             system_id: 1,
             params: Vec::new(),
+            autopilot: AutopilotKind::ArduPilot,
         }
     }
 }
@@ -349,7 +352,7 @@ where
     {
         return Err(ServeError::BadSpeedup(speedup));
     }
-    let mut ap = Autopilot::new(config.world, config.system_id, 1);
+    let mut ap = Autopilot::of_kind(config.autopilot, config.world, config.system_id, 1);
     for (name, value) in &config.params {
         if ap.set_param(name, *value).is_none() {
             return Err(ServeError::UnknownParam(name.clone()));

@@ -1,12 +1,13 @@
-//! `driftguard-sitl serve`: put the world behind an ArduCopter-like MAVLink
-//! endpoint (system 1, component 1); see [`crate::autopilot`].
+//! `driftguard-sitl serve`: put the world behind an ArduCopter-like (or, with
+//! `--autopilot px4`, PX4-like) MAVLink endpoint (system 1, component 1); see
+//! [`crate::autopilot`].
 //!
 //! Prints nothing on stdout until the end; with `--exit-on-outcome` the last
 //! line on stdout is the JSON summary ([`ServeSummary::to_json_line`]).
 //! Ctrl-C ends the process (nothing to flush: the SITL keeps no files).
 
 use crate::autopilot::{
-    Clock, LinkSpec, ServeConfig, ServeSummary, TickMessage, load_signing_key, serve,
+    AutopilotKind, Clock, LinkSpec, ServeConfig, ServeSummary, TickMessage, load_signing_key, serve,
 };
 use crate::cli::run::parse_attack;
 use crate::scenario::Scenario;
@@ -66,6 +67,15 @@ pub struct ServeArgs {
     /// e.g. `--param EK3_SRC2_POSXY=0` for a vehicle not configured for ExternalNav.
     #[arg(long = "param", value_name = "NAME=VALUE", value_parser = parse_param)]
     pub params: Vec<(String, f32)>,
+    /// The autopilot to present as: ardupilot (ArduCopter 4.5) or px4 (PX4 1.15:
+    /// PX4's modes, default streams, EKF2 parameters and fusion rules).
+    #[arg(long, value_name = "NAME", default_value = "ardupilot", value_parser = parse_autopilot)]
+    pub autopilot: AutopilotKind,
+}
+
+/// `ardupilot` or `px4`.
+fn parse_autopilot(s: &str) -> Result<AutopilotKind, String> {
+    AutopilotKind::from_name(s).ok_or_else(|| format!("{s:?}: want ardupilot or px4"))
 }
 
 /// `NAME=VALUE` with a finite VALUE.
@@ -129,6 +139,7 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServeConfig> {
         signing_key,
         system_id: args.system_id,
         params: args.params.clone(),
+        autopilot: args.autopilot,
     })
 }
 
@@ -156,6 +167,9 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         "driftguard-sitl serve: system {} component 1",
         args.system_id
     );
+    if args.autopilot != AutopilotKind::ArduPilot {
+        tracing::info!("playing {}", args.autopilot.name());
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;

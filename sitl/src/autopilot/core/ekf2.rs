@@ -178,7 +178,7 @@ impl Autopilot {
             let (severity, text) = if invalid {
                 (
                     S::MAV_SEVERITY_CRITICAL,
-                    "SITL: EKF2 no aiding for EKF2_NOAID_TOUT: position invalid",
+                    "SITL: EKF2 no aiding: position invalid",
                 )
             } else {
                 (S::MAV_SEVERITY_INFO, "SITL: EKF2 position valid again")

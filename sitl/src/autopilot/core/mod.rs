@@ -396,3 +396,5 @@ impl Autopilot {
 mod tests;
 #[cfg(test)]
 mod tests_gcs;
+#[cfg(test)]
+mod tests_px4;

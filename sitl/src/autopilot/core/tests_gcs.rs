@@ -9,7 +9,7 @@ use dialect::MavCmd as C;
 use dialect::MavResult as R;
 use mavlink::Message;
 
-fn request_list(a: &mut Autopilot, target_system: u8) -> Vec<MavMessage> {
+pub(super) fn request_list(a: &mut Autopilot, target_system: u8) -> Vec<MavMessage> {
     let msg = MavMessage::PARAM_REQUEST_LIST(dialect::PARAM_REQUEST_LIST_DATA {
         target_system,
         target_component: 1,
@@ -19,7 +19,7 @@ fn request_list(a: &mut Autopilot, target_system: u8) -> Vec<MavMessage> {
     out
 }
 
-fn read(a: &mut Autopilot, name: &str, index: i16) -> Vec<MavMessage> {
+pub(super) fn read(a: &mut Autopilot, name: &str, index: i16) -> Vec<MavMessage> {
     let msg = MavMessage::PARAM_REQUEST_READ(dialect::PARAM_REQUEST_READ_DATA {
         param_index: index,
         target_system: 1,
@@ -31,7 +31,7 @@ fn read(a: &mut Autopilot, name: &str, index: i16) -> Vec<MavMessage> {
     out
 }
 
-fn set(a: &mut Autopilot, name: &str, value: f32) -> Vec<MavMessage> {
+pub(super) fn set(a: &mut Autopilot, name: &str, value: f32) -> Vec<MavMessage> {
     let msg = MavMessage::PARAM_SET(dialect::PARAM_SET_DATA {
         param_value: value,
         target_system: 1,
@@ -51,7 +51,7 @@ fn name_bytes(name: &str) -> [u8; 16] {
 }
 
 /// (name, value, type, count, index) of each PARAM_VALUE in `v`.
-fn values(v: &[MavMessage]) -> Vec<(String, f32, dialect::MavParamType, u16, u16)> {
+pub(super) fn values(v: &[MavMessage]) -> Vec<(String, f32, dialect::MavParamType, u16, u16)> {
     v.iter()
         .map(|m| match m {
             MavMessage::PARAM_VALUE(p) => (
