@@ -6,8 +6,11 @@
 # (position, home, gps_info, raw_gps, velocity_ned, attitude_euler, in_air, armed,
 # flight_mode, battery, health) must each yield within 5 s with sensible values,
 # AUTOPILOT_VERSION and the parameter protocol answer, and action.hold() / arm are
-# acknowledged. Then the same script without the rate requests must FAIL on a
-# subscription timeout: the check can fail. The virtual environment lives under the
+# acknowledged. Then the same check against `serve --autopilot px4` without any rate
+# request (PX4 streams to a ground station unasked; PX4's modes, AUTOPILOT_VERSION
+# 1.x, EKF2_* parameters in PX4's bytewise encoding). Then the ArduPilot script
+# without the rate requests must FAIL on a subscription timeout: the check can
+# fail. The virtual environment lives under the
 # target directory (reused while it holds mavsdk 4.1.0). Each run is bounded by
 # `timeout 120`; a pass takes a few seconds.
 set -euo pipefail
@@ -30,6 +33,13 @@ trap 'rm -rf "$tmp"' EXIT
 # MAVSDK logs to stderr; shown only when a run goes wrong.
 if ! timeout 120 "$venv/bin/python" scripts/interop/mavsdk_check.py --sitl "$sitl" 2>"$tmp/mavsdk.err"; then
   cat "$tmp/mavsdk.err" >&2
+  exit 1
+fi
+
+# PX4 streams unasked: the same check passes without set_rate_*.
+if ! timeout 120 "$venv/bin/python" scripts/interop/mavsdk_check.py --sitl "$sitl" \
+  --autopilot px4 --no-set-rate 2>"$tmp/mavsdk-px4.err"; then
+  cat "$tmp/mavsdk-px4.err" >&2
   exit 1
 fi
 

@@ -3,23 +3,28 @@
 `mavsdk.asyncio`) connects to `driftguard-sitl serve` as a ground station.
 
 MAVSDK listens on udpin://127.0.0.1:<free port>; the SITL sends to it (udpout) in
-real time. As MAVSDK's users do with ArduPilot (whose stream rates default to 0),
-the script first asks for each telemetry topic with `set_rate_*` (MAVSDK sends
-MAV_CMD_SET_MESSAGE_INTERVAL), then subscribes to 11 topics at once: position,
-home, gps_info, raw_gps, velocity_ned, attitude_euler, in_air, armed, flight_mode,
-battery, health. Each must yield a value within --timeout (5 s). Then: the values
-make sense (near home, a 3-D fix, armed, GUIDED = MAVSDK's OFFBOARD, in the air,
-16 V, health's local / global / home position OK and armable), AUTOPILOT_VERSION says ArduPilot 4.x,
-the parameter protocol answers (EK3_SRC2_POSXY = 6, set to 0 and read back, set
-back), and a mode change (action.hold() = LOITER) and an arm command are
+real time, as ArduCopter (--autopilot ardupilot, the default) or as PX4
+(--autopilot px4). As MAVSDK's users do with ArduPilot (whose stream rates default
+to 0), the script first asks for each telemetry topic with `set_rate_*` (MAVSDK
+sends MAV_CMD_SET_MESSAGE_INTERVAL); PX4 streams to a ground station unasked, so
+47-mavsdk.sh runs the PX4 check with --no-set-rate. Then it subscribes to 11 topics
+at once: position, home, gps_info, raw_gps, velocity_ned, attitude_euler, in_air,
+armed, flight_mode, battery, health. Each must yield a value within --timeout (5 s).
+Then: the values make sense (near home, a 3-D fix, armed, MAVSDK's OFFBOARD —
+ArduCopter's GUIDED, PX4's OFFBOARD —, in the air, 16 V, health's local / global /
+home position OK and armable), AUTOPILOT_VERSION says ArduPilot 4.x or PX4 1.x, the
+parameter protocol answers (ArduPilot EK3_SRC2_POSXY = 6, PX4 EKF2_EV_CTRL = 5: set
+to 0 and read back, set back; a float parameter), and a mode change (action.hold():
+ArduCopter LOITER, PX4 AUTO.LOITER, MAVSDK's HOLD both) and an arm command are
 acknowledged and seen in the telemetry.
 
 Exit status 0 only if every check passed; each failure is one line starting with
 "FAIL". --no-set-rate skips the rate requests (what a client that never asks gets:
-the topics that need a stream time out and the script fails — 47-mavsdk.sh runs it
-so to show the check can fail).
+against ArduPilot the topics that need a stream time out and the script fails —
+47-mavsdk.sh runs it so to show the check can fail).
 
-Usage: mavsdk_check.py --sitl PATH/TO/driftguard-sitl [--timeout 5] [--no-set-rate]
+Usage: mavsdk_check.py --sitl PATH/TO/driftguard-sitl [--autopilot ardupilot|px4]
+                       [--timeout 5] [--no-set-rate]
 """
 import argparse
 import asyncio
@@ -43,6 +48,14 @@ TOPICS = [
 NO_RATE = {"armed", "flight_mode"}
 RATE_HZ = 2.0
 CALL_S = 10.0  # bound on every other MAVSDK call
+# Per autopilot: the flight software's major version, an integer parameter with its
+# value as the SITL starts, and a float parameter with its value.
+AUTOPILOTS = {
+    "ardupilot": {"major": 4, "int": ("EK3_SRC2_POSXY", 6), "float": ("VISO_POS_M_NSE", 0.2),
+                  "start": "GUIDED", "hold": "LOITER"},
+    "px4": {"major": 1, "int": ("EKF2_EV_CTRL", 5), "float": ("EKF2_EVP_NOISE", 0.1),
+            "start": "OFFBOARD", "hold": "AUTO.LOITER"},
+}
 
 
 class Checks:
@@ -117,7 +130,7 @@ async def subscriptions(c, tel, timeout):
     return values
 
 
-def check_values(c, v):
+def check_values(c, v, ap):
     if "position" in v:
         p = v["position"]
         c.check(abs(p.latitude_deg - 52.07) < 0.01 and abs(p.longitude_deg + 0.63) < 0.01,
@@ -140,7 +153,7 @@ def check_values(c, v):
     if "flight_mode" in v:
         m = v["flight_mode"]
         c.check(m == FlightMode.OFFBOARD,
-                f"flight mode {FlightMode(m).name} (ArduCopter GUIDED is MAVSDK's OFFBOARD)")
+                f"flight mode {FlightMode(m).name} ({ap['start']} is MAVSDK's OFFBOARD)")
     if "in_air" in v:
         c.check(v["in_air"] is True, "in air (hovering at the start)")
     if "battery" in v:
@@ -155,34 +168,36 @@ def check_values(c, v):
                 f"armable {h.is_armable}")
 
 
-async def check_version(c, system):
+async def check_version(c, system, ap):
     version, err = await bounded(InfoAsync(system).get_version(), "info.get_version")
     if c.check(err is None, "AUTOPILOT_VERSION answered" + (f" ({err})" if err else "")):
-        c.check(version.flight_sw_major == 4,
+        c.check(version.flight_sw_major == ap["major"],
                 f"flight software {version.flight_sw_major}.{version.flight_sw_minor}."
-                f"{version.flight_sw_patch} (ArduCopter 4.x behaviour)")
+                f"{version.flight_sw_patch} (want {ap['major']}.x)")
 
 
-async def check_params(c, system):
+async def check_params(c, system, ap):
     param = ParamAsync(system)
-    v, err = await bounded(param.get_param_int("EK3_SRC2_POSXY"), "get_param_int(EK3_SRC2_POSXY)")
-    c.check(err is None and v == 6, f"EK3_SRC2_POSXY = {v} (6 = ExternalNav)" + (f" ({err})" if err else ""))
-    _, err = await bounded(param.set_param_int("EK3_SRC2_POSXY", 0), "set_param_int(EK3_SRC2_POSXY, 0)")
-    c.check(err is None, "PARAM_SET EK3_SRC2_POSXY = 0 confirmed" + (f" ({err})" if err else ""))
-    v, err = await bounded(param.get_param_int("EK3_SRC2_POSXY"), "get_param_int(EK3_SRC2_POSXY)")
-    c.check(err is None and v == 0, f"EK3_SRC2_POSXY read back = {v} (kept)")
-    _, err = await bounded(param.set_param_int("EK3_SRC2_POSXY", 6), "set_param_int(EK3_SRC2_POSXY, 6)")
-    c.check(err is None, "EK3_SRC2_POSXY set back to 6")
-    f, err = await bounded(param.get_param_float("VISO_POS_M_NSE"), "get_param_float(VISO_POS_M_NSE)")
-    c.check(err is None and f is not None and abs(f - 0.2) < 1e-6, f"VISO_POS_M_NSE = {f} (a float parameter)")
+    name, start = ap["int"]
+    v, err = await bounded(param.get_param_int(name), f"get_param_int({name})")
+    c.check(err is None and v == start, f"{name} = {v} (want {start})" + (f" ({err})" if err else ""))
+    _, err = await bounded(param.set_param_int(name, 0), f"set_param_int({name}, 0)")
+    c.check(err is None, f"PARAM_SET {name} = 0 confirmed" + (f" ({err})" if err else ""))
+    v, err = await bounded(param.get_param_int(name), f"get_param_int({name})")
+    c.check(err is None and v == 0, f"{name} read back = {v} (kept)")
+    _, err = await bounded(param.set_param_int(name, start), f"set_param_int({name}, {start})")
+    c.check(err is None, f"{name} set back to {start}")
+    name, want = ap["float"]
+    f, err = await bounded(param.get_param_float(name), f"get_param_float({name})")
+    c.check(err is None and f is not None and abs(f - want) < 1e-6, f"{name} = {f} (a float parameter)")
 
 
-async def check_mode_change(c, tel, system, timeout):
+async def check_mode_change(c, tel, system, timeout, ap):
     action = ActionAsync(system)
     _, err = await bounded(action.hold(), "action.hold()")
-    c.check(err is None, "action.hold() acknowledged (DO_SET_MODE LOITER)" + (f" ({err})" if err else ""))
+    c.check(err is None, f"action.hold() acknowledged (DO_SET_MODE {ap['hold']})" + (f" ({err})" if err else ""))
     m = await wait_for_value(tel.subscribe_flight_mode(), lambda x: x == FlightMode.HOLD, timeout)
-    c.check(m is not None, f"flight mode HOLD (ArduCopter LOITER) seen within {timeout:g} s")
+    c.check(m is not None, f"flight mode HOLD ({ap['hold']}) seen within {timeout:g} s")
     _, err = await bounded(action.arm(), "action.arm()")
     c.check(err is None, "action.arm() acknowledged" + (f" ({err})" if err else ""))
     a = await wait_for_value(tel.subscribe_armed(), lambda x: x is True, timeout)
@@ -201,7 +216,8 @@ async def run(args, c):
     async with Mavsdk(cfg) as mavsdk:
         await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
         sitl = subprocess.Popen(
-            [args.sitl, "serve", "--connect", f"udpout:127.0.0.1:{port}", "--seed", "4"],
+            [args.sitl, "serve", "--connect", f"udpout:127.0.0.1:{port}", "--seed", "4",
+             "--autopilot", args.autopilot],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         try:
             system = await mavsdk.first_autopilot(timeout_s=10.0)
@@ -211,10 +227,11 @@ async def run(args, c):
             if not args.no_set_rate:
                 await set_rates(c, tel)
             values = await subscriptions(c, tel, args.timeout)
-            check_values(c, values)
-            await check_version(c, system)
-            await check_params(c, system)
-            await check_mode_change(c, tel, system, args.timeout)
+            ap = AUTOPILOTS[args.autopilot]
+            check_values(c, values, ap)
+            await check_version(c, system, ap)
+            await check_params(c, system, ap)
+            await check_mode_change(c, tel, system, args.timeout, ap)
         finally:
             sitl.terminate()
             try:
@@ -231,15 +248,18 @@ def main():
     ap.add_argument("--sitl", required=True, help="path to driftguard-sitl")
     ap.add_argument("--timeout", type=float, default=5.0, help="seconds a subscription may take")
     ap.add_argument("--no-set-rate", action="store_true", help="do not ask for the streams")
+    ap.add_argument("--autopilot", choices=sorted(AUTOPILOTS), default="ardupilot",
+                    help="what the SITL presents itself as")
     args = ap.parse_args()
     c = Checks()
     t0 = time.monotonic()
     asyncio.run(run(args, c))
     dt = time.monotonic() - t0
     if c.failures:
-        print(f"FAIL mavsdk_check: {len(c.failures)} check(s) failed, first: {c.failures[0]} ({dt:.0f} s)")
+        print(f"FAIL mavsdk_check ({args.autopilot}): {len(c.failures)} check(s) failed, "
+              f"first: {c.failures[0]} ({dt:.0f} s)")
         sys.exit(1)
-    print(f"ok   mavsdk_check: every check passed ({dt:.0f} s)")
+    print(f"ok   mavsdk_check ({args.autopilot}): every check passed ({dt:.0f} s)")
 
 
 if __name__ == "__main__":
