@@ -12,8 +12,8 @@
 //! [`Counters::extnav_ignored`](super::Counters::extnav_ignored): source set 2 then
 //! dead-reckons, as the switch on such a vehicle leaves the EKF nothing to
 //! navigate on. As PX4 the same estimates obey EKF2's rules instead (EKF2_EV_CTRL,
-//! the rate gate, EKF2_GPS_CTRL, EKF2_NOAID_TOUT: see `ekf2`). The one-shot MAV_CMD_EXTERNAL_POSITION_ESTIMATE (EKF3 `setLatLng`)
-//! does not depend on them.
+//! the rate gate, EKF2_GPS_CTRL, EKF2_NOAID_TOUT: see `ekf2`). The one-shot
+//! MAV_CMD_EXTERNAL_POSITION_ESTIMATE (EKF3 `setLatLng`) does not depend on them.
 
 use super::messages::{self, MavMessage};
 use super::{Autopilot, AutopilotKind};

@@ -1,4 +1,5 @@
-//! The ArduCopter-like autopilot as a pure state machine: messages in,
+//! The ArduCopter-like (or PX4-like, [`AutopilotKind`]) autopilot as a pure
+//! state machine: messages in,
 //! messages out, one [`World`] tick per [`Autopilot::step`] (the mode's
 //! velocity command flown under the kinematic limits, eq 8; AUTO flies the
 //! flow field ū of eq 8 at (1, 1, 0)). No sockets, no clocks: the shell
@@ -18,9 +19,10 @@
 //!   sample's own time: an interval ≤ the sample period (dt/n, 20 ms by
 //!   default) sends every sample, an interval of m sample periods every m-th
 //!   sample, any other interval the first sample at or after each due time;
-//!   nothing but HEARTBEAT is sent until SET_MESSAGE_INTERVAL or REQUEST_MESSAGE asks
-//!   (or a GCS's legacy REQUEST_DATA_STREAM, which never overrides an
-//!   interval set with SET_MESSAGE_INTERVAL);
+//!   as ArduPilot nothing but HEARTBEAT is sent until SET_MESSAGE_INTERVAL or
+//!   REQUEST_MESSAGE asks (or a GCS's legacy REQUEST_DATA_STREAM, which never
+//!   overrides an interval set with SET_MESSAGE_INTERVAL); as PX4 PX4's default
+//!   streams are scheduled from the first tick ([`px4`], `streams`);
 //! - within a tick, first the tick's IMU samples, oldest first, each with its
 //!   due sensor streams in [`ids::SENSOR_STREAMS`] order; then the streams in
 //!   [`ids::STREAMS`] order, GPS_RAW_INT (with its NAMED_VALUE_FLOATs) last,
@@ -55,8 +57,10 @@
 //! flown each tick), `commands` (what comes in, and the COMMAND_LONG /
 //! COMMAND_INT dispatch), `streams` (stream schedules and message building),
 //! `estimator` (ExternalNav, the EKF source set, the aiding texts), `params`
-//! (the parameter protocol and table); the unit tests in `tests` and
-//! `tests_gcs` (what a ground station or companion library asks for).
+//! (the parameter protocol and table), [`px4`] (the per-autopilot policy: PX4's
+//! HEARTBEAT, modes and names), `ekf2` (PX4's parameter table and EKF2's fusion
+//! rules); the unit tests in `tests`, `tests_gcs` (what a ground station or
+//! companion library asks for) and `tests_px4`.
 //!
 //! Ground stations and companion libraries (MAVSDK, QGroundControl, MAVProxy)
 //! are answered as ArduCopter 4.x answers them: SET_MESSAGE_INTERVAL,
