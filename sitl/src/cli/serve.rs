@@ -197,6 +197,28 @@ mod tests {
         Ok(a.speedup)
     }
 
+    /// `serve ARGS…`'s autopilot, or the one-line error a user reads.
+    fn autopilot(args: &[&str]) -> Result<crate::autopilot::AutopilotKind, String> {
+        let argv = ["driftguard-sitl", "serve"]
+            .into_iter()
+            .chain(args.iter().copied());
+        let cli = Cli::try_parse_from(argv).map_err(|e| e.to_string())?;
+        let Command::Serve(a) = cli.command else {
+            return Err("another command".to_owned());
+        };
+        Ok(super::config(&a).map_err(|e| e.to_string())?.autopilot)
+    }
+
+    #[test]
+    fn autopilot_is_ardupilot_unless_px4_is_named() {
+        use crate::autopilot::AutopilotKind as K;
+        assert_eq!(autopilot(&[]), Ok(K::ArduPilot));
+        assert_eq!(autopilot(&["--autopilot", "ardupilot"]), Ok(K::ArduPilot));
+        assert_eq!(autopilot(&["--autopilot", "px4"]), Ok(K::Px4));
+        let e = autopilot(&["--autopilot", "inav"]).unwrap_err();
+        assert!(e.contains("want ardupilot or px4"), "{e}");
+    }
+
     #[test]
     fn speedup_must_be_a_positive_number_and_says_so() {
         assert_eq!(speedup("10"), Ok(Some(10.0)));

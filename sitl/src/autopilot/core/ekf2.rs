@@ -24,14 +24,16 @@
 //! - **Dead reckoning** on the IMU when nothing aids it, until EKF2_NOAID_TOUT (µs,
 //!   default 5 s) after the last aiding; then the horizontal position is declared
 //!   invalid: ESTIMATOR_STATUS drops its horizontal position and velocity flags and
-//!   GLOBAL_POSITION_INT stops until an aiding source is fused again (PX4's EKF2
-//!   publishes a global position only while it is valid).
+//!   GLOBAL_POSITION_INT stops until an aiding source is fused again (PX4's
+//!   `EKF2::PublishGlobalPosition` publishes only while `global_position_is_valid()`).
 //!
 //! The table starts as a vehicle correctly configured for driftguard's `extnav`
 //! fallback: PX4's defaults but EKF2_EV_CTRL = 5 (horizontal position + 3-D
 //! velocity; PX4's default 0 fuses no external vision) and EKF2_HGT_REF = 0
 //! (barometer; PX4's default 1, GNSS, leaves the height without its reference once
 //! GNSS fusion is turned off). MAV_ODOM_LP is not in the table: PX4 v1.14 removed it.
+//! COM_POS_FS_DELAY (commander, INT32 s, default 1) is reported only: the SITL has no
+//! position-loss failsafe.
 
 use super::messages::{self, MavMessage};
 use super::params::{ParamEncoding, ParamType, Params};
