@@ -293,3 +293,22 @@ fn a_landing_is_landed_and_an_unsteered_hover_ends_as_planned() {
     // The source word is the one `serve` prints too.
     assert_eq!(hover[0].source, "gnss");
 }
+
+#[test]
+fn the_simulator_as_px4_is_watched_like_ardupilot() {
+    // `rehearse --autopilot px4`: the SITL speaks PX4 (heartbeat, custom modes,
+    // EKF2 parameters); the monitor's detection does not depend on it. With the
+    // alarm only: no false alarm on the nominal flight, the drift caught at onset.
+    let results = rehearse(&RehearseArgs {
+        autopilot: driftguard_sitl::autopilot::AutopilotKind::Px4,
+        response: "alarm".to_owned(),
+        ..RehearseArgs::default()
+    })
+    .unwrap();
+    let nominal = results.iter().find(|r| r.attack == "none").unwrap();
+    assert_eq!(nominal.alarm_s, None, "{nominal:?}");
+    assert_eq!(nominal.outcome, "goal", "{nominal:?}");
+    let drift = attacked(&results);
+    let delay = drift.delay_s.unwrap();
+    assert!((0.0..=1.0).contains(&delay), "{drift:?}");
+}

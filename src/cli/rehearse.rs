@@ -29,7 +29,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
 use driftguard_sitl::autopilot::{
-    Clock, Ending, LinkSpec, ServeConfig, ServeSummary, TickMessage, serve,
+    AutopilotKind, Clock, Ending, LinkSpec, ServeConfig, ServeSummary, TickMessage, serve,
 };
 use driftguard_sitl::gnss::AttackKind;
 use driftguard_sitl::scenario::Scenario;
@@ -65,6 +65,10 @@ pub struct RehearseArgs {
     /// escalation.
     #[arg(long, default_value = crate::config::DEFAULT_RESPONSE)]
     pub response: String,
+    /// The autopilot the simulator plays: ardupilot (ArduCopter) or px4
+    /// (`driftguard-sitl serve --autopilot`).
+    #[arg(long, value_name = "NAME", default_value = "ardupilot", value_parser = parse_autopilot)]
+    pub autopilot: AutopilotKind,
     /// fly: the monitor flies the mission (GUIDED velocity setpoints); watch: it only
     /// watches, and the SITL's vehicle holds its position in GUIDED at the start (the
     /// issue-13 hover case: a drag moves the fix, not the vehicle).
@@ -129,6 +133,7 @@ impl Default for RehearseArgs {
             seed: 1,
             attack: "drift".to_owned(),
             response: crate::config::DEFAULT_RESPONSE.to_owned(),
+            autopilot: AutopilotKind::ArduPilot,
             mode: "fly".to_owned(),
             realtime: false,
             lockstep_timeout_ms: 1000,
@@ -436,6 +441,7 @@ async fn episode_run(
     };
     let mut sitl_cfg = ServeConfig::new(world, sitl_link);
     sitl_cfg.exit_on_outcome = true;
+    sitl_cfg.autopilot = args.autopilot;
     sitl_cfg.clock = if args.realtime {
         Clock::Realtime { speedup: 1.0 }
     } else {
@@ -494,6 +500,11 @@ async fn episode_run(
         lockstep_timeouts: summary.lockstep_timeouts,
         wall_s: ms(wall.elapsed().as_secs_f64()),
     })
+}
+
+/// `ardupilot` or `px4`.
+fn parse_autopilot(s: &str) -> Result<AutopilotKind, String> {
+    AutopilotKind::from_name(s).ok_or_else(|| format!("{s:?}: want ardupilot or px4"))
 }
 
 /// What the table's words mean (printed under it).
