@@ -2,7 +2,9 @@
 //!
 //! The world works in local ENU metres about `home`; the GNSS code works in
 //! ECEF metres; MAVLink speaks WGS84 (degE7, mm). Conversions live here and
-//! nowhere else. Constants from NIMA TR8350.2 (WGS84).
+//! nowhere else: the exact ones ([`Geodetic`], [`LocalFrame`]) and the tangent-plane
+//! offsets the companion's ExternalNav records and the flight-log tools use
+//! ([`offset_lat_lon_deg`], [`north_east_m`]), all on the one set of constants. Constants from NIMA TR8350.2 (WGS84).
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -141,6 +143,44 @@ impl LocalFrame {
     }
 }
 
+/// The WGS-84 radii of curvature at geodetic latitude `lat_rad`: the meridian radius
+/// M = a(1 − e²)/W³ and the prime-vertical radius N = a/W, W = √(1 − e² sin²φ),
+/// metres (Groves §2.4.2).
+fn radii_of_curvature_m(lat_rad: f64) -> (f64, f64) {
+    let s2 = lat_rad.sin().powi(2);
+    let w = (1.0 - WGS84_E2 * s2).sqrt();
+    let m = WGS84_A_M * (1.0 - WGS84_E2) / (w * w * w);
+    let n = WGS84_A_M / w;
+    (m, n)
+}
+
+/// The latitude and longitude (degrees) `north_m`, `east_m` from (`lat_deg`,
+/// `lon_deg`) on the local tangent plane, with the radii of curvature at `lat_deg`
+/// (meridian M, prime vertical N): Δφ = n/M, Δλ = e/(N cos φ). Good to centimetres
+/// over the few kilometres a companion's estimate is from home; [`LocalFrame`] is the
+/// exact conversion.
+#[must_use]
+pub fn offset_lat_lon_deg(lat_deg: f64, lon_deg: f64, north_m: f64, east_m: f64) -> (f64, f64) {
+    let phi = lat_deg.to_radians();
+    let (m, n) = radii_of_curvature_m(phi);
+    let dlat = north_m / m;
+    let dlon = east_m / (n * phi.cos().max(1e-9));
+    (lat_deg + dlat.to_degrees(), lon_deg + dlon.to_degrees())
+}
+
+/// The north and east metres of (`lat_deg`, `lon_deg`) from (`lat0_deg`, `lon0_deg`)
+/// on the tangent plane at the latter (the inverse of [`offset_lat_lon_deg`], with
+/// the same radii of curvature).
+#[must_use]
+pub fn north_east_m(lat0_deg: f64, lon0_deg: f64, lat_deg: f64, lon_deg: f64) -> (f64, f64) {
+    let phi = lat0_deg.to_radians();
+    let (m, n) = radii_of_curvature_m(phi);
+    (
+        (lat_deg - lat0_deg).to_radians() * m,
+        (lon_deg - lon0_deg).to_radians() * n * phi.cos(),
+    )
+}
+
 /// ENU ↔ NED: the horizontal axes swapped, the vertical negated — its own inverse.
 /// The one conversion between the frames: the world's sensors, the companion's
 /// filter and the link's ExternalNav records all use it.
@@ -176,5 +216,23 @@ mod tests {
         assert!((back - p).norm() < 1e-6);
         let up = f.enu_to_geodetic(&Vector3::new(0.0, 0.0, 10.0));
         assert!((up.alt_m - 120.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn tangent_plane_offsets_invert_and_agree_with_the_exact_frame() {
+        let (lat0, lon0) = (52.07, -0.63);
+        let (lat, lon) = offset_lat_lon_deg(lat0, lon0, 300.0, -450.0);
+        let (n, e) = north_east_m(lat0, lon0, lat, lon);
+        assert!(
+            (n - 300.0).abs() < 1e-9 && (e + 450.0).abs() < 1e-9,
+            "{n} {e}"
+        );
+        let f = LocalFrame::new(Geodetic::from_deg(lat0, lon0, 0.0));
+        let enu = f.geodetic_to_enu(&Geodetic::from_deg(lat, lon, 0.0));
+        // the tangent plane against the exact frame: centimetres at half a kilometre
+        assert!(
+            (enu.x + 450.0).abs() < 0.05 && (enu.y - 300.0).abs() < 0.05,
+            "{enu}"
+        );
     }
 }

@@ -114,38 +114,6 @@ impl ExternalNavNed {
     }
 }
 
-/// WGS-84 semi-major axis (m) and first eccentricity squared.
-const WGS84_A_M: f64 = 6_378_137.0;
-const WGS84_E2: f64 = 6.694_379_990_141_3e-3;
-
-/// The latitude and longitude (degrees) `north_m`, `east_m` from (`lat_deg`,
-/// `lon_deg`) on the local tangent plane, with the WGS-84 radii of curvature at
-/// `lat_deg` (meridian M, prime vertical N): Δφ = n/M, Δλ = e/(N cos φ). Good to
-/// centimetres over the few kilometres a companion's estimate is from home.
-#[must_use]
-pub fn offset_lat_lon_deg(lat_deg: f64, lon_deg: f64, north_m: f64, east_m: f64) -> (f64, f64) {
-    let phi = lat_deg.to_radians();
-    let s2 = phi.sin().powi(2);
-    let w = (1.0 - WGS84_E2 * s2).sqrt();
-    let m = WGS84_A_M * (1.0 - WGS84_E2) / (w * w * w);
-    let n = WGS84_A_M / w;
-    let dlat = north_m / m;
-    let dlon = east_m / (n * phi.cos().max(1e-9));
-    (lat_deg + dlat.to_degrees(), lon_deg + dlon.to_degrees())
-}
-
-/// The north and east metres of (`lat_deg`, `lon_deg`) from (`lat0_deg`, `lon0_deg`)
-/// on the tangent plane at the latter (the inverse of [`offset_lat_lon_deg`], with
-/// the same WGS-84 radii of curvature).
-#[must_use]
-pub fn north_east_m(lat0_deg: f64, lon0_deg: f64, lat_deg: f64, lon_deg: f64) -> (f64, f64) {
-    let phi = lat0_deg.to_radians();
-    let s2 = phi.sin().powi(2);
-    let w = (1.0 - WGS84_E2 * s2).sqrt();
-    let m = WGS84_A_M * (1.0 - WGS84_E2) / (w * w * w);
-    let n = WGS84_A_M / w;
-    (
-        (lat_deg - lat0_deg).to_radians() * m,
-        (lon_deg - lon0_deg).to_radians() * n * phi.cos(),
-    )
-}
+/// The tangent-plane offsets between latitude/longitude and north/east metres: the
+/// one WGS-84 implementation, [`driftguard_sitl::geo`]'s.
+pub use driftguard_sitl::geo::{north_east_m, offset_lat_lon_deg};
