@@ -20,6 +20,8 @@
 //! - [`eval`]: the in-process evaluation (calibration, jobs, metrics, report, figures).
 //! - [`plot`]: PNG figures (training curve, q distributions) with an embedded font.
 //! - [`stats`]: mean and standard deviation, the one helper the crate shares.
+//! - [`time`]: one type per time base (the monitor's clock, the vehicle's), so that
+//!   a mix-up does not compile.
 //! - [`config`]: the monitor's TOML config + flag overrides, validated (fails closed).
 //! - [`cli`]: the command line (the edge; `anyhow` lives only there).
 
@@ -36,4 +38,5 @@ pub mod nav;
 pub mod nn;
 pub mod plot;
 pub mod stats;
+pub mod time;
 pub mod train;

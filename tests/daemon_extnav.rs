@@ -58,7 +58,12 @@ impl Brain for ExtNavBrain {
     fn describe(&self) -> String {
         "extnav".to_owned()
     }
-    fn on_telemetry(&mut self, _now_us: u64, t: &Telemetry, out: &mut BrainOutput) {
+    fn on_telemetry(
+        &mut self,
+        _now_us: driftguard::time::MonitorUs,
+        t: &Telemetry,
+        out: &mut BrainOutput,
+    ) {
         let Telemetry::GpsRaw(_) = t else { return };
         self.ticks += 1;
         out.setpoint_ned_m_s = Some([1.0, 0.0, 0.0]);
@@ -67,8 +72,14 @@ impl Brain for ExtNavBrain {
             out.extnav = Some(Self::estimate(self.ticks));
         }
     }
-    fn on_command_outcome(&mut self, _now_us: u64, _c: &Completion, _out: &mut BrainOutput) {}
-    fn on_link_state(&mut self, _now_us: u64, _state: LinkState) {}
+    fn on_command_outcome(
+        &mut self,
+        _now_us: driftguard::time::MonitorUs,
+        _c: &Completion,
+        _out: &mut BrainOutput,
+    ) {
+    }
+    fn on_link_state(&mut self, _now_us: driftguard::time::MonitorUs, _state: LinkState) {}
     fn spoofing_state(&self) -> SpoofingState {
         SpoofingState::Detected
     }
@@ -140,7 +151,12 @@ fn vehicle_ack(command: dialect::MavCmd, result: dialect::MavResult) -> (MavHead
 /// Feed one frame at `now_us`; the outbox it produced.
 fn feed<B: Brain>(core: &mut Core<B>, now_us: u64, frame: (MavHeader, MavMessage)) -> Outbox {
     let mut out = Outbox::default();
-    core.on_frame(now_us, &frame, &mut out).unwrap();
+    core.on_frame(
+        driftguard::time::MonitorUs::from_us(now_us),
+        &frame,
+        &mut out,
+    )
+    .unwrap();
     out
 }
 

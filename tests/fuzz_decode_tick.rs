@@ -212,18 +212,25 @@ fn run(seed: u64, frames: u64) -> Outcome {
                     } else {
                         now_us
                     };
-                    core.on_frame(t.max(now_us), &frame, &mut out).unwrap();
+                    core.on_frame(
+                        driftguard::time::MonitorUs::from_us(t.max(now_us)),
+                        &frame,
+                        &mut out,
+                    )
+                    .unwrap();
                     out.clear();
                 }
                 Err(_) => break,
             }
         }
         if i.is_multiple_of(25) {
-            core.on_timer(now_us, &mut out).unwrap();
+            core.on_timer(driftguard::time::MonitorUs::from_us(now_us), &mut out)
+                .unwrap();
             out.clear();
         }
     }
-    core.on_shutdown(now_us, &mut out).unwrap();
+    core.on_shutdown(driftguard::time::MonitorUs::from_us(now_us), &mut out)
+        .unwrap();
     core.finish().unwrap();
     assert_eq!(core.stats().frames, fed, "the core counted every frame");
     let log = shared.bytes();

@@ -145,8 +145,8 @@ fn the_sink_is_swappable() {
     impl RecordSink for Heartbeats {
         type Error = ();
         fn on_record(&mut self, r: &Record<'_>) -> Result<(), ()> {
-            assert!(r.now_us >= self.last_us, "log order");
-            self.last_us = r.now_us;
+            assert!(r.now_us.as_us() >= self.last_us, "log order");
+            self.last_us = r.now_us.as_us();
             let Item::Frame(entry) = r.item else {
                 unreachable!("a tlog holds frames")
             };

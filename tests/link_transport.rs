@@ -293,13 +293,17 @@ async fn a_lost_command_is_resent_and_then_acknowledged() {
         let mut decoder = TelemetryDecoder::new(TargetSystem::Fixed(1));
 
         let tx = tracker
-            .submit(0, Target::autopilot(1), Command::SetEkfSourceSet { set: 2 })
+            .submit(
+                driftguard::time::MonitorUs::from_us(0),
+                Target::autopilot(1),
+                Command::SetEkfSourceSet { set: 2 },
+            )
             .unwrap();
         let (_, c) = relay(&companion, &sitl, &tx).await;
         assert_eq!((c.confirmation, c.param1), (0, 2.0)); // "lost": no ack
 
         let mut events = Vec::new();
-        tracker.poll(1_000_000, &mut events);
+        tracker.poll(driftguard::time::MonitorUs::from_us(1_000_000), &mut events);
         let [Event::Transmit(resend)] = events[..] else {
             panic!("{events:?}")
         };
@@ -322,7 +326,9 @@ async fn a_lost_command_is_resent_and_then_acknowledged() {
         else {
             panic!("{:?}", rx.message)
         };
-        let done = tracker.on_ack(1_200_000, &ack).unwrap();
+        let done = tracker
+            .on_ack(driftguard::time::MonitorUs::from_us(1_200_000), &ack)
+            .unwrap();
         assert_eq!((done.outcome, done.attempts), (Outcome::Accepted, 2));
         assert_eq!(tracker.in_flight_count(), 0);
     })

@@ -71,7 +71,12 @@ impl Brain for Scripted {
     fn describe(&self) -> String {
         "scripted".to_owned()
     }
-    fn on_telemetry(&mut self, now_us: u64, t: &Telemetry, out: &mut BrainOutput) {
+    fn on_telemetry(
+        &mut self,
+        now_us: driftguard::time::MonitorUs,
+        t: &Telemetry,
+        out: &mut BrainOutput,
+    ) {
         let Telemetry::GpsRaw(fix) = t else { return };
         self.ticks += 1;
         let first = self.ticks == self.alarm_at;
@@ -91,7 +96,12 @@ impl Brain for Scripted {
             }
         }
     }
-    fn on_command_outcome(&mut self, _now_us: u64, c: &Completion, out: &mut BrainOutput) {
+    fn on_command_outcome(
+        &mut self,
+        _now_us: driftguard::time::MonitorUs,
+        c: &Completion,
+        out: &mut BrainOutput,
+    ) {
         self.outcomes.push(c.outcome);
         if c.outcome.needs_escalation() {
             self.step += 1;
@@ -100,7 +110,7 @@ impl Brain for Scripted {
             }
         }
     }
-    fn on_link_state(&mut self, _now_us: u64, state: LinkState) {
+    fn on_link_state(&mut self, _now_us: driftguard::time::MonitorUs, state: LinkState) {
         self.link.push(state);
     }
     fn spoofing_state(&self) -> SpoofingState {
@@ -802,14 +812,20 @@ impl<A: FnMut(&dialect::COMMAND_LONG_DATA) -> Option<dialect::MavResult>> Rig<A>
     fn frame(&mut self, now_us: u64, header: MavHeader, message: &MavMessage) {
         let mut out = Outbox::default();
         self.core
-            .on_frame(now_us, &(header, message.clone()), &mut out)
+            .on_frame(
+                driftguard::time::MonitorUs::from_us(now_us),
+                &(header, message.clone()),
+                &mut out,
+            )
             .unwrap();
         self.answer_all(now_us, out);
     }
 
     fn timer(&mut self, now_us: u64) {
         let mut out = Outbox::default();
-        self.core.on_timer(now_us, &mut out).unwrap();
+        self.core
+            .on_timer(driftguard::time::MonitorUs::from_us(now_us), &mut out)
+            .unwrap();
         self.answer_all(now_us, out);
     }
 

@@ -21,6 +21,7 @@
 //! running monitor reads them once at connect and reports each problem
 //! ([`CoreConfig::readiness`]).
 
+use crate::time::{MonitorUs, VehicleUs};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
@@ -229,7 +230,7 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
         .map(|alarm| {
             let response = brain.restore(&alarm);
             Event::RestoredAlarm {
-                first_alarm_us: alarm.first_alarm_us,
+                first_alarm_us: VehicleUs::from_us(alarm.first_alarm_us),
                 response: response.to_owned(),
                 state_file: cfg
                     .state_file
@@ -602,9 +603,9 @@ fn bench_level(cfg: &MonitorConfig, n: u64, level: LogLevel) -> anyhow::Result<(
     let ap = SyntheticAutopilot { system_id: 1 };
     let mut out = Outbox::default();
     let hb = ap.heartbeat(4);
-    core.on_frame(0, &hb, &mut out)?;
+    core.on_frame(MonitorUs::ZERO, &hb, &mut out)?;
     core.on_frame(
-        0,
+        MonitorUs::ZERO,
         &ap.home_position(473_977_420, 85_455_940, 488_000),
         &mut out,
     )?;
@@ -616,13 +617,13 @@ fn bench_level(cfg: &MonitorConfig, n: u64, level: LogLevel) -> anyhow::Result<(
     for i in 0..n {
         let lat = 473_977_420 + i32::try_from(i).unwrap_or(0) * 10;
         let fix = ap.gps_fix_3d(1_000_000 + i * 200_000, lat, 85_455_940, 508_000);
-        let now_us = 1_000_000 + i * 200_000;
+        let now_us = MonitorUs::from_us(1_000_000 + i * 200_000);
         if i % 5 == 0 {
             core.on_frame(now_us, &hb, &mut out)?;
         }
         // The estimator too (the tick navigates on it after an ekf-source response).
         let est = ap.global_position(
-            u32::try_from(now_us / 1000).unwrap_or(u32::MAX),
+            u32::try_from(now_us.as_us() / 1000).unwrap_or(u32::MAX),
             lat,
             85_455_940,
             508_000,

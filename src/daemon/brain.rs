@@ -14,6 +14,7 @@ use crate::link::vocab::{GpsRaw, SpoofingState, Telemetry};
 use crate::monitor::decision_log::LineWanted;
 use crate::monitor::watchdog::LinkState;
 use crate::monitor::{Decision, DetectorOverrides, Mode, Policy, TickInputs};
+use crate::time::{MonitorUs, VehicleUs};
 
 /// Why the monitor's brain could not be built (one line each).
 #[derive(Debug, Error)]
@@ -377,7 +378,7 @@ impl TickBrain {
 
     /// Keep what the next tick reads (home, the estimator, the obstacle, the
     /// simulator's truth, the inertial samples); returns the fix a tick is for.
-    fn keep<'t>(&mut self, now_us: u64, telemetry: &'t Telemetry) -> Option<&'t GpsRaw> {
+    fn keep<'t>(&mut self, now_us: MonitorUs, telemetry: &'t Telemetry) -> Option<&'t GpsRaw> {
         match telemetry {
             Telemetry::HomePosition(h) => {
                 if self.converter.is_none() {
@@ -453,9 +454,9 @@ impl TickBrain {
     /// One tick on the fix, and what it asks of the core: the decision line, the
     /// setpoint, the companion's estimate, the commands and texts, the named
     /// values; the `ins` availability report; the persisted alarm when it changed.
-    fn tick_fix(&mut self, t_us: u64, fix: &GpsRaw, inputs: &TickInputs, out: &mut BrainOutput) {
+    fn tick_fix(&mut self, t: VehicleUs, fix: &GpsRaw, inputs: &TickInputs, out: &mut BrainOutput) {
         let before = (self.monitor.latched(), self.monitor.response().state());
-        let d = self.monitor.tick(t_us, inputs);
+        let d = self.monitor.tick(t.as_us(), inputs);
         self.ticks += 1;
         let changed = before != (d.alarm, d.response);
         Self::decision_line(&mut self.line, d, out);
@@ -479,7 +480,7 @@ impl TickBrain {
         let ins_value = d.detector("ins").and(d.ins_statistic);
         let tick = d.tick;
         self.ins_report
-            .after_tick(t_us, self.monitor.ins_status(), ins_value, out);
+            .after_tick(t, self.monitor.ins_status(), ins_value, out);
         out.values.push(("tick", tick as f32));
         if changed {
             self.persist();
@@ -559,7 +560,7 @@ impl Brain for TickBrain {
         self.description.clone()
     }
 
-    fn on_telemetry(&mut self, now_us: u64, telemetry: &Telemetry, out: &mut BrainOutput) {
+    fn on_telemetry(&mut self, now_us: MonitorUs, telemetry: &Telemetry, out: &mut BrainOutput) {
         self.say_restored(out);
         let Some(fix) = self.keep(now_us, telemetry) else {
             return;
@@ -576,12 +577,23 @@ impl Brain for TickBrain {
             self.last_adsb.as_ref(),
             None,
         );
-        let t_us = if fix.time_us > 0 { fix.time_us } else { now_us };
-        self.push_samples(t_us);
-        self.tick_fix(t_us, fix, &inputs, out);
+        // The tick's time: the fix's stamp, or our time for an autopilot that never
+        // stamps its fixes (the one place the bases meet, `crate::time`).
+        let t = if fix.time_us > 0 {
+            VehicleUs::from_us(fix.time_us)
+        } else {
+            VehicleUs::standing_in_for(now_us)
+        };
+        self.push_samples(t.as_us());
+        self.tick_fix(t, fix, &inputs, out);
     }
 
-    fn on_command_outcome(&mut self, _now_us: u64, completion: &Completion, out: &mut BrainOutput) {
+    fn on_command_outcome(
+        &mut self,
+        _now_us: MonitorUs,
+        completion: &Completion,
+        out: &mut BrainOutput,
+    ) {
         let before = self.monitor.response().state();
         let next = self
             .monitor
@@ -592,7 +604,7 @@ impl Brain for TickBrain {
         }
     }
 
-    fn on_link_state(&mut self, _now_us: u64, state: LinkState) {
+    fn on_link_state(&mut self, _now_us: MonitorUs, state: LinkState) {
         self.connected = state == LinkState::Connected;
         if state == LinkState::Lost {
             // Samples from before an outage never pair with the fixes after it.
@@ -601,7 +613,7 @@ impl Brain for TickBrain {
         // Paused by the core (no tick while lost); the detectors keep their state.
     }
 
-    fn resume_gnss(&mut self, _now_us: u64) -> bool {
+    fn resume_gnss(&mut self, _now_us: MonitorUs) -> bool {
         if self.monitor.rollback().is_none() {
             return false;
         }
@@ -681,13 +693,13 @@ mod tests {
             system_status: crate::link::vocab::SystemStatus::Uninit,
             mavlink_version: 3,
         });
-        b.on_telemetry(0, &hb, &mut out);
+        b.on_telemetry(MonitorUs::from_us(0), &hb, &mut out);
         assert!(
             out.commands.is_empty(),
             "nothing before the vehicle is connected"
         );
-        b.on_link_state(0, LinkState::Connected);
-        b.on_telemetry(0, &hb, &mut out);
+        b.on_link_state(MonitorUs::from_us(0), LinkState::Connected);
+        b.on_telemetry(MonitorUs::from_us(0), &hb, &mut out);
         assert_eq!(out.texts.len(), 1, "{:?}", out.texts);
         assert!(out.texts[0].1.contains("alarm restored"));
         assert_eq!(out.commands.len(), 1, "{:?}", out.commands);
@@ -750,10 +762,10 @@ mod tests {
         let mut b = TickBrain::from_config(&config()).unwrap_or_else(|e| unreachable!("{e}"));
         let fix = GpsRaw::position(1, 47.0, 8.0, 500.0, FixType::Fix3d, Some(10));
         let mut out = BrainOutput::default();
-        b.on_telemetry(0, &Telemetry::GpsRaw(fix), &mut out);
+        b.on_telemetry(MonitorUs::from_us(0), &Telemetry::GpsRaw(fix), &mut out);
         assert_eq!((b.ticks(), b.fixes_before_home()), (0, 1));
         let mut b = b.with_home_from_first_fix(true);
-        b.on_telemetry(0, &Telemetry::GpsRaw(fix), &mut out);
+        b.on_telemetry(MonitorUs::from_us(0), &Telemetry::GpsRaw(fix), &mut out);
         assert_eq!(b.ticks(), 1);
     }
 
@@ -792,7 +804,7 @@ mod tests {
         });
         let ap = SyntheticAutopilot { system_id: 1 };
         let mut out = Outbox::default();
-        c.on_frame(0, &ap.heartbeat(4), &mut out)
+        c.on_frame(MonitorUs::from_us(0), &ap.heartbeat(4), &mut out)
             .unwrap_or_else(|e| unreachable!("{e}"));
         let to_us = Target {
             system_id: 1,
@@ -802,7 +814,7 @@ mod tests {
         let send = |c: &mut Core<TickBrain>, target: Target| {
             let mut out = Outbox::default();
             c.on_frame(
-                1_000,
+                MonitorUs::from_us(1_000),
                 &ap.routed_command(255, 190, target, &resume),
                 &mut out,
             )

@@ -36,11 +36,13 @@ pub const SLACK: u64 = 2;
 /// buffering in a radio or a router).
 pub const TOLERANCE_US: u64 = 2_000_000;
 
+use crate::time::{MonitorUs, VehicleUs};
+
 /// What the clock made of one stamp.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stamp {
-    /// Plausible: tick at this (mapped) time, µs.
-    Accept(u64),
+    /// Plausible: tick at this (mapped) vehicle time.
+    Accept(VehicleUs),
     /// The autopilot never stamps its fixes: tick on the monitor's time.
     Unstamped,
     /// Implausible: this fix is not ticked; the reference is unchanged.
@@ -51,19 +53,19 @@ pub enum Stamp {
     /// The vehicle's clock moved for good (reboot or step): tick at `mapped_us`;
     /// the raw stamps went from `from_us` to `to_us`.
     Resync {
-        /// Mapped tick time, µs (continues the previous ones).
-        mapped_us: u64,
-        /// The last accepted raw stamp before the move, µs.
-        from_us: u64,
-        /// The raw stamp that completed the re-sync, µs.
-        to_us: u64,
+        /// Mapped tick time (continues the previous ones).
+        mapped_us: VehicleUs,
+        /// The last accepted raw stamp before the move.
+        from_us: VehicleUs,
+        /// The raw stamp that completed the re-sync.
+        to_us: VehicleUs,
     },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Seen {
-    raw_us: u64,
-    now_us: u64,
+    raw: VehicleUs,
+    now: MonitorUs,
 }
 
 /// The plausibility check and mapping of one stream's stamps (see the module doc).
@@ -71,9 +73,9 @@ struct Seen {
 pub struct VehicleClock {
     interval_us: u64,
     last: Option<Seen>,
-    /// mapped = raw + offset (wrapping arithmetic on u64: offsets may be negative).
+    /// mapped = raw + offset, µs (wrapping arithmetic on u64: offsets may be negative).
     offset_us: u64,
-    last_mapped_us: u64,
+    last_mapped: VehicleUs,
     candidate: Option<(Seen, u32)>,
 }
 
@@ -85,48 +87,53 @@ impl VehicleClock {
             interval_us: interval_us.max(1),
             last: None,
             offset_us: 0,
-            last_mapped_us: 0,
+            last_mapped: VehicleUs::ZERO,
             candidate: None,
         }
     }
 
-    fn plausible(&self, prev: Seen, raw_us: u64, now_us: u64) -> bool {
-        let elapsed = now_us.saturating_sub(prev.now_us);
+    fn plausible(&self, prev: Seen, raw: VehicleUs, now: MonitorUs) -> bool {
+        let elapsed = now.saturating_sub(prev.now);
         let max_step = elapsed
             .max(self.interval_us)
             .saturating_mul(SLACK)
             .saturating_add(TOLERANCE_US);
-        raw_us > prev.raw_us && raw_us - prev.raw_us <= max_step
+        raw > prev.raw && raw.saturating_sub(prev.raw) <= max_step
     }
 
-    /// Check the stamp `raw_us` of a fix received at the monitor's `now_us`.
-    pub fn check(&mut self, raw_us: u64, now_us: u64) -> Stamp {
-        if raw_us >= MAX_STAMP_US {
+    /// `raw` moved by the re-sync offset.
+    fn mapped(&self, raw: VehicleUs) -> VehicleUs {
+        VehicleUs::from_us(raw.as_us().wrapping_add(self.offset_us))
+    }
+
+    /// Check the stamp `raw` of a fix received at the monitor's `now`.
+    pub fn check(&mut self, raw: VehicleUs, now: MonitorUs) -> Stamp {
+        if raw.as_us() >= MAX_STAMP_US {
             return Stamp::Reject;
         }
         let Some(prev) = self.last else {
-            if raw_us == 0 {
+            if raw.is_zero() {
                 return Stamp::Unstamped;
             }
-            self.last = Some(Seen { raw_us, now_us });
-            self.last_mapped_us = raw_us;
-            return Stamp::Accept(raw_us);
+            self.last = Some(Seen { raw, now });
+            self.last_mapped = raw;
+            return Stamp::Accept(raw);
         };
-        if raw_us == prev.raw_us {
+        if raw == prev.raw {
             return Stamp::Repeat;
         }
-        if raw_us != 0 && self.plausible(prev, raw_us, now_us) {
+        if !raw.is_zero() && self.plausible(prev, raw, now) {
             self.candidate = None;
-            self.last = Some(Seen { raw_us, now_us });
-            self.last_mapped_us = raw_us.wrapping_add(self.offset_us);
-            return Stamp::Accept(self.last_mapped_us);
+            self.last = Some(Seen { raw, now });
+            self.last_mapped = self.mapped(raw);
+            return Stamp::Accept(self.last_mapped);
         }
-        if raw_us == 0 {
+        if raw.is_zero() {
             return Stamp::Reject;
         }
-        let seen = Seen { raw_us, now_us };
+        let seen = Seen { raw, now };
         let count = match self.candidate {
-            Some((c, n)) if self.plausible(c, raw_us, now_us) => n + 1,
+            Some((c, n)) if self.plausible(c, raw, now) => n + 1,
             _ => 1,
         };
         if count < RESYNC_AFTER {
@@ -134,15 +141,15 @@ impl VehicleClock {
             return Stamp::Reject;
         }
         // Adopt: the mapped time continues one interval after the last accepted fix.
-        let mapped_us = self.last_mapped_us.saturating_add(self.interval_us);
-        self.offset_us = mapped_us.wrapping_sub(raw_us);
+        let mapped = self.last_mapped.saturating_add(self.interval_us);
+        self.offset_us = mapped.as_us().wrapping_sub(raw.as_us());
         self.candidate = None;
         self.last = Some(seen);
-        self.last_mapped_us = mapped_us;
+        self.last_mapped = mapped;
         Stamp::Resync {
-            mapped_us,
-            from_us: prev.raw_us,
-            to_us: raw_us,
+            mapped_us: mapped,
+            from_us: prev.raw,
+            to_us: raw,
         }
     }
 
@@ -158,15 +165,29 @@ mod tests {
 
     const DT: u64 = 200_000;
 
+    fn v(us: u64) -> VehicleUs {
+        VehicleUs::from_us(us)
+    }
+
+    fn m(us: u64) -> MonitorUs {
+        MonitorUs::from_us(us)
+    }
+
     #[test]
     fn a_first_stamp_of_two_to_the_sixty_four_is_rejected_and_never_the_reference() {
         let mut c = VehicleClock::new(200_000);
-        assert_eq!(c.check(u64::MAX, 0), Stamp::Reject);
-        assert_eq!(c.check(MAX_STAMP_US, 1), Stamp::Reject);
-        assert_eq!(c.check(1_000_000, 2), Stamp::Accept(1_000_000));
-        assert_eq!(c.check(1_200_000, 200_002), Stamp::Accept(1_200_000));
-        assert_eq!(c.check(u64::MAX, 200_003), Stamp::Reject);
-        assert_eq!(c.check(1_400_000, 400_002), Stamp::Accept(1_400_000));
+        assert_eq!(c.check(v(u64::MAX), m(0)), Stamp::Reject);
+        assert_eq!(c.check(v(MAX_STAMP_US), m(1)), Stamp::Reject);
+        assert_eq!(c.check(v(1_000_000), m(2)), Stamp::Accept(v(1_000_000)));
+        assert_eq!(
+            c.check(v(1_200_000), m(200_002)),
+            Stamp::Accept(v(1_200_000))
+        );
+        assert_eq!(c.check(v(u64::MAX), m(200_003)), Stamp::Reject);
+        assert_eq!(
+            c.check(v(1_400_000), m(400_002)),
+            Stamp::Accept(v(1_400_000))
+        );
     }
 
     #[test]
@@ -175,34 +196,37 @@ mod tests {
         // Real time: vehicle and monitor advance together.
         for i in 0..10 {
             assert_eq!(
-                c.check(1_000_000 + i * DT, 5_000_000 + i * DT),
-                Stamp::Accept(1_000_000 + i * DT)
+                c.check(v(1_000_000 + i * DT), m(5_000_000 + i * DT)),
+                Stamp::Accept(v(1_000_000 + i * DT))
             );
         }
         // Lockstep: the vehicle runs 1000x faster than the monitor's clock.
         let mut c = VehicleClock::new(DT);
         for i in 0..10 {
             assert!(matches!(
-                c.check(1_000_000 + i * DT, 7 + i * 200),
+                c.check(v(1_000_000 + i * DT), m(7 + i * 200)),
                 Stamp::Accept(_)
             ));
         }
         // An outage of 30 s: both clocks advance by it.
         let mut c = VehicleClock::new(DT);
-        assert!(matches!(c.check(1_000_000, 0), Stamp::Accept(_)));
-        assert!(matches!(c.check(31_000_000, 30_000_000), Stamp::Accept(_)));
+        assert!(matches!(c.check(v(1_000_000), m(0)), Stamp::Accept(_)));
+        assert!(matches!(
+            c.check(v(31_000_000), m(30_000_000)),
+            Stamp::Accept(_)
+        ));
     }
 
     #[test]
     fn one_bad_stamp_is_rejected_alone() {
         for bad in [0, u64::MAX, 1_000_000 + 3_600_000_000, 500_000] {
             let mut c = VehicleClock::new(DT);
-            assert!(matches!(c.check(1_000_000, 0), Stamp::Accept(_)));
-            assert_eq!(c.check(bad, DT), Stamp::Reject, "{bad}");
+            assert!(matches!(c.check(v(1_000_000), m(0)), Stamp::Accept(_)));
+            assert_eq!(c.check(v(bad), m(DT)), Stamp::Reject, "{bad}");
             // The next good fix is accepted: the bad stamp never became the reference.
             assert_eq!(
-                c.check(1_000_000 + 2 * DT, 2 * DT),
-                Stamp::Accept(1_000_000 + 2 * DT)
+                c.check(v(1_000_000 + 2 * DT), m(2 * DT)),
+                Stamp::Accept(v(1_000_000 + 2 * DT))
             );
         }
     }
@@ -214,26 +238,26 @@ mod tests {
         let mut last = 0;
         for i in 0..50 {
             now = i * DT;
-            if let Stamp::Accept(t) = c.check(100_000_000 + i * DT, now) {
-                last = t;
+            if let Stamp::Accept(t) = c.check(v(100_000_000 + i * DT), m(now)) {
+                last = t.as_us();
             }
         }
         // Reboot: boot time starts again near 1 s.
         let mut mapped = Vec::new();
         for k in 0..5 {
             now += DT;
-            match c.check(1_000_000 + k * DT, now) {
+            match c.check(v(1_000_000 + k * DT), m(now)) {
                 Stamp::Reject => mapped.push(None),
                 Stamp::Resync {
                     mapped_us,
                     from_us,
                     to_us,
                 } => {
-                    assert_eq!(from_us, 100_000_000 + 49 * DT);
-                    assert_eq!(to_us, 1_000_000 + 2 * DT);
-                    mapped.push(Some(mapped_us));
+                    assert_eq!(from_us, v(100_000_000 + 49 * DT));
+                    assert_eq!(to_us, v(1_000_000 + 2 * DT));
+                    mapped.push(Some(mapped_us.as_us()));
                 }
-                Stamp::Accept(t) => mapped.push(Some(t)),
+                Stamp::Accept(t) => mapped.push(Some(t.as_us())),
                 Stamp::Unstamped | Stamp::Repeat => unreachable!(),
             }
         }
@@ -256,9 +280,9 @@ mod tests {
             } else {
                 raw
             };
-            let r = c.check(stamp, now);
+            let r = c.check(v(stamp), m(now));
             if stamp == raw {
-                assert_eq!(r, Stamp::Accept(raw), "fix {i}");
+                assert_eq!(r, Stamp::Accept(v(raw)), "fix {i}");
             } else {
                 assert_eq!(r, Stamp::Reject, "fix {i}");
             }
@@ -269,18 +293,18 @@ mod tests {
     #[test]
     fn a_repeated_stamp_is_a_repeat() {
         let mut c = VehicleClock::new(DT);
-        assert!(matches!(c.check(1_000_000, 0), Stamp::Accept(_)));
-        assert_eq!(c.check(1_000_000, DT), Stamp::Repeat);
+        assert!(matches!(c.check(v(1_000_000), m(0)), Stamp::Accept(_)));
+        assert_eq!(c.check(v(1_000_000), m(DT)), Stamp::Repeat);
         assert_eq!(
-            c.check(1_000_000 + DT, 2 * DT),
-            Stamp::Accept(1_000_000 + DT)
+            c.check(v(1_000_000 + DT), m(2 * DT)),
+            Stamp::Accept(v(1_000_000 + DT))
         );
     }
 
     #[test]
     fn unstamped_streams_tick_on_the_monitors_time() {
         let mut c = VehicleClock::new(DT);
-        assert_eq!(c.check(0, 5), Stamp::Unstamped);
-        assert_eq!(c.check(0, 6), Stamp::Unstamped);
+        assert_eq!(c.check(v(0), m(5)), Stamp::Unstamped);
+        assert_eq!(c.check(v(0), m(6)), Stamp::Unstamped);
     }
 }

@@ -32,6 +32,7 @@ use crate::monitor::InsStatus;
 use crate::monitor::decision_log::Event;
 use crate::monitor::ins::MAX_SAMPLES_PER_TICK;
 use crate::nav::{BaroSample, ImuSample};
+use crate::time::{MonitorUs, VehicleUs};
 
 /// A worse IMU source is taken only after the current one is silent this long, µs.
 pub const SOURCE_TIMEOUT_US: u64 = 1_000_000;
@@ -59,7 +60,7 @@ pub struct InertialStats {
 #[derive(Debug, Clone, Default)]
 pub struct InertialPairing {
     source: Option<ImuSource>,
-    source_seen_us: u64,
+    source_seen_us: MonitorUs,
     imu: VecDeque<ImuRecord>,
     attitudes: VecDeque<AttitudeRecord>,
     baro: VecDeque<BaroRecord>,
@@ -91,7 +92,7 @@ impl InertialPairing {
     }
 
     /// An IMU sample received at the monitor's `now_us`.
-    pub fn on_imu(&mut self, now_us: u64, r: ImuRecord) {
+    pub fn on_imu(&mut self, now_us: MonitorUs, r: ImuRecord) {
         let take = match self.source {
             None => true,
             Some(cur) if r.source == cur => true,
@@ -209,8 +210,9 @@ impl InertialPairing {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct InsReport {
     reported: Option<InsStatus>,
-    /// Unavailable since the first tick, never available yet: since when (tick µs).
-    starting_since_us: Option<u64>,
+    /// Unavailable since the first tick, never available yet: since when (the tick's
+    /// time).
+    starting_since_us: Option<VehicleUs>,
     /// The "still unavailable" warning was given.
     warned_starting: bool,
 }
@@ -232,7 +234,7 @@ pub struct InsLine {
 impl InsReport {
     /// The people's line after a tick at `t_us` with `status` (see the type's doc);
     /// `changed` is whether availability changed this tick.
-    fn line(&mut self, t_us: u64, status: InsStatus, changed: bool) -> Option<InsLine> {
+    fn line(&mut self, t_us: VehicleUs, status: InsStatus, changed: bool) -> Option<InsLine> {
         let first = self.reported.is_none();
         match status {
             InsStatus::Available => {
@@ -278,7 +280,7 @@ impl InsReport {
     /// logged), if any.
     pub fn after_tick(
         &mut self,
-        t_us: u64,
+        t_us: VehicleUs,
         status: InsStatus,
         statistic: Option<f64>,
         out: &mut BrainOutput,
@@ -347,7 +349,7 @@ mod tests {
             out.events.clear();
             out.texts.clear();
             out.values.clear();
-            r.after_tick(k as u64 * 200_000, status, v, &mut out);
+            r.after_tick(VehicleUs::from_us(k as u64 * 200_000), status, v, &mut out);
             said.push((out.events.clone(), out.texts.len(), out.values.clone()));
         }
         let events: Vec<Event> = said.iter().flat_map(|s| s.0.clone()).collect();
@@ -355,12 +357,14 @@ mod tests {
             events,
             [
                 Event::InsUnavailable {
-                    t_us: 0,
+                    t_us: VehicleUs::from_us(0),
                     reason: "IMU too slow".to_owned()
                 },
-                Event::InsAvailable { t_us: 400_000 },
+                Event::InsAvailable {
+                    t_us: VehicleUs::from_us(400_000)
+                },
                 Event::InsUnavailable {
-                    t_us: 1_000_000,
+                    t_us: VehicleUs::from_us(1_000_000),
                     reason: "no IMU".to_owned()
                 },
             ]
@@ -386,7 +390,7 @@ mod tests {
             "only while available, never NaN"
         );
         let line = Event::InsUnavailable {
-            t_us: 5,
+            t_us: VehicleUs::from_us(5),
             reason: "IMU too slow".to_owned(),
         }
         .to_line()
@@ -404,8 +408,13 @@ mod tests {
         let mut said = Vec::new();
         let mut out = BrainOutput::default();
         let mut tick = |r: &mut InsReport, t_s: f64, status: InsStatus| {
-            r.after_tick((t_s * 1e6) as u64, status, None, &mut out)
-                .map(|l| (t_s, l.warn))
+            r.after_tick(
+                VehicleUs::from_us((t_s * 1e6) as u64),
+                status,
+                None,
+                &mut out,
+            )
+            .map(|l| (t_s, l.warn))
         };
         said.extend(tick(&mut r, 0.0, slow));
         said.extend(tick(&mut r, 7.0, InsStatus::Available));
@@ -450,7 +459,10 @@ mod tests {
         let mut p = InertialPairing::default();
         // Lockstep order: each IMU sample before its ATTITUDE of the same stamp.
         for k in 1..=3u64 {
-            p.on_imu(0, imu(ImuSource::HighresImu, k * 20_000, k as f64));
+            p.on_imu(
+                MonitorUs::from_us(0),
+                imu(ImuSource::HighresImu, k * 20_000, k as f64),
+            );
             p.on_attitude(att(k * 20_000, k as f64 * 0.1));
         }
         p.on_baro(BaroRecord {
@@ -471,12 +483,18 @@ mod tests {
         assert_eq!(b.len(), 1);
         // The next tick's first sample arrives before any new attitude: it pairs with
         // the last one of the previous tick.
-        p.on_imu(1, imu(ImuSource::HighresImu, 80_000, 4.0));
+        p.on_imu(
+            MonitorUs::from_us(1),
+            imu(ImuSource::HighresImu, 80_000, 4.0),
+        );
         let (i, _) = run(&mut p, 80_000);
         assert_eq!(i.len(), 1);
         assert!((i[0].yaw_rad - 0.3).abs() < 1e-12);
         // Without any attitude close enough: dropped and counted.
-        p.on_imu(2, imu(ImuSource::HighresImu, 500_000, 5.0));
+        p.on_imu(
+            MonitorUs::from_us(2),
+            imu(ImuSource::HighresImu, 500_000, 5.0),
+        );
         let (i, _) = run(&mut p, 500_000);
         assert!(i.is_empty());
         assert_eq!(p.stats().imu_unpaired, 1);
@@ -487,11 +505,20 @@ mod tests {
     fn the_best_imu_source_is_used_alone() {
         let mut p = InertialPairing::default();
         p.on_attitude(att(0, 0.0));
-        p.on_imu(0, imu(ImuSource::RawImu, 10_000, 1.0));
-        p.on_imu(1, imu(ImuSource::HighresImu, 10_000, 2.0));
-        p.on_imu(2, imu(ImuSource::ScaledImu, 10_000, 3.0));
-        p.on_imu(3, imu(ImuSource::RawImu, 20_000, 1.0));
-        p.on_imu(4, imu(ImuSource::HighresImu, 20_000, 2.0));
+        p.on_imu(MonitorUs::from_us(0), imu(ImuSource::RawImu, 10_000, 1.0));
+        p.on_imu(
+            MonitorUs::from_us(1),
+            imu(ImuSource::HighresImu, 10_000, 2.0),
+        );
+        p.on_imu(
+            MonitorUs::from_us(2),
+            imu(ImuSource::ScaledImu, 10_000, 3.0),
+        );
+        p.on_imu(MonitorUs::from_us(3), imu(ImuSource::RawImu, 20_000, 1.0));
+        p.on_imu(
+            MonitorUs::from_us(4),
+            imu(ImuSource::HighresImu, 20_000, 2.0),
+        );
         let (i, _) = run(&mut p, 20_000);
         assert_eq!(p.source(), Some(ImuSource::HighresImu));
         assert_eq!(i.len(), 2);
@@ -499,7 +526,10 @@ mod tests {
         assert_eq!(p.stats().imu_other_source, 2);
         // HIGHRES_IMU silent for more than a second: SCALED_IMU takes over.
         p.on_attitude(att(2_000_000, 0.0));
-        p.on_imu(2_000_000, imu(ImuSource::ScaledImu, 2_000_000, 3.0));
+        p.on_imu(
+            MonitorUs::from_us(2_000_000),
+            imu(ImuSource::ScaledImu, 2_000_000, 3.0),
+        );
         let (i, _) = run(&mut p, 2_000_000);
         assert_eq!(p.source(), Some(ImuSource::ScaledImu));
         assert_eq!(i.len(), 1);
@@ -513,7 +543,7 @@ mod tests {
         for k in 1..=20u64 {
             let t = k * 20_000;
             p.on_attitude(att(t, 0.0));
-            p.on_imu(t, imu(ImuSource::HighresImu, t, 0.0));
+            p.on_imu(MonitorUs::from_us(t), imu(ImuSource::HighresImu, t, 0.0));
             if k % 10 == 0 {
                 // The fix arrives a little late (jitter): the offset does not move.
                 let (i, _) = run(&mut p, epoch + t + 3_000 * (k / 10));
@@ -529,7 +559,10 @@ mod tests {
     fn buffers_are_bounded() {
         let mut p = InertialPairing::default();
         for k in 0..1_000u64 {
-            p.on_imu(k, imu(ImuSource::HighresImu, k * 1_000, 0.0));
+            p.on_imu(
+                MonitorUs::from_us(k),
+                imu(ImuSource::HighresImu, k * 1_000, 0.0),
+            );
             p.on_attitude(att(k * 1_000, 0.0));
         }
         let (i, _) = run(&mut p, 1_000_000);

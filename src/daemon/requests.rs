@@ -28,6 +28,7 @@
 //! asked for again within seconds.
 
 use crate::link::vocab::{Command, Outcome, Stream};
+use crate::time::MonitorUs;
 
 /// First wait before a request is repeated, µs.
 pub const FIRST_BACKOFF_US: u64 = 2_000_000;
@@ -53,7 +54,7 @@ struct Want {
     /// A fallback: on standby until this stream is refused.
     after: Option<Stream>,
     state: State,
-    next_us: u64,
+    next_us: MonitorUs,
     backoff_us: u64,
 }
 
@@ -89,7 +90,7 @@ impl Requests {
                     required: stream == Stream::GlobalPositionInt,
                     after: None,
                     state: State::ToSend,
-                    next_us: 0,
+                    next_us: MonitorUs::ZERO,
                     backoff_us: FIRST_BACKOFF_US,
                 })
             })
@@ -100,7 +101,7 @@ impl Requests {
             required: true,
             after: None,
             state: State::ToSend,
-            next_us: 0,
+            next_us: MonitorUs::ZERO,
             backoff_us: FIRST_BACKOFF_US,
         });
         if let Some(us) = gps_raw_int_us {
@@ -110,7 +111,7 @@ impl Requests {
                 required: true,
                 after: None,
                 state: State::ToSend,
-                next_us: 0,
+                next_us: MonitorUs::ZERO,
                 backoff_us: FIRST_BACKOFF_US,
             });
         }
@@ -144,7 +145,7 @@ impl Requests {
                     required: false,
                     after: None,
                     state: State::ToSend,
-                    next_us: 0,
+                    next_us: MonitorUs::ZERO,
                     backoff_us: FIRST_BACKOFF_US,
                 },
             );
@@ -162,14 +163,14 @@ impl Requests {
             required: false,
             after: Some(after),
             state: State::Standby,
-            next_us: 0,
+            next_us: MonitorUs::ZERO,
             backoff_us: FIRST_BACKOFF_US,
         });
         self
     }
 
     /// (Re)connected, recovered, or the autopilot rebooted: ask for everything again.
-    pub fn restart(&mut self, now_us: u64) {
+    pub fn restart(&mut self, now_us: MonitorUs) {
         for w in &mut self.items {
             w.state = if w.after.is_some() {
                 State::Standby
@@ -191,7 +192,7 @@ impl Requests {
     /// link loss at 30 % loss each way (three 1 Hz heartbeats lost in a row) queue
     /// all ten requests again behind the one still unanswered: measured, the first
     /// tick then comes at 15 s.
-    pub fn recover(&mut self, now_us: u64) {
+    pub fn recover(&mut self, now_us: MonitorUs) {
         for w in &mut self.items {
             match w.state {
                 // A one-shot message (HOME_POSITION) that came is known.
@@ -212,7 +213,7 @@ impl Requests {
     }
 
     /// The requests due at `now_us`, in order (each is then *sent*).
-    pub fn due(&mut self, now_us: u64, out: &mut Vec<Command>) {
+    pub fn due(&mut self, now_us: MonitorUs, out: &mut Vec<Command>) {
         for w in &mut self.items {
             let due = match w.state {
                 State::ToSend => now_us >= w.next_us,
@@ -227,7 +228,7 @@ impl Requests {
     }
 
     /// The command protocol's answer to one of our requests.
-    pub fn on_outcome(&mut self, now_us: u64, command: &Command, outcome: Outcome) {
+    pub fn on_outcome(&mut self, now_us: MonitorUs, command: &Command, outcome: Outcome) {
         let Some(w) = self
             .items
             .iter_mut()
@@ -307,6 +308,10 @@ impl Requests {
 mod tests {
     use super::*;
 
+    fn m(us: u64) -> MonitorUs {
+        MonitorUs::from_us(us)
+    }
+
     fn requests() -> Requests {
         Requests::new(
             &[
@@ -322,15 +327,15 @@ mod tests {
     fn a_recovery_asks_again_only_for_what_had_not_arrived() {
         let mut r = requests();
         let mut out = Vec::new();
-        r.due(0, &mut out);
+        r.due(m(0), &mut out);
         for c in &out {
-            r.on_outcome(0, c, Outcome::Accepted);
+            r.on_outcome(m(0), c, Outcome::Accepted);
         }
         r.on_message(Stream::GlobalPositionInt);
         r.on_message(Stream::HomePosition);
         out.clear();
-        r.recover(5_000_000);
-        r.due(5_000_000, &mut out);
+        r.recover(m(5_000_000));
+        r.due(m(5_000_000), &mut out);
         assert_eq!(
             out,
             [
@@ -342,12 +347,12 @@ mod tests {
         // A required stream that stays away after the recovery is asked for again.
         r.on_message(Stream::GpsRawInt);
         out.clear();
-        r.due(5_000_000 + FIRST_BACKOFF_US, &mut out);
+        r.due(m(5_000_000 + FIRST_BACKOFF_US), &mut out);
         assert_eq!(out, [Stream::GlobalPositionInt.at_interval(200_000)]);
         // A restart (a reboot) asks for everything.
-        r.restart(9_000_000);
+        r.restart(m(9_000_000));
         out.clear();
-        r.due(9_000_000, &mut out);
+        r.due(m(9_000_000), &mut out);
         assert_eq!(out.len(), 4);
     }
 
@@ -355,7 +360,7 @@ mod tests {
     fn first_everything_in_order_then_nothing_until_answered() {
         let mut r = requests();
         let mut out = Vec::new();
-        r.due(0, &mut out);
+        r.due(m(0), &mut out);
         assert_eq!(
             out,
             [
@@ -366,7 +371,7 @@ mod tests {
             ]
         );
         out.clear();
-        r.due(10_000_000, &mut out);
+        r.due(m(10_000_000), &mut out);
         assert!(out.is_empty(), "sent: the protocol's answer decides");
     }
 
@@ -374,18 +379,18 @@ mod tests {
     fn a_timed_out_request_is_asked_again_with_backoff() {
         let mut r = requests();
         let mut out = Vec::new();
-        r.due(0, &mut out);
+        r.due(m(0), &mut out);
         let home = Stream::HomePosition.request_once();
         let mut times = Vec::new();
         let mut now = 0;
         for _ in 0..6 {
             now += 3_000_000;
-            r.on_outcome(now, &home, Outcome::TimedOut);
+            r.on_outcome(m(now), &home, Outcome::TimedOut);
             // Poll every 100 ms until it is due again.
             loop {
                 now += 100_000;
                 out.clear();
-                r.due(now, &mut out);
+                r.due(m(now), &mut out);
                 if out.contains(&home) {
                     times.push(now);
                     break;
@@ -413,14 +418,14 @@ mod tests {
     fn required_streams_are_asked_again_until_data_arrives() {
         let mut r = requests();
         let mut out = Vec::new();
-        r.due(0, &mut out);
+        r.due(m(0), &mut out);
         let gps = Stream::GpsRawInt.at_interval(200_000);
         let adsb = Stream::AdsbVehicle.at_interval(1_000_000);
-        r.on_outcome(100, &gps, Outcome::Accepted);
-        r.on_outcome(100, &adsb, Outcome::Accepted);
+        r.on_outcome(m(100), &gps, Outcome::Accepted);
+        r.on_outcome(m(100), &adsb, Outcome::Accepted);
         assert_eq!(r.missing_required(), Some(Stream::GlobalPositionInt));
         out.clear();
-        r.due(2_000_100, &mut out);
+        r.due(m(2_000_100), &mut out);
         assert_eq!(
             out,
             [gps],
@@ -431,7 +436,7 @@ mod tests {
         r.on_message(Stream::HomePosition);
         assert_eq!(r.missing_required(), None);
         out.clear();
-        r.due(100_000_000, &mut out);
+        r.due(m(100_000_000), &mut out);
         assert!(out.is_empty());
     }
 
@@ -439,15 +444,15 @@ mod tests {
     fn refused_is_not_asked_again_until_a_restart() {
         let mut r = requests();
         let mut out = Vec::new();
-        r.due(0, &mut out);
+        r.due(m(0), &mut out);
         let adsb = Stream::AdsbVehicle.at_interval(1_000_000);
-        r.on_outcome(10, &adsb, Outcome::Unsupported);
+        r.on_outcome(m(10), &adsb, Outcome::Unsupported);
         out.clear();
-        r.due(100_000_000, &mut out);
+        r.due(m(100_000_000), &mut out);
         assert!(!out.contains(&adsb));
-        r.restart(200_000_000);
+        r.restart(m(200_000_000));
         out.clear();
-        r.due(200_000_000, &mut out);
+        r.due(m(200_000_000), &mut out);
         assert!(out.contains(&adsb));
     }
 
@@ -461,7 +466,7 @@ mod tests {
         let scaled = Stream::ScaledImu.at_interval(20_000);
         let raw = Stream::RawImu.at_interval(20_000);
         let mut out = Vec::new();
-        r.due(0, &mut out);
+        r.due(m(0), &mut out);
         assert_eq!(
             out,
             [
@@ -471,25 +476,25 @@ mod tests {
             ],
             "the optional IMU before the tick's clock"
         );
-        r.on_outcome(10, &hi, Outcome::Unsupported);
+        r.on_outcome(m(10), &hi, Outcome::Unsupported);
         out.clear();
-        r.due(10, &mut out);
+        r.due(m(10), &mut out);
         assert_eq!(out, [scaled]);
-        r.on_outcome(20, &scaled, Outcome::Denied);
+        r.on_outcome(m(20), &scaled, Outcome::Denied);
         out.clear();
-        r.due(20, &mut out);
+        r.due(m(20), &mut out);
         assert_eq!(out, [raw]);
         // Optional: accepted and silent is never asked again, never "missing".
-        r.on_outcome(30, &raw, Outcome::Accepted);
+        r.on_outcome(m(30), &raw, Outcome::Accepted);
         r.on_message(Stream::GpsRawInt);
         r.on_message(Stream::HomePosition);
         assert_eq!(r.missing_required(), None);
         out.clear();
-        r.due(100_000_000, &mut out);
+        r.due(m(100_000_000), &mut out);
         assert!(out.is_empty(), "{out:?}");
-        r.restart(200_000_000);
+        r.restart(m(200_000_000));
         out.clear();
-        r.due(200_000_000, &mut out);
+        r.due(m(200_000_000), &mut out);
         assert!(out.contains(&hi) && !out.contains(&scaled) && !out.contains(&raw));
     }
 }

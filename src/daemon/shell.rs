@@ -21,6 +21,7 @@ use crate::link::transport::SigningDrops;
 use crate::link::transport::{ErrorClass, Link, LinkError, RateLimit, Received};
 use crate::link::vocab::Identity;
 use crate::monitor::watchdog::LinkState;
+use crate::time::MonitorUs;
 
 /// Bound on each send of the shell (a serial port that does not drain).
 pub const SEND_TIMEOUT: Duration = Duration::from_secs(1);
@@ -50,11 +51,11 @@ impl ShellClock {
         }
     }
 
-    /// Quantised µs (see [`quantise_us`]).
+    /// The monitor's clock, quantised (see [`quantise_us`]).
     #[must_use]
-    pub fn now_us(&self) -> u64 {
+    pub fn now_us(&self) -> MonitorUs {
         let elapsed = u64::try_from(self.start.elapsed().as_micros()).unwrap_or(u64::MAX);
-        quantise_us(self.base_unix_us.saturating_add(elapsed))
+        quantise_us(MonitorUs::from_us(self.base_unix_us).saturating_add(elapsed))
     }
 }
 
@@ -102,7 +103,7 @@ pub type Recorder = TlogWriter<Box<dyn std::io::Write + Send>>;
 async fn send_all(
     link: &Link,
     identity: Option<Identity>,
-    now_us: u64,
+    now_us: MonitorUs,
     out: &mut Outbox,
     recorder: &mut Option<Recorder>,
     stats: &mut ShellStats,
@@ -118,20 +119,20 @@ async fn send_all(
             Ok(Ok(sent)) => {
                 stats.sent += 1;
                 if let Some(r) = recorder.as_mut() {
-                    r.write_frame(now_us, &sent.frame)?;
+                    r.write_frame(now_us.as_us(), &sent.frame)?;
                 }
             }
             Ok(Err(e)) if e.class() == ErrorClass::Fatal => return Err(e.into()),
             Ok(Err(LinkError::NothingSent)) => stats.unsent_no_peer += 1,
             Ok(Err(e)) => {
                 stats.send_failures += 1;
-                if let Some(n) = limit.admit(now_us) {
+                if let Some(n) = limit.admit(now_us.as_us()) {
                     tracing::warn!(%e, suppressed = n, "send failed");
                 }
             }
             Err(_) => {
                 stats.send_failures += 1;
-                if let Some(n) = limit.admit(now_us) {
+                if let Some(n) = limit.admit(now_us.as_us()) {
                     tracing::warn!(suppressed = n, "send timed out");
                 }
             }
@@ -195,7 +196,7 @@ pub async fn run<B: Brain>(
                     let now_us = clock.now_us();
                     stats.received += 1;
                     if let Some(r) = recorder.as_mut()
-                        && let Err(e) = r.write_frame(now_us, &frame.frame)
+                        && let Err(e) = r.write_frame(now_us.as_us(), &frame.frame)
                     {
                         break Err(e.into());
                     }
@@ -215,7 +216,7 @@ pub async fn run<B: Brain>(
                         } else {
                             stats.transient += 1;
                         }
-                        if let Some(n) = limit.admit(clock.now_us()) {
+                        if let Some(n) = limit.admit(clock.now_us().as_us()) {
                             tracing::warn!(%e, suppressed = n, "frame skipped");
                         }
                     }
@@ -282,11 +283,11 @@ pub const SIGNING_DROPS_EVERY_US: u64 = 30_000_000;
 /// (a key mismatch or a stranger on the link).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct WaitingReport {
-    start_us: u64,
+    start_us: MonitorUs,
     next_s: u64,
     gap_s: u64,
     said_drops: SigningDrops,
-    drops_said_us: Option<u64>,
+    drops_said_us: Option<MonitorUs>,
 }
 
 /// One line of [`WaitingReport`]: its level and its text.
@@ -301,7 +302,7 @@ pub struct WaitingLine {
 impl WaitingReport {
     /// Waiting since `start_us`.
     #[must_use]
-    pub fn new(start_us: u64) -> Self {
+    pub fn new(start_us: MonitorUs) -> Self {
         Self {
             start_us,
             next_s: WAITING_FIRST_S,
@@ -316,7 +317,7 @@ impl WaitingReport {
     /// serial), `drops` the link's signing drops (`None`: no key, or not counted).
     pub fn line(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         state: LinkState,
         address: &str,
         outbound: bool,
@@ -392,7 +393,7 @@ impl WaitingReport {
     }
 
     /// [`WaitingReport::line`] for `link`, logged.
-    fn on_timer(&mut self, now_us: u64, state: LinkState, link: &Link) {
+    fn on_timer(&mut self, now_us: MonitorUs, state: LinkState, link: &Link) {
         let address = link.address();
         let outbound = !(address.starts_with("udpin:")
             || address.starts_with("tcpin:")
@@ -411,12 +412,16 @@ impl WaitingReport {
 mod tests {
     use super::*;
 
+    fn m(us: u64) -> MonitorUs {
+        MonitorUs::from_us(us)
+    }
+
     const S: u64 = 1_000_000;
 
     fn lines(r: &mut WaitingReport, until_s: u64, state: LinkState) -> Vec<(u64, WaitingLine)> {
         (0..=until_s)
             .filter_map(|t| {
-                r.line(t * S, state, "udpin:0.0.0.0:14550", false, None)
+                r.line(m(t * S), state, "udpin:0.0.0.0:14550", false, None)
                     .map(|l| (t, l))
             })
             .collect()
@@ -424,7 +429,7 @@ mod tests {
 
     #[test]
     fn waiting_is_said_after_five_seconds_then_less_often_and_warned_after_thirty() {
-        let mut r = WaitingReport::new(0);
+        let mut r = WaitingReport::new(m(0));
         let said = lines(&mut r, 200, LinkState::Waiting);
         let at: Vec<u64> = said.iter().map(|(t, _)| *t).collect();
         assert_eq!(at, vec![5, 15, 35, 75, 135, 195]);
@@ -438,12 +443,12 @@ mod tests {
 
     #[test]
     fn nothing_is_said_once_connected_and_udpout_says_it_sends() {
-        let mut r = WaitingReport::new(0);
+        let mut r = WaitingReport::new(m(0));
         assert!(lines(&mut r, 100, LinkState::Connected).is_empty());
-        let mut r = WaitingReport::new(0);
+        let mut r = WaitingReport::new(m(0));
         let l = r
             .line(
-                6 * S,
+                m(6 * S),
                 LinkState::Waiting,
                 "udpout:127.0.0.1:14551",
                 true,
@@ -460,14 +465,14 @@ mod tests {
 
     #[test]
     fn signing_drops_are_warned_while_waiting_and_once_connected() {
-        let mut r = WaitingReport::new(0);
+        let mut r = WaitingReport::new(m(0));
         let d = SigningDrops {
             unsigned: 12,
             ..SigningDrops::default()
         };
         let l = r
             .line(
-                5 * S,
+                m(5 * S),
                 LinkState::Waiting,
                 "udpin:0.0.0.0:14550",
                 false,
@@ -480,7 +485,7 @@ mod tests {
         // Connected, nothing new: silent; new bad signatures: one warning, then
         // nothing for 30 s.
         assert_eq!(
-            r.line(6 * S, LinkState::Connected, "a", false, Some(d)),
+            r.line(m(6 * S), LinkState::Connected, "a", false, Some(d)),
             None
         );
         let d2 = SigningDrops {
@@ -488,18 +493,18 @@ mod tests {
             ..d
         };
         assert_eq!(
-            r.line(7 * S, LinkState::Connected, "a", false, Some(d2)),
+            r.line(m(7 * S), LinkState::Connected, "a", false, Some(d2)),
             None,
             "within 30 s of the last"
         );
-        let l = r.line(40 * S, LinkState::Connected, "a", false, Some(d2));
+        let l = r.line(m(40 * S), LinkState::Connected, "a", false, Some(d2));
         assert!(
             l.as_ref()
                 .is_some_and(|l| l.warn && l.text.contains("3 frames with a bad signature")),
             "{l:?}"
         );
         assert_eq!(
-            r.line(80 * S, LinkState::Connected, "a", false, Some(d2)),
+            r.line(m(80 * S), LinkState::Connected, "a", false, Some(d2)),
             None
         );
     }

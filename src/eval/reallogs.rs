@@ -109,7 +109,12 @@ impl Brain for Counting {
     fn describe(&self) -> String {
         self.brain.describe()
     }
-    fn on_telemetry(&mut self, now_us: u64, t: &Telemetry, out: &mut BrainOutput) {
+    fn on_telemetry(
+        &mut self,
+        now_us: crate::time::MonitorUs,
+        t: &Telemetry,
+        out: &mut BrainOutput,
+    ) {
         let before = self.brain.ticks();
         self.brain.on_telemetry(now_us, t, out);
         if self.brain.ticks() > before {
@@ -119,13 +124,18 @@ impl Brain for Counting {
             self.record(t);
         }
     }
-    fn on_command_outcome(&mut self, now_us: u64, c: &Completion, out: &mut BrainOutput) {
+    fn on_command_outcome(
+        &mut self,
+        now_us: crate::time::MonitorUs,
+        c: &Completion,
+        out: &mut BrainOutput,
+    ) {
         self.brain.on_command_outcome(now_us, c, out);
     }
-    fn on_link_state(&mut self, now_us: u64, state: LinkState) {
+    fn on_link_state(&mut self, now_us: crate::time::MonitorUs, state: LinkState) {
         self.brain.on_link_state(now_us, state);
     }
-    fn resume_gnss(&mut self, now_us: u64) -> bool {
+    fn resume_gnss(&mut self, now_us: crate::time::MonitorUs) -> bool {
         self.brain.resume_gnss(now_us)
     }
     fn spoofing_state(&self) -> SpoofingState {

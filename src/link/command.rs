@@ -23,6 +23,7 @@
 use thiserror::Error;
 
 use super::vocab::{Command, CommandAck, CommandResult, Identity, Outcome, Target};
+use crate::time::MonitorUs;
 
 /// At most this many different commands in flight.
 pub const MAX_IN_FLIGHT: usize = 8;
@@ -91,10 +92,10 @@ pub struct Completion {
     pub result: Option<CommandResult>,
     /// Transmissions made.
     pub attempts: u8,
-    /// First transmission (µs).
-    pub first_sent_us: u64,
-    /// When it ended (µs).
-    pub completed_us: u64,
+    /// First transmission (the monitor's clock).
+    pub first_sent_us: MonitorUs,
+    /// When it ended (the monitor's clock).
+    pub completed_us: MonitorUs,
 }
 
 /// What [`CommandTracker::poll`] asks the caller to do.
@@ -111,11 +112,11 @@ struct InFlight {
     command: Command,
     target: Target,
     attempts: u8,
-    first_sent_us: u64,
-    deadline_us: u64,
+    first_sent_us: MonitorUs,
+    deadline_us: MonitorUs,
     in_progress: bool,
     /// When the first IN_PROGRESS ack came (its wait is not extended by later ones).
-    in_progress_since_us: Option<u64>,
+    in_progress_since_us: Option<MonitorUs>,
     /// Transmissions allowed so far (`max_attempts`, plus `max_attempts` per resume).
     budget: u8,
 }
@@ -169,7 +170,7 @@ impl CommandTracker {
     /// [`CommandError::TooManyInFlight`] beyond [`MAX_IN_FLIGHT`].
     pub fn submit(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         target: Target,
         command: Command,
     ) -> Result<Transmit, CommandError> {
@@ -199,7 +200,7 @@ impl CommandTracker {
 
     /// Feed a received COMMAND_ACK. Returns the completion if it finished a command;
     /// `None` for IN_PROGRESS acks and acks that match nothing in flight.
-    pub fn on_ack(&mut self, now_us: u64, ack: &CommandAck) -> Option<Completion> {
+    pub fn on_ack(&mut self, now_us: MonitorUs, ack: &CommandAck) -> Option<Completion> {
         let addressed_to_us = (ack.target_system == 0 && ack.target_component == 0)
             || (ack.target_system == self.us.system_id
                 && (ack.target_component == 0 || ack.target_component == self.us.component_id));
@@ -236,7 +237,7 @@ impl CommandTracker {
     /// keeps order: an autopilot acks on receipt and streams after, so the data
     /// comes after the ack unless the ack was lost (a reordering link could pair a
     /// late ack with the next request of the same MAV_CMD).
-    pub fn answered(&mut self, now_us: u64, command: &Command) -> Option<Completion> {
+    pub fn answered(&mut self, now_us: MonitorUs, command: &Command) -> Option<Completion> {
         let index = self.in_flight.iter().position(|f| f.command == *command)?;
         let f = self.in_flight.remove(index);
         Some(Completion {
@@ -251,7 +252,7 @@ impl CommandTracker {
 
     /// Advance to `now_us`: resends due (confirmation incremented) and timeouts, in
     /// submission order, appended to `events`.
-    pub fn poll(&mut self, now_us: u64, events: &mut Vec<Event>) {
+    pub fn poll(&mut self, now_us: MonitorUs, events: &mut Vec<Event>) {
         let config = self.config;
         let mut i = 0;
         while i < self.in_flight.len() {
@@ -287,7 +288,7 @@ impl CommandTracker {
     /// After a link outage: every command in flight is transmitted again now, with
     /// `confirmation` counting on and a fresh set of `max_attempts` transmissions
     /// (an outage is not the autopilot's refusal). Events go to `events`.
-    pub fn resume(&mut self, now_us: u64, events: &mut Vec<Event>) {
+    pub fn resume(&mut self, now_us: MonitorUs, events: &mut Vec<Event>) {
         let config = self.config;
         for f in &mut self.in_flight {
             let confirmation = f.attempts;
@@ -333,6 +334,10 @@ mod tests {
     use super::*;
     use crate::link::vocab::CopterMode;
 
+    fn m(us: u64) -> MonitorUs {
+        MonitorUs::from_us(us)
+    }
+
     const US: Identity = Identity {
         system_id: 1,
         component_id: 191,
@@ -371,33 +376,38 @@ mod tests {
     fn answered_by_its_data_completes_without_a_result_and_stops_the_resends() {
         let mut t = tracker();
         let gps = crate::link::vocab::Stream::GpsRawInt.at_interval(200_000);
-        t.submit(0, T, gps).unwrap();
-        assert_eq!(t.answered(1_500, &EKF2), None, "not in flight");
+        t.submit(m(0), T, gps).unwrap();
+        assert_eq!(t.answered(m(1_500), &EKF2), None, "not in flight");
         let mut ev = Vec::new();
-        t.poll(1_000, &mut ev);
+        t.poll(m(1_000), &mut ev);
         assert_eq!(ev.len(), 1, "one resend before the data: {ev:?}");
-        let done = t.answered(1_500, &gps).unwrap();
+        let done = t.answered(m(1_500), &gps).unwrap();
         assert_eq!(
             (done.outcome, done.result, done.attempts, done.completed_us),
-            (Outcome::Accepted, None, 2, 1_500)
+            (Outcome::Accepted, None, 2, m(1_500))
         );
         assert_eq!(t.in_flight_count(), 0);
         ev.clear();
-        t.poll(10_000, &mut ev);
+        t.poll(m(10_000), &mut ev);
         assert!(ev.is_empty(), "{ev:?}");
-        assert_eq!(t.on_ack(10_000, &ack(&gps, CommandResult::Accepted)), None);
+        assert_eq!(
+            t.on_ack(m(10_000), &ack(&gps, CommandResult::Accepted)),
+            None
+        );
     }
 
     #[test]
     fn accepted_on_first_ack() {
         let mut t = tracker();
-        let tx = t.submit(0, T, EKF2).unwrap();
+        let tx = t.submit(m(0), T, EKF2).unwrap();
         assert_eq!(tx.confirmation, 0);
-        let done = t.on_ack(400, &ack(&EKF2, CommandResult::Accepted)).unwrap();
+        let done = t
+            .on_ack(m(400), &ack(&EKF2, CommandResult::Accepted))
+            .unwrap();
         assert_eq!(done.outcome, Outcome::Accepted);
         assert_eq!(
             (done.attempts, done.first_sent_us, done.completed_us),
-            (1, 0, 400)
+            (1, m(0), m(400))
         );
         assert!(!done.outcome.needs_escalation());
         assert_eq!(t.in_flight_count(), 0);
@@ -406,11 +416,11 @@ mod tests {
     #[test]
     fn resends_with_incremented_confirmation_then_times_out() {
         let mut t = tracker();
-        t.submit(0, T, EKF2).unwrap();
+        t.submit(m(0), T, EKF2).unwrap();
         let mut ev = Vec::new();
-        t.poll(999, &mut ev);
+        t.poll(m(999), &mut ev);
         assert!(ev.is_empty(), "not due yet");
-        t.poll(1_000, &mut ev);
+        t.poll(m(1_000), &mut ev);
         assert!(matches!(
             ev[..],
             [Event::Transmit(Transmit {
@@ -419,9 +429,9 @@ mod tests {
             })]
         ));
         ev.clear();
-        t.poll(1_500, &mut ev);
+        t.poll(m(1_500), &mut ev);
         assert!(ev.is_empty());
-        t.poll(2_000, &mut ev);
+        t.poll(m(2_000), &mut ev);
         assert!(matches!(
             ev[..],
             [Event::Transmit(Transmit {
@@ -430,7 +440,7 @@ mod tests {
             })]
         ));
         ev.clear();
-        t.poll(3_000, &mut ev);
+        t.poll(m(3_000), &mut ev);
         let [Event::Completed(c)] = ev[..] else {
             panic!("expected a timeout, got {ev:?}");
         };
@@ -445,13 +455,14 @@ mod tests {
     #[test]
     fn no_two_of_the_same_command_in_flight() {
         let mut t = tracker();
-        t.submit(0, T, Command::SetMode(CopterMode::Brake)).unwrap();
+        t.submit(m(0), T, Command::SetMode(CopterMode::Brake))
+            .unwrap();
         assert_eq!(
-            t.submit(10, T, Command::SetMode(CopterMode::Rtl)),
+            t.submit(m(10), T, Command::SetMode(CopterMode::Rtl)),
             Err(CommandError::AlreadyInFlight { command_id: 176 })
         );
         // A different command may fly alongside.
-        assert!(t.submit(10, T, EKF2).is_ok());
+        assert!(t.submit(m(10), T, EKF2).is_ok());
         assert_eq!(t.in_flight_count(), 2);
     }
 
@@ -464,8 +475,8 @@ mod tests {
             (CommandResult::Unsupported, Outcome::Unsupported),
         ] {
             let mut t = tracker();
-            t.submit(0, T, EKF2).unwrap();
-            let c = t.on_ack(5, &ack(&EKF2, result)).unwrap();
+            t.submit(m(0), T, EKF2).unwrap();
+            let c = t.on_ack(m(5), &ack(&EKF2, result)).unwrap();
             assert_eq!(c.outcome, outcome);
             assert!(c.outcome.needs_escalation());
         }
@@ -474,19 +485,22 @@ mod tests {
     #[test]
     fn in_progress_stops_resends_and_extends_the_wait() {
         let mut t = tracker();
-        t.submit(0, T, EKF2).unwrap();
-        assert_eq!(t.on_ack(500, &ack(&EKF2, CommandResult::InProgress)), None);
+        t.submit(m(0), T, EKF2).unwrap();
+        assert_eq!(
+            t.on_ack(m(500), &ack(&EKF2, CommandResult::InProgress)),
+            None
+        );
         let mut ev = Vec::new();
-        t.poll(2_000, &mut ev);
+        t.poll(m(2_000), &mut ev);
         assert!(ev.is_empty(), "no resend while in progress: {ev:?}");
         let c = t
-            .on_ack(4_000, &ack(&EKF2, CommandResult::Accepted))
+            .on_ack(m(4_000), &ack(&EKF2, CommandResult::Accepted))
             .unwrap();
         assert_eq!((c.outcome, c.attempts), (Outcome::Accepted, 1));
         // And an in-progress command that never finishes times out.
-        t.submit(10_000, T, EKF2).unwrap();
-        t.on_ack(10_100, &ack(&EKF2, CommandResult::InProgress));
-        t.poll(15_100, &mut ev);
+        t.submit(m(10_000), T, EKF2).unwrap();
+        t.on_ack(m(10_100), &ack(&EKF2, CommandResult::InProgress));
+        t.poll(m(15_100), &mut ev);
         assert!(matches!(
             ev[..],
             [Event::Completed(Completion {
@@ -499,35 +513,35 @@ mod tests {
     #[test]
     fn acks_for_others_or_other_commands_are_ignored() {
         let mut t = tracker();
-        t.submit(0, T, EKF2).unwrap();
+        t.submit(m(0), T, EKF2).unwrap();
         let mut other = ack(&EKF2, CommandResult::Accepted);
         other.target_component = 190; // a GCS's ack
-        assert_eq!(t.on_ack(1, &other), None);
+        assert_eq!(t.on_ack(m(1), &other), None);
         let mut wrong_sys = ack(&EKF2, CommandResult::Accepted);
         wrong_sys.system_id = 2;
-        assert_eq!(t.on_ack(1, &wrong_sys), None);
+        assert_eq!(t.on_ack(m(1), &wrong_sys), None);
         let mode = Command::SetMode(CopterMode::Land);
-        assert_eq!(t.on_ack(1, &ack(&mode, CommandResult::Accepted)), None);
+        assert_eq!(t.on_ack(m(1), &ack(&mode, CommandResult::Accepted)), None);
         assert!(t.is_in_flight(EKF2.command_id()));
         // A MAVLink 1 ack (no target fields) is accepted.
         let mut v1 = ack(&EKF2, CommandResult::Accepted);
         v1.target_system = 0;
         v1.target_component = 0;
-        assert!(t.on_ack(2, &v1).is_some());
+        assert!(t.on_ack(m(2), &v1).is_some());
     }
 
     #[test]
     fn in_progress_acks_cannot_hold_a_command_forever() {
         let mut t = tracker();
-        t.submit(0, T, EKF2).unwrap();
+        t.submit(m(0), T, EKF2).unwrap();
         let mut ev = Vec::new();
         // An IN_PROGRESS ack every 2 ms (the in-progress wait is 5 ms).
         for k in 0..10u64 {
             assert!(
-                t.on_ack(100 + 2_000 * k, &ack(&EKF2, CommandResult::InProgress))
+                t.on_ack(m(100 + 2_000 * k), &ack(&EKF2, CommandResult::InProgress))
                     .is_none()
             );
-            t.poll(100 + 2_000 * k + 1, &mut ev);
+            t.poll(m(100 + 2_000 * k + 1), &mut ev);
             if !ev.is_empty() {
                 break;
             }
@@ -548,23 +562,26 @@ mod tests {
     #[test]
     fn an_ack_from_another_component_is_not_the_answer() {
         let mut t = tracker();
-        t.submit(0, T, EKF2).unwrap();
+        t.submit(m(0), T, EKF2).unwrap();
         let mut forged = ack(&EKF2, CommandResult::Accepted);
         forged.component_id = 190;
-        assert!(t.on_ack(10, &forged).is_none());
+        assert!(t.on_ack(m(10), &forged).is_none());
         assert_eq!(t.in_flight_count(), 1);
-        assert!(t.on_ack(20, &ack(&EKF2, CommandResult::Accepted)).is_some());
+        assert!(
+            t.on_ack(m(20), &ack(&EKF2, CommandResult::Accepted))
+                .is_some()
+        );
     }
 
     #[test]
     fn resume_resends_with_a_fresh_budget() {
         let mut t = tracker();
-        t.submit(0, T, EKF2).unwrap();
+        t.submit(m(0), T, EKF2).unwrap();
         let mut ev = Vec::new();
-        t.poll(1_000, &mut ev); // second transmission
+        t.poll(m(1_000), &mut ev); // second transmission
         ev.clear();
         // The link was lost here; on its return everything in flight goes again.
-        t.resume(50_000, &mut ev);
+        t.resume(m(50_000), &mut ev);
         assert!(matches!(
             ev[..],
             [Event::Transmit(Transmit {
@@ -574,8 +591,8 @@ mod tests {
         ));
         ev.clear();
         // ... and has max_attempts more transmissions before it times out.
-        t.poll(51_000, &mut ev);
-        t.poll(52_000, &mut ev);
+        t.poll(m(51_000), &mut ev);
+        t.poll(m(52_000), &mut ev);
         assert_eq!(ev.len(), 2, "{ev:?}");
         assert!(matches!(
             ev[1],
@@ -585,7 +602,7 @@ mod tests {
             })
         ));
         ev.clear();
-        t.poll(53_000, &mut ev);
+        t.poll(m(53_000), &mut ev);
         assert!(matches!(
             ev[..],
             [Event::Completed(Completion {

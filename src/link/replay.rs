@@ -19,6 +19,7 @@ use std::io::Read;
 use super::telemetry::{DecodeStats, Decoded, TelemetryDecoder, TelemetryError};
 use super::tlog::{SkipCounts, TlogEntry, TlogError, TlogReader};
 use super::vocab::{GpsRaw, TargetSystem, Telemetry, TimedTelemetry};
+use crate::time::MonitorUs;
 
 /// What one record carries.
 #[derive(Debug, Clone, Copy)]
@@ -34,8 +35,9 @@ pub enum Item<'a> {
 pub struct Record<'a> {
     /// The record's timestamp (µs, link-id bits masked), as stored.
     pub time_us: u64,
-    /// The replay's time: the largest record time so far (never goes backwards).
-    pub now_us: u64,
+    /// The replay's time, the monitor's clock of a replay: the largest record time
+    /// so far (never goes backwards).
+    pub now_us: MonitorUs,
     /// The record.
     pub item: Item<'a>,
 }
@@ -167,7 +169,7 @@ pub fn replay<R: RecordSource, S: RecordSink>(
         max_us = max_us.max(time_us);
         let record = Record {
             time_us,
-            now_us: max_us,
+            now_us: MonitorUs::from_us(max_us),
             item,
         };
         sink.on_record(&record).map_err(ReplayError::Sink)?;

@@ -11,8 +11,8 @@
 //! session (its `started` line first) after the old one, never truncates it;
 //! `replay` writes a fresh file ([`DecisionLog::create_truncating`]).
 //!
-//! Time: `t_us` is the vehicle's time (GPS_RAW_INT.time_usec of the latest fix) in
-//! every line; wall-clock times live in the `--record` tlog.
+//! Time: `t_us` is the vehicle's time ([`VehicleUs`]: GPS_RAW_INT.time_usec of the
+//! latest fix, mapped across a reboot) in every line, serialised as the bare number; wall-clock times live in the `--record` tlog.
 //!
 //! Determinism: every field is a function of the records of the
 //! session (their times included), never of the wall clock at write time, so replaying
@@ -23,6 +23,8 @@ use std::io::{self, Write};
 
 use serde::Serialize;
 use thiserror::Error;
+
+use crate::time::VehicleUs;
 
 /// Which ticks get a decision line (`decision_log.level` in the config).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -82,7 +84,7 @@ pub enum Event {
     /// state file): written right after `started`; no time (none is known yet).
     RestoredAlarm {
         /// Vehicle time of the original latching fix (µs, the previous session's).
-        first_alarm_us: u64,
+        first_alarm_us: VehicleUs,
         /// The response state restored (`waiting`, `done`, `exhausted`, …).
         response: String,
         /// The state file it came from.
@@ -91,21 +93,21 @@ pub enum Event {
     /// The first autopilot heartbeat of the target system.
     Connected {
         /// Vehicle time (µs).
-        t_us: u64,
+        t_us: VehicleUs,
         /// The vehicle's system id (ours too).
         system_id: u8,
     },
     /// No heartbeat for the timeout: detectors paused (not reset).
     LinkLost {
         /// Vehicle time (µs).
-        t_us: u64,
+        t_us: VehicleUs,
         /// Time since the last heartbeat (µs).
         silent_us: u64,
     },
     /// A heartbeat after a loss.
     LinkRecovered {
         /// Vehicle time (µs).
-        t_us: u64,
+        t_us: VehicleUs,
         /// Gap between the heartbeats (µs).
         outage_us: u64,
     },
@@ -113,43 +115,43 @@ pub enum Event {
     /// the tick's time continues, mapped, with the detectors' state kept.
     TimeResync {
         /// Vehicle time (µs, mapped: continues the previous events' `t_us`).
-        t_us: u64,
+        t_us: VehicleUs,
         /// The last accepted GPS_RAW_INT.time_usec before the move.
-        from_us: u64,
+        from_us: VehicleUs,
         /// The stamp the clock re-synchronised on.
-        to_us: u64,
+        to_us: VehicleUs,
     },
     /// The monitor cannot tick (no home, no fixes): GNSS_INTEGRITY says unknown.
     NotMonitoring {
         /// Vehicle time (µs).
-        t_us: u64,
+        t_us: VehicleUs,
         /// Why, in words.
         reason: String,
     },
     /// Ticking again after [`Event::NotMonitoring`].
     Monitoring {
         /// Vehicle time (µs).
-        t_us: u64,
+        t_us: VehicleUs,
     },
     /// The inertial check (`ins`) stopped, or cannot start (the first tick
     /// says so): the q-based detectors run on.
     InsUnavailable {
         /// Vehicle time (µs).
-        t_us: u64,
+        t_us: VehicleUs,
         /// Why, in words (no IMU, IMU too slow, not aligned yet, …).
         reason: String,
     },
     /// The inertial check runs (again).
     InsAvailable {
         /// Vehicle time (µs).
-        t_us: u64,
+        t_us: VehicleUs,
     },
     /// The operator's command (MAV_CMD_SET_EKF_SOURCE_SET(1) addressed to the
     /// companion) re-admitted GNSS into the companion's filter after the `extnav`
     /// rollback (`Monitor::resume_gnss`).
     GnssResumed {
         /// Vehicle time (µs).
-        t_us: u64,
+        t_us: VehicleUs,
         /// The command's sender system id (a GCS: 255).
         system_id: u8,
         /// The command's sender component id.
@@ -158,7 +160,7 @@ pub enum Event {
     /// A COMMAND_LONG transmission (first or resend).
     CommandSent {
         /// Vehicle time (µs).
-        t_us: u64,
+        t_us: VehicleUs,
         /// `SET_EKF_SOURCE_SET(2)`, …
         command: String,
         /// COMMAND_LONG.confirmation (0 first).
@@ -167,7 +169,7 @@ pub enum Event {
     /// A command could not be submitted (same command already in flight, …).
     CommandRefused {
         /// Vehicle time (µs).
-        t_us: u64,
+        t_us: VehicleUs,
         /// The command.
         command: String,
         /// Why.
@@ -176,7 +178,7 @@ pub enum Event {
     /// A command finished.
     CommandOutcome {
         /// Vehicle time (µs).
-        t_us: u64,
+        t_us: VehicleUs,
         /// The command.
         command: String,
         /// `accepted`, `denied`, `failed`, `unsupported`, `timed_out`; `streaming` for a
@@ -189,7 +191,7 @@ pub enum Event {
     /// (`monitor::readiness`): once per session, live monitor only.
     Readiness {
         /// Vehicle time (µs).
-        t_us: u64,
+        t_us: VehicleUs,
         /// Every step ready.
         ready: bool,
         /// The summary line (`fallback ready: extnav, ekf-source`).
@@ -200,7 +202,7 @@ pub enum Event {
     /// The session ended (at its last record).
     Shutdown {
         /// Vehicle time of the last fix (µs).
-        t_us: u64,
+        t_us: VehicleUs,
         /// Commands still waiting for their ack (abandoned).
         in_flight: Vec<String>,
         /// Ticks run.
@@ -414,7 +416,7 @@ mod tests {
         log.decision("{\"t\":1}", false).unwrap();
         log.decision("{\"t\":2}", true).unwrap();
         log.event(&Event::LinkLost {
-            t_us: 5,
+            t_us: VehicleUs::from_us(5),
             silent_us: 3,
         })
         .unwrap();

@@ -1,6 +1,6 @@
 //! The heartbeat watchdog: is the autopilot still there?
 //!
-//! Pure (time is an argument, `now_us`). The autopilot's HEARTBEAT is the vehicle's
+//! Pure (time is an argument, `now`, on the monitor's clock: [`MonitorUs`]). The autopilot's HEARTBEAT is the vehicle's
 //! liveness (the link layer passes on only the target autopilot's heartbeats: cameras,
 //! gimbals and our own frames never count, so there is no fake liveness). States:
 //!
@@ -14,6 +14,8 @@
 //! ([`Transition`]), and a heartbeat whose time is earlier than the previous one is
 //! taken as "now" for liveness (it proves the peer is there) without moving the
 //! reference backwards.
+
+use crate::time::MonitorUs;
 
 /// Liveness of the autopilot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -59,7 +61,7 @@ pub enum Transition {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Watchdog {
     timeout_us: u64,
-    last_heartbeat_us: Option<u64>,
+    last_heartbeat: Option<MonitorUs>,
     state: LinkState,
     losses: u64,
 }
@@ -70,7 +72,7 @@ impl Watchdog {
     pub fn new(timeout_us: u64) -> Self {
         Self {
             timeout_us: timeout_us.max(1),
-            last_heartbeat_us: None,
+            last_heartbeat: None,
             state: LinkState::Waiting,
             losses: 0,
         }
@@ -88,11 +90,11 @@ impl Watchdog {
         self.losses
     }
 
-    /// The autopilot's heartbeat arrived at `now_us`.
-    pub fn on_heartbeat(&mut self, now_us: u64) -> Option<Transition> {
-        let previous = self.last_heartbeat_us;
-        let now_us = previous.map_or(now_us, |p| now_us.max(p));
-        self.last_heartbeat_us = Some(now_us);
+    /// The autopilot's heartbeat arrived at `now`.
+    pub fn on_heartbeat(&mut self, now: MonitorUs) -> Option<Transition> {
+        let previous = self.last_heartbeat;
+        let now = previous.map_or(now, |p| now.max(p));
+        self.last_heartbeat = Some(now);
         match self.state {
             LinkState::Waiting => {
                 self.state = LinkState::Connected;
@@ -101,17 +103,17 @@ impl Watchdog {
             LinkState::Lost => {
                 self.state = LinkState::Connected;
                 Some(Transition::Recovered {
-                    outage_us: previous.map_or(0, |p| now_us - p),
+                    outage_us: previous.map_or(0, |p| now.saturating_sub(p)),
                 })
             }
             LinkState::Connected => None,
         }
     }
 
-    /// Advance to `now_us`: reports the loss once when the timeout has passed.
-    pub fn poll(&mut self, now_us: u64) -> Option<Transition> {
-        let last = self.last_heartbeat_us?;
-        let silent_us = now_us.saturating_sub(last);
+    /// Advance to `now`: reports the loss once when the timeout has passed.
+    pub fn poll(&mut self, now: MonitorUs) -> Option<Transition> {
+        let last = self.last_heartbeat?;
+        let silent_us = now.saturating_sub(last);
         if self.state == LinkState::Connected && silent_us >= self.timeout_us {
             self.state = LinkState::Lost;
             self.losses += 1;
@@ -125,28 +127,32 @@ impl Watchdog {
 mod tests {
     use super::*;
 
+    fn m(us: u64) -> MonitorUs {
+        MonitorUs::from_us(us)
+    }
+
     #[test]
     fn connects_loses_once_and_recovers() {
         let mut w = Watchdog::new(3_000_000);
         assert_eq!(
-            w.poll(10_000_000),
+            w.poll(m(10_000_000)),
             None,
             "no loss before the first heartbeat"
         );
         assert_eq!(w.state(), LinkState::Waiting);
-        assert_eq!(w.on_heartbeat(1_000_000), Some(Transition::Connected));
-        assert_eq!(w.on_heartbeat(2_000_000), None);
-        assert_eq!(w.poll(4_999_999), None);
+        assert_eq!(w.on_heartbeat(m(1_000_000)), Some(Transition::Connected));
+        assert_eq!(w.on_heartbeat(m(2_000_000)), None);
+        assert_eq!(w.poll(m(4_999_999)), None);
         assert_eq!(
-            w.poll(5_000_000),
+            w.poll(m(5_000_000)),
             Some(Transition::Lost {
                 silent_us: 3_000_000
             })
         );
-        assert_eq!(w.poll(9_000_000), None, "reported once");
+        assert_eq!(w.poll(m(9_000_000)), None, "reported once");
         assert_eq!(w.state(), LinkState::Lost);
         assert_eq!(
-            w.on_heartbeat(12_000_000),
+            w.on_heartbeat(m(12_000_000)),
             Some(Transition::Recovered {
                 outage_us: 10_000_000
             })
@@ -158,9 +164,9 @@ mod tests {
     #[test]
     fn time_going_backwards_does_not_rewind_the_reference() {
         let mut w = Watchdog::new(1_000);
-        w.on_heartbeat(10_000);
-        assert_eq!(w.on_heartbeat(5_000), None);
-        assert_eq!(w.poll(10_999), None);
-        assert!(matches!(w.poll(11_000), Some(Transition::Lost { .. })));
+        w.on_heartbeat(m(10_000));
+        assert_eq!(w.on_heartbeat(m(5_000)), None);
+        assert_eq!(w.poll(m(10_999)), None);
+        assert!(matches!(w.poll(m(11_000)), Some(Transition::Lost { .. })));
     }
 }

@@ -72,6 +72,7 @@ use crate::link::vocab::{
 use crate::monitor::decision_log::{DecisionLog, DecisionLogError, Event, LineWanted};
 use crate::monitor::watchdog::{LinkState, Transition, Watchdog};
 use crate::monitor::{ExtNavEstimate, Mode};
+use crate::time::{MonitorUs, VehicleUs};
 use extnav::ExtNavStream;
 
 /// Requested stream intervals (µs); `None` = not requested.
@@ -101,17 +102,22 @@ pub trait Brain {
     /// One line describing the model and detectors (the `started` event).
     fn describe(&self) -> String;
     /// A validated telemetry item of the target system (GPS_RAW_INT is the tick).
-    fn on_telemetry(&mut self, now_us: u64, telemetry: &Telemetry, out: &mut BrainOutput);
+    fn on_telemetry(&mut self, now_us: MonitorUs, telemetry: &Telemetry, out: &mut BrainOutput);
     /// A response command finished (escalate on anything but accepted).
-    fn on_command_outcome(&mut self, now_us: u64, completion: &Completion, out: &mut BrainOutput);
+    fn on_command_outcome(
+        &mut self,
+        now_us: MonitorUs,
+        completion: &Completion,
+        out: &mut BrainOutput,
+    );
     /// The link state changed (lost: pause, do not reset).
-    fn on_link_state(&mut self, now_us: u64, state: LinkState);
+    fn on_link_state(&mut self, now_us: MonitorUs, state: LinkState);
     /// The operator's command re-admits GNSS into the companion's filter after the
     /// `extnav` rollback ([`crate::monitor::Monitor::resume_gnss`]). True when a
     /// rollback had happened and GNSS is now admitted again (the core answers
     /// ACCEPTED), false when there is nothing to resume (DENIED). By default
     /// nothing to resume (scripted brains).
-    fn resume_gnss(&mut self, _now_us: u64) -> bool {
+    fn resume_gnss(&mut self, _now_us: MonitorUs) -> bool {
         false
     }
     /// The verdict GNSS_INTEGRITY reports.
@@ -161,10 +167,11 @@ impl BrainOutput {
     }
 }
 
-/// Quantise a time to the tlog's resolution (the low 2 bits carry a link id).
+/// Quantise a time to the tlog's resolution (the low 2 bits carry a link id):
+/// [`MonitorUs::quantised`].
 #[must_use]
-pub fn quantise_us(now_us: u64) -> u64 {
-    now_us & !3
+pub fn quantise_us(now: MonitorUs) -> MonitorUs {
+    now.quantised()
 }
 
 /// Configuration of the core.
@@ -315,14 +322,15 @@ pub struct Core<B: Brain> {
     pending: VecDeque<Command>,
     log: DecisionLog,
     stats: CoreStats,
-    boot_us: Option<u64>,
+    /// Our time of the first call (the base of `time_boot_ms` before any fix).
+    boot_us: Option<MonitorUs>,
     /// The vehicle's time (GPS_RAW_INT.time_usec of the latest fix, µs; 0 before):
     /// the `t_us` of every decision-log event, so that a lockstep rehearsal logs the
     /// same bytes for the same seed however fast the machine is.
-    vehicle_us: u64,
-    /// The latest accepted, stamped fix: (its mapped time, `now` when it came), µs
+    vehicle_us: VehicleUs,
+    /// The latest accepted, stamped fix: (its mapped time, `now` when it came)
     /// (the clock TIMESYNC is answered on).
-    last_fix_us: Option<(u64, u64)>,
+    last_fix_us: Option<(VehicleUs, MonitorUs)>,
     status_id: u16,
     scratch: BrainOutput,
     events: Vec<CmdEvent>,
@@ -333,8 +341,8 @@ pub struct Core<B: Brain> {
     sample_clocks: SampleClocks,
     requests: Requests,
     /// Our time of the last tick, of the last (re)connection.
-    last_tick_us: Option<u64>,
-    connected_us: Option<u64>,
+    last_tick_us: Option<MonitorUs>,
+    connected_us: Option<MonitorUs>,
     /// "Not monitoring" was said (and not yet taken back).
     not_monitoring: bool,
     /// The vehicle's home (HOME_POSITION): the origin of the ExternalNav estimate.
@@ -437,7 +445,7 @@ impl<B: Brain> Core<B> {
             log,
             stats: CoreStats::default(),
             boot_us: None,
-            vehicle_us: 0,
+            vehicle_us: VehicleUs::ZERO,
             last_fix_us: None,
             status_id: 0,
             scratch: BrainOutput::default(),
@@ -518,11 +526,11 @@ impl<B: Brain> Core<B> {
 
     /// `time_boot_ms` for what we send: the vehicle's time of the latest fix, else
     /// our own time since the first record.
-    fn stamp_ms(&self, now_us: u64) -> u32 {
-        let us = if self.vehicle_us > 0 {
-            self.vehicle_us
-        } else {
+    fn stamp_ms(&self, now_us: MonitorUs) -> u32 {
+        let us = if self.vehicle_us.is_zero() {
             now_us.saturating_sub(self.boot_us.unwrap_or(now_us))
+        } else {
+            self.vehicle_us.as_us()
         };
         u32::try_from(us / 1_000).unwrap_or(u32::MAX)
     }
@@ -532,7 +540,7 @@ impl<B: Brain> Core<B> {
     }
 
     /// Advance the watchdog and the command protocol to `now_us`.
-    fn advance(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
+    fn advance(&mut self, now_us: MonitorUs, out: &mut Outbox) -> Result<(), DaemonError> {
         self.boot_us.get_or_insert(now_us);
         self.poll_readiness(now_us, out)?;
         if let Some(Transition::Lost { silent_us }) = self.watchdog.poll(now_us) {
@@ -578,7 +586,7 @@ impl<B: Brain> Core<B> {
 
     /// The readiness probe's resends, and its findings once: logged (info when
     /// ready, warn otherwise), a STATUSTEXT per problem, one decision-log line.
-    fn poll_readiness(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
+    fn poll_readiness(&mut self, now_us: MonitorUs, out: &mut Outbox) -> Result<(), DaemonError> {
         let Some(findings) = self.probe.as_mut().and_then(|p| p.poll(now_us, out)) else {
             return Ok(());
         };
@@ -642,7 +650,7 @@ impl<B: Brain> Core<B> {
     /// [`DaemonError::DecisionLog`] when the decision log cannot be written.
     pub fn on_frame(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         frame: &impl Inbound,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -673,7 +681,7 @@ impl<B: Brain> Core<B> {
     /// [`DaemonError::DecisionLog`] when the decision log cannot be written.
     pub fn on_telemetry(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         telemetry: Telemetry,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -685,7 +693,7 @@ impl<B: Brain> Core<B> {
     /// stamps, then the brain.
     fn accept(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         telemetry: Telemetry,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -711,7 +719,7 @@ impl<B: Brain> Core<B> {
     /// goes now, not after the ack timeouts (start-up on a lossy link).
     fn answered_by_data(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         telemetry: &Telemetry,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -732,7 +740,7 @@ impl<B: Brain> Core<B> {
     /// TIMESYNC, home and origin), and the samples a lost link pauses.
     fn link_message(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         telemetry: &Telemetry,
         out: &mut Outbox,
     ) -> Result<Flow, DaemonError> {
@@ -789,7 +797,7 @@ impl<B: Brain> Core<B> {
     /// for; recovered: what was in flight goes again and lost streams are asked for).
     fn on_heartbeat(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         hb: &Heartbeat,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -849,12 +857,12 @@ impl<B: Brain> Core<B> {
     /// is dropped alone, a reboot re-synchronises (see [`super::clock`]).
     fn stamp_fix(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         fix: &mut GpsRaw,
         out: &mut Outbox,
     ) -> Result<Flow, DaemonError> {
-        match self.clock.check(fix.time_us, now_us) {
-            Stamp::Accept(t_us) => fix.time_us = t_us,
+        match self.clock.check(VehicleUs::from_us(fix.time_us), now_us) {
+            Stamp::Accept(t) => fix.time_us = t.as_us(),
             Stamp::Unstamped => {}
             Stamp::Repeat => {
                 self.stats.repeated_stamps += 1;
@@ -874,15 +882,15 @@ impl<B: Brain> Core<B> {
                 to_us,
             } => {
                 self.stats.time_resyncs += 1;
-                fix.time_us = mapped_us;
+                fix.time_us = mapped_us.as_us();
                 self.log.event(&Event::TimeResync {
                     t_us: mapped_us,
                     from_us,
                     to_us,
                 })?;
                 tracing::warn!(
-                    from_us,
-                    to_us,
+                    from_us = from_us.as_us(),
+                    to_us = to_us.as_us(),
                     "vehicle clock re-synchronised (autopilot reboot?)"
                 );
                 self.text(
@@ -895,9 +903,10 @@ impl<B: Brain> Core<B> {
                 self.submit_pending(now_us, out)?;
             }
         }
-        self.vehicle_us = self.vehicle_us.max(fix.time_us);
-        if fix.time_us > 0 {
-            self.last_fix_us = Some((fix.time_us, now_us));
+        let stamp = VehicleUs::from_us(fix.time_us);
+        self.vehicle_us = self.vehicle_us.max(stamp);
+        if !stamp.is_zero() {
+            self.last_fix_us = Some((stamp, now_us));
         }
         Ok(Flow::Continue)
     }
@@ -905,7 +914,7 @@ impl<B: Brain> Core<B> {
     /// The brain's call for one item, then what it asked for.
     fn tick_brain(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         telemetry: &Telemetry,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -927,16 +936,16 @@ impl<B: Brain> Core<B> {
     /// (like the fixes': one implausible stamp dropped alone, a reboot re-synchronised);
     /// false when the sample must be dropped (implausible, a repeat, or unstamped).
     /// Other telemetry passes untouched.
-    fn sample_stamp(&mut self, now_us: u64, telemetry: &mut Telemetry) -> bool {
+    fn sample_stamp(&mut self, now_us: MonitorUs, telemetry: &mut Telemetry) -> bool {
         let (clock, time_us) = match telemetry {
             Telemetry::Imu(i) => (self.sample_clocks.imu(i.source), &mut i.time_us),
             Telemetry::Attitude(a) => (&mut self.sample_clocks.attitude, &mut a.time_us),
             Telemetry::Baro(b) => (&mut self.sample_clocks.baro, &mut b.time_us),
             _ => return true,
         };
-        match clock.check(*time_us, now_us) {
+        match clock.check(VehicleUs::from_us(*time_us), now_us) {
             Stamp::Accept(t) | Stamp::Resync { mapped_us: t, .. } => {
-                *time_us = t;
+                *time_us = t.as_us();
                 true
             }
             Stamp::Unstamped | Stamp::Reject | Stamp::Repeat => false,
@@ -948,7 +957,7 @@ impl<B: Brain> Core<B> {
     ///
     /// # Errors
     /// As [`Core::on_frame`].
-    pub fn on_timer(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
+    pub fn on_timer(&mut self, now_us: MonitorUs, out: &mut Outbox) -> Result<(), DaemonError> {
         if self.system_id.is_none() {
             return Ok(());
         }
@@ -960,7 +969,7 @@ impl<B: Brain> Core<B> {
     }
 
     /// Ticks ran within the last heartbeat timeout.
-    fn ticking(&self, now_us: u64) -> bool {
+    fn ticking(&self, now_us: MonitorUs) -> bool {
         self.last_tick_us
             .is_some_and(|t| now_us.saturating_sub(t) <= self.cfg.heartbeat_timeout_us)
     }
@@ -968,7 +977,7 @@ impl<B: Brain> Core<B> {
     /// GNSS_INTEGRITY's verdict: a latched alarm is reported whatever the link does;
     /// otherwise the brain's verdict only while it ticks (never NOT_SPOOFED for a
     /// vehicle the monitor cannot see).
-    fn integrity(&self, now_us: u64) -> SpoofingState {
+    fn integrity(&self, now_us: MonitorUs) -> SpoofingState {
         let verdict = self.brain.spoofing_state();
         if matches!(verdict, SpoofingState::Detected | SpoofingState::Mitigated) {
             return verdict;
@@ -982,7 +991,7 @@ impl<B: Brain> Core<B> {
 
     /// One STATUSTEXT and one decision-log event when the monitor stops ticking on a
     /// connected link (with the reason), and when it ticks again.
-    fn say_monitoring(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
+    fn say_monitoring(&mut self, now_us: MonitorUs, out: &mut Outbox) -> Result<(), DaemonError> {
         if self.cfg.passive || self.watchdog.state() != LinkState::Connected {
             return Ok(());
         }
@@ -1026,7 +1035,7 @@ impl<B: Brain> Core<B> {
     ///
     /// # Errors
     /// As [`Core::on_frame`].
-    pub fn on_shutdown(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
+    pub fn on_shutdown(&mut self, now_us: MonitorUs, out: &mut Outbox) -> Result<(), DaemonError> {
         if self.system_id.is_none() {
             return Ok(());
         }

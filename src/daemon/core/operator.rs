@@ -38,6 +38,7 @@ use crate::link::vocab::{
     CommandResult, CompanionCommand, MAV_CMD_SET_EKF_SOURCE_SET, Severity, TimesyncRequest,
 };
 use crate::monitor::decision_log::Event;
+use crate::time::MonitorUs;
 
 impl<B: Brain> Core<B> {
     /// A command addressed to the companion (see the module doc's "Operator
@@ -47,7 +48,7 @@ impl<B: Brain> Core<B> {
     /// to the sender.
     pub(super) fn companion_command(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         c: &CompanionCommand,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -109,14 +110,19 @@ impl<B: Brain> Core<B> {
 
     /// A TIMESYNC request of the vehicle, answered on the fixes' clock (see the module
     /// doc), or counted unanswered before the first stamped fix.
-    pub(super) fn answer_timesync(&mut self, now_us: u64, r: &TimesyncRequest, out: &mut Outbox) {
+    pub(super) fn answer_timesync(
+        &mut self,
+        now_us: MonitorUs,
+        r: &TimesyncRequest,
+        out: &mut Outbox,
+    ) {
         let Some((fix_us, at_us)) = self.last_fix_us else {
             self.stats.timesyncs_unanswered += 1;
             return;
         };
         self.stats.timesyncs_answered += 1;
-        let ours_us = fix_us.saturating_add(now_us.saturating_sub(at_us));
-        let tc1_ns = i64::try_from(ours_us.saturating_mul(1_000)).unwrap_or(i64::MAX);
+        let ours = fix_us.saturating_add(now_us.saturating_sub(at_us));
+        let tc1_ns = i64::try_from(ours.as_us().saturating_mul(1_000)).unwrap_or(i64::MAX);
         out.timesync_response(r, tc1_ns);
     }
 }

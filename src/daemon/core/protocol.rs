@@ -16,10 +16,11 @@ use crate::link::vocab::{Command, Severity};
 use crate::monitor::Mode;
 use crate::monitor::decision_log::Event;
 use crate::monitor::watchdog::LinkState;
+use crate::time::MonitorUs;
 
 impl<B: Brain> Core<B> {
     /// The requests due now, onto the command queue.
-    pub(super) fn queue_requests(&mut self, now_us: u64) {
+    pub(super) fn queue_requests(&mut self, now_us: MonitorUs) {
         let mut due = Vec::new();
         self.requests.due(now_us, &mut due);
         self.pending.extend(due);
@@ -27,7 +28,7 @@ impl<B: Brain> Core<B> {
 
     pub(super) fn completed(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         c: &Completion,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -94,7 +95,7 @@ impl<B: Brain> Core<B> {
 
     pub(super) fn submit_pending(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
         let (Some(target), Some(tracker)) = (self.target(), self.tracker.as_mut()) else {
@@ -131,7 +132,7 @@ impl<B: Brain> Core<B> {
     /// The link is back: every command in flight goes again now.
     pub(super) fn resume_commands(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
         let mut events = std::mem::take(&mut self.events);
@@ -161,7 +162,7 @@ impl<B: Brain> Core<B> {
     }
 
     /// Ask for everything the tick needs (again): on connection, recovery, reboot.
-    pub(super) fn request_streams(&mut self, now_us: u64) {
+    pub(super) fn request_streams(&mut self, now_us: MonitorUs) {
         self.pending.retain(|c| {
             !matches!(
                 c,
@@ -176,7 +177,7 @@ impl<B: Brain> Core<B> {
     }
 
     /// The link is back: [`Requests::recover`], then queue what is due.
-    pub(super) fn recover_streams(&mut self, now_us: u64) {
+    pub(super) fn recover_streams(&mut self, now_us: MonitorUs) {
         if self.cfg.passive {
             return;
         }
@@ -189,7 +190,7 @@ impl<B: Brain> Core<B> {
     /// lockstep SITL's tick message, so everything else of this tick precedes it).
     pub(super) fn apply(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         bo: &BrainOutput,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {

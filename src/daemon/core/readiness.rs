@@ -15,6 +15,7 @@ use crate::link::frame::Outbox;
 use crate::link::vocab::{ParamValue, Target};
 use crate::monitor::Policy;
 use crate::monitor::readiness::{self, Finding};
+use crate::time::MonitorUs;
 
 /// How long the answers are waited for after the first request (µs).
 pub const WAIT_US: u64 = 3_000_000;
@@ -29,8 +30,8 @@ pub(super) struct Probe {
     policy: Policy,
     names: Vec<&'static str>,
     answers: BTreeMap<String, Option<f32>>,
-    /// The autopilot asked, and when the first round went (µs).
-    started: Option<(Target, u64)>,
+    /// The autopilot asked, and when the first round went.
+    started: Option<(Target, MonitorUs)>,
     rounds: u64,
     done: bool,
 }
@@ -51,7 +52,7 @@ impl Probe {
     }
 
     /// The first round of requests to `autopilot` (once; later calls do nothing).
-    pub(super) fn start(&mut self, now_us: u64, autopilot: Target, out: &mut Outbox) {
+    pub(super) fn start(&mut self, now_us: MonitorUs, autopilot: Target, out: &mut Outbox) {
         if self.started.is_none() && !self.done {
             self.started = Some((autopilot, now_us));
             self.request(autopilot, out);
@@ -90,7 +91,7 @@ impl Probe {
 
     /// Resend the missing ones when a round is due; the findings once, when all are
     /// answered or the wait is over.
-    pub(super) fn poll(&mut self, now_us: u64, out: &mut Outbox) -> Option<Vec<Finding>> {
+    pub(super) fn poll(&mut self, now_us: MonitorUs, out: &mut Outbox) -> Option<Vec<Finding>> {
         let (to, t0) = self.started?;
         if self.done {
             return None;

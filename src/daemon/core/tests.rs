@@ -6,6 +6,11 @@ use crate::link::peer::SyntheticAutopilot;
 use crate::link::vocab::CommandResult;
 use crate::monitor::decision_log::Shared;
 
+/// The monitor's clock at `us`.
+fn m(us: u64) -> MonitorUs {
+    MonitorUs::from_us(us)
+}
+
 /// A brain that counts what it is given.
 #[derive(Debug, Default)]
 struct Counting {
@@ -18,14 +23,14 @@ impl Brain for Counting {
     fn describe(&self) -> String {
         "counting".to_owned()
     }
-    fn on_telemetry(&mut self, _now_us: u64, t: &Telemetry, _out: &mut BrainOutput) {
+    fn on_telemetry(&mut self, _now_us: MonitorUs, t: &Telemetry, _out: &mut BrainOutput) {
         self.telemetry += 1;
         if let Telemetry::GpsRaw(f) = t {
             self.fix_times_us.push(f.time_us);
         }
     }
-    fn on_command_outcome(&mut self, _now_us: u64, _c: &Completion, _out: &mut BrainOutput) {}
-    fn on_link_state(&mut self, _now_us: u64, state: LinkState) {
+    fn on_command_outcome(&mut self, _now_us: MonitorUs, _c: &Completion, _out: &mut BrainOutput) {}
+    fn on_link_state(&mut self, _now_us: MonitorUs, state: LinkState) {
         self.link.push(state);
     }
     fn spoofing_state(&self) -> SpoofingState {
@@ -51,13 +56,13 @@ fn silent_before_the_vehicle_is_heard_then_asks_for_its_streams() {
     let log = Shared::default();
     let mut c = core(&log);
     let mut out = Outbox::default();
-    c.on_timer(0, &mut out).expect("the core call succeeds");
+    c.on_timer(m(0), &mut out).expect("the core call succeeds");
     assert!(
         out.is_empty(),
         "nothing is sent before the vehicle is known"
     );
     let ap = SyntheticAutopilot { system_id: 7 };
-    c.on_frame(10, &ap.heartbeat(4), &mut out)
+    c.on_frame(m(10), &ap.heartbeat(4), &mut out)
         .expect("the core call succeeds");
     assert_eq!(c.system_id(), Some(7));
     assert_eq!(c.link_state(), LinkState::Connected);
@@ -87,10 +92,10 @@ fn a_heartbeat_timeout_is_link_lost_and_reported() {
     let mut c = core(&log);
     let mut out = Outbox::default();
     let ap = SyntheticAutopilot { system_id: 1 };
-    c.on_frame(0, &ap.heartbeat(4), &mut out)
+    c.on_frame(m(0), &ap.heartbeat(4), &mut out)
         .expect("the core call succeeds");
     out.clear();
-    c.on_timer(4_000_000, &mut out)
+    c.on_timer(m(4_000_000), &mut out)
         .expect("the core call succeeds");
     assert_eq!(c.link_state(), LinkState::Lost);
     assert!(
@@ -125,10 +130,10 @@ fn other_systems_are_counted_not_served() {
     let mut out = Outbox::default();
     let ap = SyntheticAutopilot { system_id: 1 };
     let stranger = SyntheticAutopilot { system_id: 42 };
-    c.on_frame(0, &ap.heartbeat(4), &mut out)
+    c.on_frame(m(0), &ap.heartbeat(4), &mut out)
         .expect("the core call succeeds");
     let before = c.brain().telemetry;
-    c.on_frame(1, &stranger.home_position(1, 2, 3), &mut out)
+    c.on_frame(m(1), &stranger.home_position(1, 2, 3), &mut out)
         .expect("the core call succeeds");
     assert_eq!(c.stats().other_system, 1);
     assert_eq!(c.brain().telemetry, before);
@@ -142,7 +147,7 @@ fn one_poisoned_stamp_is_dropped_alone() {
     let mut c = core(&log);
     let mut out = Outbox::default();
     let ap = SyntheticAutopilot { system_id: 1 };
-    c.on_frame(0, &ap.heartbeat(4), &mut out)
+    c.on_frame(m(0), &ap.heartbeat(4), &mut out)
         .expect("the core call succeeds");
     let fix = |t| ap.gps_fix_3d(t, 473_977_420, 85_455_940, 508_000);
     let mut now = 0;
@@ -151,7 +156,7 @@ fn one_poisoned_stamp_is_dropped_alone() {
         .enumerate()
     {
         now = 1_000 * i as u64;
-        c.on_frame(now, &fix(stamp), &mut out)
+        c.on_frame(m(now), &fix(stamp), &mut out)
             .expect("the core call succeeds");
     }
     assert_eq!(
@@ -159,7 +164,8 @@ fn one_poisoned_stamp_is_dropped_alone() {
         [1_000_000, 1_200_000, 1_400_000, 1_600_000]
     );
     assert_eq!(c.stats().implausible_stamps, 2);
-    c.on_timer(now, &mut out).expect("the core call succeeds");
+    c.on_timer(m(now), &mut out)
+        .expect("the core call succeeds");
     c.finish().expect("the core call succeeds");
     assert!(
         log.text().contains(r#""event":"shutdown","t_us":1600000"#),
@@ -174,21 +180,21 @@ fn an_autopilot_reboot_resyncs_and_time_runs_on() {
     let mut c = core(&log);
     let mut out = Outbox::default();
     let ap = SyntheticAutopilot { system_id: 1 };
-    c.on_frame(0, &ap.heartbeat(4), &mut out)
+    c.on_frame(m(0), &ap.heartbeat(4), &mut out)
         .expect("the core call succeeds");
     let fix = |t| ap.gps_fix_3d(t, 473_977_420, 85_455_940, 508_000);
     let mut now = 0;
     for k in 0..10 {
         now = k * 200_000;
-        c.on_frame(now, &fix(100_000_000 + k * 200_000), &mut out)
+        c.on_frame(m(now), &fix(100_000_000 + k * 200_000), &mut out)
             .expect("the core call succeeds");
     }
     // Reboot: boot time restarts at 1 s.
     for k in 0..5 {
         now += 200_000;
-        c.on_frame(now, &ap.heartbeat(4), &mut out)
+        c.on_frame(m(now), &ap.heartbeat(4), &mut out)
             .expect("the core call succeeds");
-        c.on_frame(now, &fix(1_000_000 + k * 200_000), &mut out)
+        c.on_frame(m(now), &fix(1_000_000 + k * 200_000), &mut out)
             .expect("the core call succeeds");
     }
     let t = &c.brain().fix_times_us;
@@ -219,13 +225,13 @@ impl Brain for Ticking {
     fn describe(&self) -> String {
         "ticking".to_owned()
     }
-    fn on_telemetry(&mut self, _now_us: u64, t: &Telemetry, _out: &mut BrainOutput) {
+    fn on_telemetry(&mut self, _now_us: MonitorUs, t: &Telemetry, _out: &mut BrainOutput) {
         if matches!(t, Telemetry::GpsRaw(_)) {
             self.ticks += 1;
         }
     }
-    fn on_command_outcome(&mut self, _now_us: u64, _c: &Completion, _out: &mut BrainOutput) {}
-    fn on_link_state(&mut self, _now_us: u64, _state: LinkState) {}
+    fn on_command_outcome(&mut self, _now_us: MonitorUs, _c: &Completion, _out: &mut BrainOutput) {}
+    fn on_link_state(&mut self, _now_us: MonitorUs, _state: LinkState) {}
     fn spoofing_state(&self) -> SpoofingState {
         SpoofingState::NotSpoofed
     }
@@ -245,7 +251,7 @@ fn inertial_streams_are_asked_for_before_the_tick_clock_and_again_after_a_link_l
     let att = Stream::Attitude.at_interval(20_000);
     let baro = Stream::ScaledPressure.at_interval(20_000);
     let mut out = Outbox::default();
-    c.on_frame(0, &ap.heartbeat(4), &mut out)
+    c.on_frame(m(0), &ap.heartbeat(4), &mut out)
         .expect("the core call succeeds");
     assert!(asked(&out, hi) && asked(&out, Stream::HomePosition.request_once()));
     assert!(
@@ -253,7 +259,7 @@ fn inertial_streams_are_asked_for_before_the_tick_clock_and_again_after_a_link_l
         "the inertial streams first: one SET_MESSAGE_INTERVAL at a time"
     );
     c.on_frame(
-        1,
+        m(1),
         &ap.command_ack(&Stream::HomePosition.request_once(), Accepted),
         &mut out,
     )
@@ -264,19 +270,19 @@ fn inertial_streams_are_asked_for_before_the_tick_clock_and_again_after_a_link_l
     for (answered, next) in [(hi, att), (att, baro), (baro, gps)] {
         now += 10_000;
         out.clear();
-        c.on_frame(now, &ap.command_ack(&answered, Accepted), &mut out)
+        c.on_frame(m(now), &ap.command_ack(&answered, Accepted), &mut out)
             .expect("the core call succeeds");
         assert!(asked(&out, next), "{next:?} after {answered:?}");
     }
     now += 10_000;
-    c.on_frame(now, &ap.command_ack(&gps, Accepted), &mut out)
+    c.on_frame(m(now), &ap.command_ack(&gps, Accepted), &mut out)
         .expect("the core call succeeds");
     // Link lost, then back: everything is asked for again, the IMU included.
-    c.on_timer(4_000_000, &mut out)
+    c.on_timer(m(4_000_000), &mut out)
         .expect("the core call succeeds");
     assert_eq!(c.link_state(), LinkState::Lost);
     out.clear();
-    c.on_frame(5_000_000, &ap.heartbeat(4), &mut out)
+    c.on_frame(m(5_000_000), &ap.heartbeat(4), &mut out)
         .expect("the core call succeeds");
     assert!(
         asked(&out, hi),
@@ -285,7 +291,7 @@ fn inertial_streams_are_asked_for_before_the_tick_clock_and_again_after_a_link_l
     );
     for (answered, next) in [(hi, att), (att, baro), (baro, gps)] {
         out.clear();
-        c.on_frame(5_010_000, &ap.command_ack(&answered, Accepted), &mut out)
+        c.on_frame(m(5_010_000), &ap.command_ack(&answered, Accepted), &mut out)
             .expect("the core call succeeds");
         assert!(
             asked(&out, next),
@@ -303,14 +309,18 @@ fn a_stream_request_whose_ack_is_lost_is_answered_by_its_data() {
     let hi = Stream::HighresImu.at_interval(20_000);
     let att = Stream::Attitude.at_interval(20_000);
     let mut out = Outbox::default();
-    c.on_frame(0, &ap.heartbeat(4), &mut out)
+    c.on_frame(m(0), &ap.heartbeat(4), &mut out)
         .expect("the core call succeeds");
     assert!(asked(&out, hi));
     // Its ack is lost, its data comes: the next request goes now, not after the
     // ack timeout, and the log says how it was answered.
     out.clear();
-    c.on_frame(20_000, &ap.highres_imu(20_000, [0.0, 0.0, -9.8]), &mut out)
-        .expect("the core call succeeds");
+    c.on_frame(
+        m(20_000),
+        &ap.highres_imu(20_000, [0.0, 0.0, -9.8]),
+        &mut out,
+    )
+    .expect("the core call succeeds");
     assert!(asked(&out, att), "{out:?} {}", log.text());
     assert!(
         log.text().contains(
@@ -321,9 +331,9 @@ fn a_stream_request_whose_ack_is_lost_is_answered_by_its_data() {
     );
     // Acked first (the usual order), the data answers nothing more.
     out.clear();
-    c.on_frame(30_000, &ap.command_ack(&att, Accepted), &mut out)
+    c.on_frame(m(30_000), &ap.command_ack(&att, Accepted), &mut out)
         .expect("the core call succeeds");
-    c.on_frame(40_000, &ap.attitude(40, [0.0, 0.0, 0.0]), &mut out)
+    c.on_frame(m(40_000), &ap.attitude(40, [0.0, 0.0, 0.0]), &mut out)
         .expect("the core call succeeds");
     assert_eq!(log.text().matches(r#""outcome":"streaming""#).count(), 1);
     assert!(
@@ -343,7 +353,7 @@ fn inertial_streams_are_asked_for_again_after_an_autopilot_reboot() {
     let gps = Stream::GpsRawInt.at_interval(200_000);
     let hi = Stream::HighresImu.at_interval(20_000);
     let mut out = Outbox::default();
-    c.on_frame(0, &ap.heartbeat(4), &mut out)
+    c.on_frame(m(0), &ap.heartbeat(4), &mut out)
         .expect("the core call succeeds");
     let home = Stream::HomePosition.request_once();
     let mut now = 0;
@@ -355,24 +365,24 @@ fn inertial_streams_are_asked_for_again_after_an_autopilot_reboot() {
         gps,
     ] {
         now += 1_000;
-        c.on_frame(now, &ap.command_ack(&cmd, Accepted), &mut out)
+        c.on_frame(m(now), &ap.command_ack(&cmd, Accepted), &mut out)
             .expect("the core call succeeds");
     }
-    c.on_frame(now, &ap.home_position(1, 2, 3), &mut out)
+    c.on_frame(m(now), &ap.home_position(1, 2, 3), &mut out)
         .expect("the core call succeeds");
     let fix = |t| ap.gps_fix_3d(t, 473_977_420, 85_455_940, 508_000);
     for k in 0..10 {
         now = 10_000 + k * 200_000;
-        c.on_frame(now, &fix(100_000_000 + k * 200_000), &mut out)
+        c.on_frame(m(now), &fix(100_000_000 + k * 200_000), &mut out)
             .expect("the core call succeeds");
     }
     // Reboot: boot time restarts at 1 s; the third consistent stamp re-syncs.
     out.clear();
     for k in 0..3 {
         now += 200_000;
-        c.on_frame(now, &ap.heartbeat(4), &mut out)
+        c.on_frame(m(now), &ap.heartbeat(4), &mut out)
             .expect("the core call succeeds");
-        c.on_frame(now, &fix(1_000_000 + k * 200_000), &mut out)
+        c.on_frame(m(now), &fix(1_000_000 + k * 200_000), &mut out)
             .expect("the core call succeeds");
     }
     assert_eq!(c.stats().time_resyncs, 1);
@@ -383,7 +393,7 @@ fn inertial_streams_are_asked_for_again_after_an_autopilot_reboot() {
         Stream::ScaledPressure.at_interval(20_000),
     ] {
         out.clear();
-        c.on_frame(now + 1_000, &ap.command_ack(&cmd, Accepted), &mut out)
+        c.on_frame(m(now + 1_000), &ap.command_ack(&cmd, Accepted), &mut out)
             .expect("the core call succeeds");
     }
     assert!(asked(&out, gps), "and then GPS_RAW_INT");
@@ -396,7 +406,7 @@ fn refused_or_silent_inertial_streams_never_stop_the_ticks() {
     let mut c = test_core(Ticking::default(), &log, |_| {});
     let ap = SyntheticAutopilot { system_id: 1 };
     let mut out = Outbox::default();
-    c.on_frame(0, &ap.heartbeat(4), &mut out)
+    c.on_frame(m(0), &ap.heartbeat(4), &mut out)
         .expect("the core call succeeds");
     let gps = Stream::GpsRawInt.at_interval(200_000);
     let answers = [
@@ -412,25 +422,26 @@ fn refused_or_silent_inertial_streams_never_stop_the_ticks() {
         now += 10_000;
         assert!(asked(&out, cmd), "{cmd:?} asked");
         out.clear();
-        c.on_frame(now, &ap.command_ack(&cmd, result), &mut out)
+        c.on_frame(m(now), &ap.command_ack(&cmd, result), &mut out)
             .expect("the core call succeeds");
     }
-    c.on_frame(now, &ap.home_position(1, 2, 3), &mut out)
+    c.on_frame(m(now), &ap.home_position(1, 2, 3), &mut out)
         .expect("the core call succeeds");
     let mut integrity_unknown = 0;
     for k in 0..100u64 {
         now = 100_000 + k * 200_000;
         out.clear();
         c.on_frame(
-            now,
+            m(now),
             &ap.gps_fix_3d(1_000_000 + k * 200_000, 1, 2, 3),
             &mut out,
         )
         .expect("the core call succeeds");
         if k % 5 == 0 {
-            c.on_frame(now, &ap.heartbeat(4), &mut out)
+            c.on_frame(m(now), &ap.heartbeat(4), &mut out)
                 .expect("the core call succeeds");
-            c.on_timer(now, &mut out).expect("the core call succeeds");
+            c.on_timer(m(now), &mut out)
+                .expect("the core call succeeds");
             let mut want = Outbox::default();
             want.gnss_integrity(0, SpoofingState::Unknown);
             integrity_unknown += usize::from(out.iter().any(|m| *m == want[0]));
@@ -471,7 +482,7 @@ fn samples_reach_the_monitor_and_ins_unavailable_is_logged_once() {
     let mut c = test_core(brain, &log, |cfg| cfg.passive = true);
     let ap = SyntheticAutopilot { system_id: 1 };
     let mut out = Outbox::default();
-    c.on_frame(0, &ap.heartbeat(4), &mut out)
+    c.on_frame(m(0), &ap.heartbeat(4), &mut out)
         .expect("the core call succeeds");
     let mut names = Vec::new();
     let mut texts = Vec::new();
@@ -482,16 +493,16 @@ fn samples_reach_the_monitor_and_ins_unavailable_is_logged_once() {
         for j in 0..10u64 {
             let t_us = fix_us - 180_000 + j * 20_000;
             let now = t_us - 1_000_000;
-            c.on_frame(now, &ap.highres_imu(t_us, [0.0, 0.0, -9.81]), &mut out)
+            c.on_frame(m(now), &ap.highres_imu(t_us, [0.0, 0.0, -9.81]), &mut out)
                 .expect("the core call succeeds");
             c.on_frame(
-                now,
+                m(now),
                 &ap.attitude((t_us / 1_000) as u32, [0.0, 0.0, 1.0]),
                 &mut out,
             )
             .expect("the core call succeeds");
             c.on_frame(
-                now,
+                m(now),
                 &ap.scaled_pressure((t_us / 1_000) as u32, 1_000.0),
                 &mut out,
             )
@@ -499,18 +510,18 @@ fn samples_reach_the_monitor_and_ins_unavailable_is_logged_once() {
         }
         // A stray IMU stamp is dropped by the IMU's own clock, never the fixes'.
         c.on_frame(
-            fix_us - 1_000_000,
+            m(fix_us - 1_000_000),
             &ap.highres_imu(u64::MAX, [0.0; 3]),
             &mut out,
         )
         .expect("the core call succeeds");
         out.clear();
         if k % 5 == 0 {
-            c.on_frame(fix_us - 1_000_000, &ap.heartbeat(4), &mut out)
+            c.on_frame(m(fix_us - 1_000_000), &ap.heartbeat(4), &mut out)
                 .expect("the core call succeeds");
         }
         c.on_frame(
-            fix_us - 1_000_000,
+            m(fix_us - 1_000_000),
             &ap.gps_fix_3d(fix_us, 473_977_420, 85_455_940, 508_000),
             &mut out,
         )
@@ -572,10 +583,10 @@ impl Brain for Rollback {
     fn describe(&self) -> String {
         "rollback".to_owned()
     }
-    fn on_telemetry(&mut self, _now_us: u64, _t: &Telemetry, _out: &mut BrainOutput) {}
-    fn on_command_outcome(&mut self, _now_us: u64, _c: &Completion, _out: &mut BrainOutput) {}
-    fn on_link_state(&mut self, _now_us: u64, _state: LinkState) {}
-    fn resume_gnss(&mut self, _now_us: u64) -> bool {
+    fn on_telemetry(&mut self, _now_us: MonitorUs, _t: &Telemetry, _out: &mut BrainOutput) {}
+    fn on_command_outcome(&mut self, _now_us: MonitorUs, _c: &Completion, _out: &mut BrainOutput) {}
+    fn on_link_state(&mut self, _now_us: MonitorUs, _state: LinkState) {}
+    fn resume_gnss(&mut self, _now_us: MonitorUs) -> bool {
         if self.rolled_back {
             self.resumed += 1;
         }
@@ -603,7 +614,7 @@ fn connected<B: Brain>(brain: B, log: &Shared) -> Core<B> {
     let mut c = test_core(brain, log, |_| {});
     let mut out = Outbox::default();
     c.on_frame(
-        0,
+        m(0),
         &SyntheticAutopilot { system_id: 1 }.heartbeat(4),
         &mut out,
     )
@@ -615,7 +626,7 @@ fn connected<B: Brain>(brain: B, log: &Shared) -> Core<B> {
 fn a_timesync_request_of_the_vehicle_is_answered_on_the_fixes_clock() {
     fn answer<B: Brain>(
         c: &mut Core<B>,
-        now_us: u64,
+        now_us: MonitorUs,
         frame: impl Inbound,
     ) -> Vec<(i64, i64, u8, u8)> {
         let mut out = Outbox::default();
@@ -631,22 +642,22 @@ fn a_timesync_request_of_the_vehicle_is_answered_on_the_fixes_clock() {
         component_id: 0,
     };
     let ts1 = 123_456_789_012;
-    answer(&mut c, 0, ap.heartbeat(4));
+    answer(&mut c, m(0), ap.heartbeat(4));
     // No fix yet: no clock to answer on.
-    assert!(answer(&mut c, 100, ap.timesync(0, ts1, broadcast)).is_empty());
+    assert!(answer(&mut c, m(100), ap.timesync(0, ts1, broadcast)).is_empty());
     assert_eq!(c.stats().timesyncs_unanswered, 1);
     // A fix stamped 7 s (vehicle boot time) arrives at monitor time 1 s.
     let fix = ap.gps_fix_3d(7_000_000, 473_977_420, 85_455_940, 508_000);
-    answer(&mut c, 1_000_000, fix);
+    answer(&mut c, m(1_000_000), fix);
     assert_eq!(c.brain().ticks, 1);
     // Broadcast and to us, 0.25 s later: tc1 = 7.25 s in ns, ts1 mirrored, to
     // the requester.
     assert_eq!(
-        answer(&mut c, 1_250_000, ap.timesync(0, ts1, broadcast)),
+        answer(&mut c, m(1_250_000), ap.timesync(0, ts1, broadcast)),
         [(7_250_000_000, ts1, 1, 1)]
     );
     assert_eq!(
-        answer(&mut c, 1_500_000, ap.timesync(0, ts1 + 1, companion(1))),
+        answer(&mut c, m(1_500_000), ap.timesync(0, ts1 + 1, companion(1))),
         [(7_500_000_000, ts1 + 1, 1, 1)]
     );
     // Not requests to us: a response (tc1 ≠ 0), a request to the autopilot or
@@ -658,7 +669,7 @@ fn a_timesync_request_of_the_vehicle_is_answered_on_the_fixes_clock() {
         ap.timesync(0, ts1, companion(2)),
         stranger.timesync(0, ts1, broadcast),
     ] {
-        assert!(answer(&mut c, 1_600_000, frame).is_empty());
+        assert!(answer(&mut c, m(1_600_000), frame).is_empty());
     }
     assert_eq!(c.stats().timesyncs_answered, 2);
     assert_eq!(c.brain().ticks, 1, "a request is not a tick");
@@ -672,7 +683,7 @@ fn resume_gnss_before_a_rollback_is_denied_and_changes_nothing() {
     let before = log.text();
     let mut out = Outbox::default();
     c.on_frame(
-        1_000,
+        m(1_000),
         &ap.routed_command(255, 190, companion(1), &RESUME),
         &mut out,
     )
@@ -691,14 +702,14 @@ fn resume_gnss_before_a_rollback_is_denied_and_changes_nothing() {
     out.clear();
     let set2 = Command::SetEkfSourceSet { set: 2 };
     c.on_frame(
-        1_000,
+        m(1_000),
         &ap.routed_command(255, 190, companion(1), &set2),
         &mut out,
     )
     .expect("the core call succeeds");
     let rtl = Command::SetMode(crate::link::vocab::CopterMode::Rtl);
     c.on_frame(
-        1_000,
+        m(1_000),
         &ap.routed_command(255, 190, companion(1), &rtl),
         &mut out,
     )
@@ -723,7 +734,7 @@ fn resume_gnss_after_the_rollback_is_accepted_logged_and_said() {
     let ap = SyntheticAutopilot { system_id: 1 };
     let mut out = Outbox::default();
     c.on_frame(
-        1_000,
+        m(1_000),
         &ap.routed_command(255, 190, companion(1), &RESUME),
         &mut out,
     )
@@ -747,7 +758,7 @@ fn resume_gnss_after_the_rollback_is_accepted_logged_and_said() {
     // The autopilot itself may send it too (its own routing, component 1).
     out.clear();
     c.on_frame(
-        2_000,
+        m(2_000),
         &ap.routed_command(1, 1, companion(1), &RESUME),
         &mut out,
     )
@@ -777,7 +788,7 @@ fn resume_gnss_to_the_autopilot_or_another_system_is_not_ours() {
         ((1, 1), companion(2)),
     ] {
         c.on_frame(
-            1_000,
+            m(1_000),
             &ap.routed_command(sender.0, sender.1, target, &RESUME),
             &mut out,
         )
@@ -828,13 +839,13 @@ fn at_connect_the_parameters_are_asked_for_and_a_ready_vehicle_is_logged_once() 
     let mut c = probing(&log, "extnav,mode:land");
     let ap = SyntheticAutopilot { system_id: 1 };
     let mut out = Outbox::default();
-    c.on_frame(10, &ap.heartbeat(4), &mut out).expect("core");
+    c.on_frame(m(10), &ap.heartbeat(4), &mut out).expect("core");
     let asked: Vec<String> = out.param_requests().into_iter().map(|r| r.0).collect();
     assert_eq!(asked, GOOD.map(|(n, _)| n.to_owned()));
     assert!(out.param_requests().iter().all(|r| (r.1, r.2) == (1, 1)));
     for (i, (name, v)) in GOOD.iter().enumerate() {
         out.clear();
-        c.on_frame(20 + i as u64, &ap.param_value(name, *v), &mut out)
+        c.on_frame(m(20 + i as u64), &ap.param_value(name, *v), &mut out)
             .expect("core");
     }
     assert!(out.texts().is_empty(), "{:?}", out.texts());
@@ -845,9 +856,9 @@ fn at_connect_the_parameters_are_asked_for_and_a_ready_vehicle_is_logged_once() 
         ]
     );
     // Later answers and later seconds change nothing.
-    c.on_frame(100, &ap.param_value("VISO_TYPE", 0.0), &mut out)
+    c.on_frame(m(100), &ap.param_value("VISO_TYPE", 0.0), &mut out)
         .expect("core");
-    c.on_timer(10_000_000, &mut out).expect("core");
+    c.on_timer(m(10_000_000), &mut out).expect("core");
     assert_eq!(readiness_lines(&log).len(), 1);
 }
 
@@ -857,11 +868,11 @@ fn a_wrong_parameter_is_a_statustext_and_a_decision_log_line() {
     let mut c = probing(&log, "extnav");
     let ap = SyntheticAutopilot { system_id: 1 };
     let mut out = Outbox::default();
-    c.on_frame(10, &ap.heartbeat(4), &mut out).expect("core");
+    c.on_frame(m(10), &ap.heartbeat(4), &mut out).expect("core");
     for (name, v) in GOOD {
         let v = if name == "EK3_SRC2_POSXY" { 0.0 } else { v };
         out.clear();
-        c.on_frame(20, &ap.param_value(name, v), &mut out)
+        c.on_frame(m(20), &ap.param_value(name, v), &mut out)
             .expect("core");
     }
     let texts = out.texts().concat();
@@ -885,13 +896,13 @@ fn an_autopilot_that_does_not_answer_is_asked_three_times_then_unknown() {
     let mut c = probing(&log, "extnav");
     let ap = SyntheticAutopilot { system_id: 1 };
     let mut out = Outbox::default();
-    c.on_frame(0, &ap.heartbeat(4), &mut out).expect("core");
+    c.on_frame(m(0), &ap.heartbeat(4), &mut out).expect("core");
     let mut rounds = usize::from(!out.param_requests().is_empty());
     let mut texts = Vec::new();
     for s in 1..=4u64 {
         out.clear();
-        c.on_timer(s * 1_000_000, &mut out).expect("core");
-        c.on_frame(s * 1_000_000 + 1, &ap.heartbeat(4), &mut out)
+        c.on_timer(m(s * 1_000_000), &mut out).expect("core");
+        c.on_frame(m(s * 1_000_000 + 1), &ap.heartbeat(4), &mut out)
             .expect("core");
         rounds += usize::from(!out.param_requests().is_empty());
         texts.extend(out.texts());
@@ -923,8 +934,8 @@ fn without_a_policy_to_probe_nothing_is_asked() {
     let mut c = core(&log);
     let ap = SyntheticAutopilot { system_id: 7 };
     let mut out = Outbox::default();
-    c.on_frame(10, &ap.heartbeat(4), &mut out).expect("core");
-    c.on_timer(5_000_000, &mut out).expect("core");
+    c.on_frame(m(10), &ap.heartbeat(4), &mut out).expect("core");
+    c.on_timer(m(5_000_000), &mut out).expect("core");
     assert!(out.param_requests().is_empty());
     assert!(readiness_lines(&log).is_empty());
 }
