@@ -16,8 +16,9 @@
 //!    ([`super::calibrate::first_alarm`]): false alarms on the fit and the held-out
 //!    logs (nominal, and attacked before the onset), detections within the window
 //!    on the fit logs.
-//! 4. The choice ([`choose`]): the fewest false alarms, then the most detections,
-//!    then the shortest median delay; ties keep the first (the least noise).
+//! 4. The choice (`best_point` in a candidate, [`fit`] across them): the fewest false
+//!    alarms, then the most detections, then the shortest median delay; ties keep the
+//!    first (the least noise).
 //!
 //! The chosen profile is then flown for real on every log (the batch the report
 //! prints), and its calibration record says what it rests on: the hours, the false
