@@ -44,7 +44,7 @@ fn bench(c: &mut Criterion) {
     let flight_s: f64 = logs
         .iter()
         .map(|(_, l)| {
-            let t: Vec<u64> = l.imu.iter().map(|r| r.time_us).collect();
+            let t: Vec<u64> = l.imu.iter().map(|r| r.time_us.as_us()).collect();
             t.last()
                 .zip(t.first())
                 .map_or(0.0, |(b, a)| (b - a) as f64 * 1e-6)

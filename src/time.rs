@@ -20,6 +20,16 @@
 //! vehicle's is explicit and named: [`VehicleUs::standing_in_for`], for an autopilot
 //! that never stamps its fixes (the tick then runs on the record time).
 //!
+//! Where each base lives: [`MonitorUs`] in the [`crate::daemon::core::Brain`] trait,
+//! the core's entry points and every step they take, the heartbeat watchdog, the
+//! command protocol, the stream requests and the replay's record time;
+//! [`VehicleUs`] in the vocabulary's stamps (`GpsRaw`, `HomePosition`, `ImuRecord`,
+//! `AttitudeRecord`, `BaroRecord`: `time_us`), the stamp check and its re-sync
+//! mapping, the tick's time and the decision log's events. Wire fields kept as
+//! sent and never ordered by (GLOBAL_POSITION_INT's `time_boot_ms`) and a
+//! recording's stored record times (`Record::time_us`, `TimedTelemetry::time_us`:
+//! what a source says, before the replay makes it the monitor's clock) stay `u64`.
+//!
 //! Durations are `u64` µs (`_us` names): they have no base. Arithmetic is by named
 //! methods only (no `Deref`, no operators): [`MonitorUs::saturating_sub`] gives the
 //! µs from an earlier time of the same base, [`MonitorUs::saturating_add`] adds a

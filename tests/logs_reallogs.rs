@@ -7,6 +7,7 @@
 
 mod common;
 
+use driftguard::time::VehicleUs;
 use std::path::Path;
 
 use driftguard::logs::attack::{LogAttack, inject};
@@ -151,14 +152,14 @@ fn a_drag_written_into_a_real_log_moves_its_fixes_from_the_onset() {
     for (a, b) in before.gnss.iter().zip(&after.gnss) {
         let (n, e) =
             driftguard::link::vocab::north_east_m(a.lat_deg, a.lon_deg, b.lat_deg, b.lon_deg);
-        if a.time_us < done.onset_us || !a.fix_type.is_3d() {
+        if a.time_us < VehicleUs::from_us(done.onset_us) || !a.fix_type.is_3d() {
             assert!(
                 n.abs() + e.abs() < 1e-6,
                 "moved before the onset at {}",
                 a.time_us
             );
         } else {
-            let want = 2.0 * (a.time_us - done.onset_us) as f64 * 1e-6;
+            let want = 2.0 * (a.time_us.as_us() - done.onset_us) as f64 * 1e-6;
             // The spoofer counts from its first active fix (within one 0.2 s tick).
             // north_east_m is a local approximation: a few mm per 100 m.
             assert!(

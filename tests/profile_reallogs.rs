@@ -14,6 +14,7 @@ use driftguard::daemon::{BrainConfig, CoreConfig};
 use driftguard::eval::reallogs::{LogRun, imu_rate_hz, run_log};
 use driftguard::logs::ImportedLog;
 use driftguard::monitor::VehicleProfile;
+use driftguard::time::VehicleUs;
 
 fn configs(profile: Option<VehicleProfile>) -> (BrainConfig, CoreConfig) {
     use driftguard::config::{MonitorConfig, Overrides};
@@ -73,7 +74,9 @@ fn interpolate(log: &ImportedLog, n: u64) -> ImportedLog {
         for j in 0..n {
             let f = j as f64 / n as f64;
             let mut s = a;
-            s.time_us = a.time_us + (b.time_us - a.time_us) * j / n;
+            s.time_us = a
+                .time_us
+                .saturating_add(b.time_us.saturating_sub(a.time_us) * j / n);
             for i in 0..3 {
                 s.specific_force_frd_m_s2[i] =
                     a.specific_force_frd_m_s2[i] * (1.0 - f) + b.specific_force_frd_m_s2[i] * f;
@@ -97,11 +100,11 @@ fn jitter_and_lose(log: &ImportedLog, frac: f64, loss: f64, seed: u64) -> Import
         .filter_map(|s| {
             let keep = rng.next_f64() >= loss;
             let shift = ((rng.next_f64() * 2.0 - 1.0) * frac * dt as f64) as i64;
-            let t = (s.time_us as i64 + shift).max(last as i64 + 1) as u64;
+            let t = (s.time_us.as_us() as i64 + shift).max(last as i64 + 1) as u64;
             keep.then(|| {
                 last = t;
                 let mut s = *s;
-                s.time_us = t;
+                s.time_us = VehicleUs::from_us(t);
                 s
             })
         })

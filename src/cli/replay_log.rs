@@ -339,13 +339,13 @@ pub fn report(path: &Path, log: &ImportedLog) -> String {
         out,
         "primary instance: imu {} at {:.0} Hz, gnss {} at {:.1} Hz, attitude {} at {:.0} Hz, baro {} at {:.0} Hz",
         log.imu.len(),
-        rate_hz(log.imu.iter().map(|r| r.time_us)),
+        rate_hz(log.imu.iter().map(|r| r.time_us.as_us())),
         log.gnss.len(),
-        rate_hz(log.gnss.iter().map(|r| r.time_us)),
+        rate_hz(log.gnss.iter().map(|r| r.time_us.as_us())),
         log.attitude.len(),
-        rate_hz(log.attitude.iter().map(|r| r.time_us)),
+        rate_hz(log.attitude.iter().map(|r| r.time_us.as_us())),
         log.baro.len(),
-        rate_hz(log.baro.iter().map(|r| r.time_us)),
+        rate_hz(log.baro.iter().map(|r| r.time_us.as_us())),
     );
     let _ = writeln!(
         out,

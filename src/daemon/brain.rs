@@ -440,12 +440,12 @@ impl TickBrain {
         }
     }
 
-    /// The IMU and baro samples paired up to the fix at `t_us`, into the monitor.
-    fn push_samples(&mut self, t_us: u64) {
+    /// The IMU and baro samples paired up to the fix at `t`, into the monitor.
+    fn push_samples(&mut self, t: VehicleUs) {
         let monitor = &mut self.monitor;
         let mut baro = Vec::new();
         self.inertial
-            .on_fix(t_us, |s| monitor.push_imu(s), |s| baro.push(s));
+            .on_fix(t, |s| monitor.push_imu(s), |s| baro.push(s));
         for s in baro {
             self.monitor.push_baro(s);
         }
@@ -579,12 +579,12 @@ impl Brain for TickBrain {
         );
         // The tick's time: the fix's stamp, or our time for an autopilot that never
         // stamps its fixes (the one place the bases meet, `crate::time`).
-        let t = if fix.time_us > 0 {
-            VehicleUs::from_us(fix.time_us)
-        } else {
+        let t = if fix.time_us.is_zero() {
             VehicleUs::standing_in_for(now_us)
+        } else {
+            fix.time_us
         };
-        self.push_samples(t.as_us());
+        self.push_samples(t);
         self.tick_fix(t, fix, &inputs, out);
     }
 
@@ -760,7 +760,14 @@ mod tests {
     #[test]
     fn fixes_before_home_are_counted_not_ticked() {
         let mut b = TickBrain::from_config(&config()).unwrap_or_else(|e| unreachable!("{e}"));
-        let fix = GpsRaw::position(1, 47.0, 8.0, 500.0, FixType::Fix3d, Some(10));
+        let fix = GpsRaw::position(
+            VehicleUs::from_us(1),
+            47.0,
+            8.0,
+            500.0,
+            FixType::Fix3d,
+            Some(10),
+        );
         let mut out = BrainOutput::default();
         b.on_telemetry(MonitorUs::from_us(0), &Telemetry::GpsRaw(fix), &mut out);
         assert_eq!((b.ticks(), b.fixes_before_home()), (0, 1));

@@ -136,17 +136,17 @@ impl InertialPairing {
         self.baro.clear();
     }
 
-    /// A fix at tick time `fix_t_us`: pair what waits and hand it on, IMU samples
+    /// A fix at tick time `fix_t`: pair what waits and hand it on, IMU samples
     /// (in stamp order) to `imu`, baro samples to `baro`. Sorts in place and drains:
     /// no allocation per tick.
     pub fn on_fix(
         &mut self,
-        fix_t_us: u64,
+        fix_t: VehicleUs,
         mut imu: impl FnMut(ImuSample),
         mut baro: impl FnMut(BaroSample),
     ) {
         if let Some(latest) = self.imu.iter().map(|s| s.time_us).max() {
-            let candidate = i128::from(fix_t_us) - i128::from(latest);
+            let candidate = i128::from(fix_t.as_us()) - i128::from(latest.as_us());
             let candidate = i64::try_from(candidate).unwrap_or(0);
             let moved = self
                 .offset_us
@@ -157,7 +157,10 @@ impl InertialPairing {
             }
         }
         let offset = i128::from(self.offset_us.unwrap_or(0));
-        let map = |t_us: u64| u64::try_from((i128::from(t_us) + offset).max(0)).unwrap_or(u64::MAX);
+        // The samples' stamps onto the tick's time (µs of the nav samples).
+        let map = |t: VehicleUs| {
+            u64::try_from((i128::from(t.as_us()) + offset).max(0)).unwrap_or(u64::MAX)
+        };
         self.imu.make_contiguous().sort_by_key(|s| s.time_us);
         self.attitudes.make_contiguous().sort_by_key(|a| a.time_us);
         let last = self.last_attitude;
@@ -168,7 +171,7 @@ impl InertialPairing {
                 .rev()
                 .find(|a| a.time_us <= s.time_us)
                 .or(last.as_ref().filter(|a| a.time_us <= s.time_us))
-                .filter(|a| s.time_us - a.time_us <= MAX_ATTITUDE_AGE_US);
+                .filter(|a| s.time_us.saturating_sub(a.time_us) <= MAX_ATTITUDE_AGE_US);
             let Some(a) = paired else {
                 self.stats.imu_unpaired += 1;
                 continue;
@@ -434,14 +437,14 @@ mod tests {
     fn imu(source: ImuSource, t_us: u64, fx: f64) -> ImuRecord {
         ImuRecord {
             source,
-            time_us: t_us,
+            time_us: VehicleUs::from_us(t_us),
             specific_force_frd_m_s2: [fx, 0.0, -9.8],
         }
     }
 
     fn att(t_us: u64, yaw: f64) -> AttitudeRecord {
         AttitudeRecord {
-            time_us: t_us,
+            time_us: VehicleUs::from_us(t_us),
             roll_rad: 0.0,
             pitch_rad: 0.0,
             yaw_rad: yaw,
@@ -450,7 +453,7 @@ mod tests {
 
     fn run(p: &mut InertialPairing, fix_t_us: u64) -> (Vec<ImuSample>, Vec<BaroSample>) {
         let (mut i, mut b) = (Vec::new(), Vec::new());
-        p.on_fix(fix_t_us, |s| i.push(s), |s| b.push(s));
+        p.on_fix(VehicleUs::from_us(fix_t_us), |s| i.push(s), |s| b.push(s));
         (i, b)
     }
 
@@ -466,7 +469,7 @@ mod tests {
             p.on_attitude(att(k * 20_000, k as f64 * 0.1));
         }
         p.on_baro(BaroRecord {
-            time_us: 60_000,
+            time_us: VehicleUs::from_us(60_000),
             pressure_hpa: 1_000.0,
         });
         let (i, b) = run(&mut p, 60_000);

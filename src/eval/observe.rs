@@ -3,6 +3,7 @@
 //! MAVLink carries it), so that the in-process and the UDP paths share every step
 //! after the wire ([`crate::monitor::InputConverter::convert`] onwards).
 
+use crate::time::VehicleUs;
 use driftguard_sitl::geo::LocalFrame;
 use driftguard_sitl::world::Observation;
 
@@ -98,7 +99,7 @@ pub fn telemetry_from_observation(obs: &Observation, frame: &LocalFrame) -> Obse
         Err(_) => (FixType::NoFix, None, None),
     };
     let mut gps = GpsRaw::position(
-        time_us,
+        VehicleUs::from_us(time_us),
         q_deg_e7(fix_geo.lat_rad.to_degrees()),
         q_deg_e7(fix_geo.lon_rad.to_degrees()),
         q_mm(fix_geo.alt_m),

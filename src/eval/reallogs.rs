@@ -9,6 +9,7 @@
 //! in-process tick: a flight log enters through [`Core::on_telemetry`], as a tlog
 //! or a live link does, so its results are the ones `driftguard replay` writes.
 
+use crate::time::{MonitorUs, VehicleUs};
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
@@ -47,7 +48,7 @@ pub enum RealLogError {
 pub fn imu_rate_hz(log: &ImportedLog) -> f64 {
     match (log.imu.first(), log.imu.last()) {
         (Some(a), Some(b)) if b.time_us > a.time_us => {
-            (log.imu.len() - 1) as f64 / ((b.time_us - a.time_us) as f64 * 1e-6)
+            (log.imu.len() - 1) as f64 / (b.time_us.saturating_sub(a.time_us) as f64 * 1e-6)
         }
         _ => 0.0,
     }
@@ -87,7 +88,7 @@ impl Counting {
             return;
         };
         let ins = self.brain.monitor().ins();
-        let offset = match (self.home, ins.estimate(fix.time_us)) {
+        let offset = match (self.home, ins.estimate(fix.time_us.as_us())) {
             (Some((lat0, lon0)), Some(e)) => {
                 let (n, e_m) =
                     crate::link::vocab::north_east_m(lat0, lon0, fix.lat_deg, fix.lon_deg);
@@ -96,7 +97,7 @@ impl Counting {
             _ => None,
         };
         trace.push(TracePoint {
-            t_us: fix.time_us,
+            t_us: fix.time_us.as_us(),
             available: ins.status().is_available(),
             statistic: ins.statistic().filter(|s| s.is_finite()),
             gnss_minus_inertial_m: offset,
@@ -109,12 +110,7 @@ impl Brain for Counting {
     fn describe(&self) -> String {
         self.brain.describe()
     }
-    fn on_telemetry(
-        &mut self,
-        now_us: crate::time::MonitorUs,
-        t: &Telemetry,
-        out: &mut BrainOutput,
-    ) {
+    fn on_telemetry(&mut self, now_us: MonitorUs, t: &Telemetry, out: &mut BrainOutput) {
         let before = self.brain.ticks();
         self.brain.on_telemetry(now_us, t, out);
         if self.brain.ticks() > before {
@@ -124,18 +120,13 @@ impl Brain for Counting {
             self.record(t);
         }
     }
-    fn on_command_outcome(
-        &mut self,
-        now_us: crate::time::MonitorUs,
-        c: &Completion,
-        out: &mut BrainOutput,
-    ) {
+    fn on_command_outcome(&mut self, now_us: MonitorUs, c: &Completion, out: &mut BrainOutput) {
         self.brain.on_command_outcome(now_us, c, out);
     }
-    fn on_link_state(&mut self, now_us: crate::time::MonitorUs, state: LinkState) {
+    fn on_link_state(&mut self, now_us: MonitorUs, state: LinkState) {
         self.brain.on_link_state(now_us, state);
     }
-    fn resume_gnss(&mut self, now_us: crate::time::MonitorUs) -> bool {
+    fn resume_gnss(&mut self, now_us: MonitorUs) -> bool {
         self.brain.resume_gnss(now_us)
     }
     fn spoofing_state(&self) -> SpoofingState {
@@ -244,7 +235,7 @@ fn run(
     // The timeline may move the log's clock (a UNIX-stamped ULog): measure times on
     // the timeline's own first 3-D fix.
     let first_fix_us = timeline.iter().find_map(|r| match &r.telemetry {
-        Telemetry::GpsRaw(f) if f.fix_type.is_3d() => Some(f.time_us),
+        Telemetry::GpsRaw(f) if f.fix_type.is_3d() => Some(f.time_us.as_us()),
         _ => None,
     });
     let shift_us = first_fix_log_us
@@ -297,7 +288,7 @@ fn run(
 fn offset_at(before: &ImportedLog, after: &ImportedLog, t_us: u64) -> f64 {
     let k = before
         .gnss
-        .partition_point(|f| f.time_us <= t_us)
+        .partition_point(|f| f.time_us <= VehicleUs::from_us(t_us))
         .saturating_sub(1);
     match (before.gnss.get(k), after.gnss.get(k)) {
         (Some(a), Some(b)) => {

@@ -14,6 +14,7 @@
 //! [`crate::logs::timeline::LOG_SYSTEM_ID`]'s autopilot (component 1), sequence
 //! numbers counting up; the tlog timestamp is the record's time.
 
+use crate::time::VehicleUs;
 use std::io::Write;
 
 use num_traits::FromPrimitive as _;
@@ -70,8 +71,8 @@ fn acc(v: Option<f64>, scale: f64) -> u32 {
 fn centi_i16(v: f64) -> i16 {
     (v * 1e2).round() as i16
 }
-fn ms(t_us: u64) -> u32 {
-    u32::try_from(t_us / 1_000).unwrap_or(u32::MAX)
+fn ms(t: VehicleUs) -> u32 {
+    t.as_boot_ms()
 }
 
 /// The MAVLink message an autopilot sends for `t`, if it is one of the kinds a
@@ -88,7 +89,7 @@ pub fn autopilot_message(t: &Telemetry) -> Option<MavMessage> {
             mavlink_version: hb.mavlink_version,
         }),
         Telemetry::GpsRaw(f) => MavMessage::GPS_RAW_INT(dialect::GPS_RAW_INT_DATA {
-            time_usec: f.time_us,
+            time_usec: f.time_us.as_us(),
             lat: e7(f.lat_deg),
             lon: e7(f.lon_deg),
             alt: mm(f.alt_msl_m),
@@ -108,7 +109,7 @@ pub fn autopilot_message(t: &Telemetry) -> Option<MavMessage> {
         Telemetry::Imu(i) => {
             let f = i.specific_force_frd_m_s2;
             MavMessage::HIGHRES_IMU(dialect::HIGHRES_IMU_DATA {
-                time_usec: i.time_us,
+                time_usec: i.time_us.as_us(),
                 xacc: f[0] as f32,
                 yacc: f[1] as f32,
                 zacc: f[2] as f32,
@@ -151,7 +152,7 @@ pub fn autopilot_message(t: &Telemetry) -> Option<MavMessage> {
             y: h.local_ned_m[1] as f32,
             z: h.local_ned_m[2] as f32,
             q: [1.0, 0.0, 0.0, 0.0],
-            time_usec: h.time_us,
+            time_usec: h.time_us.as_us(),
             ..Default::default()
         }),
         _ => return None,
@@ -212,7 +213,7 @@ mod tests {
     fn records() -> Vec<TimedTelemetry> {
         let at = |time_us, telemetry| TimedTelemetry { time_us, telemetry };
         let mut fix = GpsRaw::position(
-            2_000_000,
+            VehicleUs::from_us(2_000_000),
             43.123_456_7,
             -2.765_432_1,
             120.345,
@@ -245,21 +246,21 @@ mod tests {
                     lon_deg: -2.765_432_1,
                     alt_msl_m: 120.345,
                     local_ned_m: [0.0; 3],
-                    time_us: 0,
+                    time_us: VehicleUs::from_us(0),
                 }),
             ),
             at(
                 1_980_000,
                 Telemetry::Imu(ImuRecord {
                     source: ImuSource::HighresImu,
-                    time_us: 1_980_000,
+                    time_us: VehicleUs::from_us(1_980_000),
                     specific_force_frd_m_s2: [0.25, -0.5, -9.75],
                 }),
             ),
             at(
                 1_990_000,
                 Telemetry::Attitude(AttitudeRecord {
-                    time_us: 1_990_000,
+                    time_us: VehicleUs::from_us(1_990_000),
                     roll_rad: 0.125,
                     pitch_rad: -0.0625,
                     yaw_rad: 1.5,
@@ -268,7 +269,7 @@ mod tests {
             at(
                 1_995_000,
                 Telemetry::Baro(BaroRecord {
-                    time_us: 1_995_000,
+                    time_us: VehicleUs::from_us(1_995_000),
                     pressure_hpa: 1_001.25,
                 }),
             ),

@@ -53,6 +53,7 @@
 //! [`Telemetry::TimesyncRequest`]; responses (`tc1` ≠ 0) and requests to other
 //! components stay ignored.
 
+use crate::time::VehicleUs;
 use std::collections::BTreeMap;
 
 use mavlink::Message;
@@ -340,27 +341,27 @@ impl TelemetryDecoder {
             MavMessage::EKF_STATUS_REPORT(m) => Telemetry::EkfStatus(ekf_status(m)?),
             MavMessage::HIGHRES_IMU(m) => {
                 let r = highres_imu(m)?;
-                self.sample_time(0, r.time_us, "HIGHRES_IMU", "time_usec")?;
+                self.sample_time(0, r.time_us.as_us(), "HIGHRES_IMU", "time_usec")?;
                 Telemetry::Imu(r)
             }
             MavMessage::SCALED_IMU(m) => {
                 let r = scaled_imu(m)?;
-                self.sample_time(1, r.time_us, "SCALED_IMU", "time_boot_ms")?;
+                self.sample_time(1, r.time_us.as_us(), "SCALED_IMU", "time_boot_ms")?;
                 Telemetry::Imu(r)
             }
             MavMessage::RAW_IMU(m) => {
                 let r = raw_imu(m)?;
-                self.sample_time(2, r.time_us, "RAW_IMU", "time_usec")?;
+                self.sample_time(2, r.time_us.as_us(), "RAW_IMU", "time_usec")?;
                 Telemetry::Imu(r)
             }
             MavMessage::ATTITUDE(m) => {
                 let r = attitude(m)?;
-                self.sample_time(3, r.time_us, "ATTITUDE", "time_boot_ms")?;
+                self.sample_time(3, r.time_us.as_us(), "ATTITUDE", "time_boot_ms")?;
                 Telemetry::Attitude(r)
             }
             MavMessage::SCALED_PRESSURE(m) => {
                 let r = scaled_pressure(m)?;
-                self.sample_time(4, r.time_us, "SCALED_PRESSURE", "time_boot_ms")?;
+                self.sample_time(4, r.time_us.as_us(), "SCALED_PRESSURE", "time_boot_ms")?;
                 Telemetry::Baro(r)
             }
             MavMessage::TIMESYNC(m) => {
@@ -457,7 +458,7 @@ fn highres_imu(m: &dialect::HIGHRES_IMU_DATA) -> Result<ImuRecord, TelemetryErro
     const M: &str = "HIGHRES_IMU";
     Ok(ImuRecord {
         source: ImuSource::HighresImu,
-        time_us: m.time_usec,
+        time_us: VehicleUs::from_us(m.time_usec),
         specific_force_frd_m_s2: [
             imu_axis(f64::from(m.xacc), M, "xacc")?,
             imu_axis(f64::from(m.yacc), M, "yacc")?,
@@ -475,7 +476,7 @@ fn scaled_imu(m: &dialect::SCALED_IMU_DATA) -> Result<ImuRecord, TelemetryError>
     const M: &str = "SCALED_IMU";
     Ok(ImuRecord {
         source: ImuSource::ScaledImu,
-        time_us: u64::from(m.time_boot_ms) * 1_000,
+        time_us: VehicleUs::from_ms(u64::from(m.time_boot_ms)),
         specific_force_frd_m_s2: [
             milli_g(m.xacc, M, "xacc")?,
             milli_g(m.yacc, M, "yacc")?,
@@ -488,7 +489,7 @@ fn raw_imu(m: &dialect::RAW_IMU_DATA) -> Result<ImuRecord, TelemetryError> {
     const M: &str = "RAW_IMU";
     Ok(ImuRecord {
         source: ImuSource::RawImu,
-        time_us: m.time_usec,
+        time_us: VehicleUs::from_us(m.time_usec),
         specific_force_frd_m_s2: [
             milli_g(m.xacc, M, "xacc")?,
             milli_g(m.yacc, M, "yacc")?,
@@ -509,7 +510,7 @@ fn attitude(m: &dialect::ATTITUDE_DATA) -> Result<AttitudeRecord, TelemetryError
         )
     };
     Ok(AttitudeRecord {
-        time_us: u64::from(m.time_boot_ms) * 1_000,
+        time_us: VehicleUs::from_ms(u64::from(m.time_boot_ms)),
         roll_rad: angle(m.roll, "roll")?,
         pitch_rad: angle(m.pitch, "pitch")?,
         yaw_rad: angle(m.yaw, "yaw")?,
@@ -519,7 +520,7 @@ fn attitude(m: &dialect::ATTITUDE_DATA) -> Result<AttitudeRecord, TelemetryError
 fn scaled_pressure(m: &dialect::SCALED_PRESSURE_DATA) -> Result<BaroRecord, TelemetryError> {
     const M: &str = "SCALED_PRESSURE";
     Ok(BaroRecord {
-        time_us: u64::from(m.time_boot_ms) * 1_000,
+        time_us: VehicleUs::from_ms(u64::from(m.time_boot_ms)),
         pressure_hpa: in_range(
             f64::from(m.press_abs),
             PRESSURE_MIN_HPA,
@@ -650,7 +651,7 @@ fn gps_raw(m: &dialect::GPS_RAW_INT_DATA) -> Result<GpsRaw, TelemetryError> {
         a => Some(alt_mm(a, M, "alt_ellipsoid")?),
     };
     Ok(GpsRaw {
-        time_us: m.time_usec,
+        time_us: VehicleUs::from_us(m.time_usec),
         lat_deg: lat_e7(m.lat, M, "lat")?,
         lon_deg: lon_e7(m.lon, M, "lon")?,
         alt_msl_m: alt_mm(m.alt, M, "alt")?,
@@ -733,7 +734,7 @@ fn home_position(m: &dialect::HOME_POSITION_DATA) -> Result<HomePosition, Teleme
         lon_deg: lon_e7(m.longitude, M, "longitude")?,
         alt_msl_m: alt_mm(m.altitude, M, "altitude")?,
         local_ned_m: [local(m.x, "x")?, local(m.y, "y")?, local(m.z, "z")?],
-        time_us: m.time_usec,
+        time_us: VehicleUs::from_us(m.time_usec),
     })
 }
 
@@ -1125,14 +1126,17 @@ mod tests {
                 panic!("{:?}", decoded[0])
             };
             assert_eq!(hi.source, ImuSource::HighresImu);
-            assert_eq!(hi.time_us, 1_500_000);
+            assert_eq!(hi.time_us, VehicleUs::from_us(1_500_000));
             assert!((hi.specific_force_frd_m_s2[0] - 0.5).abs() < 1e-6);
             assert!((hi.specific_force_frd_m_s2[2] + 9.80665).abs() < 1e-5);
             for (k, source) in [(1, ImuSource::ScaledImu), (2, ImuSource::RawImu)] {
                 let Telemetry::Imu(r) = decoded[k] else {
                     panic!("{:?}", decoded[k])
                 };
-                assert_eq!((r.source, r.time_us), (source, 1_500_000));
+                assert_eq!(
+                    (r.source, r.time_us),
+                    (source, VehicleUs::from_us(1_500_000))
+                );
                 // mG: 51 mG, -25 mG, -1000 mG.
                 let want = [0.051 * G0_M_S2, -0.025 * G0_M_S2, -G0_M_S2];
                 for (a, b) in r.specific_force_frd_m_s2.iter().zip(want) {
@@ -1142,12 +1146,12 @@ mod tests {
             let Telemetry::Attitude(a) = decoded[3] else {
                 panic!("{:?}", decoded[3])
             };
-            assert_eq!(a.time_us, 1_500_000);
+            assert_eq!(a.time_us, VehicleUs::from_us(1_500_000));
             assert!((a.roll_rad - 0.1).abs() < 1e-6 && (a.yaw_rad - 3.0).abs() < 1e-6);
             let Telemetry::Baro(b) = decoded[4] else {
                 panic!("{:?}", decoded[4])
             };
-            assert_eq!(b.time_us, 1_500_000);
+            assert_eq!(b.time_us, VehicleUs::from_us(1_500_000));
             assert!((b.pressure_hpa - 1_001.5).abs() < 1e-4);
             for kind in [
                 "highres_imu",

@@ -25,6 +25,7 @@
 //! [`inject`] says). The IMU, attitude and barometer are never touched: they are what
 //! a spoofer cannot fake.
 
+use crate::time::VehicleUs;
 use driftguard_sitl::geo::{Geodetic, LocalFrame};
 use driftguard_sitl::gnss::spoofer::{AttackKind, AttackParams, SpoofContext, Spoofer};
 use nalgebra::Vector3;
@@ -82,7 +83,7 @@ pub fn first_fix_us(log: &ImportedLog) -> Option<u64> {
     log.gnss
         .iter()
         .find(|f| f.fix_type.is_3d())
-        .map(|f| f.time_us)
+        .map(|f| f.time_us.as_us())
 }
 
 /// Write `attack` into `log`'s GNSS fixes (see the module doc).
@@ -118,7 +119,7 @@ pub fn inject(log: &mut ImportedLog, attack: &LogAttack) -> Result<Injected, Att
         .iter()
         .rev()
         .find(|f| f.fix_type.is_3d())
-        .map_or(t0_us, |f| f.time_us);
+        .map_or(t0_us, |f| f.time_us.as_us());
     if last_us < onset_us {
         return Err(AttackError::EndsBeforeOnset(
             last_us.saturating_sub(t0_us) as f64 * 1e-6,
@@ -132,8 +133,12 @@ pub fn inject(log: &mut ImportedLog, attack: &LogAttack) -> Result<Injected, Att
     // Each attacked fix's time, position offset and velocity change (ENU), for the
     // autopilot's fused estimate below.
     let mut moved: Vec<(u64, Vector3<f64>, Vector3<f64>)> = Vec::new();
-    for fix in log.gnss.iter_mut().filter(|f| f.time_us >= t0_us) {
-        let t_s = (fix.time_us - t0_us) as f64 * 1e-6;
+    for fix in log
+        .gnss
+        .iter_mut()
+        .filter(|f| f.time_us >= VehicleUs::from_us(t0_us))
+    {
+        let t_s = fix.time_us.as_us().saturating_sub(t0_us) as f64 * 1e-6;
         let truth =
             frame.geodetic_to_enu(&Geodetic::from_deg(fix.lat_deg, fix.lon_deg, fix.alt_msl_m));
         let ctx = SpoofContext {
@@ -163,7 +168,7 @@ pub fn inject(log: &mut ImportedLog, attack: &LogAttack) -> Result<Injected, Att
             dv = Vector3::new(vs.x - v.x, vs.y - v.y, 0.0);
         }
         let d = p - truth;
-        moved.push((fix.time_us, d, dv));
+        moved.push((fix.time_us.as_us(), d, dv));
         out.max_offset_m = out.max_offset_m.max(d.x.hypot(d.y));
         if d.norm() > 0.0 {
             out.fixes_changed += 1;
@@ -217,7 +222,7 @@ mod tests {
                 let t_s = k as f64 * 0.2;
                 let g = frame.enu_to_geodetic(&Vector3::new(0.0, 2.0 * t_s, 0.0));
                 let mut f = GpsRaw::position(
-                    1_000_000 + k * 200_000,
+                    VehicleUs::from_us(1_000_000 + k * 200_000),
                     g.lat_rad.to_degrees(),
                     g.lon_rad.to_degrees(),
                     g.alt_m,
@@ -250,9 +255,9 @@ mod tests {
     fn gnss_global(gnss: &[GpsRaw]) -> Vec<crate::logs::GlobalRecord> {
         gnss.iter()
             .map(|f| crate::logs::GlobalRecord {
-                time_us: f.time_us,
+                time_us: f.time_us.as_us(),
                 position: crate::link::vocab::GlobalPosition {
-                    time_boot_ms: crate::logs::boot_ms(f.time_us),
+                    time_boot_ms: crate::logs::boot_ms(f.time_us.as_us()),
                     lat_deg: f.lat_deg,
                     lon_deg: f.lon_deg,
                     alt_msl_m: f.alt_msl_m,
@@ -276,7 +281,12 @@ mod tests {
             .gnss
             .iter()
             .zip(&after.gnss)
-            .map(|(a, b)| ((a.time_us - f0.time_us) as f64 * 1e-6, enu(b) - enu(a)))
+            .map(|(a, b)| {
+                (
+                    a.time_us.saturating_sub(f0.time_us) as f64 * 1e-6,
+                    enu(b) - enu(a),
+                )
+            })
             .collect()
     }
 

@@ -39,6 +39,7 @@ use crate::link::vocab::{
     AttitudeRecord, BaroRecord, FixType, GlobalPosition, GpsRaw, Heartbeat, HomePosition,
     ImuRecord, ImuSource, SystemStatus, Telemetry, TimedTelemetry,
 };
+use crate::time::VehicleUs;
 
 /// The autopilot's system id in a timeline.
 pub const LOG_SYSTEM_ID: u8 = 1;
@@ -90,8 +91,8 @@ fn acc(v: Option<f64>, scale: f64) -> Option<f64> {
         (n != 0).then(|| f64::from(n) * scale)
     })
 }
-fn ms_us(t_us: u64) -> u64 {
-    t_us / 1_000 * 1_000
+fn ms_us(t: VehicleUs) -> VehicleUs {
+    VehicleUs::from_ms(t.as_us() / 1_000)
 }
 
 /// A fix as GPS_RAW_INT carries it.
@@ -193,10 +194,10 @@ fn epoch_offset_us(sorted: &[TimedTelemetry]) -> u64 {
 fn shift(r: &mut TimedTelemetry, offset_us: u64) {
     r.time_us = r.time_us.saturating_sub(offset_us);
     match &mut r.telemetry {
-        Telemetry::Imu(i) => i.time_us = i.time_us.saturating_sub(offset_us),
-        Telemetry::Attitude(a) => a.time_us = a.time_us.saturating_sub(offset_us),
-        Telemetry::Baro(b) => b.time_us = b.time_us.saturating_sub(offset_us),
-        Telemetry::GpsRaw(f) => f.time_us = f.time_us.saturating_sub(offset_us),
+        Telemetry::Imu(i) => i.time_us = i.time_us.saturating_sub_us(offset_us),
+        Telemetry::Attitude(a) => a.time_us = a.time_us.saturating_sub_us(offset_us),
+        Telemetry::Baro(b) => b.time_us = b.time_us.saturating_sub_us(offset_us),
+        Telemetry::GpsRaw(f) => f.time_us = f.time_us.saturating_sub_us(offset_us),
         // Made from the record's own time (µs), which the reader's saturated
         // `time_boot_ms` may have lost (module doc).
         Telemetry::GlobalPosition(g) => g.time_boot_ms = boot_ms(r.time_us),
@@ -221,7 +222,7 @@ impl ImportedLog {
             Some(o) => (o.time_us, o.lat_deg, o.lon_deg, o.alt_msl_m),
             None => {
                 let f = self.gnss.iter().find(|f| f.fix_type.is_3d())?;
-                (f.time_us, f.lat_deg, f.lon_deg, f.alt_msl_m)
+                (f.time_us.as_us(), f.lat_deg, f.lon_deg, f.alt_msl_m)
             }
         };
         Some((
@@ -231,7 +232,7 @@ impl ImportedLog {
                 lon_deg: e7(lon),
                 alt_msl_m: mm(alt),
                 local_ned_m: [0.0; 3],
-                time_us: 0,
+                time_us: VehicleUs::ZERO,
             },
         ))
     }
@@ -253,25 +254,25 @@ impl ImportedLog {
                 source: ImuSource::FlightLog,
                 ..wire_imu(r)
             };
-            at(r.time_us, Telemetry::Imu(r))
+            at(r.time_us.as_us(), Telemetry::Imu(r))
         }));
         out.extend(self.attitude.iter().map(|a| {
             let a = wire_attitude(a);
-            at(a.time_us, Telemetry::Attitude(a))
+            at(a.time_us.as_us(), Telemetry::Attitude(a))
         }));
         out.extend(self.baro.iter().map(|b| {
             let b = wire_baro(b);
-            at(b.time_us, Telemetry::Baro(b))
+            at(b.time_us.as_us(), Telemetry::Baro(b))
         }));
         out.extend(
             self.gnss
                 .iter()
-                .map(|f| at(f.time_us, Telemetry::GpsRaw(wire_fix(f)))),
+                .map(|f| at(f.time_us.as_us(), Telemetry::GpsRaw(wire_fix(f)))),
         );
         out.extend(self.global.iter().map(|g| {
             // On the ms grid, as its stamp (the tlog's time is the record's).
             at(
-                ms_us(g.time_us),
+                ms_us(VehicleUs::from_us(g.time_us)).as_us(),
                 Telemetry::GlobalPosition(wire_global(&g.position)),
             )
         }));

@@ -208,9 +208,17 @@ impl InputConverter {
 mod tests {
     use super::*;
     use crate::link::vocab::FixType;
+    use crate::time::VehicleUs;
 
     fn gps(lat_deg: f64, lon_deg: f64, alt_msl_m: f64, fix_type: FixType) -> GpsRaw {
-        GpsRaw::position(1, lat_deg, lon_deg, alt_msl_m, fix_type, Some(10))
+        GpsRaw::position(
+            VehicleUs::from_us(1),
+            lat_deg,
+            lon_deg,
+            alt_msl_m,
+            fix_type,
+            Some(10),
+        )
     }
 
     #[test]

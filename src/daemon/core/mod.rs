@@ -861,8 +861,8 @@ impl<B: Brain> Core<B> {
         fix: &mut GpsRaw,
         out: &mut Outbox,
     ) -> Result<Flow, DaemonError> {
-        match self.clock.check(VehicleUs::from_us(fix.time_us), now_us) {
-            Stamp::Accept(t) => fix.time_us = t.as_us(),
+        match self.clock.check(fix.time_us, now_us) {
+            Stamp::Accept(t) => fix.time_us = t,
             Stamp::Unstamped => {}
             Stamp::Repeat => {
                 self.stats.repeated_stamps += 1;
@@ -871,7 +871,7 @@ impl<B: Brain> Core<B> {
             Stamp::Reject => {
                 self.stats.implausible_stamps += 1;
                 tracing::debug!(
-                    time_usec = fix.time_us,
+                    time_usec = fix.time_us.as_us(),
                     "GPS_RAW_INT stamp implausible: fix dropped"
                 );
                 return Ok(Flow::Done);
@@ -882,7 +882,7 @@ impl<B: Brain> Core<B> {
                 to_us,
             } => {
                 self.stats.time_resyncs += 1;
-                fix.time_us = mapped_us.as_us();
+                fix.time_us = mapped_us;
                 self.log.event(&Event::TimeResync {
                     t_us: mapped_us,
                     from_us,
@@ -903,10 +903,9 @@ impl<B: Brain> Core<B> {
                 self.submit_pending(now_us, out)?;
             }
         }
-        let stamp = VehicleUs::from_us(fix.time_us);
-        self.vehicle_us = self.vehicle_us.max(stamp);
-        if !stamp.is_zero() {
-            self.last_fix_us = Some((stamp, now_us));
+        self.vehicle_us = self.vehicle_us.max(fix.time_us);
+        if !fix.time_us.is_zero() {
+            self.last_fix_us = Some((fix.time_us, now_us));
         }
         Ok(Flow::Continue)
     }
@@ -943,9 +942,9 @@ impl<B: Brain> Core<B> {
             Telemetry::Baro(b) => (&mut self.sample_clocks.baro, &mut b.time_us),
             _ => return true,
         };
-        match clock.check(VehicleUs::from_us(*time_us), now_us) {
+        match clock.check(*time_us, now_us) {
             Stamp::Accept(t) | Stamp::Resync { mapped_us: t, .. } => {
-                *time_us = t.as_us();
+                *time_us = t;
                 true
             }
             Stamp::Unstamped | Stamp::Reject | Stamp::Repeat => false,

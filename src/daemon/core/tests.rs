@@ -5,6 +5,7 @@ use super::*;
 use crate::link::peer::SyntheticAutopilot;
 use crate::link::vocab::CommandResult;
 use crate::monitor::decision_log::Shared;
+use crate::time::MonitorUs;
 
 /// The monitor's clock at `us`.
 fn m(us: u64) -> MonitorUs {
@@ -26,7 +27,7 @@ impl Brain for Counting {
     fn on_telemetry(&mut self, _now_us: MonitorUs, t: &Telemetry, _out: &mut BrainOutput) {
         self.telemetry += 1;
         if let Telemetry::GpsRaw(f) = t {
-            self.fix_times_us.push(f.time_us);
+            self.fix_times_us.push(f.time_us.as_us());
         }
     }
     fn on_command_outcome(&mut self, _now_us: MonitorUs, _c: &Completion, _out: &mut BrainOutput) {}

@@ -4,6 +4,7 @@
 //! commands and TIMESYNC requests to the companion), and a record with its time.
 
 use super::*;
+use crate::time::VehicleUs;
 
 /// MAV_AUTOPILOT_INVALID: the sender is not a flight controller.
 const MAV_AUTOPILOT_INVALID: u8 = 8;
@@ -127,8 +128,9 @@ impl FixType {
 /// extension fields.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GpsRaw {
-    /// Receiver timestamp (µs, UNIX epoch or since boot; 0 = unknown).
-    pub time_us: u64,
+    /// Receiver timestamp (µs, since boot or the UNIX epoch; 0 = unknown), the
+    /// vehicle's clock.
+    pub time_us: VehicleUs,
     /// Latitude (deg, WGS84).
     pub lat_deg: f64,
     /// Longitude (deg, WGS84).
@@ -164,7 +166,7 @@ impl GpsRaw {
     /// field `None`): what an in-process world or a test knows.
     #[must_use]
     pub fn position(
-        time_us: u64,
+        time_us: VehicleUs,
         lat_deg: f64,
         lon_deg: f64,
         alt_msl_m: f64,
@@ -277,8 +279,8 @@ pub struct HomePosition {
     pub alt_msl_m: f64,
     /// Home in the autopilot's local NED frame (m): north, east, down.
     pub local_ned_m: [f64; 3],
-    /// Timestamp (µs); 0 if not sent.
-    pub time_us: u64,
+    /// Timestamp, the vehicle's clock; 0 if not sent.
+    pub time_us: VehicleUs,
 }
 
 /// GPS_GLOBAL_ORIGIN: where the autopilot's local NED frame (ArduPilot: the EKF
@@ -536,7 +538,7 @@ pub struct ImuRecord {
     /// The message it came from.
     pub source: ImuSource,
     /// The autopilot's stamp, µs since boot (`time_usec`, or `time_boot_ms` · 1000).
-    pub time_us: u64,
+    pub time_us: VehicleUs,
     /// f: specific force in body FRD, m/s² (level at rest ≈ (0, 0, −9.81)).
     pub specific_force_frd_m_s2: [f64; 3],
 }
@@ -545,7 +547,7 @@ pub struct ImuRecord {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AttitudeRecord {
     /// The autopilot's stamp, µs since boot (`time_boot_ms` · 1000).
-    pub time_us: u64,
+    pub time_us: VehicleUs,
     /// φ: roll of body FRD w.r.t. NED, rad.
     pub roll_rad: f64,
     /// θ: pitch, rad.
@@ -558,7 +560,7 @@ pub struct AttitudeRecord {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BaroRecord {
     /// The autopilot's stamp, µs since boot (`time_boot_ms` · 1000).
-    pub time_us: u64,
+    pub time_us: VehicleUs,
     /// Absolute pressure, hPa.
     pub pressure_hpa: f64,
 }

@@ -3,6 +3,7 @@
 //! time ordering of a channel with its count of records out of order.
 
 use super::*;
+use crate::time::VehicleUs;
 
 /// The `POS` records (in time order) as the autopilot's estimate: velocity from the
 /// EKF source with the most samples (ties: [`VELOCITY_SOURCES`] order), heading from
@@ -24,7 +25,7 @@ pub(super) fn fuse_global(
         .map(|(time_us, lat_deg, lon_deg, alt_msl_m, rel)| {
             // No velocity within reach: 0, the position is what the record is for.
             let [vn, ve, vd] = nearest(&best, time_us, |v| v.0).map_or([0.0; 3], |v| v.1);
-            let heading_deg = nearest(attitude, time_us, |a| a.time_us)
+            let heading_deg = nearest(attitude, time_us, |a| a.time_us.as_us())
                 .map(|a| a.yaw_rad.to_degrees().rem_euclid(360.0));
             GlobalRecord {
                 time_us,
@@ -49,7 +50,7 @@ pub(super) fn fuse_global(
 pub(super) fn with_accuracy(mut gnss: Vec<GpsRaw>, mut accuracy: Vec<Accuracy>) -> Vec<GpsRaw> {
     accuracy.sort_by_key(|a| a.0);
     for fix in &mut gnss {
-        if let Ok(i) = accuracy.binary_search_by_key(&fix.time_us, |a| a.0)
+        if let Ok(i) = accuracy.binary_search_by_key(&fix.time_us, |a| VehicleUs::from_us(a.0))
             && let Some((_, [h, v, s])) = accuracy.get(i)
         {
             fix.h_acc_m = *h;

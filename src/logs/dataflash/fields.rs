@@ -4,6 +4,7 @@
 //! GPS, accuracy, attitude, baro, origin, POS, EKF velocity).
 
 use super::*;
+use crate::time::VehicleUs;
 
 /// The role of a record type from its name and columns.
 pub(super) fn role_of(name: &str, columns: Option<&[Column<'_>]>) -> Role {
@@ -262,7 +263,7 @@ pub(super) fn decode_imu(rec: &[u8], time: Clock, acc: [Col; 3]) -> Result<ImuRe
     let [x, y, z] = acc.map(|c| value(rec, c, -MAX_ACCEL_M_S2, MAX_ACCEL_M_S2));
     Ok(ImuRecord {
         source: ImuSource::FlightLog,
-        time_us,
+        time_us: VehicleUs::from_us(time_us),
         specific_force_frd_m_s2: [x?, y?, z?],
     })
 }
@@ -301,7 +302,7 @@ pub(super) fn decode_gps(rec: &[u8], g: &GpsCols, clock_us: Option<u64>) -> Resu
         ),
         None => None,
     };
-    let mut fix_raw = GpsRaw::position(time_us, lat, lon, alt, fix, sats);
+    let mut fix_raw = GpsRaw::position(VehicleUs::from_us(time_us), lat, lon, alt, fix, sats);
     fix_raw.hdop = hdop;
     fix_raw.ground_speed_m_s = speed;
     fix_raw.course_deg = course;
@@ -333,7 +334,7 @@ pub(super) fn decode_attitude(
     let yaw = yaw.rem_euclid(360.0);
     let yaw = if yaw > 180.0 { yaw - 360.0 } else { yaw };
     Ok(AttitudeRecord {
-        time_us,
+        time_us: VehicleUs::from_us(time_us),
         roll_rad: roll.to_radians(),
         pitch_rad: pitch.to_radians(),
         yaw_rad: yaw.to_radians(),
@@ -345,7 +346,7 @@ pub(super) fn decode_baro(rec: &[u8], time: Clock, press: Col) -> Result<BaroRec
     let (lo, hi) = PRESSURE_RANGE_PA;
     let pa = value(rec, press, lo, hi)?;
     Ok(BaroRecord {
-        time_us,
+        time_us: VehicleUs::from_us(time_us),
         pressure_hpa: pa / 100.0,
     })
 }

@@ -424,7 +424,7 @@ impl Parser {
                 if self.count(Channel::Imu, Some(instance), rec) == Some(0)
                     && let Some(r) = self.keep(decode_imu(rec, time, acc))
                 {
-                    self.set_clock(r.time_us);
+                    self.set_clock(r.time_us.as_us());
                     self.imu.push(r);
                 }
             }
@@ -455,7 +455,7 @@ impl Parser {
             } => {
                 self.count(Channel::Attitude, Some(Instance::Fixed(0)), rec);
                 if let Some(r) = self.keep(decode_attitude(rec, time, [roll, pitch, yaw])) {
-                    self.set_clock(r.time_us);
+                    self.set_clock(r.time_us.as_us());
                     self.attitude.push(r);
                 }
             }
@@ -467,7 +467,7 @@ impl Parser {
                 if self.count(Channel::Baro, Some(instance), rec) == Some(0)
                     && let Some(r) = self.keep(decode_baro(rec, time, press))
                 {
-                    self.set_clock(r.time_us);
+                    self.set_clock(r.time_us.as_us());
                     self.baro.push(r);
                 }
             }
@@ -632,15 +632,15 @@ impl Parser {
             counts.records.insert(key.to_owned(), n);
         }
         let bad = &mut counts.bad_records;
-        let imu = in_time_order(self.imu, |r| r.time_us, true, bad);
+        let imu = in_time_order(self.imu, |r| r.time_us.as_us(), true, bad);
         let gnss = in_time_order(
             with_accuracy(self.gnss, self.accuracy),
-            |r| r.time_us,
+            |r| r.time_us.as_us(),
             true,
             bad,
         );
-        let attitude = in_time_order(self.attitude, |r| r.time_us, true, bad);
-        let baro = in_time_order(self.baro, |r| r.time_us, true, bad);
+        let attitude = in_time_order(self.attitude, |r| r.time_us.as_us(), true, bad);
+        let baro = in_time_order(self.baro, |r| r.time_us.as_us(), true, bad);
         let firmware = self.firmware.or(self.version_firmware);
         let (modes, armed, origin) = split_events(self.events, firmware.as_deref(), bad);
         let pos = in_time_order(self.pos, |p| p.0, true, bad);

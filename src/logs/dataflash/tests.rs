@@ -1,4 +1,5 @@
 use super::*;
+use crate::time::VehicleUs;
 use std::path::{Path, PathBuf};
 
 // ---- a small DataFlash encoder for synthetic logs ----
@@ -275,13 +276,13 @@ fn synthetic_multi_instance_log() {
     assert_eq!(r.gnss.len(), K / 5);
     let imu = r.imu[3];
     assert_eq!(imu.source, ImuSource::FlightLog);
-    assert_eq!(imu.time_us, t_us(3) as u64);
+    assert_eq!(imu.time_us, VehicleUs::from_us(t_us(3) as u64));
     let f = imu.specific_force_frd_m_s2;
     assert!((f[0] - 0.1).abs() < 1e-6 && (f[1] + 0.2).abs() < 1e-6 && (f[2] + 9.81).abs() < 1e-6);
     assert!(r.imu.windows(2).all(|w| w[0].time_us <= w[1].time_us));
 
     let g = r.gnss[1];
-    assert_eq!(g.time_us, t_us(5) as u64);
+    assert_eq!(g.time_us, VehicleUs::from_us(t_us(5) as u64));
     assert!((g.lat_deg - 47.5).abs() < 1e-9 && (g.lon_deg - 8.25).abs() < 1e-9);
     assert!((g.alt_msl_m - 450.5).abs() < 1e-9);
     assert_eq!(g.fix_type, FixType::Fix3d);
@@ -399,9 +400,10 @@ fn synthetic_old_style_log() {
         (c.bad_records, c.rejected_values, c.skipped_bytes),
         (0, 0, 0)
     );
-    assert_eq!(r.imu[0].time_us, 20_000_000);
+    assert_eq!(r.imu[0].time_us, VehicleUs::from_us(20_000_000));
     assert_eq!(
-        r.gnss[0].time_us, 20_002_000,
+        r.gnss[0].time_us,
+        VehicleUs::from_us(20_002_000),
         "GPS time from T, not the GPS time of week"
     );
     assert_eq!(r.gnss[0].h_acc_m, None);
@@ -514,7 +516,10 @@ fn assert_sane(r: &ImportedLog) {
         .iter()
         .map(|s| s.time_us)
         .chain(r.gnss.iter().map(|g| g.time_us));
-    assert!(all_times.into_iter().all(|t| t > 0), "never a zero time");
+    assert!(
+        all_times.into_iter().all(|t| t > VehicleUs::from_us(0)),
+        "never a zero time"
+    );
 }
 
 #[test]
@@ -755,7 +760,7 @@ fn real_logs_known_facts() {
             continue;
         };
         let r = read(&std::fs::read(path).unwrap()).unwrap();
-        let hz = rate_hz(r.imu.iter().map(|s| s.time_us));
+        let hz = rate_hz(r.imu.iter().map(|s| s.time_us.as_us()));
         assert!(
             (hz / expected_hz - 1.0).abs() < 0.1,
             "{n}: IMU {hz:.1} Hz, expected {expected_hz}"

@@ -1,4 +1,5 @@
 use super::*;
+use crate::time::VehicleUs;
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::path::PathBuf;
 
@@ -304,7 +305,7 @@ fn synthetic_log_two_instances_appended_data_and_dropout() {
             .all(|r| r.specific_force_frd_m_s2[2] == f64::from(REST[2]))
     );
     assert!(log.imu.iter().all(|r| r.source == ImuSource::FlightLog));
-    assert_eq!(log.imu.last().unwrap().time_us, 54_000);
+    assert_eq!(log.imu.last().unwrap().time_us, VehicleUs::from_us(54_000));
     assert!(log.imu.windows(2).all(|w| w[0].time_us <= w[1].time_us));
     // The message cut by the appended data is dropped, its bytes counted.
     assert_eq!(
@@ -569,7 +570,7 @@ fn records_out_of_time_order_are_sorted_and_counted() {
         e.data(IMU0, &imu(t, REST));
     }
     let log = read(&e.buf).unwrap();
-    let times: Vec<u64> = log.imu.iter().map(|r| r.time_us).collect();
+    let times: Vec<u64> = log.imu.iter().map(|r| r.time_us.as_us()).collect();
     assert_eq!(times, [1_000, 2_000, 3_000, 4_000]);
     assert_eq!(record(&log, "time_backwards"), 1);
 }
@@ -589,7 +590,7 @@ fn relative_accelerometer_time_and_narrow_timestamps() {
         .data(0, &sample(1_000, 0))
         .data(0, &sample(2_000, i32::MAX));
     let log = read(&e.buf).unwrap();
-    let times: Vec<u64> = log.imu.iter().map(|r| r.time_us).collect();
+    let times: Vec<u64> = log.imu.iter().map(|r| r.time_us.as_us()).collect();
     // The u32 stamp wraps; the first sample is 500 µs before its stamp; the third's
     // relative time is PX4's RELATIVE_TIMESTAMP_INVALID: its values are invalid.
     assert_eq!(times, [u64::from(u32::MAX) - 1_499, (1u64 << 32) + 1_000]);
@@ -745,7 +746,7 @@ fn mean_force_at_start(log: &ImportedLog, span_us: u64) -> [f64; 3] {
     let early: Vec<&ImuRecord> = log
         .imu
         .iter()
-        .filter(|r| r.time_us < t0 + span_us)
+        .filter(|r| r.time_us < t0.saturating_add(span_us))
         .collect();
     let n = early.len() as f64;
     [0, 1, 2].map(|i| {
@@ -790,9 +791,9 @@ fn real_sitl_log_reads_like_pyulog() {
         ),
         (4445, 260, 779, 2295)
     );
-    let imu_hz = median_rate_hz(log.imu.iter().map(|r| r.time_us));
+    let imu_hz = median_rate_hz(log.imu.iter().map(|r| r.time_us.as_us()));
     assert!((200.0..230.0).contains(&imu_hz), "IMU {imu_hz} Hz");
-    let gps_hz = median_rate_hz(log.gnss.iter().map(|r| r.time_us));
+    let gps_hz = median_rate_hz(log.gnss.iter().map(|r| r.time_us.as_us()));
     assert!((9.5..10.5).contains(&gps_hz), "GPS {gps_hz} Hz");
     assert!(log.gnss.iter().all(|g| g.fix_type == FixType::Fix3d));
     // On the ground throughout: |f| ≈ g, pointing up (z negative in FRD).
@@ -836,9 +837,9 @@ fn real_events_log_reads_like_pyulog() {
     }
     // Both GNSS topics are logged; vehicle_gps_position is the one read.
     assert_eq!(record(&log, "sensor_gps"), 31);
-    let imu_hz = median_rate_hz(log.imu.iter().map(|r| r.time_us));
+    let imu_hz = median_rate_hz(log.imu.iter().map(|r| r.time_us.as_us()));
     assert!((245.0..255.0).contains(&imu_hz), "IMU {imu_hz} Hz");
-    let gps_hz = median_rate_hz(log.gnss.iter().map(|r| r.time_us));
+    let gps_hz = median_rate_hz(log.gnss.iter().map(|r| r.time_us.as_us()));
     assert!((18.0..20.5).contains(&gps_hz), "GPS {gps_hz} Hz");
     let fixes = log.gnss.iter().filter(|g| g.fix_type.is_3d()).count();
     let share = fixes as f64 / log.gnss.len() as f64;

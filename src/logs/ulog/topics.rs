@@ -4,6 +4,7 @@
 //! checks, sorting, the fused global position, modes, arming and firmware).
 
 use super::*;
+use crate::time::VehicleUs;
 
 // ---------------------------------------------------------------------------------
 // Topics and their decoders
@@ -345,7 +346,7 @@ impl Sink {
             Decoder::Baro { pressure_pa } => match num(data, *pressure_pa, 0) {
                 Some(p) if in_range(p, PRESSURE_RANGE_PA) => {
                     self.baro.push(BaroRecord {
-                        time_us,
+                        time_us: VehicleUs::from_us(time_us),
                         pressure_hpa: p / 100.0,
                     });
                 }
@@ -388,7 +389,7 @@ impl Sink {
         };
         self.imu.push(ImuRecord {
             source: ImuSource::FlightLog,
-            time_us,
+            time_us: VehicleUs::from_us(time_us),
             specific_force_frd_m_s2: accel,
         });
     }
@@ -424,7 +425,7 @@ impl Sink {
             .optional(read(f.cog_rad), (-TAU, TAU), false)
             .map(|c| c.to_degrees().rem_euclid(360.0));
         Some(GpsRaw {
-            time_us,
+            time_us: VehicleUs::from_us(time_us),
             lat_deg,
             lon_deg,
             alt_msl_m,
@@ -481,7 +482,7 @@ impl Sink {
         let [w, x, y, z] = q.map(|c| c / norm);
         let (roll_rad, pitch_rad, yaw_rad) = euler_321_from_quaternion(w, x, y, z);
         self.attitude.push(AttitudeRecord {
-            time_us,
+            time_us: VehicleUs::from_us(time_us),
             roll_rad,
             pitch_rad,
             yaw_rad,
@@ -587,13 +588,13 @@ impl Sink {
 
         let mut backwards = 0u64;
         let mut imu = self.imu;
-        backwards += sort_by_time(&mut imu, |r| r.time_us);
+        backwards += sort_by_time(&mut imu, |r| r.time_us.as_us());
         let mut gnss = gnss;
-        backwards += sort_by_time(&mut gnss, |r| r.time_us);
+        backwards += sort_by_time(&mut gnss, |r| r.time_us.as_us());
         let mut attitude = self.attitude;
-        backwards += sort_by_time(&mut attitude, |r| r.time_us);
+        backwards += sort_by_time(&mut attitude, |r| r.time_us.as_us());
         let mut baro = self.baro;
-        backwards += sort_by_time(&mut baro, |r| r.time_us);
+        backwards += sort_by_time(&mut baro, |r| r.time_us.as_us());
         let mut status = self.status;
         backwards += sort_by_time(&mut status, |s| s.0);
         let mut global = self.global;
