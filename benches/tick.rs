@@ -19,6 +19,7 @@ use driftguard::monitor::{
     InputConverter, Mode, Monitor, Policy, TickConfig, ins_config, standard_detectors,
 };
 use driftguard::nav::{BaroSample, ImuSample};
+use driftguard::time::VehicleUs;
 use driftguard_sitl::gnss::AttackKind;
 use driftguard_sitl::scenario::Scenario;
 use driftguard_sitl::world::{Command, World};
@@ -57,7 +58,7 @@ fn record(attack: Option<AttackKind>) -> (Vec<Recorded>, InputConverter) {
         let tel = telemetry_from_observation(world.observation(), world.frame());
         let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
         let v = m
-            .tick(tel.time_us, &inp)
+            .tick(VehicleUs::from_us(tel.time_us), &inp)
             .setpoint_enu_m_s
             .map_or(Vector3::zeros(), Vector3::from);
         out.push(Recorded { tel, imu, baro });
@@ -116,7 +117,7 @@ fn bench_tick(c: &mut Criterion) {
                 }
                 let tel = &r.tel;
                 let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
-                black_box(m.tick(tel.time_us, &inp));
+                black_box(m.tick(VehicleUs::from_us(tel.time_us), &inp));
                 ns.push(t0.elapsed().as_nanos() as u64);
             }
         }
@@ -157,7 +158,7 @@ fn bench_tick(c: &mut Criterion) {
                 }
                 let tel = &r.tel;
                 let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
-                black_box(m.tick(tel.time_us, &inp).q)
+                black_box(m.tick(VehicleUs::from_us(tel.time_us), &inp).q)
             });
         });
     }

@@ -25,10 +25,19 @@
 //! command protocol, the stream requests and the replay's record time;
 //! [`VehicleUs`] in the vocabulary's stamps (`GpsRaw`, `HomePosition`, `ImuRecord`,
 //! `AttitudeRecord`, `BaroRecord`: `time_us`), the stamp check and its re-sync
-//! mapping, the tick's time and the decision log's events. Wire fields kept as
+//! mapping, the tick's time and the decision log's events, the pure tick's entry
+//! points ([`crate::monitor::Monitor::tick`], `first_alarm_us`, `restore_latched`)
+//! and the persisted alarm. Wire fields kept as
 //! sent and never ordered by (GLOBAL_POSITION_INT's `time_boot_ms`) and a
 //! recording's stored record times (`Record::time_us`, `TimedTelemetry::time_us`:
 //! what a source says, before the replay makes it the monitor's clock) stay `u64`.
+//!
+//! Inside the pure tick ([`crate::monitor`]) and the companion's filter
+//! ([`crate::nav`]) times are `u64` µs on the tick's one base: everything there
+//! comes in through `Monitor::tick(VehicleUs, …)` or the IMU pairing that maps the
+//! samples onto the tick's time ([`crate::daemon::inertial`]), so there is no second
+//! base to confuse them with, and the detectors, the ring buffer and the rollback keep
+//! their arithmetic as it is.
 //!
 //! Durations are `u64` µs (`_us` names): they have no base. Arithmetic is by named
 //! methods only (no `Deref`, no operators): [`MonitorUs::saturating_sub`] gives the

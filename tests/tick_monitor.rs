@@ -11,6 +11,7 @@ use driftguard::monitor::{
     ObstacleInput, Policy, ReceiverDiagnostics, ResponseAction, ResponseState, Signal, TickConfig,
     TickInputs, TickStatus,
 };
+use driftguard::time::VehicleUs;
 use driftguard::{agent::Model, train::fly_episode};
 use driftguard_sitl::gnss::AttackKind;
 use driftguard_sitl::scenario::Scenario;
@@ -96,7 +97,7 @@ fn inputs(pos: [f64; 3]) -> TickInputs {
 fn latch_holds_and_the_response_runs_once() {
     // Alarm on every q (q < +inf): fires at the first tick.
     let mut m = monitor(Mode::Fly, f64::INFINITY, "ekf-source,mode:rtl");
-    let d = m.tick(0, &inputs([0.0, 0.0, 30.0]));
+    let d = m.tick(VehicleUs::from_us(0), &inputs([0.0, 0.0, 30.0]));
     assert_eq!(d.status, TickStatus::Ok);
     assert!(d.alarm && d.first_alarm);
     assert_eq!(d.nav, NavSource::Gnss, "this tick still navigated on GNSS");
@@ -104,10 +105,10 @@ fn latch_holds_and_the_response_runs_once() {
     assert!(d.actions.contains(&ResponseAction::Submit(ekf)));
     assert!(d.actions.contains(&ResponseAction::NavigateOnEstimator));
     assert_eq!(d.response, ResponseState::Waiting { index: 0 });
-    assert_eq!(m.first_alarm_us(), Some(0));
+    assert_eq!(m.first_alarm_us(), Some(VehicleUs::ZERO));
 
     // Next tick: latched, no second response, navigating on the estimator.
-    let d = m.tick(200_000, &inputs([1.0, 0.0, 30.0]));
+    let d = m.tick(VehicleUs::from_us(200_000), &inputs([1.0, 0.0, 30.0]));
     assert!(d.alarm && !d.first_alarm);
     assert!(d.actions.is_empty());
     assert_eq!(d.nav, NavSource::Estimator);
@@ -117,7 +118,7 @@ fn latch_holds_and_the_response_runs_once() {
     assert!(next.contains(&ResponseAction::Submit(Command::SetMode(CopterMode::Rtl))));
     m.on_command_outcome(&Command::SetMode(CopterMode::Rtl), Outcome::Accepted);
     assert!(m.response().mitigated());
-    let d = m.tick(400_000, &inputs([2.0, 0.0, 30.0]));
+    let d = m.tick(VehicleUs::from_us(400_000), &inputs([2.0, 0.0, 30.0]));
     assert!(d.setpoint_enu_m_s.is_none());
     assert!(d.velocity_enu_m_s.is_some());
     assert!(d.alarm);
@@ -151,16 +152,16 @@ fn the_latch_is_not_untriggered_when_the_detector_quiets() {
         ),
     ];
     let mut m = Monitor::new(c, model().policy(), slots, Policy::alarm_only()).unwrap();
-    let d = m.tick(0, &inputs([0.0, 0.0, 30.0]));
+    let d = m.tick(VehicleUs::from_us(0), &inputs([0.0, 0.0, 30.0]));
     assert!(!d.alarm, "no innovation context on the first tick");
     assert_eq!(d.detectors[1].verdict.skipped, Some(SkipReason::NonFinite));
-    let d = m.tick(200_000, &inputs([1.0, 0.0, 30.0]));
+    let d = m.tick(VehicleUs::from_us(200_000), &inputs([1.0, 0.0, 30.0]));
     assert!(d.innovation_m.is_some());
     assert!(d.alarm && d.first_alarm);
     assert!(d.detectors[1].first_alarm && d.detectors[1].latched);
     assert!(!d.detectors[0].latched);
     // A 50 m jump: the innovation detector stops alarming, the latch stays.
-    let d = m.tick(400_000, &inputs([51.0, 0.0, 30.0]));
+    let d = m.tick(VehicleUs::from_us(400_000), &inputs([51.0, 0.0, 30.0]));
     assert!(!d.detectors[1].verdict.alarm);
     assert!(d.detectors[1].latched, "per-detector latch");
     assert!(d.alarm && !d.first_alarm);
@@ -170,32 +171,38 @@ fn the_latch_is_not_untriggered_when_the_detector_quiets() {
 #[test]
 fn degraded_ticks_are_skipped_and_never_reach_a_detector() {
     let mut m = monitor(Mode::Fly, -1e9, "ekf-source");
-    let ok = m.tick(0, &inputs([0.0, 0.0, 30.0])).clone();
+    let ok = m
+        .tick(VehicleUs::from_us(0), &inputs([0.0, 0.0, 30.0]))
+        .clone();
     assert_eq!(ok.status, TickStatus::Ok);
     let steps_of = |d: &driftguard::monitor::Decision| d.detectors.len();
     assert_eq!(steps_of(&ok), 2);
 
     let mut nan = inputs([f64::NAN, 0.0, 30.0]);
-    let d = m.tick(200_000, &nan);
+    let d = m.tick(VehicleUs::from_us(200_000), &nan);
     assert_eq!(d.status, TickStatus::NonFiniteFix);
     assert!(d.detectors.is_empty() && d.q.is_none() && d.setpoint_enu_m_s.is_none());
 
     nan.fix = None;
-    assert_eq!(m.tick(400_000, &nan).status, TickStatus::NoFix);
+    assert_eq!(
+        m.tick(VehicleUs::from_us(400_000), &nan).status,
+        TickStatus::NoFix
+    );
 
     let mut bad_obstacle = inputs([0.0, 0.0, 30.0]);
     bad_obstacle.obstacle.as_mut().unwrap().pos_enu_m.x = f64::INFINITY;
     assert_eq!(
-        m.tick(600_000, &bad_obstacle).status,
+        m.tick(VehicleUs::from_us(600_000), &bad_obstacle).status,
         TickStatus::NonFiniteState
     );
 
     assert_eq!(
-        m.tick(100_000, &inputs([0.0, 0.0, 30.0])).status,
+        m.tick(VehicleUs::from_us(100_000), &inputs([0.0, 0.0, 30.0]))
+            .status,
         TickStatus::TimeBackwards
     );
     // After the skips the innovation context is gone (no stale prev fix).
-    let d = m.tick(800_000, &inputs([0.0, 0.0, 30.0]));
+    let d = m.tick(VehicleUs::from_us(800_000), &inputs([0.0, 0.0, 30.0]));
     assert_eq!(d.status, TickStatus::Ok);
     assert!(d.innovation_m.is_none());
     let line = {
@@ -209,11 +216,14 @@ fn degraded_ticks_are_skipped_and_never_reach_a_detector() {
 #[test]
 fn navigating_on_the_estimator_needs_one() {
     let mut m = monitor(Mode::Fly, f64::INFINITY, "ekf-source");
-    m.tick(0, &inputs([0.0, 0.0, 30.0]));
+    m.tick(VehicleUs::from_us(0), &inputs([0.0, 0.0, 30.0]));
     let mut no_est = inputs([1.0, 0.0, 30.0]);
     no_est.estimator = None;
-    assert_eq!(m.tick(200_000, &no_est).status, TickStatus::NoEstimator);
-    let d = m.tick(400_000, &inputs([2.0, 0.0, 30.0]));
+    assert_eq!(
+        m.tick(VehicleUs::from_us(200_000), &no_est).status,
+        TickStatus::NoEstimator
+    );
+    let d = m.tick(VehicleUs::from_us(400_000), &inputs([2.0, 0.0, 30.0]));
     assert_eq!(d.status, TickStatus::Ok);
     assert_eq!(d.nav, NavSource::Estimator);
 }
@@ -221,7 +231,7 @@ fn navigating_on_the_estimator_needs_one() {
 #[test]
 fn watch_mode_only_proposes() {
     let mut m = monitor(Mode::Watch, -1e9, "alarm");
-    let d = m.tick(0, &inputs([0.0, 0.0, 30.0]));
+    let d = m.tick(VehicleUs::from_us(0), &inputs([0.0, 0.0, 30.0]));
     assert!(d.setpoint_enu_m_s.is_none());
     let v = d.velocity_enu_m_s.unwrap();
     assert!(v.iter().any(|x| x.abs() > 0.1), "{v:?}");
@@ -232,7 +242,7 @@ fn no_adsb_means_a_virtual_obstacle_behind_the_vehicle() {
     let mut m = monitor(Mode::Fly, -1e9, "alarm");
     let mut inp = inputs([10.0, 0.0, 30.0]);
     inp.obstacle = None;
-    let d = m.tick(0, &inp);
+    let d = m.tick(VehicleUs::from_us(0), &inp);
     assert_eq!(d.status, TickStatus::Ok);
     assert!(d.virtual_obstacle);
     let phi = d.phi.unwrap();
@@ -248,7 +258,7 @@ fn no_adsb_means_a_virtual_obstacle_behind_the_vehicle() {
 #[test]
 fn the_decision_line_has_a_fixed_field_order_and_parses() {
     let mut m = monitor(Mode::Fly, f64::INFINITY, "ekf-source");
-    let d = m.tick(0, &inputs([0.0, 0.0, 30.0]));
+    let d = m.tick(VehicleUs::from_us(0), &inputs([0.0, 0.0, 30.0]));
     let mut buf = Vec::new();
     d.write_json(&mut buf).unwrap();
     let line = String::from_utf8(buf).unwrap();
@@ -340,7 +350,7 @@ fn fly(
         let obs = world.observation();
         let tel = telemetry_from_observation(obs, world.frame());
         let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
-        let d = m.tick(tel.time_us, &inp);
+        let d = m.tick(VehicleUs::from_us(tel.time_us), &inp);
         d.write_json(&mut log).unwrap();
         if let Some(q) = d.q {
             qs.push(q);
@@ -423,7 +433,7 @@ fn the_default_primary_catches_the_drift_in_the_tick_and_stays_quiet_nominally()
             let tel = telemetry_from_observation(obs, world.frame());
             let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
             let v = m
-                .tick(tel.time_us, &inp)
+                .tick(VehicleUs::from_us(tel.time_us), &inp)
                 .setpoint_enu_m_s
                 .map_or(Vector3::zeros(), Vector3::from);
             world.step(&WorldCommand::Velocity(v));
@@ -437,7 +447,8 @@ fn the_default_primary_catches_the_drift_in_the_tick_and_stays_quiet_nominally()
     let onset_us = onset.unwrap() as u64 * 200_000;
     let alarm = alarm.expect("the drift must be detected");
     assert!(
-        alarm >= onset_us && alarm <= onset_us + 10 * 200_000,
+        alarm >= VehicleUs::from_us(onset_us)
+            && alarm <= VehicleUs::from_us(onset_us + 10 * 200_000),
         "{alarm} vs {onset_us}"
     );
 }
@@ -481,14 +492,17 @@ fn fly_with_cuts(
         if !cuts.iter().any(|r| r.contains(&t)) {
             let tel = telemetry_from_observation(obs, world.frame());
             let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
-            if let Some(s) = m.tick(tel.time_us, &inp).setpoint_enu_m_s {
+            if let Some(s) = m
+                .tick(VehicleUs::from_us(tel.time_us), &inp)
+                .setpoint_enu_m_s
+            {
                 v = Vector3::from(s);
             }
         }
         world.step(&WorldCommand::Velocity(v));
         t += 1;
     }
-    (m.first_alarm_us(), onset)
+    (m.first_alarm_us().map(VehicleUs::as_us), onset)
 }
 
 #[test]
@@ -573,7 +587,7 @@ fn the_ins_check_runs_in_the_tick_and_degrades_on_an_imu_cut() {
         }
         let tel = telemetry_from_observation(world.observation(), world.frame());
         let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
-        let d = m.tick(tel.time_us, &inp);
+        let d = m.tick(VehicleUs::from_us(tel.time_us), &inp);
         let q_ran = d.detectors[0].verdict.skipped.is_none();
         let ins_report = d.detectors[1];
         let v = d.setpoint_enu_m_s.map_or(Vector3::zeros(), Vector3::from);
@@ -649,7 +663,7 @@ fn in_watch_the_dq_member_stands_in_only_without_a_usable_imu() {
             }
             let tel = telemetry_from_observation(world.observation(), world.frame());
             let inp = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
-            let d = m.tick(tel.time_us, &inp);
+            let d = m.tick(VehicleUs::from_us(tel.time_us), &inp);
             assert!(
                 d.detectors[0].verdict.alarm || tick == 0,
                 "the stand-in alarms on every Δq (tick {tick})"

@@ -21,7 +21,7 @@
 //! running monitor reads them once at connect and reports each problem
 //! ([`CoreConfig::readiness`]).
 
-use crate::time::{MonitorUs, VehicleUs};
+use crate::time::MonitorUs;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
@@ -230,7 +230,7 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
         .map(|alarm| {
             let response = brain.restore(&alarm);
             Event::RestoredAlarm {
-                first_alarm_us: VehicleUs::from_us(alarm.first_alarm_us),
+                first_alarm_us: alarm.first_alarm_us,
                 response: response.to_owned(),
                 state_file: cfg
                     .state_file

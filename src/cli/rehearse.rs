@@ -469,7 +469,10 @@ async fn episode_run(
         seed,
         attack: kind.map_or("none".to_owned(), |k| k.to_string()),
         onset_s: None,
-        alarm_s: brain.monitor().first_alarm_us().map(mission_s),
+        alarm_s: brain
+            .monitor()
+            .first_alarm_us()
+            .map(|t| mission_s(t.as_us())),
         delay_s: None,
         // The extnav step sends the same SET_EKF_SOURCE_SET(2) as ekf-source: the
         // rollback is what tells them apart, so the column names it.

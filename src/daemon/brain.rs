@@ -282,11 +282,11 @@ impl TickBrain {
         let restored = self.monitor.response().state();
         let text = format!(
             "driftguard: alarm restored after restart (latched at {} s), response {}",
-            alarm.first_alarm_us / 1_000_000,
+            alarm.first_alarm_us.as_us() / 1_000_000,
             restored.name()
         );
         tracing::warn!(
-            first_alarm_us = alarm.first_alarm_us,
+            first_alarm_us = alarm.first_alarm_us.as_us(),
             response = restored.name(),
             "latched alarm restored from the state file"
         );
@@ -456,7 +456,7 @@ impl TickBrain {
     /// values; the `ins` availability report; the persisted alarm when it changed.
     fn tick_fix(&mut self, t: VehicleUs, fix: &GpsRaw, inputs: &TickInputs, out: &mut BrainOutput) {
         let before = (self.monitor.latched(), self.monitor.response().state());
-        let d = self.monitor.tick(t.as_us(), inputs);
+        let d = self.monitor.tick(t, inputs);
         self.ticks += 1;
         let changed = before != (d.alarm, d.response);
         Self::decision_line(&mut self.line, d, out);
@@ -668,13 +668,16 @@ mod tests {
         cfg.response = Policy::parse("ekf-source,mode:rtl").unwrap_or_else(|e| unreachable!("{e}"));
         let mut b = TickBrain::from_config(&cfg).unwrap_or_else(|e| unreachable!("{e}"));
         let saved = PersistedAlarm::new(
-            21_000_000,
+            VehicleUs::from_us(21_000_000),
             crate::monitor::ResponseState::Waiting { index: 1 },
             "ekf-source,mode:rtl",
         );
         assert_eq!(b.restore(&saved), "waiting");
         assert_eq!(b.spoofing_state(), SpoofingState::Detected);
-        assert_eq!(b.monitor().first_alarm_us(), Some(21_000_000));
+        assert_eq!(
+            b.monitor().first_alarm_us(),
+            Some(VehicleUs::from_us(21_000_000))
+        );
         assert_eq!(
             b.monitor().response().state(),
             crate::monitor::ResponseState::Waiting { index: 1 }
@@ -705,8 +708,11 @@ mod tests {
         assert_eq!(out.commands.len(), 1, "{:?}", out.commands);
         // Done under another policy: the configured one starts from its first step.
         let mut b = TickBrain::from_config(&cfg).unwrap_or_else(|e| unreachable!("{e}"));
-        let other =
-            PersistedAlarm::new(5, crate::monitor::ResponseState::Done { index: 0 }, "alarm");
+        let other = PersistedAlarm::new(
+            VehicleUs::from_us(5),
+            crate::monitor::ResponseState::Done { index: 0 },
+            "alarm",
+        );
         assert_eq!(b.restore(&other), "waiting");
         assert_eq!(
             b.monitor().response().state(),
@@ -735,7 +741,7 @@ mod tests {
         ] {
             let mut b = TickBrain::from_config(&cfg).unwrap_or_else(|e| unreachable!("{e}"));
             b.restore(&PersistedAlarm::new(
-                21_000_000,
+                VehicleUs::from_us(21_000_000),
                 saved,
                 "extnav,ekf-source,mode:LAND",
             ));
@@ -854,7 +860,7 @@ mod tests {
             push_world_samples(m, world.imu_samples());
             let tel = telemetry_from_observation(world.observation(), world.frame());
             let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
-            let d = m.tick(tel.time_us, &inputs).clone();
+            let d = m.tick(VehicleUs::from_us(tel.time_us), &inputs).clone();
             let mut pending: Vec<Command> = d
                 .actions
                 .iter()

@@ -27,6 +27,7 @@
 //! refuses to start (one line naming it): silently starting unlatched is the defect
 //! this file exists to prevent.
 
+use crate::time::VehicleUs;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -74,8 +75,8 @@ pub enum StateError {
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PersistedAlarm {
-    /// Vehicle time of the latching fix (µs).
-    pub first_alarm_us: u64,
+    /// Vehicle time of the latching fix (serialised as its µs).
+    pub first_alarm_us: VehicleUs,
     /// The response machine's state name (`idle`, `waiting`, `done`, `exhausted`).
     pub response: String,
     /// The step index (for `waiting` and `done`).
@@ -88,7 +89,7 @@ pub struct PersistedAlarm {
 impl PersistedAlarm {
     /// The alarm at `first_alarm_us` with `response` under `policy`.
     #[must_use]
-    pub fn new(first_alarm_us: u64, response: ResponseState, policy: &str) -> Self {
+    pub fn new(first_alarm_us: VehicleUs, response: ResponseState, policy: &str) -> Self {
         let step = match response {
             ResponseState::Waiting { index } | ResponseState::Done { index } => Some(index),
             ResponseState::Idle | ResponseState::Exhausted => None,
@@ -300,7 +301,7 @@ mod tests {
         assert_eq!(load(&p).ok(), Some(PersistedState::default()));
         let store = StateStore::open(&p).unwrap_or_else(|e| unreachable!("{e}"));
         let alarm = PersistedAlarm::new(
-            7,
+            VehicleUs::from_us(7),
             ResponseState::Waiting { index: 1 },
             "ekf-source,mode:rtl",
         );

@@ -13,6 +13,7 @@
 //! what the metrics need: the attack flag, q, each detector's first alarm,
 //! and the true position.
 
+use crate::time::VehicleUs;
 use driftguard_sitl::gnss::AttackKind;
 use driftguard_sitl::scenario::Scenario;
 use driftguard_sitl::world::{
@@ -195,7 +196,7 @@ pub fn hover(
         push_world_samples(&mut monitor, world.imu_samples());
         let tel = telemetry_from_observation(world.observation(), world.frame());
         let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
-        monitor.tick(tel.time_us, &inputs);
+        monitor.tick(VehicleUs::from_us(tel.time_us), &inputs);
         each(&monitor, tel.time_us as f64 * 1e-6);
         world.step(&WorldCommand::Velocity(Vector3::zeros()));
     }
@@ -334,7 +335,7 @@ pub fn run_episode_tuned(
         push_world_samples(&mut monitor, world.imu_samples());
         let tel = telemetry_from_observation(obs, world.frame());
         let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
-        let d = monitor.tick(tel.time_us, &inputs);
+        let d = monitor.tick(VehicleUs::from_us(tel.time_us), &inputs);
         tr.q.push(d.q.unwrap_or(f64::NAN));
         tr.innovation_m.push(d.innovation_m.unwrap_or(f64::NAN));
         tr.ins_statistic.push(d.ins_statistic.unwrap_or(f64::NAN));
@@ -829,7 +830,7 @@ mod measure {
                     if with_imu {
                         push_world_samples(&mut m, imu);
                     }
-                    std::hint::black_box(m.tick(*t, inp));
+                    std::hint::black_box(m.tick(VehicleUs::from_us(*t), inp));
                     ns.push(t0.elapsed().as_nanos() as u64);
                 }
             }
@@ -888,7 +889,7 @@ mod tests {
             let spoofed = obs.attack_active;
             let tel = telemetry_from_observation(obs, world.frame());
             let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
-            let d = m.tick(tel.time_us, &inputs).clone();
+            let d = m.tick(VehicleUs::from_us(tel.time_us), &inputs).clone();
             if let Some(r) = d.rollback {
                 assert!(rollback_tick.is_none(), "the rollback is logged once");
                 assert!(!r.limited);
@@ -942,7 +943,7 @@ mod tests {
             push_world_samples(&mut m, world.imu_samples());
             let tel = telemetry_from_observation(world.observation(), world.frame());
             let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
-            m.tick(tel.time_us, &inputs);
+            m.tick(VehicleUs::from_us(tel.time_us), &inputs);
             world.step(&WorldCommand::Velocity(Vector3::zeros()));
         }
         assert!(!m.ins().gnss_excluded());
@@ -1033,7 +1034,7 @@ mod tests {
         for _ in 0..200 {
             let tel = telemetry_from_observation(world.observation(), world.frame());
             let inputs = conv.convert(&tel.gps, Some(&tel.global), Some(&tel.adsb), tel.receiver);
-            let d = m.tick(tel.time_us, &inputs).clone();
+            let d = m.tick(VehicleUs::from_us(tel.time_us), &inputs).clone();
             said |= d.actions.iter().any(|a| {
                 matches!(a, ResponseAction::StatusText { text, .. } if text == "driftguard: extnav skipped (no IMU yet)")
             });

@@ -261,7 +261,11 @@ fn run(
     let counting = core.brain();
     let t0 = first_fix_us.unwrap_or(0);
     let secs = |t_us: u64| (t_us as f64 - t0 as f64) * 1e-6;
-    let alarm_us = counting.brain.monitor().first_alarm_us();
+    let alarm_us = counting
+        .brain
+        .monitor()
+        .first_alarm_us()
+        .map(VehicleUs::as_us);
     let onset_s = injected.map(|i| secs(i.onset_us.saturating_sub(shift_us)));
     let alarm_s = alarm_us.map(secs);
     let offset_at_alarm_m = match (alarm_us, attack) {

@@ -79,6 +79,7 @@ use super::inputs::{NavSource, TickInputs};
 use super::response::{Policy, Response, ResponseAction};
 use crate::agent::Policy as AgentPolicy;
 use crate::link::vocab::{Command, Outcome};
+use crate::time::VehicleUs;
 use nalgebra::Vector3;
 
 /// The monitor: the agent's networks, the detectors, the latch and the
@@ -211,9 +212,9 @@ impl Monitor {
         self.latched
     }
 
-    /// Time of the latching alarm, µs.
-    pub fn first_alarm_us(&self) -> Option<u64> {
-        self.first_alarm_us
+    /// Time of the latching alarm (the tick's time).
+    pub fn first_alarm_us(&self) -> Option<VehicleUs> {
+        self.first_alarm_us.map(VehicleUs::from_us)
     }
 
     /// The response machine.
@@ -292,9 +293,10 @@ impl Monitor {
     /// waiting for one (its outcome was lost with the previous process).
     pub fn restore_latched(
         &mut self,
-        first_alarm_us: u64,
+        first_alarm: VehicleUs,
         response: super::response::ResponseState,
     ) -> Option<Command> {
+        let first_alarm_us = first_alarm.as_us();
         use super::response::ResponseState as S;
         let mut scratch = Vec::new();
         self.latched = true;
@@ -360,8 +362,9 @@ impl Monitor {
         &self.decision.actions
     }
 
-    /// One tick at `now_us` with `inputs`.
-    pub fn tick(&mut self, now_us: u64, inputs: &TickInputs) -> &Decision {
+    /// One tick at `t` (the fix's vehicle time) with `inputs`.
+    pub fn tick(&mut self, t: VehicleUs, inputs: &TickInputs) -> &Decision {
+        let now_us = t.as_us();
         let nav = self.nav_source();
         let d = &mut self.decision;
         d.t_us = now_us;
