@@ -16,7 +16,7 @@
 //!   source (a decoded frame, a flight log's record: `docs/architecture.md`, "Where a
 //!   new telemetry source plugs in"): stream bookkeeping, the link's own messages
 //!   (heartbeats, acks, operator commands and TIMESYNC: `operator.rs`), the stamp
-//!   checks ([`super::clock`]), then the brain, and what it asked for (`extnav.rs` streams
+//!   checks (`stamps.rs`, [`super::clock`]), then the brain, and what it asked for (`extnav.rs` streams
 //!   the companion's estimate);
 //! - [`Core::on_timer`] once a second (our HEARTBEAT and GNSS_INTEGRITY).
 //!
@@ -45,10 +45,12 @@
 //! unknown, and no tick runs until the next autopilot heartbeat (no fake liveness: our
 //! own, a camera's or a GCS's heartbeat never counts).
 
+mod config;
 mod extnav;
 mod operator;
 mod protocol;
 mod readiness;
+mod stamps;
 #[cfg(test)]
 mod tests;
 
@@ -56,45 +58,26 @@ use std::collections::VecDeque;
 
 use thiserror::Error;
 
-use super::clock::{Stamp, VehicleClock};
+use super::clock::VehicleClock;
 use super::requests::Requests;
-use crate::link::command::{CommandConfig, CommandTracker, Completion, Event as CmdEvent};
+use crate::link::command::{CommandTracker, Completion, Event as CmdEvent};
 use crate::link::frame::{Inbound, Outbox};
 use crate::link::replay::{Item, Record, RecordSink, RecordSource, replay};
 use crate::link::telemetry::{DecodeStats, Decoded, TelemetryDecoder};
 use crate::link::tlog::TlogError;
 use crate::link::transport::LinkError;
 use crate::link::vocab::{
-    Command, GlobalOrigin, GpsRaw, Heartbeat, HomePosition, Identity, ImuSource,
+    Command, GlobalOrigin, Heartbeat, HomePosition, Identity, ImuSource,
     MAV_CMD_EXTERNAL_POSITION_ESTIMATE, OdometryFrames, Severity, SpoofingState, Stream, Target,
     TargetSystem, Telemetry,
 };
+use crate::monitor::ExtNavEstimate;
 use crate::monitor::decision_log::{DecisionLog, DecisionLogError, Event, LineWanted};
 use crate::monitor::watchdog::{LinkState, Transition, Watchdog};
-use crate::monitor::{ExtNavEstimate, Mode};
 use crate::time::{MonitorUs, VehicleUs};
+pub use config::{CoreConfig, CoreStats, StreamIntervals};
 use extnav::ExtNavStream;
-
-/// Requested stream intervals (µs); `None` = not requested.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct StreamIntervals {
-    /// GPS_RAW_INT: the tick's clock.
-    pub gps_raw_int_us: Option<i32>,
-    /// GLOBAL_POSITION_INT: the autopilot's estimate.
-    pub global_position_int_us: Option<i32>,
-    /// ADSB_VEHICLE: traffic (the obstacle).
-    pub adsb_vehicle_us: Option<i32>,
-    /// SIM_STATE: ground truth (simulators; a real autopilot ignores or refuses it).
-    pub sim_state_us: Option<i32>,
-    /// EKF_STATUS_REPORT.
-    pub ekf_status_report_us: Option<i32>,
-    /// The IMU (optional): HIGHRES_IMU, and if refused SCALED_IMU, then RAW_IMU.
-    pub imu_us: Option<i32>,
-    /// ATTITUDE (optional; paired with each IMU sample).
-    pub attitude_us: Option<i32>,
-    /// SCALED_PRESSURE (optional).
-    pub scaled_pressure_us: Option<i32>,
-}
+use stamps::SampleClocks;
 
 /// The tick as the daemon sees it. `monitor::tick` implements it for the real monitor;
 /// tests implement scripted brains.
@@ -172,102 +155,6 @@ impl BrainOutput {
 #[must_use]
 pub fn quantise_us(now: MonitorUs) -> MonitorUs {
     now.quantised()
-}
-
-/// Configuration of the core.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CoreConfig {
-    /// Fly or watch (fly sends a setpoint every tick).
-    pub mode: Mode,
-    /// Which system to follow.
-    pub target: TargetSystem,
-    /// Heartbeat timeout (µs).
-    pub heartbeat_timeout_us: u64,
-    /// Streams to request on connect.
-    pub streams: StreamIntervals,
-    /// Command protocol bounds.
-    pub commands: CommandConfig,
-    /// The response policy text (for the `started` line).
-    pub response_text: String,
-    /// Replaying a recording that driftguard did not make: nothing is asked of the
-    /// autopilot (no stream requests), so nothing is reported about requests.
-    pub passive: bool,
-    /// Read the parameters this policy needs at connect and report whether its
-    /// fallback can work (`readiness`): the live monitor's; `None` asks nothing
-    /// (rehearsals, replays and tests keep their decision logs).
-    pub readiness: Option<crate::monitor::Policy>,
-}
-
-/// Counts of the core.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct CoreStats {
-    /// Frames handed to [`Core::on_frame`].
-    pub frames: u64,
-    /// Telemetry items of the target system.
-    pub telemetry: u64,
-    /// Frames rejected by validation (NaN, range, time backwards).
-    pub rejected: u64,
-    /// Frames from other systems.
-    pub other_system: u64,
-    /// GNSS fixes dropped because the link was lost.
-    pub fixes_while_lost: u64,
-    /// GNSS fixes dropped because their stamp was implausible ([`VehicleClock`]).
-    pub implausible_stamps: u64,
-    /// GNSS fixes dropped as repeats of the previous one (same stamp).
-    pub repeated_stamps: u64,
-    /// Re-synchronisations of the vehicle's clock (reboots, steps).
-    pub time_resyncs: u64,
-    /// IMU, ATTITUDE and SCALED_PRESSURE samples dropped because the link was lost.
-    pub samples_while_lost: u64,
-    /// Inertial samples dropped for their stamp (implausible, repeated, or 0), judged
-    /// per message by its own [`VehicleClock`] (never the fixes').
-    pub sample_stamps_dropped: u64,
-    /// Commands completed, by outcome: accepted.
-    pub accepted: u64,
-    /// Commands completed otherwise.
-    pub not_accepted: u64,
-    /// ODOMETRY messages queued for the vehicle (the ExternalNav stream).
-    pub odometry_sent: u64,
-    /// Ticks with an ExternalNav estimate that could not be streamed (vehicle or
-    /// HOME_POSITION not known yet, link lost, or an estimate the encoder refused).
-    pub odometry_skipped: u64,
-    /// MAV_CMD_EXTERNAL_POSITION_ESTIMATE sent (one per ExternalNav stream).
-    pub position_estimates_sent: u64,
-    /// Of which answered ACCEPTED.
-    pub position_estimates_accepted: u64,
-    /// COMMAND_LONG / COMMAND_INT addressed to the companion (each answered with a
-    /// COMMAND_ACK to its sender).
-    pub companion_commands: u64,
-    /// Of which re-admitted GNSS (MAV_CMD_SET_EKF_SOURCE_SET(1) after a rollback,
-    /// answered ACCEPTED).
-    pub gnss_resumes: u64,
-    /// TIMESYNC requests of the vehicle answered.
-    pub timesyncs_answered: u64,
-    /// TIMESYNC requests before the first stamped fix (no clock to answer on).
-    pub timesyncs_unanswered: u64,
-}
-
-/// One stamp check per sample stream: each message's own clock, since each stream has
-/// its own period and an autopilot may stamp them differently.
-#[derive(Debug)]
-struct SampleClocks {
-    highres_imu: VehicleClock,
-    scaled_imu: VehicleClock,
-    raw_imu: VehicleClock,
-    log_imu: VehicleClock,
-    attitude: VehicleClock,
-    baro: VehicleClock,
-}
-
-impl SampleClocks {
-    fn imu(&mut self, source: ImuSource) -> &mut VehicleClock {
-        match source {
-            ImuSource::HighresImu => &mut self.highres_imu,
-            ImuSource::ScaledImu => &mut self.scaled_imu,
-            ImuSource::RawImu => &mut self.raw_imu,
-            ImuSource::FlightLog => &mut self.log_imu,
-        }
-    }
 }
 
 /// The request a telemetry item answers.
@@ -853,63 +740,6 @@ impl<B: Brain> Core<B> {
         Ok(())
     }
 
-    /// The fix's vehicle stamp, checked against our own clock: one implausible stamp
-    /// is dropped alone, a reboot re-synchronises (see [`super::clock`]).
-    fn stamp_fix(
-        &mut self,
-        now_us: MonitorUs,
-        fix: &mut GpsRaw,
-        out: &mut Outbox,
-    ) -> Result<Flow, DaemonError> {
-        match self.clock.check(fix.time_us, now_us) {
-            Stamp::Accept(t) => fix.time_us = t,
-            Stamp::Unstamped => {}
-            Stamp::Repeat => {
-                self.stats.repeated_stamps += 1;
-                return Ok(Flow::Done);
-            }
-            Stamp::Reject => {
-                self.stats.implausible_stamps += 1;
-                tracing::debug!(
-                    time_usec = fix.time_us.as_us(),
-                    "GPS_RAW_INT stamp implausible: fix dropped"
-                );
-                return Ok(Flow::Done);
-            }
-            Stamp::Resync {
-                mapped_us,
-                from_us,
-                to_us,
-            } => {
-                self.stats.time_resyncs += 1;
-                fix.time_us = mapped_us;
-                self.log.event(&Event::TimeResync {
-                    t_us: mapped_us,
-                    from_us,
-                    to_us,
-                })?;
-                tracing::warn!(
-                    from_us = from_us.as_us(),
-                    to_us = to_us.as_us(),
-                    "vehicle clock re-synchronised (autopilot reboot?)"
-                );
-                self.text(
-                    Severity::Warning,
-                    "driftguard: vehicle clock jumped, re-synchronised",
-                    out,
-                );
-                // A reboot forgets the stream requests: ask again, now.
-                self.request_streams(now_us);
-                self.submit_pending(now_us, out)?;
-            }
-        }
-        self.vehicle_us = self.vehicle_us.max(fix.time_us);
-        if !fix.time_us.is_zero() {
-            self.last_fix_us = Some((fix.time_us, now_us));
-        }
-        Ok(Flow::Continue)
-    }
-
     /// The brain's call for one item, then what it asked for.
     fn tick_brain(
         &mut self,
@@ -929,26 +759,6 @@ impl<B: Brain> Core<B> {
         let r = self.apply(now_us, &bo, out);
         self.scratch = bo;
         r
-    }
-
-    /// An inertial sample's stamp, checked by its message's own clock and mapped
-    /// (like the fixes': one implausible stamp dropped alone, a reboot re-synchronised);
-    /// false when the sample must be dropped (implausible, a repeat, or unstamped).
-    /// Other telemetry passes untouched.
-    fn sample_stamp(&mut self, now_us: MonitorUs, telemetry: &mut Telemetry) -> bool {
-        let (clock, time_us) = match telemetry {
-            Telemetry::Imu(i) => (self.sample_clocks.imu(i.source), &mut i.time_us),
-            Telemetry::Attitude(a) => (&mut self.sample_clocks.attitude, &mut a.time_us),
-            Telemetry::Baro(b) => (&mut self.sample_clocks.baro, &mut b.time_us),
-            _ => return true,
-        };
-        match clock.check(*time_us, now_us) {
-            Stamp::Accept(t) | Stamp::Resync { mapped_us: t, .. } => {
-                *time_us = t;
-                true
-            }
-            Stamp::Unstamped | Stamp::Reject | Stamp::Repeat => false,
-        }
     }
 
     /// The 1 Hz timer at `now_us`: our HEARTBEAT and GNSS_INTEGRITY (nothing before
@@ -1143,7 +953,7 @@ pub(crate) fn test_core<B: Brain>(
     adjust: impl FnOnce(&mut CoreConfig),
 ) -> Core<B> {
     let mut cfg = CoreConfig {
-        mode: Mode::Watch,
+        mode: crate::monitor::Mode::Watch,
         target: TargetSystem::Fixed(1),
         heartbeat_timeout_us: 3_000_000,
         streams: StreamIntervals {
@@ -1156,7 +966,7 @@ pub(crate) fn test_core<B: Brain>(
             attitude_us: Some(20_000),
             scaled_pressure_us: Some(20_000),
         },
-        commands: CommandConfig::default(),
+        commands: crate::link::command::CommandConfig::default(),
         response_text: "alarm".to_owned(),
         passive: false,
         readiness: None,

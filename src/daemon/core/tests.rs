@@ -468,7 +468,7 @@ fn samples_reach_the_monitor_and_ins_unavailable_is_logged_once() {
     // then old enough to compare).
     const FIXES: u64 = 100;
     let cfg = crate::daemon::BrainConfig {
-        mode: Mode::Watch,
+        mode: crate::monitor::Mode::Watch,
         model_dir: None,
         goal_enu_m: None,
         obstacle_radius_m: 10.0,
