@@ -52,7 +52,7 @@ pub struct CoreConfig {
 /// Counts of the core.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct CoreStats {
-    /// Frames handed to [`Core::on_frame`].
+    /// Frames handed to [`Core::on_frame`](super::Core::on_frame).
     pub frames: u64,
     /// Telemetry items of the target system.
     pub telemetry: u64,
@@ -62,7 +62,7 @@ pub struct CoreStats {
     pub other_system: u64,
     /// GNSS fixes dropped because the link was lost.
     pub fixes_while_lost: u64,
-    /// GNSS fixes dropped because their stamp was implausible ([`VehicleClock`]).
+    /// GNSS fixes dropped because their stamp was implausible ([`VehicleClock`](crate::daemon::clock::VehicleClock)).
     pub implausible_stamps: u64,
     /// GNSS fixes dropped as repeats of the previous one (same stamp).
     pub repeated_stamps: u64,
@@ -71,7 +71,7 @@ pub struct CoreStats {
     /// IMU, ATTITUDE and SCALED_PRESSURE samples dropped because the link was lost.
     pub samples_while_lost: u64,
     /// Inertial samples dropped for their stamp (implausible, repeated, or 0), judged
-    /// per message by its own [`VehicleClock`] (never the fixes').
+    /// per message by its own [`VehicleClock`](crate::daemon::clock::VehicleClock) (never the fixes').
     pub sample_stamps_dropped: u64,
     /// Commands completed, by outcome: accepted.
     pub accepted: u64,

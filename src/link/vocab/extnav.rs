@@ -40,7 +40,8 @@ impl OdometryFrames {
 /// origin; our SITL: home).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ExternalNavNed {
-    /// Time of the estimate, µs (the monitor's clock: the vehicle's GPS_RAW_INT time).
+    /// Time of the estimate, µs on the tick's time (the vehicle's clock: the fix's
+    /// GPS_RAW_INT stamp).
     pub time_us: u64,
     /// Position, NED metres about the origin.
     pub pos_ned_m: [f64; 3],
