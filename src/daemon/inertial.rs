@@ -32,6 +32,7 @@ use crate::monitor::InsStatus;
 use crate::monitor::decision_log::Event;
 use crate::monitor::ins::MAX_SAMPLES_PER_TICK;
 use crate::nav::{BaroSample, ImuSample};
+use crate::time::{MonitorUs, VehicleUs};
 
 /// A worse IMU source is taken only after the current one is silent this long, µs.
 pub const SOURCE_TIMEOUT_US: u64 = 1_000_000;
@@ -59,7 +60,7 @@ pub struct InertialStats {
 #[derive(Debug, Clone, Default)]
 pub struct InertialPairing {
     source: Option<ImuSource>,
-    source_seen_us: u64,
+    source_seen_us: MonitorUs,
     imu: VecDeque<ImuRecord>,
     attitudes: VecDeque<AttitudeRecord>,
     baro: VecDeque<BaroRecord>,
@@ -91,7 +92,7 @@ impl InertialPairing {
     }
 
     /// An IMU sample received at the monitor's `now_us`.
-    pub fn on_imu(&mut self, now_us: u64, r: ImuRecord) {
+    pub fn on_imu(&mut self, now_us: MonitorUs, r: ImuRecord) {
         let take = match self.source {
             None => true,
             Some(cur) if r.source == cur => true,
@@ -135,17 +136,17 @@ impl InertialPairing {
         self.baro.clear();
     }
 
-    /// A fix at tick time `fix_t_us`: pair what waits and hand it on, IMU samples
+    /// A fix at tick time `fix_t`: pair what waits and hand it on, IMU samples
     /// (in stamp order) to `imu`, baro samples to `baro`. Sorts in place and drains:
     /// no allocation per tick.
     pub fn on_fix(
         &mut self,
-        fix_t_us: u64,
+        fix_t: VehicleUs,
         mut imu: impl FnMut(ImuSample),
         mut baro: impl FnMut(BaroSample),
     ) {
         if let Some(latest) = self.imu.iter().map(|s| s.time_us).max() {
-            let candidate = i128::from(fix_t_us) - i128::from(latest);
+            let candidate = i128::from(fix_t.as_us()) - i128::from(latest.as_us());
             let candidate = i64::try_from(candidate).unwrap_or(0);
             let moved = self
                 .offset_us
@@ -156,7 +157,10 @@ impl InertialPairing {
             }
         }
         let offset = i128::from(self.offset_us.unwrap_or(0));
-        let map = |t_us: u64| u64::try_from((i128::from(t_us) + offset).max(0)).unwrap_or(u64::MAX);
+        // The samples' stamps onto the tick's time (µs of the nav samples).
+        let map = |t: VehicleUs| {
+            u64::try_from((i128::from(t.as_us()) + offset).max(0)).unwrap_or(u64::MAX)
+        };
         self.imu.make_contiguous().sort_by_key(|s| s.time_us);
         self.attitudes.make_contiguous().sort_by_key(|a| a.time_us);
         let last = self.last_attitude;
@@ -167,7 +171,7 @@ impl InertialPairing {
                 .rev()
                 .find(|a| a.time_us <= s.time_us)
                 .or(last.as_ref().filter(|a| a.time_us <= s.time_us))
-                .filter(|a| s.time_us - a.time_us <= MAX_ATTITUDE_AGE_US);
+                .filter(|a| s.time_us.saturating_sub(a.time_us) <= MAX_ATTITUDE_AGE_US);
             let Some(a) = paired else {
                 self.stats.imu_unpaired += 1;
                 continue;
@@ -209,8 +213,9 @@ impl InertialPairing {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct InsReport {
     reported: Option<InsStatus>,
-    /// Unavailable since the first tick, never available yet: since when (tick µs).
-    starting_since_us: Option<u64>,
+    /// Unavailable since the first tick, never available yet: since when (the tick's
+    /// time).
+    starting_since_us: Option<VehicleUs>,
     /// The "still unavailable" warning was given.
     warned_starting: bool,
 }
@@ -232,7 +237,7 @@ pub struct InsLine {
 impl InsReport {
     /// The people's line after a tick at `t_us` with `status` (see the type's doc);
     /// `changed` is whether availability changed this tick.
-    fn line(&mut self, t_us: u64, status: InsStatus, changed: bool) -> Option<InsLine> {
+    fn line(&mut self, t_us: VehicleUs, status: InsStatus, changed: bool) -> Option<InsLine> {
         let first = self.reported.is_none();
         match status {
             InsStatus::Available => {
@@ -278,7 +283,7 @@ impl InsReport {
     /// logged), if any.
     pub fn after_tick(
         &mut self,
-        t_us: u64,
+        t_us: VehicleUs,
         status: InsStatus,
         statistic: Option<f64>,
         out: &mut BrainOutput,
@@ -347,7 +352,7 @@ mod tests {
             out.events.clear();
             out.texts.clear();
             out.values.clear();
-            r.after_tick(k as u64 * 200_000, status, v, &mut out);
+            r.after_tick(VehicleUs::from_us(k as u64 * 200_000), status, v, &mut out);
             said.push((out.events.clone(), out.texts.len(), out.values.clone()));
         }
         let events: Vec<Event> = said.iter().flat_map(|s| s.0.clone()).collect();
@@ -355,12 +360,14 @@ mod tests {
             events,
             [
                 Event::InsUnavailable {
-                    t_us: 0,
+                    t_us: VehicleUs::from_us(0),
                     reason: "IMU too slow".to_owned()
                 },
-                Event::InsAvailable { t_us: 400_000 },
+                Event::InsAvailable {
+                    t_us: VehicleUs::from_us(400_000)
+                },
                 Event::InsUnavailable {
-                    t_us: 1_000_000,
+                    t_us: VehicleUs::from_us(1_000_000),
                     reason: "no IMU".to_owned()
                 },
             ]
@@ -386,7 +393,7 @@ mod tests {
             "only while available, never NaN"
         );
         let line = Event::InsUnavailable {
-            t_us: 5,
+            t_us: VehicleUs::from_us(5),
             reason: "IMU too slow".to_owned(),
         }
         .to_line()
@@ -404,8 +411,13 @@ mod tests {
         let mut said = Vec::new();
         let mut out = BrainOutput::default();
         let mut tick = |r: &mut InsReport, t_s: f64, status: InsStatus| {
-            r.after_tick((t_s * 1e6) as u64, status, None, &mut out)
-                .map(|l| (t_s, l.warn))
+            r.after_tick(
+                VehicleUs::from_us((t_s * 1e6) as u64),
+                status,
+                None,
+                &mut out,
+            )
+            .map(|l| (t_s, l.warn))
         };
         said.extend(tick(&mut r, 0.0, slow));
         said.extend(tick(&mut r, 7.0, InsStatus::Available));
@@ -425,14 +437,14 @@ mod tests {
     fn imu(source: ImuSource, t_us: u64, fx: f64) -> ImuRecord {
         ImuRecord {
             source,
-            time_us: t_us,
+            time_us: VehicleUs::from_us(t_us),
             specific_force_frd_m_s2: [fx, 0.0, -9.8],
         }
     }
 
     fn att(t_us: u64, yaw: f64) -> AttitudeRecord {
         AttitudeRecord {
-            time_us: t_us,
+            time_us: VehicleUs::from_us(t_us),
             roll_rad: 0.0,
             pitch_rad: 0.0,
             yaw_rad: yaw,
@@ -441,7 +453,7 @@ mod tests {
 
     fn run(p: &mut InertialPairing, fix_t_us: u64) -> (Vec<ImuSample>, Vec<BaroSample>) {
         let (mut i, mut b) = (Vec::new(), Vec::new());
-        p.on_fix(fix_t_us, |s| i.push(s), |s| b.push(s));
+        p.on_fix(VehicleUs::from_us(fix_t_us), |s| i.push(s), |s| b.push(s));
         (i, b)
     }
 
@@ -450,11 +462,14 @@ mod tests {
         let mut p = InertialPairing::default();
         // Lockstep order: each IMU sample before its ATTITUDE of the same stamp.
         for k in 1..=3u64 {
-            p.on_imu(0, imu(ImuSource::HighresImu, k * 20_000, k as f64));
+            p.on_imu(
+                MonitorUs::from_us(0),
+                imu(ImuSource::HighresImu, k * 20_000, k as f64),
+            );
             p.on_attitude(att(k * 20_000, k as f64 * 0.1));
         }
         p.on_baro(BaroRecord {
-            time_us: 60_000,
+            time_us: VehicleUs::from_us(60_000),
             pressure_hpa: 1_000.0,
         });
         let (i, b) = run(&mut p, 60_000);
@@ -471,12 +486,18 @@ mod tests {
         assert_eq!(b.len(), 1);
         // The next tick's first sample arrives before any new attitude: it pairs with
         // the last one of the previous tick.
-        p.on_imu(1, imu(ImuSource::HighresImu, 80_000, 4.0));
+        p.on_imu(
+            MonitorUs::from_us(1),
+            imu(ImuSource::HighresImu, 80_000, 4.0),
+        );
         let (i, _) = run(&mut p, 80_000);
         assert_eq!(i.len(), 1);
         assert!((i[0].yaw_rad - 0.3).abs() < 1e-12);
         // Without any attitude close enough: dropped and counted.
-        p.on_imu(2, imu(ImuSource::HighresImu, 500_000, 5.0));
+        p.on_imu(
+            MonitorUs::from_us(2),
+            imu(ImuSource::HighresImu, 500_000, 5.0),
+        );
         let (i, _) = run(&mut p, 500_000);
         assert!(i.is_empty());
         assert_eq!(p.stats().imu_unpaired, 1);
@@ -487,11 +508,20 @@ mod tests {
     fn the_best_imu_source_is_used_alone() {
         let mut p = InertialPairing::default();
         p.on_attitude(att(0, 0.0));
-        p.on_imu(0, imu(ImuSource::RawImu, 10_000, 1.0));
-        p.on_imu(1, imu(ImuSource::HighresImu, 10_000, 2.0));
-        p.on_imu(2, imu(ImuSource::ScaledImu, 10_000, 3.0));
-        p.on_imu(3, imu(ImuSource::RawImu, 20_000, 1.0));
-        p.on_imu(4, imu(ImuSource::HighresImu, 20_000, 2.0));
+        p.on_imu(MonitorUs::from_us(0), imu(ImuSource::RawImu, 10_000, 1.0));
+        p.on_imu(
+            MonitorUs::from_us(1),
+            imu(ImuSource::HighresImu, 10_000, 2.0),
+        );
+        p.on_imu(
+            MonitorUs::from_us(2),
+            imu(ImuSource::ScaledImu, 10_000, 3.0),
+        );
+        p.on_imu(MonitorUs::from_us(3), imu(ImuSource::RawImu, 20_000, 1.0));
+        p.on_imu(
+            MonitorUs::from_us(4),
+            imu(ImuSource::HighresImu, 20_000, 2.0),
+        );
         let (i, _) = run(&mut p, 20_000);
         assert_eq!(p.source(), Some(ImuSource::HighresImu));
         assert_eq!(i.len(), 2);
@@ -499,7 +529,10 @@ mod tests {
         assert_eq!(p.stats().imu_other_source, 2);
         // HIGHRES_IMU silent for more than a second: SCALED_IMU takes over.
         p.on_attitude(att(2_000_000, 0.0));
-        p.on_imu(2_000_000, imu(ImuSource::ScaledImu, 2_000_000, 3.0));
+        p.on_imu(
+            MonitorUs::from_us(2_000_000),
+            imu(ImuSource::ScaledImu, 2_000_000, 3.0),
+        );
         let (i, _) = run(&mut p, 2_000_000);
         assert_eq!(p.source(), Some(ImuSource::ScaledImu));
         assert_eq!(i.len(), 1);
@@ -513,7 +546,7 @@ mod tests {
         for k in 1..=20u64 {
             let t = k * 20_000;
             p.on_attitude(att(t, 0.0));
-            p.on_imu(t, imu(ImuSource::HighresImu, t, 0.0));
+            p.on_imu(MonitorUs::from_us(t), imu(ImuSource::HighresImu, t, 0.0));
             if k % 10 == 0 {
                 // The fix arrives a little late (jitter): the offset does not move.
                 let (i, _) = run(&mut p, epoch + t + 3_000 * (k / 10));
@@ -529,7 +562,10 @@ mod tests {
     fn buffers_are_bounded() {
         let mut p = InertialPairing::default();
         for k in 0..1_000u64 {
-            p.on_imu(k, imu(ImuSource::HighresImu, k * 1_000, 0.0));
+            p.on_imu(
+                MonitorUs::from_us(k),
+                imu(ImuSource::HighresImu, k * 1_000, 0.0),
+            );
             p.on_attitude(att(k * 1_000, 0.0));
         }
         let (i, _) = run(&mut p, 1_000_000);

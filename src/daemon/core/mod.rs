@@ -16,7 +16,7 @@
 //!   source (a decoded frame, a flight log's record: `docs/architecture.md`, "Where a
 //!   new telemetry source plugs in"): stream bookkeeping, the link's own messages
 //!   (heartbeats, acks, operator commands and TIMESYNC: `operator.rs`), the stamp
-//!   checks ([`super::clock`]), then the brain, and what it asked for (`extnav.rs` streams
+//!   checks (`stamps.rs`, [`super::clock`]), then the brain, and what it asked for (`extnav.rs` streams
 //!   the companion's estimate);
 //! - [`Core::on_timer`] once a second (our HEARTBEAT and GNSS_INTEGRITY).
 //!
@@ -45,10 +45,12 @@
 //! unknown, and no tick runs until the next autopilot heartbeat (no fake liveness: our
 //! own, a camera's or a GCS's heartbeat never counts).
 
+mod config;
 mod extnav;
 mod operator;
 mod protocol;
 mod readiness;
+mod stamps;
 #[cfg(test)]
 mod tests;
 
@@ -56,44 +58,26 @@ use std::collections::VecDeque;
 
 use thiserror::Error;
 
-use super::clock::{Stamp, VehicleClock};
+use super::clock::VehicleClock;
 use super::requests::Requests;
-use crate::link::command::{CommandConfig, CommandTracker, Completion, Event as CmdEvent};
+use crate::link::command::{CommandTracker, Completion, Event as CmdEvent};
 use crate::link::frame::{Inbound, Outbox};
 use crate::link::replay::{Item, Record, RecordSink, RecordSource, replay};
 use crate::link::telemetry::{DecodeStats, Decoded, TelemetryDecoder};
 use crate::link::tlog::TlogError;
 use crate::link::transport::LinkError;
 use crate::link::vocab::{
-    Command, GlobalOrigin, GpsRaw, Heartbeat, HomePosition, Identity, ImuSource,
+    Command, GlobalOrigin, Heartbeat, HomePosition, Identity, ImuSource,
     MAV_CMD_EXTERNAL_POSITION_ESTIMATE, OdometryFrames, Severity, SpoofingState, Stream, Target,
     TargetSystem, Telemetry,
 };
+use crate::monitor::ExtNavEstimate;
 use crate::monitor::decision_log::{DecisionLog, DecisionLogError, Event, LineWanted};
 use crate::monitor::watchdog::{LinkState, Transition, Watchdog};
-use crate::monitor::{ExtNavEstimate, Mode};
+use crate::time::{MonitorUs, VehicleUs};
+pub use config::{CoreConfig, CoreStats, StreamIntervals};
 use extnav::ExtNavStream;
-
-/// Requested stream intervals (µs); `None` = not requested.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct StreamIntervals {
-    /// GPS_RAW_INT: the tick's clock.
-    pub gps_raw_int_us: Option<i32>,
-    /// GLOBAL_POSITION_INT: the autopilot's estimate.
-    pub global_position_int_us: Option<i32>,
-    /// ADSB_VEHICLE: traffic (the obstacle).
-    pub adsb_vehicle_us: Option<i32>,
-    /// SIM_STATE: ground truth (simulators; a real autopilot ignores or refuses it).
-    pub sim_state_us: Option<i32>,
-    /// EKF_STATUS_REPORT.
-    pub ekf_status_report_us: Option<i32>,
-    /// The IMU (optional): HIGHRES_IMU, and if refused SCALED_IMU, then RAW_IMU.
-    pub imu_us: Option<i32>,
-    /// ATTITUDE (optional; paired with each IMU sample).
-    pub attitude_us: Option<i32>,
-    /// SCALED_PRESSURE (optional).
-    pub scaled_pressure_us: Option<i32>,
-}
+use stamps::SampleClocks;
 
 /// The tick as the daemon sees it. `monitor::tick` implements it for the real monitor;
 /// tests implement scripted brains.
@@ -101,17 +85,22 @@ pub trait Brain {
     /// One line describing the model and detectors (the `started` event).
     fn describe(&self) -> String;
     /// A validated telemetry item of the target system (GPS_RAW_INT is the tick).
-    fn on_telemetry(&mut self, now_us: u64, telemetry: &Telemetry, out: &mut BrainOutput);
+    fn on_telemetry(&mut self, now_us: MonitorUs, telemetry: &Telemetry, out: &mut BrainOutput);
     /// A response command finished (escalate on anything but accepted).
-    fn on_command_outcome(&mut self, now_us: u64, completion: &Completion, out: &mut BrainOutput);
+    fn on_command_outcome(
+        &mut self,
+        now_us: MonitorUs,
+        completion: &Completion,
+        out: &mut BrainOutput,
+    );
     /// The link state changed (lost: pause, do not reset).
-    fn on_link_state(&mut self, now_us: u64, state: LinkState);
+    fn on_link_state(&mut self, now_us: MonitorUs, state: LinkState);
     /// The operator's command re-admits GNSS into the companion's filter after the
     /// `extnav` rollback ([`crate::monitor::Monitor::resume_gnss`]). True when a
     /// rollback had happened and GNSS is now admitted again (the core answers
     /// ACCEPTED), false when there is nothing to resume (DENIED). By default
     /// nothing to resume (scripted brains).
-    fn resume_gnss(&mut self, _now_us: u64) -> bool {
+    fn resume_gnss(&mut self, _now_us: MonitorUs) -> bool {
         false
     }
     /// The verdict GNSS_INTEGRITY reports.
@@ -161,106 +150,11 @@ impl BrainOutput {
     }
 }
 
-/// Quantise a time to the tlog's resolution (the low 2 bits carry a link id).
+/// Quantise a time to the tlog's resolution (the low 2 bits carry a link id):
+/// [`MonitorUs::quantised`].
 #[must_use]
-pub fn quantise_us(now_us: u64) -> u64 {
-    now_us & !3
-}
-
-/// Configuration of the core.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CoreConfig {
-    /// Fly or watch (fly sends a setpoint every tick).
-    pub mode: Mode,
-    /// Which system to follow.
-    pub target: TargetSystem,
-    /// Heartbeat timeout (µs).
-    pub heartbeat_timeout_us: u64,
-    /// Streams to request on connect.
-    pub streams: StreamIntervals,
-    /// Command protocol bounds.
-    pub commands: CommandConfig,
-    /// The response policy text (for the `started` line).
-    pub response_text: String,
-    /// Replaying a recording that driftguard did not make: nothing is asked of the
-    /// autopilot (no stream requests), so nothing is reported about requests.
-    pub passive: bool,
-    /// Read the parameters this policy needs at connect and report whether its
-    /// fallback can work (`readiness`): the live monitor's; `None` asks nothing
-    /// (rehearsals, replays and tests keep their decision logs).
-    pub readiness: Option<crate::monitor::Policy>,
-}
-
-/// Counts of the core.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct CoreStats {
-    /// Frames handed to [`Core::on_frame`].
-    pub frames: u64,
-    /// Telemetry items of the target system.
-    pub telemetry: u64,
-    /// Frames rejected by validation (NaN, range, time backwards).
-    pub rejected: u64,
-    /// Frames from other systems.
-    pub other_system: u64,
-    /// GNSS fixes dropped because the link was lost.
-    pub fixes_while_lost: u64,
-    /// GNSS fixes dropped because their stamp was implausible ([`VehicleClock`]).
-    pub implausible_stamps: u64,
-    /// GNSS fixes dropped as repeats of the previous one (same stamp).
-    pub repeated_stamps: u64,
-    /// Re-synchronisations of the vehicle's clock (reboots, steps).
-    pub time_resyncs: u64,
-    /// IMU, ATTITUDE and SCALED_PRESSURE samples dropped because the link was lost.
-    pub samples_while_lost: u64,
-    /// Inertial samples dropped for their stamp (implausible, repeated, or 0), judged
-    /// per message by its own [`VehicleClock`] (never the fixes').
-    pub sample_stamps_dropped: u64,
-    /// Commands completed, by outcome: accepted.
-    pub accepted: u64,
-    /// Commands completed otherwise.
-    pub not_accepted: u64,
-    /// ODOMETRY messages queued for the vehicle (the ExternalNav stream).
-    pub odometry_sent: u64,
-    /// Ticks with an ExternalNav estimate that could not be streamed (vehicle or
-    /// HOME_POSITION not known yet, link lost, or an estimate the encoder refused).
-    pub odometry_skipped: u64,
-    /// MAV_CMD_EXTERNAL_POSITION_ESTIMATE sent (one per ExternalNav stream).
-    pub position_estimates_sent: u64,
-    /// Of which answered ACCEPTED.
-    pub position_estimates_accepted: u64,
-    /// COMMAND_LONG / COMMAND_INT addressed to the companion (each answered with a
-    /// COMMAND_ACK to its sender).
-    pub companion_commands: u64,
-    /// Of which re-admitted GNSS (MAV_CMD_SET_EKF_SOURCE_SET(1) after a rollback,
-    /// answered ACCEPTED).
-    pub gnss_resumes: u64,
-    /// TIMESYNC requests of the vehicle answered.
-    pub timesyncs_answered: u64,
-    /// TIMESYNC requests before the first stamped fix (no clock to answer on).
-    pub timesyncs_unanswered: u64,
-}
-
-/// One stamp check per sample stream: each message's own clock, since each stream has
-/// its own period and an autopilot may stamp them differently.
-#[derive(Debug)]
-struct SampleClocks {
-    highres_imu: VehicleClock,
-    scaled_imu: VehicleClock,
-    raw_imu: VehicleClock,
-    log_imu: VehicleClock,
-    attitude: VehicleClock,
-    baro: VehicleClock,
-}
-
-impl SampleClocks {
-    fn imu(&mut self, source: ImuSource) -> &mut VehicleClock {
-        match source {
-            ImuSource::HighresImu => &mut self.highres_imu,
-            ImuSource::ScaledImu => &mut self.scaled_imu,
-            ImuSource::RawImu => &mut self.raw_imu,
-            ImuSource::FlightLog => &mut self.log_imu,
-        }
-    }
+pub fn quantise_us(now: MonitorUs) -> MonitorUs {
+    now.quantised()
 }
 
 /// The request a telemetry item answers.
@@ -315,14 +209,15 @@ pub struct Core<B: Brain> {
     pending: VecDeque<Command>,
     log: DecisionLog,
     stats: CoreStats,
-    boot_us: Option<u64>,
+    /// Our time of the first call (the base of `time_boot_ms` before any fix).
+    boot_us: Option<MonitorUs>,
     /// The vehicle's time (GPS_RAW_INT.time_usec of the latest fix, µs; 0 before):
     /// the `t_us` of every decision-log event, so that a lockstep rehearsal logs the
     /// same bytes for the same seed however fast the machine is.
-    vehicle_us: u64,
-    /// The latest accepted, stamped fix: (its mapped time, `now` when it came), µs
+    vehicle_us: VehicleUs,
+    /// The latest accepted, stamped fix: (its mapped time, `now` when it came)
     /// (the clock TIMESYNC is answered on).
-    last_fix_us: Option<(u64, u64)>,
+    last_fix_us: Option<(VehicleUs, MonitorUs)>,
     status_id: u16,
     scratch: BrainOutput,
     events: Vec<CmdEvent>,
@@ -333,8 +228,8 @@ pub struct Core<B: Brain> {
     sample_clocks: SampleClocks,
     requests: Requests,
     /// Our time of the last tick, of the last (re)connection.
-    last_tick_us: Option<u64>,
-    connected_us: Option<u64>,
+    last_tick_us: Option<MonitorUs>,
+    connected_us: Option<MonitorUs>,
     /// "Not monitoring" was said (and not yet taken back).
     not_monitoring: bool,
     /// The vehicle's home (HOME_POSITION): the origin of the ExternalNav estimate.
@@ -437,7 +332,7 @@ impl<B: Brain> Core<B> {
             log,
             stats: CoreStats::default(),
             boot_us: None,
-            vehicle_us: 0,
+            vehicle_us: VehicleUs::ZERO,
             last_fix_us: None,
             status_id: 0,
             scratch: BrainOutput::default(),
@@ -518,11 +413,11 @@ impl<B: Brain> Core<B> {
 
     /// `time_boot_ms` for what we send: the vehicle's time of the latest fix, else
     /// our own time since the first record.
-    fn stamp_ms(&self, now_us: u64) -> u32 {
-        let us = if self.vehicle_us > 0 {
-            self.vehicle_us
-        } else {
+    fn stamp_ms(&self, now_us: MonitorUs) -> u32 {
+        let us = if self.vehicle_us.is_zero() {
             now_us.saturating_sub(self.boot_us.unwrap_or(now_us))
+        } else {
+            self.vehicle_us.as_us()
         };
         u32::try_from(us / 1_000).unwrap_or(u32::MAX)
     }
@@ -532,7 +427,7 @@ impl<B: Brain> Core<B> {
     }
 
     /// Advance the watchdog and the command protocol to `now_us`.
-    fn advance(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
+    fn advance(&mut self, now_us: MonitorUs, out: &mut Outbox) -> Result<(), DaemonError> {
         self.boot_us.get_or_insert(now_us);
         self.poll_readiness(now_us, out)?;
         if let Some(Transition::Lost { silent_us }) = self.watchdog.poll(now_us) {
@@ -578,7 +473,7 @@ impl<B: Brain> Core<B> {
 
     /// The readiness probe's resends, and its findings once: logged (info when
     /// ready, warn otherwise), a STATUSTEXT per problem, one decision-log line.
-    fn poll_readiness(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
+    fn poll_readiness(&mut self, now_us: MonitorUs, out: &mut Outbox) -> Result<(), DaemonError> {
         let Some(findings) = self.probe.as_mut().and_then(|p| p.poll(now_us, out)) else {
             return Ok(());
         };
@@ -642,7 +537,7 @@ impl<B: Brain> Core<B> {
     /// [`DaemonError::DecisionLog`] when the decision log cannot be written.
     pub fn on_frame(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         frame: &impl Inbound,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -673,7 +568,7 @@ impl<B: Brain> Core<B> {
     /// [`DaemonError::DecisionLog`] when the decision log cannot be written.
     pub fn on_telemetry(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         telemetry: Telemetry,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -685,7 +580,7 @@ impl<B: Brain> Core<B> {
     /// stamps, then the brain.
     fn accept(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         telemetry: Telemetry,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -711,7 +606,7 @@ impl<B: Brain> Core<B> {
     /// goes now, not after the ack timeouts (start-up on a lossy link).
     fn answered_by_data(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         telemetry: &Telemetry,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -732,7 +627,7 @@ impl<B: Brain> Core<B> {
     /// TIMESYNC, home and origin), and the samples a lost link pauses.
     fn link_message(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         telemetry: &Telemetry,
         out: &mut Outbox,
     ) -> Result<Flow, DaemonError> {
@@ -789,7 +684,7 @@ impl<B: Brain> Core<B> {
     /// for; recovered: what was in flight goes again and lost streams are asked for).
     fn on_heartbeat(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         hb: &Heartbeat,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -845,67 +740,10 @@ impl<B: Brain> Core<B> {
         Ok(())
     }
 
-    /// The fix's vehicle stamp, checked against our own clock: one implausible stamp
-    /// is dropped alone, a reboot re-synchronises (see [`super::clock`]).
-    fn stamp_fix(
-        &mut self,
-        now_us: u64,
-        fix: &mut GpsRaw,
-        out: &mut Outbox,
-    ) -> Result<Flow, DaemonError> {
-        match self.clock.check(fix.time_us, now_us) {
-            Stamp::Accept(t_us) => fix.time_us = t_us,
-            Stamp::Unstamped => {}
-            Stamp::Repeat => {
-                self.stats.repeated_stamps += 1;
-                return Ok(Flow::Done);
-            }
-            Stamp::Reject => {
-                self.stats.implausible_stamps += 1;
-                tracing::debug!(
-                    time_usec = fix.time_us,
-                    "GPS_RAW_INT stamp implausible: fix dropped"
-                );
-                return Ok(Flow::Done);
-            }
-            Stamp::Resync {
-                mapped_us,
-                from_us,
-                to_us,
-            } => {
-                self.stats.time_resyncs += 1;
-                fix.time_us = mapped_us;
-                self.log.event(&Event::TimeResync {
-                    t_us: mapped_us,
-                    from_us,
-                    to_us,
-                })?;
-                tracing::warn!(
-                    from_us,
-                    to_us,
-                    "vehicle clock re-synchronised (autopilot reboot?)"
-                );
-                self.text(
-                    Severity::Warning,
-                    "driftguard: vehicle clock jumped, re-synchronised",
-                    out,
-                );
-                // A reboot forgets the stream requests: ask again, now.
-                self.request_streams(now_us);
-                self.submit_pending(now_us, out)?;
-            }
-        }
-        self.vehicle_us = self.vehicle_us.max(fix.time_us);
-        if fix.time_us > 0 {
-            self.last_fix_us = Some((fix.time_us, now_us));
-        }
-        Ok(Flow::Continue)
-    }
-
     /// The brain's call for one item, then what it asked for.
     fn tick_brain(
         &mut self,
-        now_us: u64,
+        now_us: MonitorUs,
         telemetry: &Telemetry,
         out: &mut Outbox,
     ) -> Result<(), DaemonError> {
@@ -923,32 +761,12 @@ impl<B: Brain> Core<B> {
         r
     }
 
-    /// An inertial sample's stamp, checked by its message's own clock and mapped
-    /// (like the fixes': one implausible stamp dropped alone, a reboot re-synchronised);
-    /// false when the sample must be dropped (implausible, a repeat, or unstamped).
-    /// Other telemetry passes untouched.
-    fn sample_stamp(&mut self, now_us: u64, telemetry: &mut Telemetry) -> bool {
-        let (clock, time_us) = match telemetry {
-            Telemetry::Imu(i) => (self.sample_clocks.imu(i.source), &mut i.time_us),
-            Telemetry::Attitude(a) => (&mut self.sample_clocks.attitude, &mut a.time_us),
-            Telemetry::Baro(b) => (&mut self.sample_clocks.baro, &mut b.time_us),
-            _ => return true,
-        };
-        match clock.check(*time_us, now_us) {
-            Stamp::Accept(t) | Stamp::Resync { mapped_us: t, .. } => {
-                *time_us = t;
-                true
-            }
-            Stamp::Unstamped | Stamp::Reject | Stamp::Repeat => false,
-        }
-    }
-
     /// The 1 Hz timer at `now_us`: our HEARTBEAT and GNSS_INTEGRITY (nothing before
     /// the vehicle is known: our system id is the vehicle's).
     ///
     /// # Errors
     /// As [`Core::on_frame`].
-    pub fn on_timer(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
+    pub fn on_timer(&mut self, now_us: MonitorUs, out: &mut Outbox) -> Result<(), DaemonError> {
         if self.system_id.is_none() {
             return Ok(());
         }
@@ -960,7 +778,7 @@ impl<B: Brain> Core<B> {
     }
 
     /// Ticks ran within the last heartbeat timeout.
-    fn ticking(&self, now_us: u64) -> bool {
+    fn ticking(&self, now_us: MonitorUs) -> bool {
         self.last_tick_us
             .is_some_and(|t| now_us.saturating_sub(t) <= self.cfg.heartbeat_timeout_us)
     }
@@ -968,7 +786,7 @@ impl<B: Brain> Core<B> {
     /// GNSS_INTEGRITY's verdict: a latched alarm is reported whatever the link does;
     /// otherwise the brain's verdict only while it ticks (never NOT_SPOOFED for a
     /// vehicle the monitor cannot see).
-    fn integrity(&self, now_us: u64) -> SpoofingState {
+    fn integrity(&self, now_us: MonitorUs) -> SpoofingState {
         let verdict = self.brain.spoofing_state();
         if matches!(verdict, SpoofingState::Detected | SpoofingState::Mitigated) {
             return verdict;
@@ -982,7 +800,7 @@ impl<B: Brain> Core<B> {
 
     /// One STATUSTEXT and one decision-log event when the monitor stops ticking on a
     /// connected link (with the reason), and when it ticks again.
-    fn say_monitoring(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
+    fn say_monitoring(&mut self, now_us: MonitorUs, out: &mut Outbox) -> Result<(), DaemonError> {
         if self.cfg.passive || self.watchdog.state() != LinkState::Connected {
             return Ok(());
         }
@@ -1026,7 +844,7 @@ impl<B: Brain> Core<B> {
     ///
     /// # Errors
     /// As [`Core::on_frame`].
-    pub fn on_shutdown(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
+    pub fn on_shutdown(&mut self, now_us: MonitorUs, out: &mut Outbox) -> Result<(), DaemonError> {
         if self.system_id.is_none() {
             return Ok(());
         }
@@ -1135,7 +953,7 @@ pub(crate) fn test_core<B: Brain>(
     adjust: impl FnOnce(&mut CoreConfig),
 ) -> Core<B> {
     let mut cfg = CoreConfig {
-        mode: Mode::Watch,
+        mode: crate::monitor::Mode::Watch,
         target: TargetSystem::Fixed(1),
         heartbeat_timeout_us: 3_000_000,
         streams: StreamIntervals {
@@ -1148,7 +966,7 @@ pub(crate) fn test_core<B: Brain>(
             attitude_us: Some(20_000),
             scaled_pressure_us: Some(20_000),
         },
-        commands: CommandConfig::default(),
+        commands: crate::link::command::CommandConfig::default(),
         response_text: "alarm".to_owned(),
         passive: false,
         readiness: None,
