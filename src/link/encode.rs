@@ -318,6 +318,33 @@ pub fn param_request_read(target: Target, name: &str) -> Result<MavMessage, Enco
     ))
 }
 
+/// PARAM_SET of parameter `name` to the float field `wire` (the value already in the
+/// autopilot's encoding: [`crate::link::vocab::ParamEncoding::encode`]) with
+/// MAV_PARAM_TYPE `param_type`, to `target`.
+///
+/// # Errors
+/// [`EncodeError::BadParamName`] as for [`param_request_read`].
+pub fn param_set(
+    target: Target,
+    name: &str,
+    wire: f32,
+    param_type: u8,
+) -> Result<MavMessage, EncodeError> {
+    let MavMessage::PARAM_REQUEST_READ(r) = param_request_read(target, name)? else {
+        return Err(EncodeError::BadParamName {
+            name: name.to_owned(),
+        });
+    };
+    Ok(MavMessage::PARAM_SET(dialect::PARAM_SET_DATA {
+        param_value: wire,
+        target_system: target.system_id,
+        target_component: target.component_id,
+        param_id: r.param_id,
+        param_type: num_traits::FromPrimitive::from_u8(param_type)
+            .unwrap_or(dialect::MavParamType::MAV_PARAM_TYPE_INT32),
+    }))
+}
+
 /// SET_POSITION_TARGET_LOCAL_NED type mask for a velocity-only setpoint: ignore
 /// position, acceleration, yaw and yaw rate (0b1101_1100_0111 = 3527, as ArduPilot's
 /// guided-mode velocity control documents).
@@ -578,7 +605,7 @@ impl Command {
         match self {
             Self::SetMessageInterval { .. } => dialect::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
             Self::RequestMessage { .. } => dialect::MavCmd::MAV_CMD_REQUEST_MESSAGE,
-            Self::SetMode(_) => dialect::MavCmd::MAV_CMD_DO_SET_MODE,
+            Self::SetMode(_) | Self::SetPx4Mode(_) => dialect::MavCmd::MAV_CMD_DO_SET_MODE,
             Self::SetEkfSourceSet { .. } => dialect::MavCmd::MAV_CMD_SET_EKF_SOURCE_SET,
         }
     }
@@ -605,6 +632,16 @@ impl Command {
             }
             // param1: MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2: custom mode.
             Self::SetMode(mode) => [1.0, mode.custom_mode() as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
+            // PX4: param2 main mode, param3 sub mode (`vocab::px4`).
+            Self::SetPx4Mode(mode) => [
+                1.0,
+                f32::from(mode.main),
+                f32::from(mode.sub),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ],
             Self::SetEkfSourceSet { set } => [f32::from(set), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
         }
     }
@@ -660,10 +697,18 @@ mod tests {
                     component_id: 1,
                     name: "VISO_TYPE".to_owned(),
                     value: 1.0,
+                    param_type: 2,
                 })
             ))
         );
-        assert!(d.decode(&header, &answer(f32::NAN)).is_err());
+        // An integer's float field may hold any bits (PX4's bytewise encoding); a
+        // float parameter must be finite.
+        assert!(d.decode(&header, &answer(f32::NAN)).is_ok());
+        let mut real = answer(f32::NAN);
+        if let MavMessage::PARAM_VALUE(p) = &mut real {
+            p.param_type = dialect::MavParamType::MAV_PARAM_TYPE_REAL32;
+        }
+        assert!(d.decode(&header, &real).is_err());
         let stranger = MavHeader {
             system_id: 4,
             ..header

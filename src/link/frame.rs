@@ -234,6 +234,39 @@ impl Outbox {
         Ok(())
     }
 
+    /// PARAM_SET of `name` ([`encode::param_set`]).
+    ///
+    /// # Errors
+    /// As [`encode::param_set`]; nothing is queued then.
+    pub fn param_set(
+        &mut self,
+        target: Target,
+        name: &str,
+        wire: f32,
+        param_type: u8,
+    ) -> Result<(), EncodeError> {
+        self.messages
+            .push(encode::param_set(target, name, wire, param_type)?);
+        Ok(())
+    }
+
+    /// The PARAM_SETs queued, as (name, float field bits, param type), in order (for
+    /// tests that must not name MAVLink types).
+    #[must_use]
+    pub fn param_sets(&self) -> Vec<(String, u32, u8)> {
+        self.messages
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::PARAM_SET(r) => Some((
+                    r.param_id.to_str().unwrap_or("").to_owned(),
+                    r.param_value.to_bits(),
+                    r.param_type as u8,
+                )),
+                _ => None,
+            })
+            .collect()
+    }
+
     /// The PARAM_REQUEST_READs queued, as (name, target system, target component),
     /// in order (for tests that must not name MAVLink types).
     #[must_use]

@@ -73,6 +73,27 @@ impl SyntheticAutopilot {
         }))
     }
 
+    /// PARAM_VALUE of `name` = `value` as PX4 answers it: MAV_PARAM_TYPE_INT32 with
+    /// the integer's bytes in the float field (bytewise), index −1.
+    #[must_use]
+    pub fn px4_param_int(&self, name: &str, value: i32) -> (MavHeader, MavMessage) {
+        let (h, mut m) = self.param_value(name, f32::from_bits(value as u32));
+        if let MavMessage::PARAM_VALUE(p) = &mut m {
+            p.param_type = dialect::MavParamType::MAV_PARAM_TYPE_INT32;
+        }
+        (h, m)
+    }
+
+    /// PARAM_VALUE of a PX4 float parameter `name` = `value` (MAV_PARAM_TYPE_REAL32).
+    #[must_use]
+    pub fn px4_param_float(&self, name: &str, value: f32) -> (MavHeader, MavMessage) {
+        let (h, mut m) = self.param_value(name, value);
+        if let MavMessage::PARAM_VALUE(p) = &mut m {
+            p.param_type = dialect::MavParamType::MAV_PARAM_TYPE_REAL32;
+        }
+        (h, m)
+    }
+
     /// HOME_POSITION at `lat`/`lon` (degE7) and `alt_mm` (MSL).
     #[must_use]
     pub fn home_position(&self, lat: i32, lon: i32, alt_mm: i32) -> (MavHeader, MavMessage) {

@@ -376,7 +376,14 @@ impl TelemetryDecoder {
                 })
             }
             MavMessage::PARAM_VALUE(m) => {
-                if !m.param_value.is_finite() {
+                // An integer parameter sent bytewise (PX4) may have any bit pattern.
+                let param_type = m.param_type as u8;
+                let is_float = matches!(
+                    m.param_type,
+                    dialect::MavParamType::MAV_PARAM_TYPE_REAL32
+                        | dialect::MavParamType::MAV_PARAM_TYPE_REAL64
+                );
+                if is_float && !m.param_value.is_finite() {
                     return Err(TelemetryError::NotFinite {
                         message: "PARAM_VALUE",
                         field: "param_value",
@@ -388,6 +395,7 @@ impl TelemetryDecoder {
                     component_id: header.component_id,
                     name: String::from_utf8_lossy(&id[..end]).into_owned(),
                     value: m.param_value,
+                    param_type,
                 })
             }
             _ => return Ok(Decoded::Ignored),

@@ -3,7 +3,8 @@
 //! the answers come in as a name → value map (`None`: the autopilot did not answer
 //! PARAM_REQUEST_READ for it), the findings go out as one line each.
 //!
-//! The table is ArduPilot's (ArduCopter 4.1+, EKF3; parameter values as
+//! PX4's table is in `readiness/px4.rs` ([`needed_params_for`], [`assess_for`] choose
+//! by the HEARTBEAT's autopilot). The table below is ArduPilot's (ArduCopter 4.1+, EKF3; parameter values as
 //! `AP_NavEKF_Source` and `AP_VisualOdom` document them). Both fallback steps send
 //! MAV_CMD_SET_EKF_SOURCE_SET 2, so both read EKF3's source set 2:
 //!
@@ -36,6 +37,9 @@ use std::fmt;
 use std::time::Duration;
 
 use super::response::{Policy, Step};
+use crate::link::vocab::FlightStack;
+
+mod px4;
 
 /// A parameter's documented values: (value, meaning).
 type Values = &'static [(i32, &'static str)];
@@ -151,6 +155,39 @@ pub fn needed_params(policy: &Policy) -> Vec<&'static str> {
         }
     }
     names
+}
+
+/// The parameters `policy` needs read on `stack`, each once, in table order
+/// (ArduPilot's: [`needed_params`]; PX4's: the `px4` table).
+#[must_use]
+pub fn needed_params_for(policy: &Policy, stack: FlightStack) -> Vec<&'static str> {
+    if stack == FlightStack::ArduPilot {
+        return needed_params(policy);
+    }
+    let mut names: Vec<&'static str> = Vec::new();
+    for step in policy.steps() {
+        for name in px4::params(*step) {
+            if !names.contains(name) {
+                names.push(name);
+            }
+        }
+    }
+    names
+}
+
+/// The findings for `policy` on `stack` (ArduPilot's: [`assess`]; PX4's: the `px4`
+/// table, the same lines).
+#[must_use]
+pub fn assess_for(
+    policy: &Policy,
+    answers: &BTreeMap<String, Option<f32>>,
+    waited: Duration,
+    stack: FlightStack,
+) -> Vec<Finding> {
+    match stack {
+        FlightStack::ArduPilot => assess(policy, answers, waited),
+        FlightStack::Px4 => px4::assess(policy, answers, waited),
+    }
 }
 
 /// One line of the readiness report.

@@ -144,15 +144,17 @@ impl Policy {
                 Step::ExtNav
             } else if let Some(name) = lower.strip_prefix("mode:") {
                 let name = name.trim();
-                let mode = CopterMode::from_name(name).ok_or_else(|| PolicyError::UnknownMode {
-                    step: s.to_string(),
-                    name: name.to_string(),
-                    known: CopterMode::ALL
-                        .iter()
-                        .map(|m| m.name())
-                        .collect::<Vec<_>>()
-                        .join(", "),
-                })?;
+                let mode = CopterMode::from_name(name)
+                    .or_else(|| crate::link::vocab::copter_mode_alias(name))
+                    .ok_or_else(|| PolicyError::UnknownMode {
+                        step: s.to_string(),
+                        name: name.to_string(),
+                        known: CopterMode::ALL
+                            .iter()
+                            .map(|m| m.name())
+                            .collect::<Vec<_>>()
+                            .join(", "),
+                    })?;
                 Step::Mode(mode)
             } else {
                 return Err(PolicyError::UnknownStep {
@@ -251,6 +253,7 @@ pub fn command_label(c: &Command) -> String {
     match c {
         Command::SetEkfSourceSet { set } => format!("set_ekf_source_set {set}"),
         Command::SetMode(m) => format!("do_set_mode {}", m.name()),
+        Command::SetPx4Mode(m) => format!("do_set_mode {}", m.name()),
         Command::SetMessageInterval {
             message_id,
             interval_us,

@@ -50,7 +50,7 @@ impl<B: Brain> Core<B> {
         }
         let is_response = matches!(
             c.command,
-            Command::SetMode(_) | Command::SetEkfSourceSet { .. }
+            Command::SetMode(_) | Command::SetPx4Mode(_) | Command::SetEkfSourceSet { .. }
         );
         if !is_response {
             self.requests.on_outcome(now_us, &c.command, c.outcome);

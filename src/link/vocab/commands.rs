@@ -174,6 +174,9 @@ pub enum Command {
     },
     /// MAV_CMD_DO_SET_MODE with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and an ArduCopter mode.
     SetMode(CopterMode),
+    /// MAV_CMD_DO_SET_MODE with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and a PX4 mode
+    /// (param2 main mode, param3 sub mode: [`super::px4`]).
+    SetPx4Mode(super::Px4Mode),
     /// MAV_CMD_SET_EKF_SOURCE_SET (ArduPilot): 1 = primary (GNSS), 2, 3.
     SetEkfSourceSet {
         /// Source set number, 1 to 3.
@@ -197,7 +200,7 @@ impl Command {
         match self {
             Self::SetMessageInterval { .. } => MAV_CMD_SET_MESSAGE_INTERVAL,
             Self::RequestMessage { .. } => MAV_CMD_REQUEST_MESSAGE,
-            Self::SetMode(_) => MAV_CMD_DO_SET_MODE,
+            Self::SetMode(_) | Self::SetPx4Mode(_) => MAV_CMD_DO_SET_MODE,
             Self::SetEkfSourceSet { .. } => MAV_CMD_SET_EKF_SOURCE_SET,
         }
     }
@@ -212,6 +215,7 @@ impl Command {
             } => format!("SET_MESSAGE_INTERVAL({message_id}, {interval_us} us)"),
             Self::RequestMessage { message_id } => format!("REQUEST_MESSAGE({message_id})"),
             Self::SetMode(m) => format!("DO_SET_MODE({})", m.name()),
+            Self::SetPx4Mode(m) => format!("DO_SET_MODE({})", m.name()),
             Self::SetEkfSourceSet { set } => format!("SET_EKF_SOURCE_SET({set})"),
         }
     }

@@ -12,14 +12,17 @@
 //!
 //! In three parts: [`telemetry`] (what the autopilot sends, validated, in SI units),
 //! [`commands`] (identities, the commands the companion sends, modes, severities,
-//! the spoofing state and a command's outcome) and [`extnav`] (the companion's
-//! estimate as the autopilot's frames want it, and the geodesy it needs). Every item
+//! the spoofing state and a command's outcome), [`extnav`] (the companion's
+//! estimate as the autopilot's frames want it, and the geodesy it needs) and [`px4`]
+//! (PX4's custom modes and parameter encoding). Every item
 //! is re-exported here: `link::vocab::X` is the one path.
 
 pub mod commands;
 pub mod extnav;
+pub mod px4;
 pub mod telemetry;
 
 pub use commands::*;
 pub use extnav::*;
+pub use px4::*;
 pub use telemetry::*;

@@ -434,8 +434,12 @@ pub struct ParamValue {
     pub component_id: u8,
     /// The parameter's name (at most 16 characters, NUL padding removed).
     pub name: String,
-    /// Its value (finite).
+    /// Its float field as received: the value itself for a float parameter (finite),
+    /// the integer cast (ArduPilot) or its bytes (PX4) for an integer one
+    /// ([`super::ParamEncoding`] reads it).
     pub value: f32,
+    /// MAV_PARAM_TYPE of the value (6 = INT32, 9 = REAL32, …).
+    pub param_type: u8,
 }
 
 /// SIM_STATE: ground truth from a simulator (scores true deviation in rehearsals).
