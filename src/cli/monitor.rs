@@ -258,6 +258,10 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
         ..core_config(&cfg)
     };
     let mut core = Core::new(core_cfg, brain, log)?;
+    if let Some(s) = &store {
+        // A parameter the response changes (PX4's EKF2_GPS_CTRL) is kept there too.
+        core = core.with_state_store(Arc::clone(s));
+    }
     if let Some(event) = &restored {
         core.log_event(event)?;
     }
@@ -514,6 +518,21 @@ fn clear_alarm(cfg: &MonitorConfig) -> anyhow::Result<()> {
             );
         }
         None => println!("{}: no alarm latched, nothing cleared", path.display()),
+    }
+    // A parameter the response changed cannot be restored from here (the monitor is
+    // stopped): it is marked due, and the monitor restores it at its next connection.
+    for p in store
+        .restore_params_due()
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+    {
+        println!(
+            "{}: {}; the monitor sets it back to {} at its next connection to the vehicle (start it now, or set {} = {} yourself)",
+            path.display(),
+            p.describe(),
+            p.original,
+            p.name,
+            p.original
+        );
     }
     Ok(())
 }

@@ -19,6 +19,12 @@
 //!   `policy` the policy it belongs to. On start the monitor restores it
 //!   ([`crate::monitor::Monitor::restore_latched`]); only an operator clears it
 //!   (`driftguard monitor --clear-alarm --state-file FILE`, monitor stopped).
+//! - `params` (absent: none): autopilot parameters the response changed (PX4's
+//!   EKF2_GPS_CTRL = 0, `daemon::core`'s PX4 section) with the value before, written
+//!   before the PARAM_SET goes; `restore_due` once the alarm is cleared (the operator's
+//!   command, or `--clear-alarm`, which cannot reach the vehicle and leaves the restore
+//!   to the monitor's next connection); removed when the autopilot confirms the
+//!   restore. An older build refuses a file with this field (fail closed).
 //! - `signing` (absent: no signing key): the link's MAVLink 2 signing timestamps
 //!   ([`crate::link::transport::SigningTimestamps`]), written every
 //!   [`SIGNING_SAVE_INTERVAL`] while they change and at shutdown.
@@ -124,6 +130,34 @@ impl PersistedAlarm {
     }
 }
 
+/// An autopilot parameter the response changed (PX4's EKF2_GPS_CTRL = 0): its value
+/// before, kept until the change is undone and confirmed.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PersistedParam {
+    /// The parameter (`EKF2_GPS_CTRL`).
+    pub name: String,
+    /// Its value before the change (what the restore sets).
+    pub original: i64,
+    /// The value the response set.
+    pub set_to: i64,
+    /// MAV_PARAM_TYPE of the parameter (6 = INT32).
+    pub param_type: u8,
+    /// The alarm was cleared: the restore is due (and not yet confirmed).
+    pub restore_due: bool,
+}
+
+impl PersistedParam {
+    /// One line for people (what `--clear-alarm` prints).
+    #[must_use]
+    pub fn describe(&self) -> String {
+        format!(
+            "{} was set to {} by the response (it was {})",
+            self.name, self.set_to, self.original
+        )
+    }
+}
+
 /// The whole persisted state.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -133,6 +167,10 @@ pub struct PersistedState {
     /// The latched alarm, if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub alarm: Option<PersistedAlarm>,
+    /// Autopilot parameters the response changed and that are not restored yet
+    /// (absent: none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub params: Vec<PersistedParam>,
     /// The link's signing timestamps, if signing is on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub signing: Option<SigningTimestamps>,
@@ -143,6 +181,7 @@ impl Default for PersistedState {
         Self {
             version: STATE_VERSION,
             alarm: None,
+            params: Vec::new(),
             signing: None,
         }
     }
@@ -276,6 +315,35 @@ impl StateStore {
     /// As [`save`].
     pub fn set_alarm(&self, alarm: Option<PersistedAlarm>) -> Result<(), StateError> {
         self.update(|s| s.alarm = alarm)
+    }
+
+    /// Persist the record of parameter `name` (`None`: restored, forgotten); a no-op
+    /// when unchanged.
+    ///
+    /// # Errors
+    /// As [`save`].
+    pub fn set_param(&self, name: &str, param: Option<PersistedParam>) -> Result<(), StateError> {
+        self.update(|s| {
+            let at = s.params.iter().position(|p| p.name == name);
+            match (at, param) {
+                (Some(i), Some(p)) => s.params[i] = p,
+                (None, Some(p)) => s.params.push(p),
+                (Some(i), None) => {
+                    s.params.remove(i);
+                }
+                (None, None) => {}
+            }
+        })
+    }
+
+    /// Mark every changed parameter's restore due (the alarm is cleared); returns
+    /// the records.
+    ///
+    /// # Errors
+    /// As [`save`].
+    pub fn restore_params_due(&self) -> Result<Vec<PersistedParam>, StateError> {
+        self.update(|s| s.params.iter_mut().for_each(|p| p.restore_due = true))?;
+        Ok(self.snapshot().params)
     }
 
     /// Persist the signing timestamps; a no-op when unchanged.

@@ -197,6 +197,54 @@ pub enum Event {
         /// One line per finding, in the policy's step order.
         findings: Vec<String>,
     },
+    /// A PX4 response step that PX4 has no equivalent for (`mode:BRAKE`): said at the
+    /// vehicle's first HEARTBEAT and again when the chain reaches it (it falls to the
+    /// next step).
+    StepRefused {
+        /// Vehicle time (µs).
+        t_us: u64,
+        /// The step (`mode:BRAKE`).
+        step: String,
+        /// Why.
+        reason: String,
+    },
+    /// The vehicle's HEARTBEAT shows the mode an accepted PX4 mode step asked for.
+    ModeConfirmed {
+        /// Vehicle time (µs).
+        t_us: u64,
+        /// The mode (`AUTO.LAND`).
+        mode: String,
+    },
+    /// A parameter request of the response (PX4's EKF2_GPS_CTRL): a read of the value
+    /// before, a PARAM_SET of the fallback, or the restore's PARAM_SET.
+    ParamSent {
+        /// Vehicle time (µs).
+        t_us: u64,
+        /// The parameter.
+        name: String,
+        /// `read`, `fallback` or `restore`.
+        purpose: String,
+        /// The value set (`None` for a read).
+        value: Option<i64>,
+        /// Transmission number of this request (1 first).
+        attempt: u8,
+    },
+    /// A parameter request of the response ended.
+    ParamOutcome {
+        /// Vehicle time (µs).
+        t_us: u64,
+        /// The parameter.
+        name: String,
+        /// `read`, `fallback` or `restore`.
+        purpose: String,
+        /// `accepted` (PARAM_VALUE with the value asked), `denied` (with another),
+        /// `timed_out` (no PARAM_VALUE after every attempt), `read` (the value before).
+        outcome: String,
+        /// The value the autopilot answered, if it answered.
+        value: Option<i64>,
+        /// Transmissions made.
+        attempts: u8,
+    },
     /// The session ended (at its last record).
     Shutdown {
         /// Vehicle time of the last fix (µs).

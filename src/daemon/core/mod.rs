@@ -48,9 +48,12 @@
 mod extnav;
 mod operator;
 mod protocol;
+mod px4;
 mod readiness;
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_px4;
 
 use std::collections::VecDeque;
 
@@ -73,6 +76,7 @@ use crate::monitor::decision_log::{DecisionLog, DecisionLogError, Event, LineWan
 use crate::monitor::watchdog::{LinkState, Transition, Watchdog};
 use crate::monitor::{ExtNavEstimate, Mode};
 use extnav::ExtNavStream;
+pub use px4::{MODE_CONFIRM_US, RESTORE_REMINDER_US, unsupported_steps};
 
 /// Requested stream intervals (µs); `None` = not requested.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -351,6 +355,8 @@ pub struct Core<B: Brain> {
     refused_streams: std::collections::BTreeSet<String>,
     /// The readiness probe at connect ([`CoreConfig::readiness`]).
     probe: Option<readiness::Probe>,
+    /// The PX4 side: modes, EKF2_GPS_CTRL and its restore (`px4.rs`).
+    px4: px4::Px4State,
 }
 
 impl<B: Brain> std::fmt::Debug for Core<B> {
@@ -455,6 +461,7 @@ impl<B: Brain> Core<B> {
             extnav: ExtNavStream::default(),
             refused_streams: std::collections::BTreeSet::new(),
             probe: cfg_probe,
+            px4: px4::Px4State::default(),
         })
     }
 
@@ -535,6 +542,7 @@ impl<B: Brain> Core<B> {
     fn advance(&mut self, now_us: u64, out: &mut Outbox) -> Result<(), DaemonError> {
         self.boot_us.get_or_insert(now_us);
         self.poll_readiness(now_us, out)?;
+        self.px4_poll(now_us, out)?;
         if let Some(Transition::Lost { silent_us }) = self.watchdog.poll(now_us) {
             self.log.event(&Event::LinkLost {
                 t_us: self.vehicle_us,
@@ -758,6 +766,7 @@ impl<B: Brain> Core<B> {
                 {
                     self.poll_readiness(now_us, out)?;
                 }
+                self.px4_param(now_us, p, out)?;
                 return Ok(Flow::Done);
             }
             Telemetry::HomePosition(h) => self.on_home(h),
@@ -814,6 +823,7 @@ impl<B: Brain> Core<B> {
                 self.request_streams(now_us);
                 self.submit_pending(now_us, out)?;
                 if let Some(p) = self.probe.as_mut() {
+                    p.set_stack(crate::link::vocab::FlightStack::for_autopilot(hb.autopilot));
                     p.start(
                         now_us,
                         Target {
@@ -842,7 +852,7 @@ impl<B: Brain> Core<B> {
             }
             _ => {}
         }
-        Ok(())
+        self.px4_heartbeat(now_us, hb, out)
     }
 
     /// The fix's vehicle stamp, checked against our own clock: one implausible stamp

@@ -53,7 +53,10 @@ impl<B: Brain> Core<B> {
     ) -> Result<(), DaemonError> {
         self.stats.companion_commands += 1;
         let result = if c.is_resume_gnss() {
-            if self.brain.resume_gnss(now_us) {
+            // Both run: the companion's filter takes GNSS again, and a parameter the
+            // response changed on the autopilot (PX4's EKF2_GPS_CTRL) is restored.
+            let resumed = self.brain.resume_gnss(now_us);
+            if self.px4_clear(now_us, out)? | resumed {
                 CommandResult::Accepted
             } else {
                 CommandResult::Denied

@@ -84,6 +84,7 @@ impl<B: Brain> Core<B> {
             &format!("driftguard: {name} {}", c.outcome.name()),
             out,
         );
+        let c = &self.px4_outcome(now_us, c);
         let mut bo = std::mem::take(&mut self.scratch);
         bo.clear();
         self.brain.on_command_outcome(now_us, c, &mut bo);
@@ -200,10 +201,12 @@ impl<B: Brain> Core<B> {
             self.log.event(e)?;
         }
         let target = self.target();
+        // On PX4 some steps go another way (`px4.rs`); elsewhere all go as asked.
+        let (commands, px4) = self.px4_route(&bo.commands);
         if let (Some(target), Some(tracker)) = (target, self.tracker.as_mut()) {
             let mut sent = Vec::new();
             let mut refused = Vec::new();
-            for &cmd in &bo.commands {
+            for &cmd in &commands {
                 match tracker.submit(now_us, target, cmd) {
                     Ok(tx) => sent.push(tx),
                     Err(e) => refused.push((cmd, e)),
@@ -222,6 +225,9 @@ impl<B: Brain> Core<B> {
                     reason: e.to_string(),
                 })?;
             }
+        }
+        if !px4.is_empty() {
+            self.px4_take(now_us, px4, out)?;
         }
         for (severity, text) in &bo.texts {
             self.text(*severity, text, out);

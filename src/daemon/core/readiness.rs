@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use std::time::Duration;
 
 use crate::link::frame::Outbox;
-use crate::link::vocab::{ParamValue, Target};
+use crate::link::vocab::{FlightStack, ParamEncoding, ParamValue, Target};
 use crate::monitor::Policy;
 use crate::monitor::readiness::{self, Finding};
 
@@ -33,6 +33,8 @@ pub(super) struct Probe {
     started: Option<(Target, u64)>,
     rounds: u64,
     done: bool,
+    /// The vehicle's flight stack: which table, which value encoding.
+    stack: FlightStack,
 }
 
 impl Probe {
@@ -47,7 +49,19 @@ impl Probe {
             started: None,
             rounds: 0,
             done: false,
+            stack: FlightStack::ArduPilot,
         }
+    }
+
+    /// The vehicle's flight stack (before [`Probe::start`]; later calls do nothing):
+    /// PX4's table and bytewise values for PX4.
+    pub(super) fn set_stack(&mut self, stack: FlightStack) {
+        if self.started.is_some() || self.stack == stack {
+            return;
+        }
+        self.stack = stack;
+        self.names = readiness::needed_params_for(&self.policy, stack);
+        self.answers = self.names.iter().map(|n| ((*n).to_owned(), None)).collect();
     }
 
     /// The first round of requests to `autopilot` (once; later calls do nothing).
@@ -76,7 +90,11 @@ impl Probe {
         }
         match self.answers.get_mut(&p.name) {
             Some(slot) => {
-                *slot = Some(p.value);
+                let encoding = match self.stack {
+                    FlightStack::ArduPilot => ParamEncoding::CCast,
+                    FlightStack::Px4 => ParamEncoding::Bytewise,
+                };
+                *slot = Some(encoding.decode(p.param_type, p.value) as f32);
                 true
             }
             None => false,
@@ -99,10 +117,11 @@ impl Probe {
         let all = self.answers.values().all(Option::is_some);
         if all || elapsed >= WAIT_US {
             self.done = true;
-            return Some(readiness::assess(
+            return Some(readiness::assess_for(
                 &self.policy,
                 &self.answers,
                 Duration::from_micros(WAIT_US),
+                self.stack,
             ));
         }
         if self.rounds < ROUNDS && elapsed >= self.rounds * ROUND_US {
