@@ -106,6 +106,11 @@ pub struct MonitorArgs {
     /// 0 when every step is ready, 1 otherwise (a parameter not answered is not ready).
     #[arg(long, conflicts_with_all = ["clear_alarm", "bench"])]
     pub check: bool,
+    /// The vehicle's flight stack, when known before the start: with `px4` a response
+    /// step PX4 has no equivalent for (mode:BRAKE, …) refuses to start (otherwise the
+    /// first HEARTBEAT tells, and such a step is said then and skipped at the alarm).
+    #[arg(long, value_name = "ardupilot|px4", value_parser = ["ardupilot", "px4"])]
+    pub autopilot: Option<String>,
     /// TOML config file (see `driftguard::config` for every key).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -205,6 +210,9 @@ pub fn link_options(cfg: &MonitorConfig) -> anyhow::Result<LinkOptions> {
 /// A one-line reason: bad config (naming the key), model, link, or log files.
 pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
     let mut cfg = MonitorConfig::load(args.config.as_deref(), &args.overrides())?;
+    if args.autopilot.as_deref() == Some("px4") {
+        crate::monitor::px4::check_policy(&cfg.response)?;
+    }
     if let Some(n) = args.bench {
         return bench(&cfg, n);
     }
@@ -355,7 +363,6 @@ pub fn run(args: MonitorArgs) -> anyhow::Result<()> {
 /// (problems only, each step's `ready` line otherwise) and the summary; an error
 /// (exit 1) unless every step is ready. Touches no state file and no decision log.
 fn check(cfg: &MonitorConfig) -> anyhow::Result<()> {
-    let names = readiness::needed_params(&cfg.response);
     let options = link_options(cfg)?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -368,11 +375,18 @@ fn check(cfg: &MonitorConfig) -> anyhow::Result<()> {
         let link = Link::connect(&cfg.connect, options)
             .await
             .map_err(|e| anyhow::anyhow!("{e}"))?;
-        daemon::readiness::read_params(&link, target, &names, CheckTiming::default())
+        // The table (ArduPilot's or PX4's) follows the vehicle's HEARTBEAT.
+        let names_for = |stack| readiness::needed_params_for(&cfg.response, stack);
+        daemon::readiness::read_params_for(&link, target, names_for, CheckTiming::default())
             .await
             .map_err(|e| anyhow::anyhow!("{e}"))
     })?;
-    let findings = readiness::assess(&cfg.response, &answers.values, answers.waited);
+    let findings = readiness::assess_for(
+        &cfg.response,
+        &answers.values,
+        answers.waited,
+        answers.stack,
+    );
     for f in &findings {
         println!("{f}");
     }

@@ -21,7 +21,7 @@ use super::shell::{SEND_TIMEOUT, TIMER_PERIOD};
 use crate::link::frame::Outbox;
 use crate::link::telemetry::{Decoded, TelemetryDecoder};
 use crate::link::transport::{ErrorClass, Link, LinkError};
-use crate::link::vocab::{Identity, Target, TargetSystem, Telemetry};
+use crate::link::vocab::{FlightStack, Identity, ParamEncoding, Target, TargetSystem, Telemetry};
 
 /// The bounds of a check.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -69,8 +69,11 @@ pub enum CheckError {
 pub struct ParamAnswers {
     /// The vehicle's system id (from its HEARTBEAT).
     pub system_id: u8,
-    /// Every parameter asked for: its value, or `None` when not answered.
+    /// Every parameter asked for: its value (PX4's bytewise integers decoded), or
+    /// `None` when not answered.
     pub values: BTreeMap<String, Option<f32>>,
+    /// The vehicle's flight stack (from its HEARTBEAT).
+    pub stack: FlightStack,
     /// How long the parameters were waited for.
     pub waited: Duration,
 }
@@ -110,12 +113,13 @@ async fn next(
     }
 }
 
-/// Wait for the autopilot's HEARTBEAT; returns its system and component ids.
+/// Wait for the autopilot's HEARTBEAT; returns its system and component ids and
+/// flight stack.
 async fn autopilot(
     link: &Link,
     decoder: &mut TelemetryDecoder,
     wait: Duration,
-) -> Result<(u8, u8), CheckError> {
+) -> Result<(u8, u8, FlightStack), CheckError> {
     let deadline = Instant::now() + wait;
     let mut next_beat = Instant::now();
     let mut out = Outbox::default();
@@ -127,7 +131,11 @@ async fn autopilot(
         }
         if let Some(Telemetry::Heartbeat(hb)) = next(link, decoder, next_beat.min(deadline)).await?
         {
-            return Ok((hb.system_id, hb.component_id));
+            return Ok((
+                hb.system_id,
+                hb.component_id,
+                FlightStack::for_autopilot(hb.autopilot),
+            ));
         }
     }
     Err(CheckError::NoHeartbeat {
@@ -148,8 +156,28 @@ pub async fn read_params(
     names: &[&str],
     timing: CheckTiming,
 ) -> Result<ParamAnswers, CheckError> {
+    read_params_for(link, target, |_| names.to_vec(), timing).await
+}
+
+/// As [`read_params`], the names chosen by the vehicle's flight stack once its
+/// HEARTBEAT is heard (`names_for`, e.g. [`crate::monitor::readiness::needed_params_for`]).
+///
+/// # Errors
+/// As [`read_params`].
+pub async fn read_params_for<'a>(
+    link: &Link,
+    target: TargetSystem,
+    names_for: impl Fn(FlightStack) -> Vec<&'a str>,
+    timing: CheckTiming,
+) -> Result<ParamAnswers, CheckError> {
     let mut decoder = TelemetryDecoder::new(target);
-    let (system_id, component_id) = autopilot(link, &mut decoder, timing.heartbeat_wait).await?;
+    let (system_id, component_id, stack) =
+        autopilot(link, &mut decoder, timing.heartbeat_wait).await?;
+    let names = names_for(stack);
+    let encoding = match stack {
+        FlightStack::ArduPilot => ParamEncoding::CCast,
+        FlightStack::Px4 => ParamEncoding::Bytewise,
+    };
     let identity = Identity::companion(system_id);
     let to = Target {
         system_id,
@@ -180,13 +208,14 @@ pub async fn read_params(
                 && p.component_id == component_id
                 && let Some(slot) = values.get_mut(&p.name)
             {
-                *slot = Some(p.value);
+                *slot = Some(encoding.decode(p.param_type, p.value) as f32);
             }
         }
     }
     Ok(ParamAnswers {
         system_id,
         values,
+        stack,
         waited: timing.param_wait,
     })
 }

@@ -385,4 +385,50 @@ mod tests {
         assert!(matches!(load(&p), Err(StateError::Parse { .. })));
         let _ = std::fs::remove_dir_all(&dir);
     }
+
+    #[test]
+    fn a_changed_parameter_survives_and_clear_marks_its_restore_due() {
+        let dir = std::env::temp_dir().join(format!("dg-state-param-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap_or_else(|e| unreachable!("{e}"));
+        let p = dir.join("state.json");
+        let _ = std::fs::remove_file(&p);
+        let store = StateStore::open(&p).unwrap_or_else(|e| unreachable!("{e}"));
+        let held = PersistedParam {
+            name: "EKF2_GPS_CTRL".to_owned(),
+            original: 7,
+            set_to: 0,
+            param_type: 6,
+            restore_due: false,
+        };
+        store
+            .set_param("EKF2_GPS_CTRL", Some(held.clone()))
+            .unwrap_or_else(|e| unreachable!("{e}"));
+        store
+            .set_alarm(Some(PersistedAlarm::new(
+                7,
+                ResponseState::Done { index: 0 },
+                "ekf-source",
+            )))
+            .unwrap_or_else(|e| unreachable!("{e}"));
+        // A restart reads both; `--clear-alarm` drops the alarm and marks the restore.
+        let again = StateStore::open(&p).unwrap_or_else(|e| unreachable!("{e}"));
+        assert_eq!(again.snapshot().params, [held.clone()]);
+        again
+            .set_alarm(None)
+            .unwrap_or_else(|e| unreachable!("{e}"));
+        let due = again
+            .restore_params_due()
+            .unwrap_or_else(|e| unreachable!("{e}"));
+        assert!(due[0].restore_due);
+        let back = load(&p).unwrap_or_else(|e| unreachable!("{e}"));
+        assert!(back.alarm.is_none());
+        assert!(back.params[0].restore_due);
+        // Confirmed: forgotten, and the field leaves the file.
+        again
+            .set_param("EKF2_GPS_CTRL", None)
+            .unwrap_or_else(|e| unreachable!("{e}"));
+        let text = std::fs::read_to_string(&p).unwrap_or_else(|e| unreachable!("{e}"));
+        assert!(!text.contains("params"), "{text}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -26,6 +26,7 @@ pub mod detectors;
 pub mod inputs;
 pub mod ins;
 pub mod profile;
+pub mod px4;
 pub mod readiness;
 pub mod response;
 pub mod tick;

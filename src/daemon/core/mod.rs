@@ -76,7 +76,7 @@ use crate::monitor::decision_log::{DecisionLog, DecisionLogError, Event, LineWan
 use crate::monitor::watchdog::{LinkState, Transition, Watchdog};
 use crate::monitor::{ExtNavEstimate, Mode};
 use extnav::ExtNavStream;
-pub use px4::{MODE_CONFIRM_US, RESTORE_REMINDER_US, unsupported_steps};
+pub use px4::{MODE_CONFIRM_US, RESTORE_REMINDER_US};
 
 /// Requested stream intervals (µs); `None` = not requested.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

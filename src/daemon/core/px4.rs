@@ -44,6 +44,7 @@ use crate::link::vocab::{
     Outcome, ParamEncoding, ParamValue, Px4Mode, Severity,
 };
 use crate::monitor::decision_log::Event;
+use crate::monitor::px4::unsupported_steps;
 use crate::monitor::{Policy, Step};
 
 /// How often an unconfirmed restore is said and tried again (µs).
@@ -617,15 +618,4 @@ impl<B: Brain> Core<B> {
             self.text(Severity::Critical, &text, out);
         }
     }
-}
-
-/// The `mode:NAME` steps of `policy` that PX4 has no equivalent for.
-#[must_use]
-pub fn unsupported_steps(policy: &Policy) -> Vec<Step> {
-    policy
-        .steps()
-        .iter()
-        .copied()
-        .filter(|s| matches!(s, Step::Mode(m) if Px4Mode::for_copter(*m).is_none()))
-        .collect()
 }
