@@ -412,7 +412,7 @@ mod tests {
             .unwrap_or_else(|e| unreachable!("{e}"));
         // A restart reads both; `--clear-alarm` drops the alarm and marks the restore.
         let again = StateStore::open(&p).unwrap_or_else(|e| unreachable!("{e}"));
-        assert_eq!(again.snapshot().params, [held.clone()]);
+        assert_eq!(again.snapshot().params, std::slice::from_ref(&held));
         again
             .set_alarm(None)
             .unwrap_or_else(|e| unreachable!("{e}"));

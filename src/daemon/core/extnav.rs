@@ -51,7 +51,7 @@ impl<B: Brain> Core<B> {
     /// MAV_CMD_EXTERNAL_POSITION_ESTIMATE with the estimate's latitude and longitude
     /// (from HOME_POSITION). Only to the known vehicle, over a connected link, once
     /// its home is known; otherwise counted as skipped. Never in a passive replay.
-    pub(super) fn stream_extnav(&mut self, est: &ExtNavEstimate, out: &mut Outbox) {
+    pub(super) fn stream_extnav(&mut self, now_us: u64, est: &ExtNavEstimate, out: &mut Outbox) {
         if self.cfg.passive {
             return;
         }
@@ -110,7 +110,11 @@ impl<B: Brain> Core<B> {
             }
         }
         match out.odometry(&ned, self.odometry_frames) {
-            Ok(()) => self.stats.odometry_sent += 1,
+            Ok(()) => {
+                self.stats.odometry_sent += 1;
+                // PX4: the base of the ODOMETRY between ticks (`upsample.rs`).
+                self.upsample_base(now_us, &ned);
+            }
             Err(e) => {
                 self.stats.odometry_skipped += 1;
                 if self.extnav.refusal_said {

@@ -54,6 +54,7 @@ mod readiness;
 mod tests;
 #[cfg(test)]
 mod tests_px4;
+mod upsample;
 
 use std::collections::VecDeque;
 
@@ -357,6 +358,8 @@ pub struct Core<B: Brain> {
     probe: Option<readiness::Probe>,
     /// The PX4 side: modes, EKF2_GPS_CTRL and its restore (`px4.rs`).
     px4: px4::Px4State,
+    /// ODOMETRY between ticks for PX4 (`upsample.rs`).
+    upsample: upsample::Upsampler,
 }
 
 impl<B: Brain> std::fmt::Debug for Core<B> {
@@ -462,6 +465,7 @@ impl<B: Brain> Core<B> {
             refused_streams: std::collections::BTreeSet::new(),
             probe: cfg_probe,
             px4: px4::Px4State::default(),
+            upsample: upsample::Upsampler::default(),
         })
     }
 
@@ -712,6 +716,7 @@ impl<B: Brain> Core<B> {
         {
             return Ok(());
         }
+        self.upsample_sample(now_us, &telemetry, out);
         self.tick_brain(now_us, &telemetry, out)
     }
 

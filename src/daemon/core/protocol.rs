@@ -236,7 +236,7 @@ impl<B: Brain> Core<B> {
         // ignores a tick message stamped earlier than its current tick).
         let stamp_ms = self.stamp_ms(now_us);
         if let Some(est) = &bo.extnav {
-            self.stream_extnav(est, out);
+            self.stream_extnav(now_us, est, out);
         }
         if let (Some(v), Some(target), Mode::Fly) = (bo.setpoint_ned_m_s, target, self.cfg.mode)
             && let Err(e) = out.velocity_setpoint_ned(target, stamp_ms, v)

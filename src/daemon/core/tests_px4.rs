@@ -465,3 +465,102 @@ fn readiness_at_connect_uses_px4s_table_and_bytewise_values() {
         "driftguard: extnav not ready: EKF2_EV_CTRL = 0 (Horizontal position not fused), needs bit 0 (Horizontal position) set"
     );
 }
+
+/// A brain that streams an ExternalNav estimate at every fix: 2 m/s north from the
+/// origin, 10 m up.
+#[derive(Debug, Default)]
+struct Streaming {
+    ticks: u64,
+}
+
+impl Brain for Streaming {
+    fn describe(&self) -> String {
+        "streaming".to_owned()
+    }
+    fn on_telemetry(&mut self, _now_us: u64, t: &Telemetry, out: &mut BrainOutput) {
+        if let Telemetry::GpsRaw(f) = t {
+            self.ticks += 1;
+            let t_s = f.time_us as f64 * 1e-6;
+            out.extnav = Some(crate::monitor::ExtNavEstimate {
+                t_us: f.time_us,
+                pos_enu_m: [0.0, 2.0 * t_s, 10.0],
+                vel_enu_m_s: [0.0, 2.0, 0.0],
+                pos_sigma_m: [1.0; 3],
+                vel_sigma_m_s: [0.1; 3],
+            });
+        }
+    }
+    fn on_command_outcome(&mut self, _now_us: u64, _c: &Completion, _out: &mut BrainOutput) {}
+    fn on_link_state(&mut self, _now_us: u64, _state: LinkState) {}
+    fn spoofing_state(&self) -> SpoofingState {
+        SpoofingState::Detected
+    }
+    fn ticks(&self) -> u64 {
+        self.ticks
+    }
+}
+
+/// Two seconds of a hovering vehicle (IMU and ATTITUDE every 20 ms, 5 ms after a fix
+/// every 200 ms, a HEARTBEAT each second) with `heartbeat`; the ODOMETRYs of the
+/// second second, sorted by time.
+fn odometry_of(
+    heartbeat: impl Fn() -> (crate::link::MavHeader, crate::link::MavMessage),
+) -> Vec<(u64, [f32; 3], u8, u8, u8)> {
+    let log = Shared::default();
+    let mut c = test_core(Streaming::default(), &log, |_| {});
+    let mut out = Outbox::default();
+    c.on_frame(0, &heartbeat(), &mut out).expect("core");
+    c.on_frame(
+        1,
+        &AP.home_position(473_977_420, 85_455_940, 508_000),
+        &mut out,
+    )
+    .expect("core");
+    let mut odometry = Vec::new();
+    for k in 1..=100u64 {
+        let now = k * 20_000;
+        out.clear();
+        if now % 1_000_000 == 0 {
+            c.on_frame(now, &heartbeat(), &mut out).expect("core");
+        }
+        if now % 200_000 == 0 {
+            c.on_frame(now, &fix(1_000_000 + now), &mut out)
+                .expect("core");
+        }
+        let at = now + 5_000;
+        c.on_frame(at, &AP.attitude((at / 1_000) as u32, [0.0; 3]), &mut out)
+            .expect("core");
+        c.on_frame(at, &AP.highres_imu(at, [0.0, 0.0, -9.806_65]), &mut out)
+            .expect("core");
+        if now > 1_000_000 {
+            odometry.extend(out.odometries());
+        }
+    }
+    odometry.sort_by_key(|o| o.0);
+    odometry
+}
+
+#[test]
+fn px4_gets_odometry_at_50_hz_in_its_frames_propagated_between_ticks() {
+    let odo = odometry_of(hb);
+    // One second: every IMU sample sends one (the ticks' own included).
+    assert!((45..=55).contains(&odo.len()), "{} in 1 s", odo.len());
+    // PX4's frames: MAV_FRAME_LOCAL_NED (1) for pose and velocity, one stream.
+    assert!(odo.iter().all(|o| (o.2, o.3) == (1, 1)), "{odo:?}");
+    assert!(odo.iter().all(|o| o.4 == odo[0].4));
+    // Never more than 1/30 s apart; the estimate moves north at its 2 m/s.
+    for w in odo.windows(2) {
+        let dt_s = (w[1].0 - w[0].0) as f64 * 1e-6;
+        assert!(dt_s > 0.0 && dt_s <= 1.0 / 30.0, "{w:?}");
+        let vn = f64::from(w[1].1[0] - w[0].1[0]) / dt_s;
+        assert!((vn - 2.0).abs() < 0.05, "{vn} m/s: {w:?}");
+        assert!((w[1].1[2] + 10.0).abs() < 1e-3, "down −10 m: {w:?}");
+    }
+}
+
+#[test]
+fn ardupilot_gets_odometry_at_the_tick_only() {
+    let odo = odometry_of(|| AP.heartbeat(4));
+    assert_eq!(odo.len(), 5, "{odo:?}");
+    assert!(odo.iter().all(|o| o.2 != 1), "ArduPilot's LOCAL_FRD label");
+}
