@@ -369,3 +369,29 @@ fn without_state_file_the_latched_alarm_survives_a_restart_at_the_default_path()
     );
     assert!(!text(&state).contains("\"alarm\""), "{}", text(&state));
 }
+
+#[test]
+fn clear_alarm_marks_a_changed_px4_parameter_due_and_says_how_it_is_restored() {
+    // The state a PX4 fallback leaves: the alarm, and EKF2_GPS_CTRL set 0 (was 7).
+    let dir = TempDir::new("restart-px4-param");
+    let state = dir.join("state.json");
+    std::fs::write(
+        &state,
+        r#"{"version":1,"alarm":{"first_alarm_us":21000000,"response":"done","step":0,"policy":"ekf-source"},"params":[{"name":"EKF2_GPS_CTRL","original":7,"set_to":0,"param_type":6,"restore_due":false}]}"#,
+    )
+    .unwrap();
+    let out = output(
+        driftguard()
+            .args(["monitor", "--clear-alarm", "--state-file"])
+            .arg(&state),
+    );
+    let said = out.success();
+    assert!(
+        said.contains("EKF2_GPS_CTRL was set to 0 by the response (it was 7)")
+            && said.contains("sets it back to 7 at its next connection"),
+        "{said}"
+    );
+    let after = text(&state);
+    assert!(!after.contains("\"alarm\""), "{after}");
+    assert!(after.contains(r#""restore_due":true"#), "{after}");
+}

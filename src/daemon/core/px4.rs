@@ -292,7 +292,13 @@ impl<B: Brain> Core<B> {
         h.restore_due = true;
         self.px4_persist();
         self.px4.reminded_us = None;
-        if self.px4.active {
+        // A fallback PARAM_SET in flight finishes first (the brain hears its outcome),
+        // then the restore goes ([`Core::px4_finish`]).
+        let fallback_in_flight = self
+            .px4
+            .request
+            .is_some_and(|r| r.purpose == Purpose::Fallback);
+        if self.px4.active && !fallback_in_flight {
             self.px4_start(
                 now_us,
                 Purpose::Restore,
@@ -515,7 +521,18 @@ impl<B: Brain> Core<B> {
         self.brain.on_command_outcome(now_us, &c, &mut bo);
         let res = self.apply(now_us, &bo, out);
         self.scratch = bo;
-        res
+        res?;
+        // Cleared while the fallback was in flight: the restore goes now.
+        let due = self.px4.held.as_ref().is_some_and(|h| h.restore_due);
+        if due && self.px4.active && self.px4.request.is_none() {
+            self.px4_start(
+                now_us,
+                Purpose::Restore,
+                Command::SetEkfSourceSet { set: 1 },
+                out,
+            )?;
+        }
+        Ok(())
     }
 
     /// The request's resends and timeout, the mode confirmation's deadline and the

@@ -564,3 +564,32 @@ fn ardupilot_gets_odometry_at_the_tick_only() {
     assert_eq!(odo.len(), 5, "{odo:?}");
     assert!(odo.iter().all(|o| o.2 != 1), "ArduPilot's LOCAL_FRD label");
 }
+
+#[test]
+fn a_clear_while_the_fallback_is_in_flight_restores_after_its_outcome() {
+    let log = Shared::default();
+    let mut c = px4_core(&log, "ekf-source", &[EKF_SOURCE], None);
+    let mut out = Outbox::default();
+    c.on_frame(0, &hb(), &mut out).expect("core");
+    c.on_frame(10, &fix(1_000_000), &mut out).expect("core");
+    c.on_frame(20, &AP.px4_param_int(EKF2_GPS_CTRL, 7), &mut out)
+        .expect("core");
+    let gcs = Target {
+        system_id: 1,
+        component_id: crate::link::vocab::COMPANION_COMPONENT_ID,
+    };
+    out.clear();
+    c.on_frame(30, &AP.routed_command(255, 190, gcs, &RESUME), &mut out)
+        .expect("core");
+    assert!(
+        out.param_sets().is_empty(),
+        "the fallback's set finishes first"
+    );
+    c.on_frame(40, &AP.px4_param_int(EKF2_GPS_CTRL, 0), &mut out)
+        .expect("core");
+    assert_eq!(c.brain().outcomes, [(EKF_SOURCE, Outcome::Accepted)]);
+    assert_eq!(
+        out.param_sets(),
+        [(EKF2_GPS_CTRL.to_owned(), 7, MAV_PARAM_TYPE_INT32)]
+    );
+}
