@@ -19,6 +19,12 @@
 //!   `policy` the policy it belongs to. On start the monitor restores it
 //!   ([`crate::monitor::Monitor::restore_latched`]); only an operator clears it
 //!   (`driftguard monitor --clear-alarm --state-file FILE`, monitor stopped).
+//! - `params` (absent: none): autopilot parameters the response changed (PX4's
+//!   EKF2_GPS_CTRL = 0, `daemon::core`'s PX4 section) with the value before, written
+//!   before the PARAM_SET goes; `restore_due` once the alarm is cleared (the operator's
+//!   command, or `--clear-alarm`, which cannot reach the vehicle and leaves the restore
+//!   to the monitor's next connection); removed when the autopilot confirms the
+//!   restore. An older build refuses a file with this field (fail closed).
 //! - `signing` (absent: no signing key): the link's MAVLink 2 signing timestamps
 //!   ([`crate::link::transport::SigningTimestamps`]), written every
 //!   [`SIGNING_SAVE_INTERVAL`] while they change and at shutdown.
@@ -125,6 +131,34 @@ impl PersistedAlarm {
     }
 }
 
+/// An autopilot parameter the response changed (PX4's EKF2_GPS_CTRL = 0): its value
+/// before, kept until the change is undone and confirmed.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PersistedParam {
+    /// The parameter (`EKF2_GPS_CTRL`).
+    pub name: String,
+    /// Its value before the change (what the restore sets).
+    pub original: i64,
+    /// The value the response set.
+    pub set_to: i64,
+    /// MAV_PARAM_TYPE of the parameter (6 = INT32).
+    pub param_type: u8,
+    /// The alarm was cleared: the restore is due (and not yet confirmed).
+    pub restore_due: bool,
+}
+
+impl PersistedParam {
+    /// One line for people (what `--clear-alarm` prints).
+    #[must_use]
+    pub fn describe(&self) -> String {
+        format!(
+            "{} was set to {} by the response (it was {})",
+            self.name, self.set_to, self.original
+        )
+    }
+}
+
 /// The whole persisted state.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -134,6 +168,10 @@ pub struct PersistedState {
     /// The latched alarm, if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub alarm: Option<PersistedAlarm>,
+    /// Autopilot parameters the response changed and that are not restored yet
+    /// (absent: none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub params: Vec<PersistedParam>,
     /// The link's signing timestamps, if signing is on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub signing: Option<SigningTimestamps>,
@@ -144,6 +182,7 @@ impl Default for PersistedState {
         Self {
             version: STATE_VERSION,
             alarm: None,
+            params: Vec::new(),
             signing: None,
         }
     }
@@ -279,6 +318,35 @@ impl StateStore {
         self.update(|s| s.alarm = alarm)
     }
 
+    /// Persist the record of parameter `name` (`None`: restored, forgotten); a no-op
+    /// when unchanged.
+    ///
+    /// # Errors
+    /// As [`save`].
+    pub fn set_param(&self, name: &str, param: Option<PersistedParam>) -> Result<(), StateError> {
+        self.update(|s| {
+            let at = s.params.iter().position(|p| p.name == name);
+            match (at, param) {
+                (Some(i), Some(p)) => s.params[i] = p,
+                (None, Some(p)) => s.params.push(p),
+                (Some(i), None) => {
+                    s.params.remove(i);
+                }
+                (None, None) => {}
+            }
+        })
+    }
+
+    /// Mark every changed parameter's restore due (the alarm is cleared); returns
+    /// the records.
+    ///
+    /// # Errors
+    /// As [`save`].
+    pub fn restore_params_due(&self) -> Result<Vec<PersistedParam>, StateError> {
+        self.update(|s| s.params.iter_mut().for_each(|p| p.restore_due = true))?;
+        Ok(self.snapshot().params)
+    }
+
     /// Persist the signing timestamps; a no-op when unchanged.
     ///
     /// # Errors
@@ -316,6 +384,52 @@ mod tests {
         assert_eq!(back.alarm, Some(alarm));
         std::fs::write(&p, "{\"version\":1,\"alarm\":").unwrap_or_else(|e| unreachable!("{e}"));
         assert!(matches!(load(&p), Err(StateError::Parse { .. })));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_changed_parameter_survives_and_clear_marks_its_restore_due() {
+        let dir = std::env::temp_dir().join(format!("dg-state-param-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap_or_else(|e| unreachable!("{e}"));
+        let p = dir.join("state.json");
+        let _ = std::fs::remove_file(&p);
+        let store = StateStore::open(&p).unwrap_or_else(|e| unreachable!("{e}"));
+        let held = PersistedParam {
+            name: "EKF2_GPS_CTRL".to_owned(),
+            original: 7,
+            set_to: 0,
+            param_type: 6,
+            restore_due: false,
+        };
+        store
+            .set_param("EKF2_GPS_CTRL", Some(held.clone()))
+            .unwrap_or_else(|e| unreachable!("{e}"));
+        store
+            .set_alarm(Some(PersistedAlarm::new(
+                crate::time::VehicleUs::from_us(7),
+                ResponseState::Done { index: 0 },
+                "ekf-source",
+            )))
+            .unwrap_or_else(|e| unreachable!("{e}"));
+        // A restart reads both; `--clear-alarm` drops the alarm and marks the restore.
+        let again = StateStore::open(&p).unwrap_or_else(|e| unreachable!("{e}"));
+        assert_eq!(again.snapshot().params, std::slice::from_ref(&held));
+        again
+            .set_alarm(None)
+            .unwrap_or_else(|e| unreachable!("{e}"));
+        let due = again
+            .restore_params_due()
+            .unwrap_or_else(|e| unreachable!("{e}"));
+        assert!(due[0].restore_due);
+        let back = load(&p).unwrap_or_else(|e| unreachable!("{e}"));
+        assert!(back.alarm.is_none());
+        assert!(back.params[0].restore_due);
+        // Confirmed: forgotten, and the field leaves the file.
+        again
+            .set_param("EKF2_GPS_CTRL", None)
+            .unwrap_or_else(|e| unreachable!("{e}"));
+        let text = std::fs::read_to_string(&p).unwrap_or_else(|e| unreachable!("{e}"));
+        assert!(!text.contains("params"), "{text}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -49,10 +49,14 @@ mod config;
 mod extnav;
 mod operator;
 mod protocol;
+mod px4;
 mod readiness;
 mod stamps;
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_px4;
+mod upsample;
 
 use std::collections::VecDeque;
 
@@ -78,6 +82,8 @@ use crate::time::{MonitorUs, VehicleUs};
 pub use config::{CoreConfig, CoreStats, StreamIntervals};
 use extnav::ExtNavStream;
 use stamps::SampleClocks;
+
+pub use px4::{MODE_CONFIRM_US, RESTORE_REMINDER_US};
 
 /// The tick as the daemon sees it. `monitor::tick` implements it for the real monitor;
 /// tests implement scripted brains.
@@ -246,6 +252,10 @@ pub struct Core<B: Brain> {
     refused_streams: std::collections::BTreeSet<String>,
     /// The readiness probe at connect ([`CoreConfig::readiness`]).
     probe: Option<readiness::Probe>,
+    /// The PX4 side: modes, EKF2_GPS_CTRL and its restore (`px4.rs`).
+    px4: px4::Px4State,
+    /// ODOMETRY between ticks for PX4 (`upsample.rs`).
+    upsample: upsample::Upsampler,
 }
 
 impl<B: Brain> std::fmt::Debug for Core<B> {
@@ -350,6 +360,8 @@ impl<B: Brain> Core<B> {
             extnav: ExtNavStream::default(),
             refused_streams: std::collections::BTreeSet::new(),
             probe: cfg_probe,
+            px4: px4::Px4State::default(),
+            upsample: upsample::Upsampler::default(),
         })
     }
 
@@ -430,6 +442,7 @@ impl<B: Brain> Core<B> {
     fn advance(&mut self, now_us: MonitorUs, out: &mut Outbox) -> Result<(), DaemonError> {
         self.boot_us.get_or_insert(now_us);
         self.poll_readiness(now_us, out)?;
+        self.px4_poll(now_us, out)?;
         if let Some(Transition::Lost { silent_us }) = self.watchdog.poll(now_us) {
             self.log.event(&Event::LinkLost {
                 t_us: self.vehicle_us,
@@ -599,6 +612,7 @@ impl<B: Brain> Core<B> {
         {
             return Ok(());
         }
+        self.upsample_sample(now_us, &telemetry, out);
         self.tick_brain(now_us, &telemetry, out)
     }
 
@@ -653,6 +667,7 @@ impl<B: Brain> Core<B> {
                 {
                     self.poll_readiness(now_us, out)?;
                 }
+                self.px4_param(now_us, p, out)?;
                 return Ok(Flow::Done);
             }
             Telemetry::HomePosition(h) => self.on_home(h),
@@ -709,6 +724,7 @@ impl<B: Brain> Core<B> {
                 self.request_streams(now_us);
                 self.submit_pending(now_us, out)?;
                 if let Some(p) = self.probe.as_mut() {
+                    p.set_stack(crate::link::vocab::FlightStack::for_autopilot(hb.autopilot));
                     p.start(
                         now_us,
                         Target {
@@ -737,7 +753,7 @@ impl<B: Brain> Core<B> {
             }
             _ => {}
         }
-        Ok(())
+        self.px4_heartbeat(now_us, hb, out)
     }
 
     /// The brain's call for one item, then what it asked for.

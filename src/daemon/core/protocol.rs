@@ -51,7 +51,7 @@ impl<B: Brain> Core<B> {
         }
         let is_response = matches!(
             c.command,
-            Command::SetMode(_) | Command::SetEkfSourceSet { .. }
+            Command::SetMode(_) | Command::SetPx4Mode(_) | Command::SetEkfSourceSet { .. }
         );
         if !is_response {
             self.requests.on_outcome(now_us, &c.command, c.outcome);
@@ -85,6 +85,7 @@ impl<B: Brain> Core<B> {
             &format!("driftguard: {name} {}", c.outcome.name()),
             out,
         );
+        let c = &self.px4_outcome(now_us, c);
         let mut bo = std::mem::take(&mut self.scratch);
         bo.clear();
         self.brain.on_command_outcome(now_us, c, &mut bo);
@@ -201,10 +202,12 @@ impl<B: Brain> Core<B> {
             self.log.event(e)?;
         }
         let target = self.target();
+        // On PX4 some steps go another way (`px4.rs`); elsewhere all go as asked.
+        let (commands, px4) = self.px4_route(&bo.commands);
         if let (Some(target), Some(tracker)) = (target, self.tracker.as_mut()) {
             let mut sent = Vec::new();
             let mut refused = Vec::new();
-            for &cmd in &bo.commands {
+            for &cmd in &commands {
                 match tracker.submit(now_us, target, cmd) {
                     Ok(tx) => sent.push(tx),
                     Err(e) => refused.push((cmd, e)),
@@ -224,6 +227,9 @@ impl<B: Brain> Core<B> {
                 })?;
             }
         }
+        if !px4.is_empty() {
+            self.px4_take(now_us, px4, out)?;
+        }
         for (severity, text) in &bo.texts {
             self.text(*severity, text, out);
         }
@@ -231,7 +237,7 @@ impl<B: Brain> Core<B> {
         // ignores a tick message stamped earlier than its current tick).
         let stamp_ms = self.stamp_ms(now_us);
         if let Some(est) = &bo.extnav {
-            self.stream_extnav(est, out);
+            self.stream_extnav(now_us, est, out);
         }
         if let (Some(v), Some(target), Mode::Fly) = (bo.setpoint_ned_m_s, target, self.cfg.mode)
             && let Err(e) = out.velocity_setpoint_ned(target, stamp_ms, v)
