@@ -6,11 +6,14 @@
 //!
 //! a_NED = R_nb(φ, θ, ψ) · f_FRD + (0, 0, g),   v ← v + a·dt,   p ← p + v·dt + a·dt²/2,
 //!
-//! with dt the monitor's time between samples (the IMU's own stamps may be on another
-//! clock than the fixes'), the σ of the tick kept, and one ODOMETRY sent (in PX4's
-//! frames, the tick's reset counter, `time_usec` = the tick's time + the time since) when
-//! at least [`MIN_INTERVAL_US`] has passed since the previous one: with the 50 Hz IMU the
-//! monitor asks for, 50 Hz. The accelerometer bias is not taken out (over one 0.2 s tick
+//! with dt the time between consecutive IMU samples by their own stamps (the IMU's
+//! stamps may be on another clock than the fixes', so only their differences are used:
+//! the base is the IMU stamp last seen when the tick's ODOMETRY went), the σ of the
+//! tick kept, and one ODOMETRY sent (in PX4's frames, the tick's reset counter,
+//! `time_usec` = the tick's time + the IMU time since) when at least
+//! [`MIN_INTERVAL_US`] of IMU time has passed since the previous one and the next tick's
+//! is not due within half that (by the last two ticks' interval): with the 50 Hz IMU
+//! the monitor asks for, 50 Hz. The accelerometer bias is not taken out (over one 0.2 s tick
 //! a 0.05 m/s² bias moves the position by 1 mm); the next tick replaces the propagation.
 //! Nothing happens for ArduPilot (its EKF3 takes the tick's rate), without an attitude
 //! yet, or when the stream stops.
@@ -27,17 +30,24 @@ const G_M_S2: f64 = 9.806_65;
 /// The longest propagation (µs): past 1 s without a tick the stream waits for the next.
 const MAX_PROPAGATION_US: u64 = 1_000_000;
 
-/// The propagation's state.
+/// The propagation's state. Times are the IMU's own stamps (µs), compared with each
+/// other only.
 #[derive(Debug, Clone, Copy, Default)]
 pub(super) struct Upsampler {
-    /// The estimate propagated so far, and the monitor time it is at (µs).
+    /// The estimate propagated so far, and the IMU stamp it is at.
     state: Option<(ExternalNavNed, u64)>,
-    /// The tick's estimate time and the monitor time it was sent (µs).
+    /// The tick's estimate time and the IMU stamp when it went.
     base: Option<(u64, u64)>,
     /// The latest attitude.
     attitude: Option<AttitudeRecord>,
-    /// When the latest ODOMETRY went (monitor time, µs).
+    /// The latest IMU sample's stamp.
+    last_imu_us: Option<u64>,
+    /// The IMU stamp when the latest ODOMETRY went.
     sent_us: u64,
+    /// The time between the last two ticks' estimates (µs): no propagated ODOMETRY
+    /// goes within half of [`MIN_INTERVAL_US`] of the next tick's, which PX4 would
+    /// take in place of the tick's corrected one.
+    tick_interval_us: Option<u64>,
 }
 
 /// R_nb · f for roll φ, pitch θ, yaw ψ (body FRD to NED, ZYX Euler angles).
@@ -53,59 +63,77 @@ fn body_to_ned(att: &AttitudeRecord, f: [f64; 3]) -> [f64; 3] {
 }
 
 impl<B: Brain> Core<B> {
-    /// The tick's ODOMETRY `ned` went at `now_us`: the base of the propagation (PX4).
-    pub(super) fn upsample_base(&mut self, now: MonitorUs, ned: &ExternalNavNed) {
-        let now_us = now.as_us();
+    /// The tick's ODOMETRY `ned` went: the base of the propagation (PX4), at the
+    /// latest IMU stamp (none yet: the next sample sets it and propagates nothing).
+    pub(super) fn upsample_base(&mut self, _now: MonitorUs, ned: &ExternalNavNed) {
         if self.odometry_frames != OdometryFrames::Px4 {
             return;
         }
-        self.upsample.state = Some((*ned, now_us));
-        self.upsample.base = Some((ned.time_us, now_us));
-        self.upsample.sent_us = now_us;
+        if let Some((previous_t_us, _)) = self.upsample.base {
+            let interval = ned.time_us.saturating_sub(previous_t_us);
+            self.upsample.tick_interval_us =
+                (interval > 0 && interval <= MAX_PROPAGATION_US).then_some(interval);
+        }
+        match self.upsample.last_imu_us {
+            Some(at) => {
+                self.upsample.state = Some((*ned, at));
+                self.upsample.base = Some((ned.time_us, at));
+                self.upsample.sent_us = at;
+            }
+            None => {
+                self.upsample.state = None;
+                self.upsample.base = None;
+            }
+        }
     }
 
-    /// An inertial sample at `now_us`: an ATTITUDE is kept, an IMU sample propagates
-    /// the estimate and, when due, sends it.
-    pub(super) fn upsample_sample(&mut self, now: MonitorUs, t: &Telemetry, out: &mut Outbox) {
-        let now_us = now.as_us();
+    /// An inertial sample: an ATTITUDE is kept, an IMU sample propagates the
+    /// estimate by the time since the previous sample and, when due, sends it.
+    pub(super) fn upsample_sample(&mut self, _now: MonitorUs, t: &Telemetry, out: &mut Outbox) {
         if self.odometry_frames != OdometryFrames::Px4 || !self.extnav.active {
             self.upsample.state = None;
             return;
         }
-        let f = match t {
+        let (f, stamp) = match t {
             Telemetry::Attitude(a) => {
                 self.upsample.attitude = Some(*a);
                 return;
             }
-            Telemetry::Imu(i) => i.specific_force_frd_m_s2,
+            Telemetry::Imu(i) => (i.specific_force_frd_m_s2, i.time_us.as_us()),
             _ => return,
         };
-        let (Some((mut est, at_us)), Some(att), Some((base_t_us, base_now_us))) = (
+        let previous = self.upsample.last_imu_us.replace(stamp);
+        let (Some((mut est, at_us)), Some(att), Some((base_t_us, base_imu_us)), Some(_)) = (
             self.upsample.state,
             self.upsample.attitude,
             self.upsample.base,
+            previous,
         ) else {
             return;
         };
-        if now_us <= at_us || now_us.saturating_sub(base_now_us) > MAX_PROPAGATION_US {
+        if stamp <= at_us || stamp.saturating_sub(base_imu_us) > MAX_PROPAGATION_US {
             return;
         }
-        let dt = (now_us - at_us) as f64 * 1e-6;
+        let dt = (stamp - at_us) as f64 * 1e-6;
         let mut a = body_to_ned(&att, f);
         a[2] += G_M_S2;
         for (k, a_k) in a.iter().enumerate() {
             est.pos_ned_m[k] += est.vel_ned_m_s[k] * dt + 0.5 * a_k * dt * dt;
             est.vel_ned_m_s[k] += a_k * dt;
         }
-        est.time_us = base_t_us + (now_us - base_now_us);
-        self.upsample.state = Some((est, now_us));
-        if now_us.saturating_sub(self.upsample.sent_us) < MIN_INTERVAL_US {
+        est.time_us = base_t_us + (stamp - base_imu_us);
+        self.upsample.state = Some((est, stamp));
+        let next_tick_near = self
+            .upsample
+            .tick_interval_us
+            .is_some_and(|i| est.time_us + MIN_INTERVAL_US / 2 >= base_t_us + i);
+        if stamp.saturating_sub(self.upsample.sent_us) < MIN_INTERVAL_US || next_tick_near {
             return;
         }
         match out.odometry(&est, OdometryFrames::Px4) {
             Ok(()) => {
                 self.stats.odometry_sent += 1;
-                self.upsample.sent_us = now_us;
+                self.upsample.sent_us = stamp;
             }
             Err(e) => {
                 self.stats.odometry_skipped += 1;
