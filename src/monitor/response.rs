@@ -144,17 +144,20 @@ impl Policy {
                 Step::ExtNav
             } else if let Some(name) = lower.strip_prefix("mode:") {
                 let name = name.trim();
-                let mode = CopterMode::from_name(name)
-                    .or_else(|| crate::link::vocab::copter_mode_alias(name))
-                    .ok_or_else(|| PolicyError::UnknownMode {
-                        step: s.to_string(),
-                        name: name.to_string(),
-                        known: CopterMode::ALL
-                            .iter()
-                            .map(|m| m.name())
-                            .collect::<Vec<_>>()
-                            .join(", "),
-                    })?;
+                // PX4's spellings (HOLD, POSCTL, ALTCTL) name the same modes.
+                let name = match crate::link::vocab::copter_mode_alias(name) {
+                    Some(m) => m.name(),
+                    None => name,
+                };
+                let mode = CopterMode::from_name(name).ok_or_else(|| PolicyError::UnknownMode {
+                    step: s.to_string(),
+                    name: name.to_string(),
+                    known: CopterMode::ALL
+                        .iter()
+                        .map(|m| m.name())
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                })?;
                 Step::Mode(mode)
             } else {
                 return Err(PolicyError::UnknownStep {
