@@ -295,13 +295,14 @@ fn a_landing_is_landed_and_an_unsteered_hover_ends_as_planned() {
 }
 
 #[test]
-fn the_simulator_as_px4_is_watched_like_ardupilot() {
-    // `rehearse --autopilot px4`: the SITL speaks PX4 (heartbeat, custom modes,
-    // EKF2 parameters); the monitor's detection does not depend on it. With the
-    // alarm only: no false alarm on the nominal flight, the drift caught at onset.
+fn on_px4_the_default_response_takes_gnss_out_of_ekf2_and_the_mission_is_saved() {
+    // `rehearse --autopilot px4`: the SITL speaks PX4 (heartbeat, custom modes, EKF2
+    // parameters, ODOMETRY fused only at ≥ 20 Hz). The default chain's `extnav` step
+    // sets EKF2_GPS_CTRL = 0 (its PARAM_VALUE is the ack) and streams ODOMETRY at the
+    // IMU rate; EKF2 navigates on it and the mission reaches the goal. No false alarm
+    // on the nominal flight.
     let results = rehearse(&RehearseArgs {
         autopilot: driftguard_sitl::autopilot::AutopilotKind::Px4,
-        response: "alarm".to_owned(),
         ..RehearseArgs::default()
     })
     .unwrap();
@@ -311,4 +312,21 @@ fn the_simulator_as_px4_is_watched_like_ardupilot() {
     let drift = attacked(&results);
     let delay = drift.delay_s.unwrap();
     assert!((0.0..=1.0).contains(&delay), "{drift:?}");
+    assert!(
+        drift
+            .response
+            .as_deref()
+            .is_some_and(|r| r.starts_with("extnav")),
+        "{drift:?}"
+    );
+    assert_eq!(
+        drift.response_outcome.as_deref(),
+        Some("accepted"),
+        "{drift:?}"
+    );
+    assert_eq!(drift.outcome, "goal", "{drift:?}");
+    assert_eq!(
+        drift.source, "extnav",
+        "EKF2 fuses the companion's ODOMETRY"
+    );
 }

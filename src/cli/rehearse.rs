@@ -375,6 +375,8 @@ struct ResponseSeen {
 
 /// The first response command and its outcome, from the decision log's events.
 fn response_from_log(log: &[u8]) -> ResponseSeen {
+    let is_fallback_param =
+        |v: &serde_json::Value| v.get("purpose").and_then(|p| p.as_str()) == Some("fallback");
     let mut seen = ResponseSeen {
         rollback_to_us: None,
         command: None,
@@ -404,6 +406,19 @@ fn response_from_log(log: &[u8]) -> ResponseSeen {
             Some("command_outcome")
                 if seen.outcome.is_none() && seen.command.as_deref() == Some(command) =>
             {
+                seen.outcome = v.get("outcome").and_then(|o| o.as_str()).map(str::to_owned);
+                seen.acked_us = t_us;
+            }
+            // PX4: the fallback is a PARAM_SET (EKF2_GPS_CTRL), its PARAM_VALUE the ack.
+            Some("param_sent") if seen.command.is_none() && is_fallback_param(&v) => {
+                seen.command = Some(format!(
+                    "PARAM_SET({}={})",
+                    v.get("name").and_then(|n| n.as_str()).unwrap_or("?"),
+                    v.get("value").map_or_else(String::new, ToString::to_string)
+                ));
+                seen.sent_us = t_us;
+            }
+            Some("param_outcome") if seen.outcome.is_none() && is_fallback_param(&v) => {
                 seen.outcome = v.get("outcome").and_then(|o| o.as_str()).map(str::to_owned);
                 seen.acked_us = t_us;
             }

@@ -159,6 +159,24 @@ impl Outbox {
             .collect()
     }
 
+    /// The COMMAND_LONGs queued: (command id, param1…param7), in order (for tests
+    /// that must not name MAVLink types).
+    #[must_use]
+    pub fn command_longs(&self) -> Vec<(u32, [f32; 7])> {
+        self.messages
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::COMMAND_LONG(c) => Some((
+                    c.command as u32,
+                    [
+                        c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                    ],
+                )),
+                _ => None,
+            })
+            .collect()
+    }
+
     /// STATUSTEXT frames ([`encode::statustext`]).
     ///
     /// # Errors

@@ -7,6 +7,10 @@ use super::vocab::{
 };
 use super::{MavHeader, MavMessage, dialect};
 
+/// A frame as the transport hands it to the core (for tests that must not name
+/// MAVLink types).
+pub type Frame = (MavHeader, MavMessage);
+
 /// A synthetic autopilot (component 1) of one system.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SyntheticAutopilot {

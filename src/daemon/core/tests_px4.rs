@@ -80,11 +80,11 @@ fn px4_core(
 }
 
 /// A PX4 heartbeat in POSCTL.
-fn hb() -> (crate::link::MavHeader, crate::link::MavMessage) {
+fn hb() -> crate::link::peer::Frame {
     AP.px4_heartbeat(Px4Mode::POSCTL.custom_mode())
 }
 
-fn fix(t: u64) -> (crate::link::MavHeader, crate::link::MavMessage) {
+fn fix(t: u64) -> crate::link::peer::Frame {
     AP.gps_fix_3d(t, 473_977_420, 85_455_940, 508_000)
 }
 
@@ -131,10 +131,8 @@ fn a_mode_step_goes_as_px4s_mode_and_its_heartbeat_confirms_it() {
     // param1 = custom mode enabled, param2 = AUTO (4), param3 = LAND (6).
     let mut w = Outbox::default();
     w.command_long(Target::autopilot(1), &px4_land, 0);
-    let crate::link::MavMessage::COMMAND_LONG(cl) = &w[0] else {
-        unreachable!("a COMMAND_LONG")
-    };
-    assert_eq!((cl.param1, cl.param2, cl.param3), (1.0, 4.0, 6.0));
+    let p = w.command_longs()[0].1;
+    assert_eq!((p[0], p[1], p[2]), (1.0, 4.0, 6.0));
     c.on_frame(
         m(20),
         &AP.command_ack(&px4_land, CommandResult::Accepted),
@@ -203,10 +201,7 @@ fn a_mode_px4_cannot_fly_is_said_at_the_first_heartbeat_and_falls_through() {
     out.clear();
     c.on_frame(m(10), &fix(1_000_000), &mut out).expect("core");
     // Not sent; the brain hears `unsupported` and escalates to its next step.
-    assert!(
-        !out.iter()
-            .any(|m| matches!(m, crate::link::MavMessage::COMMAND_LONG(_)))
-    );
+    assert!(out.command_longs().is_empty(), "{out:?}");
     assert_eq!(c.brain().outcomes, [(brake, Outcome::Unsupported)]);
     // The same policy on ArduPilot says nothing and sends BRAKE.
     let log = Shared::default();
@@ -509,7 +504,7 @@ impl Brain for Streaming {
 /// every 200 ms, a HEARTBEAT each second) with `heartbeat`; the ODOMETRYs of the
 /// second second, sorted by time.
 fn odometry_of(
-    heartbeat: impl Fn() -> (crate::link::MavHeader, crate::link::MavMessage),
+    heartbeat: impl Fn() -> crate::link::peer::Frame,
 ) -> Vec<(u64, [f32; 3], u8, u8, u8)> {
     let log = Shared::default();
     let mut c = test_core(Streaming::default(), &log, |_| {});

@@ -33,6 +33,8 @@
 //! bytewise that float would be an integer above 1.06 × 10⁹, beyond any parameter the
 //! monitor reads). What the monitor sends follows the autopilot's convention.
 
+#[cfg(test)]
+use super::SystemStatus;
 use super::{CopterMode, Heartbeat, MAV_AUTOPILOT_PX4};
 
 /// PX4 main mode MANUAL.
@@ -389,7 +391,7 @@ mod tests {
             base_mode: 1 | 128,
             custom_mode: Px4Mode::AUTO_RTL.custom_mode(),
             armed: true,
-            system_status: super::super::SystemStatus::Active,
+            system_status: super::SystemStatus::Active,
             mavlink_version: 3,
         };
         assert_eq!(hb.px4_mode(), Some(Px4Mode::AUTO_RTL));
