@@ -53,6 +53,8 @@ mavproxy.py --master udpin:127.0.0.1:14550 ||| skip: MAVProxy, an interactive gr
 driftguard-sitl serve --connect udpout:127.0.0.1:14550 --speedup 10 --signing-key driftguard.key ||| timeout 3
 driftguard-sitl serve --connect udpout:127.0.0.1:14550 --lockstep --exit-on-outcome --attack drift ||| timeout 3
 driftguard-sitl serve --lockstep --tick-message NAMED_VALUE_FLOAT:q ||| timeout 3
+driftguard-sitl serve --autopilot px4 --connect udpout:127.0.0.1:14550 ||| timeout 3
+driftguard-sitl serve --autopilot px4 --param EKF2_EV_CTRL=0 ||| timeout 3
 driftguard monitor --connect udpin:0.0.0.0:14550 --mode watch --response ekf-source --decision-log decisions.jsonl --record flight.tlog ||| timeout 3
 driftguard monitor --connect serial:/dev/ttyAMA0:921600 --config /etc/driftguard/monitor.toml ||| skip: a serial port and a companion computer's /etc
 driftguard monitor --bench 100000 ||| sub driftguard monitor --bench 2000
