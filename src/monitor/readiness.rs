@@ -16,7 +16,7 @@
 //! | `extnav` | EK3_SRC2_VELXY | 6 (ExternalNav) or 0 (None) | ODOMETRY carries a velocity; ArduPilot's non-GPS page allows either: with 0 EKF3 navigates on the position alone |
 //! | `extnav` | EK3_SRC2_POSZ | 1 (Baro) or 6 (ExternalNav) | ArduPilot's page allows either; a rangefinder height (2) is height above whatever is below |
 //! | `extnav` | EK3_SRC2_VELZ | 6 (ExternalNav) or 0 (None) | never 3: GNSS |
-//! | `extnav`, `ekf-source` | EK3_SRC2_YAW | 1 (Compass) or 6 (ExternalNav) | 2 and 3 are GNSS yaw, 8 (GSF) is fed by GNSS velocity |
+//! | `extnav`, `ekf-source` | EK3_SRC2_YAW | 1 (Compass) | 2 and 3 are GNSS yaw, 8 (GSF) is fed by GNSS velocity, 6 (ExternalNav) would take yaw from the companion's ODOMETRY, which carries none (its angle errors are NaN, so EKF3 skips them): no yaw source |
 //! | `extnav`, `ekf-source` | EK3_SRC_OPTIONS | bit 0 (FuseAllVelocities) clear | set, EKF3 fuses every set's velocity, source set 1's GNSS velocity included |
 //! | `extnav` | VISO_TYPE | 1 (MAVLink) | no backend: ODOMETRY is ignored; 2 (T265) and 3 (VOXL) re-align camera frames that the companion's ODOMETRY (already in the autopilot's local NED frame) does not have |
 //! | `ekf-source` | EK3_SRC2_POSXY | 0 (None), 4 (Beacon), 6 (ExternalNav) | never 3: GNSS |
@@ -118,7 +118,7 @@ const EXTNAV: [Requirement; 9] = [
     one_of("EK3_SRC2_VELXY", VELXY, &[6, 0]),
     one_of("EK3_SRC2_POSZ", POSZ, &[1, 6]),
     one_of("EK3_SRC2_VELZ", VELZ, &[6, 0]),
-    one_of("EK3_SRC2_YAW", YAW, &[1, 6]),
+    one_of("EK3_SRC2_YAW", YAW, &[1]),
     EKF3_COMMON[2],
     one_of("VISO_TYPE", VISO, &[1]),
 ];
@@ -131,7 +131,7 @@ const EKF_SOURCE: [Requirement; 8] = [
     one_of("EK3_SRC2_VELXY", VELXY, &[0, 5, 6, 7]),
     one_of("EK3_SRC2_POSZ", POSZ, &[1, 2, 4, 6]),
     one_of("EK3_SRC2_VELZ", VELZ, &[0, 4, 6]),
-    one_of("EK3_SRC2_YAW", YAW, &[1, 6]),
+    one_of("EK3_SRC2_YAW", YAW, &[1]),
     EKF3_COMMON[2],
 ];
 
@@ -507,7 +507,7 @@ mod tests {
     /// Each wrong parameter of the table, one line naming it, for `extnav`.
     #[test]
     fn each_wrong_parameter_is_named_in_one_line() {
-        let cases: [(&str, f32, &str); 11] = [
+        let cases: [(&str, f32, &str); 12] = [
             (
                 "EK3_SRC2_POSXY",
                 0.0,
@@ -536,12 +536,17 @@ mod tests {
             (
                 "EK3_SRC2_YAW",
                 8.0,
-                "extnav not ready: EK3_SRC2_YAW = 8 (GSF), needs 1 (Compass) or 6 (ExternalNav)",
+                "extnav not ready: EK3_SRC2_YAW = 8 (GSF), needs 1 (Compass)",
             ),
             (
                 "EK3_SRC2_YAW",
                 2.0,
-                "extnav not ready: EK3_SRC2_YAW = 2 (GPS), needs 1 (Compass) or 6 (ExternalNav)",
+                "extnav not ready: EK3_SRC2_YAW = 2 (GPS), needs 1 (Compass)",
+            ),
+            (
+                "EK3_SRC2_YAW",
+                6.0,
+                "extnav not ready: EK3_SRC2_YAW = 6 (ExternalNav), needs 1 (Compass)",
             ),
             (
                 "EK3_SRC_OPTIONS",
@@ -575,7 +580,6 @@ mod tests {
             ("EK3_SRC2_VELXY", 0.0),
             ("EK3_SRC2_POSZ", 6.0),
             ("EK3_SRC2_VELZ", 6.0),
-            ("EK3_SRC2_YAW", 6.0),
             ("EK3_SRC_OPTIONS", 2.0),
         ] {
             assert_eq!(lines("extnav", &with(name, v)), ["extnav ready"], "{name}");
@@ -649,7 +653,7 @@ mod tests {
         let l: Vec<String> = f.iter().map(ToString::to_string).collect();
         assert!(
             l.contains(
-                &"extnav not ready: EK3_SRC2_YAW = 1.5 (not an integer), needs 1 (Compass) or 6 (ExternalNav)"
+                &"extnav not ready: EK3_SRC2_YAW = 1.5 (not an integer), needs 1 (Compass)"
                     .to_owned()
             ),
             "{l:?}"
