@@ -152,12 +152,7 @@ impl<B: Brain> Core<B> {
             self.px4.announced = true;
             self.px4_announce(out)?;
             if self.px4.held.as_ref().is_some_and(|h| h.restore_due) {
-                self.px4_start(
-                    now_us,
-                    Purpose::Restore,
-                    Command::SetEkfSourceSet { set: 1 },
-                    out,
-                )?;
+                self.px4_restore(now_us, out)?;
             }
         }
         if let Some((mode, _)) = self.px4.confirming
@@ -304,12 +299,7 @@ impl<B: Brain> Core<B> {
             .request
             .is_some_and(|r| r.purpose == Purpose::Fallback);
         if self.px4.active && !fallback_in_flight {
-            self.px4_start(
-                now_us,
-                Purpose::Restore,
-                Command::SetEkfSourceSet { set: 1 },
-                out,
-            )?;
+            self.px4_restore(now_us, out)?;
         }
         Ok(true)
     }
@@ -530,14 +520,19 @@ impl<B: Brain> Core<B> {
         // Cleared while the fallback was in flight: the restore goes now.
         let due = self.px4.held.as_ref().is_some_and(|h| h.restore_due);
         if due && self.px4.active && self.px4.request.is_none() {
-            self.px4_start(
-                now_us,
-                Purpose::Restore,
-                Command::SetEkfSourceSet { set: 1 },
-                out,
-            )?;
+            self.px4_restore(now_us, out)?;
         }
         Ok(())
+    }
+
+    /// Start the restore of the held EKF2_GPS_CTRL (a PARAM_SET of the value kept).
+    fn px4_restore(&mut self, now_us: MonitorUs, out: &mut Outbox) -> Result<(), DaemonError> {
+        self.px4_start(
+            now_us,
+            Purpose::Restore,
+            Command::SetEkfSourceSet { set: 1 },
+            out,
+        )
     }
 
     /// The request's resends and timeout, the mode confirmation's deadline and the
@@ -575,12 +570,7 @@ impl<B: Brain> Core<B> {
         if due && self.px4.restore_tried && self.px4.request.is_none() && reminder_due {
             self.px4_remind(now_us, out);
             if self.px4.active {
-                self.px4_start(
-                    now_us,
-                    Purpose::Restore,
-                    Command::SetEkfSourceSet { set: 1 },
-                    out,
-                )?;
+                self.px4_restore(now_us, out)?;
             }
         }
         Ok(())
